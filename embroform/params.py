@@ -1,0 +1,458 @@
+"""Every parameter of the pipeline, in one place, with the paper's defaults.
+
+Lengths are millimetres on the fabric (``*_mm``) unless the name says mesh
+units (``*_mesh_units``) or the docstring says otherwise. Angles are radians
+unless named ``*_deg``. The paper's section is given for each group.
+
+``Params`` is frozen. Make a variant with :meth:`Params.replace`, for example
+``Params().replace(layout={"anneal_max_iter": 200})``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import ParamsError
+
+# --------------------------------------------------------------------------- hoops
+
+
+@dataclass(frozen=True)
+class Hoop:
+    """An embroidery hoop's usable field.
+
+    Attributes
+    ----------
+    name : str
+        Preset name (``custom`` for a user-given size).
+    width_mm, height_mm : float
+        The embroidery field, width across the machine and height along it.
+    """
+
+    name: str
+    width_mm: float
+    height_mm: float
+
+    @property
+    def aspect(self) -> float:
+        """Aspect ratio r = long side / short side of the field."""
+        return max(self.width_mm, self.height_mm) / min(self.width_mm, self.height_mm)
+
+    @property
+    def area_mm2(self) -> float:
+        return self.width_mm * self.height_mm
+
+
+HOOPS: dict[str, Hoop] = {
+    h.name: h
+    for h in (
+        # The paper's hoop (section 5.2): Bernina Jumbo, 260 x 400 mm field.
+        Hoop("bernina-jumbo", 260.0, 400.0),
+        Hoop("bernina-maxi", 210.0, 400.0),
+        Hoop("bernina-large-oval", 145.0, 255.0),
+        Hoop("bernina-medium", 100.0, 130.0),
+        Hoop("bernina-small", 50.0, 72.0),
+        Hoop("brother-200x300", 200.0, 300.0),
+        Hoop("generic-100", 100.0, 100.0),
+    )
+}
+DEFAULT_HOOP = "bernina-jumbo"
+
+
+def parse_hoop(text: str) -> Hoop:
+    """A hoop from a preset name or ``WxH`` in millimetres (``260x400``).
+
+    Raises
+    ------
+    ParamsError
+        If the text is neither a preset nor a positive ``WxH``.
+    """
+    key = text.strip().lower()
+    if key in HOOPS:
+        return HOOPS[key]
+    parts = key.replace("×", "x").split("x")
+    if len(parts) == 2:
+        try:
+            w, h = float(parts[0]), float(parts[1])
+        except ValueError:
+            w = h = -1.0
+        if w > 0 and h > 0:
+            return Hoop("custom", w, h)
+    raise ParamsError(
+        f"Unknown hoop '{text}'.",
+        f"Use one of {', '.join(HOOPS)} or a custom field as WIDTHxHEIGHT in mm (for example 260x400).",
+    )
+
+
+# ----------------------------------------------------------------------- materials
+
+
+@dataclass(frozen=True)
+class LaserSetting:
+    """One laser operation's settings.
+
+    Attributes
+    ----------
+    power_pct : float
+        Laser power, percent of the machine's maximum (GRBL ``$30``).
+    speed_mm_min : float
+        Feed rate in mm/min for G-code output.
+    speed_pct : float
+        Speed in percent, for lasers driven through a print driver (PDF).
+    passes : int
+        Number of passes.
+    frequency_hz : float
+        Pulse frequency for lasers that have one (print-driver lasers).
+    """
+
+    power_pct: float
+    speed_mm_min: float
+    speed_pct: float
+    passes: int = 1
+    frequency_hz: float = 1000.0
+
+
+# The paper's engrave setting for the calibration grid on the stabiliser
+# (section 5.2): 2 % power, 100 % speed, 500 Hz.
+ENGRAVE_ON_STABILISER = LaserSetting(power_pct=2.0, speed_mm_min=6000.0, speed_pct=100.0, passes=1, frequency_hz=500.0)
+
+
+@dataclass(frozen=True)
+class Material:
+    """A sheet material (paper Figure 11) with its laser settings.
+
+    The physical figures are the paper's. The cut settings are starting points
+    for a 40 W class CO2 / diode laser and are meant to be tuned per shop (the
+    job database keeps an editable copy).
+    """
+
+    key: str
+    name: str
+    thickness_mm: float
+    weight_g_m2: float
+    bending_rigidity_mN_m: float
+    cut: LaserSetting
+    engrave: LaserSetting = ENGRAVE_ON_STABILISER
+
+
+MATERIALS: dict[str, Material] = {
+    m.key: m
+    for m in (
+        Material("cotton", "light acrylic-coated cotton", 0.2, 180.0, 0.036, LaserSetting(30.0, 1200.0, 40.0, 1)),
+        Material("waxed-cotton", "dry waxed organic cotton", 0.3, 227.0, 0.058, LaserSetting(35.0, 1000.0, 35.0, 1)),
+        Material("tpu", "transparent TPU vinyl", 0.2, 225.0, 0.039, LaserSetting(20.0, 1500.0, 50.0, 1)),
+        Material("faux-leather", "faux leather", 1.5, 426.0, 0.328, LaserSetting(60.0, 600.0, 20.0, 2)),
+        Material("felt", "polyester felt", 1.4, 173.0, 0.166, LaserSetting(45.0, 800.0, 30.0, 1)),
+    )
+}
+DEFAULT_MATERIAL = "felt"
+
+
+# ------------------------------------------------------------------- stage params
+
+
+@dataclass(frozen=True)
+class MeshParams:
+    """Mesh intake (section 4.1, input).
+
+    Attributes
+    ----------
+    max_faces : int
+        Largest mesh accepted; bigger meshes should be decimated first.
+    weld_tolerance : float
+        Vertices closer than this fraction of the bounding-box diagonal are welded.
+    repair_max_hole_fraction : float
+        With ``--repair``, holes whose boundary is shorter than this fraction of
+        the bounding-box diagonal are filled; longer holes are refused.
+    """
+
+    max_faces: int = 200_000
+    weld_tolerance: float = 1e-7
+    repair_max_hole_fraction: float = 0.05
+
+
+@dataclass(frozen=True)
+class SegmentParams:
+    """Piecewise-developable segmentation (section 4.1; D-Charts-style).
+
+    Attributes
+    ----------
+    max_rms_edge_error : float
+        The one trade-off knob: charts are split until the flattened
+        area-weighted RMS edge-length error is at most this fraction, or
+        ``max_patches`` is reached. Lower gives more patches and less distortion.
+    max_patches : int
+        Upper bound on the number of patches.
+    min_patch_faces : int
+        Patches smaller than this are merged into a neighbour.
+    initial_patches : int
+        Seed count of the first cone-fitting pass.
+    lloyd_iterations : int
+        Refinement iterations of region growing per pass.
+    """
+
+    max_rms_edge_error: float = 0.02
+    max_patches: int = 25
+    min_patch_faces: int = 12
+    initial_patches: int = 8
+    lloyd_iterations: int = 8
+
+
+@dataclass(frozen=True)
+class FlattenParams:
+    """Per-patch flattening: LSCM, then ARAP (section 4.1).
+
+    Attributes
+    ----------
+    arap_iterations : int
+        ARAP local/global iterations after the LSCM start.
+    """
+
+    arap_iterations: int = 30
+
+
+@dataclass(frozen=True)
+class LayoutParams:
+    """Packing the patches into one connected layout (section 4.1).
+
+    Attributes
+    ----------
+    spanning_trees : int
+        Number of distinct weighted random spanning trees (paper: 20).
+    anneal_t0 : float
+        Simulated annealing initial temperature (paper: 1).
+    anneal_cooling : float
+        Geometric cooling rate per iteration (paper: 0.995).
+    anneal_max_iter : int
+        Maximum annealing iterations per tree (paper: 5000).
+    overlap_penalty : float
+        Weight of the overlap area in the objective (heavy).
+    clearance_mm : float or None
+        Gap kept between contour parts that do not touch. ``None`` derives it:
+        two tunnels facing each other each reach ``d_out`` beyond their
+        boundary, plus a skirt margin around each, so
+        ``2 * (d_out + skirt_margin)`` = 7 mm with the paper's values.
+    margin_mm : float
+        Margin kept free inside the hoop's field on every side.
+    size_mm : float or None
+        Requested largest dimension of the finished object; ``None`` = as
+        large as the hoop allows.
+    """
+
+    spanning_trees: int = 20
+    anneal_t0: float = 1.0
+    anneal_cooling: float = 0.995
+    anneal_max_iter: int = 5000
+    overlap_penalty: float = 1000.0
+    clearance_mm: float | None = None
+    margin_mm: float = 10.0
+    size_mm: float | None = None
+
+
+@dataclass(frozen=True)
+class PointsParams:
+    """Merge point sets on the contour (sections 3.3, 4.2).
+
+    Attributes
+    ----------
+    window_mesh_units : int
+        Sliding window (in contour mesh edges) for turning angles (paper: 3).
+    top_fraction : float
+        Fraction of segments with the largest turning angle taken (paper: 0.10).
+    max_spacing_mm : float or None
+        Largest gap between neighbouring points on a boundary (paper: 20 mm);
+        ``None`` adds no points (Figure 13, left).
+    """
+
+    window_mesh_units: int = 3
+    top_fraction: float = 0.10
+    max_spacing_mm: float | None = 20.0
+
+
+CRITERIA: dict[str, PointsParams] = {
+    # Paper Figure 13: top 10 % curvature; + max 2 cm; + max 1 cm.
+    "top10": PointsParams(top_fraction=0.10, max_spacing_mm=None),
+    "top10-20mm": PointsParams(top_fraction=0.10, max_spacing_mm=20.0),
+    "top10-10mm": PointsParams(top_fraction=0.10, max_spacing_mm=10.0),
+}
+DEFAULT_CRITERIA = "top10-20mm"
+
+
+@dataclass(frozen=True)
+class AreasParams:
+    """Lacing areas and their order (section 4.3).
+
+    Attributes
+    ----------
+    anneal_t0, anneal_cooling, anneal_max_iter
+        Simulated annealing over area order and entry points (paper: 1, 0.99, 3000).
+    """
+
+    anneal_t0: float = 1.0
+    anneal_cooling: float = 0.99
+    anneal_max_iter: int = 3000
+
+
+@dataclass(frozen=True)
+class TunnelParams:
+    """Hollow edge tunnels and the lacing route (sections 3.2, 3.3, 6.2).
+
+    Attributes
+    ----------
+    width_mm : float
+        Tunnel width across the string (paper: 3 mm).
+    stitch_gap_mm : float
+        Gap between tunnel stitches, tie-in and tie-off (paper: 0.8 mm).
+    length_mm : float
+        Tunnel length along the string, the longest four stitches (paper: 3.2 mm).
+    d_in_mm : float
+        How far the tunnel reaches inside the patch (paper: 2 mm).
+    d_out_mm : float
+        How far the tunnel reaches beyond the boundary (paper: 2 mm).
+    skirt_margin_mm : float
+        Margin around a tunnel's bounding box free of lacing stitches (paper: 1.5 mm).
+    detour_offset_mm : float
+        Offset of detoured stitch points beyond the current outermost (paper: 0.8 mm).
+    """
+
+    width_mm: float = 3.0
+    stitch_gap_mm: float = 0.8
+    length_mm: float = 3.2
+    d_in_mm: float = 2.0
+    d_out_mm: float = 2.0
+    skirt_margin_mm: float = 1.5
+    detour_offset_mm: float = 0.8
+
+
+@dataclass(frozen=True)
+class StitchParams:
+    """Stitch plan and embroidery time estimate (sections 3.1, 5.2).
+
+    Attributes
+    ----------
+    curve_stitch_spacing_mm : float
+        Spacing of holding stitches on curved lacing runs.
+    trim_gap_mm : float
+        Travel between tunnels longer than this gets a trim.
+    machine_speed_spm : float
+        Stitches per minute; slow by default (the paper ran the lowest speed).
+    colour_change_s, trim_s : float
+        Fixed time per colour change (includes the bobbin change) and per trim.
+    jump_s : float
+        Time per jump record.
+    """
+
+    curve_stitch_spacing_mm: float = 6.0
+    trim_gap_mm: float = 12.0
+    machine_speed_spm: float = 400.0
+    colour_change_s: float = 120.0
+    trim_s: float = 3.0
+    jump_s: float = 0.15
+
+
+# ---------------------------------------------------------------------- Params
+
+
+@dataclass(frozen=True)
+class Params:
+    """All pipeline parameters. ``seed`` drives every random choice."""
+
+    seed: int = 0
+    hoop: Hoop = field(default_factory=lambda: HOOPS[DEFAULT_HOOP])
+    material: str = DEFAULT_MATERIAL
+    mesh: MeshParams = field(default_factory=MeshParams)
+    segment: SegmentParams = field(default_factory=SegmentParams)
+    flatten: FlattenParams = field(default_factory=FlattenParams)
+    layout: LayoutParams = field(default_factory=LayoutParams)
+    points: PointsParams = field(default_factory=lambda: CRITERIA[DEFAULT_CRITERIA])
+    areas: AreasParams = field(default_factory=AreasParams)
+    tunnel: TunnelParams = field(default_factory=TunnelParams)
+    stitch: StitchParams = field(default_factory=StitchParams)
+
+    def __post_init__(self) -> None:
+        if self.material not in MATERIALS:
+            raise ParamsError(
+                f"Unknown material '{self.material}'.",
+                f"Use one of {', '.join(MATERIALS)}.",
+            )
+        if not 0 < self.points.top_fraction <= 1:
+            raise ParamsError("points.top_fraction must be in (0, 1].")
+        if self.layout.size_mm is not None and self.layout.size_mm <= 0:
+            raise ParamsError("The requested object size must be positive (mm).")
+
+    @property
+    def clearance_mm(self) -> float:
+        """Gap between non-touching contour parts (derived if not set)."""
+        if self.layout.clearance_mm is not None:
+            return self.layout.clearance_mm
+        return 2.0 * (self.tunnel.d_out_mm + self.tunnel.skirt_margin_mm)
+
+    @property
+    def material_preset(self) -> Material:
+        return MATERIALS[self.material]
+
+    def replace(self, **changes: Any) -> Params:
+        """A copy with top-level fields or whole groups replaced.
+
+        A group may be given as a mapping of its fields, which are merged into
+        the current group: ``replace(layout={"anneal_max_iter": 100})``.
+        """
+        out: dict[str, Any] = {}
+        for key, value in changes.items():
+            if not hasattr(self, key):
+                raise ParamsError(f"Unknown parameter group '{key}'.")
+            current = getattr(self, key)
+            if isinstance(value, dict) and dataclasses.is_dataclass(current):
+                try:
+                    value = dataclasses.replace(current, **value)
+                except TypeError as exc:
+                    raise ParamsError(f"Unknown parameter in '{key}': {exc}.") from exc
+            out[key] = value
+        return dataclasses.replace(self, **out)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Params:
+        kwargs: dict[str, Any] = {}
+        for f in dataclasses.fields(cls):
+            if f.name not in data:
+                continue
+            value = data[f.name]
+            default = getattr(cls(), f.name)
+            if dataclasses.is_dataclass(default) and isinstance(value, dict):
+                value = type(default)(**value)
+            kwargs[f.name] = value
+        return cls(**kwargs)
+
+
+# --------------------------------------------------------------------- tolerances
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Numerical tolerances shared by all stages.
+
+    Attributes
+    ----------
+    strict : bool
+        Run expensive invariant checks after each stage (on in the tests,
+        through ``EMBROFORM_STRICT=1``).
+    geometric : float
+        Relative tolerance for coincidence tests (fraction of a length scale).
+    area_mm2 : float
+        Overlap areas below this are treated as zero (numerical noise).
+    """
+
+    strict: bool = False
+    geometric: float = 1e-9
+    area_mm2: float = 1e-6
+
+
+def tolerances() -> Tolerances:
+    """Tolerances, with ``strict`` from the environment (``EMBROFORM_STRICT``)."""
+    return Tolerances(strict=os.environ.get("EMBROFORM_STRICT", "") not in ("", "0"))

@@ -1,0 +1,26 @@
+"""Shared fixtures: the shared test meshes (read in place) and temp folders."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("EMBROFORM_STRICT", "1")
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_MESHES = Path(os.environ.get("EMBROFORM_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
+
+
+def shared_mesh(name: str) -> Path:
+    """Path of a mesh in ``../shared/meshes``; skips the test if it is absent."""
+    path = SHARED_MESHES / name
+    if not path.exists():
+        pytest.skip(f"shared test mesh {path} is not available (the ../shared/meshes folder is absent)")
+    return path
+
+
+@pytest.fixture
+def mesh_path():
+    return shared_mesh
