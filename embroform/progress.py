@@ -60,5 +60,10 @@ class CancelToken:
             raise Cancelled(self.reason or "Cancelled by request.")
 
 
-NEVER = CancelToken()
-"""A token that is never cancelled (do not call ``cancel`` on it)."""
+class _NeverCancelled(CancelToken):
+    def cancel(self, reason: str = "") -> None:
+        raise RuntimeError("NEVER is shared and cannot be cancelled; make a CancelToken() of your own")
+
+
+NEVER: CancelToken = _NeverCancelled()
+"""The default token of every long operation: never cancelled."""
