@@ -1,0 +1,171 @@
+"""Job and step states, and the transition rules of the step machine.
+
+A job walks ``queued → computing → ready → laser_cut → stabiliser → engrave →
+embroider → wash → done``. Beside that line are ``failed`` (the pipeline
+raised), ``cancelled`` (terminal) and ``needs_attention`` (a physical step was
+interrupted or its machine reported a fault: the operator must confirm it
+finished or redo it).
+
+A job in a physical state ``S`` is *at* step ``S``: the step's own row says
+whether it is ``pending`` (after a redo), ``started`` or ``done``. Going to the
+next step needs the current one ``done``; going back needs an explicit redo.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+from .errors import TransitionError
+
+
+class JobState(StrEnum):
+    """Where a job is in its life."""
+
+    QUEUED = "queued"
+    COMPUTING = "computing"
+    READY = "ready"
+    LASER_CUT = "laser_cut"
+    STABILISER = "stabiliser"
+    ENGRAVE = "engrave"
+    EMBROIDER = "embroider"
+    WASH = "wash"
+    DONE = "done"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+    NEEDS_ATTENTION = "needs_attention"
+
+
+class StepName(StrEnum):
+    """The steps of a job: one compute step, then the physical steps of paper 5.2."""
+
+    COMPUTE = "compute"
+    LASER_CUT = "laser_cut"
+    STABILISER = "stabiliser"
+    ENGRAVE = "engrave"
+    EMBROIDER = "embroider"
+    WASH = "wash"
+
+
+class StepKind(StrEnum):
+    """How a step is carried out."""
+
+    COMPUTE = "compute"  # the pipeline, in a worker; may run more than once (idempotent)
+    MACHINE = "machine"  # sent to a machine; runs at most once
+    MANUAL = "manual"  # done by the operator's hands; runs at most once
+
+
+class StepState(StrEnum):
+    """The state of one step row."""
+
+    PENDING = "pending"
+    STARTED = "started"
+    DONE = "done"
+    FAILED = "failed"
+    NEEDS_ATTENTION = "needs_attention"
+    CANCELLED = "cancelled"
+
+
+PHYSICAL_STEPS: tuple[StepName, ...] = (
+    StepName.LASER_CUT,
+    StepName.STABILISER,
+    StepName.ENGRAVE,
+    StepName.EMBROIDER,
+    StepName.WASH,
+)
+"""The physical steps in the order of paper section 5.2."""
+
+ALL_STEPS: tuple[StepName, ...] = (StepName.COMPUTE, *PHYSICAL_STEPS)
+
+STEP_KIND: dict[StepName, StepKind] = {
+    StepName.COMPUTE: StepKind.COMPUTE,
+    StepName.LASER_CUT: StepKind.MACHINE,
+    StepName.STABILISER: StepKind.MANUAL,
+    StepName.ENGRAVE: StepKind.MACHINE,
+    StepName.EMBROIDER: StepKind.MACHINE,
+    StepName.WASH: StepKind.MANUAL,
+}
+
+DEVICE_KIND: dict[StepName, str] = {
+    StepName.LASER_CUT: "laser",
+    StepName.ENGRAVE: "laser",
+    StepName.EMBROIDER: "embroidery",
+}
+"""Which kind of machine a machine step runs on."""
+
+TERMINAL: frozenset[JobState] = frozenset({JobState.DONE, JobState.CANCELLED})
+
+_PHYSICAL_STATES = tuple(JobState(s.value) for s in PHYSICAL_STEPS)
+
+# Forward (and sideways) job transitions; going back is only allowed through redo.
+_FORWARD: dict[JobState, frozenset[JobState]] = {
+    JobState.QUEUED: frozenset({JobState.COMPUTING, JobState.CANCELLED}),
+    JobState.COMPUTING: frozenset(
+        # computing -> computing: reclaimed by another worker after lease expiry;
+        # computing -> queued: released by a worker that shuts down cleanly.
+        {JobState.COMPUTING, JobState.QUEUED, JobState.READY, JobState.FAILED, JobState.CANCELLED}
+    ),
+    JobState.READY: frozenset({JobState.LASER_CUT, JobState.CANCELLED}),
+    JobState.FAILED: frozenset({JobState.QUEUED, JobState.CANCELLED}),
+    JobState.NEEDS_ATTENTION: frozenset({*_PHYSICAL_STATES, JobState.DONE, JobState.CANCELLED}),
+    JobState.DONE: frozenset(),
+    JobState.CANCELLED: frozenset(),
+}
+for _i, _s in enumerate(_PHYSICAL_STATES):
+    _next = _PHYSICAL_STATES[_i + 1] if _i + 1 < len(_PHYSICAL_STATES) else JobState.DONE
+    _FORWARD[_s] = frozenset({_next, JobState.NEEDS_ATTENTION, JobState.CANCELLED})
+
+
+def physical_index(step: StepName | str) -> int:
+    """Position of a physical step in :data:`PHYSICAL_STEPS` (0 for laser_cut)."""
+    return PHYSICAL_STEPS.index(StepName(step))
+
+
+def step_of_state(state: JobState | str) -> StepName | None:
+    """The physical step a job state names, or ``None``."""
+    try:
+        step = StepName(str(state))
+    except ValueError:
+        return None
+    return step if step in PHYSICAL_STEPS else None
+
+
+def allowed(current: JobState | str, target: JobState | str, *, redo: bool = False) -> bool:
+    """Whether a job may go from ``current`` to ``target``.
+
+    With ``redo=True`` a job at or past a physical step (or failed, or needing
+    attention) may also go back to an earlier physical step, to the same one,
+    or to ``queued`` (recompute); ``done`` and ``cancelled`` stay terminal.
+    """
+    cur, tgt = JobState(current), JobState(target)
+    if tgt in _FORWARD[cur]:
+        return True
+    if not redo or cur in TERMINAL:
+        return False
+    if tgt == JobState.QUEUED:
+        return cur not in (JobState.QUEUED, JobState.COMPUTING)
+    if tgt in _PHYSICAL_STATES:
+        if cur in (JobState.NEEDS_ATTENTION,):
+            return True
+        if cur in _PHYSICAL_STATES:
+            return _PHYSICAL_STATES.index(tgt) <= _PHYSICAL_STATES.index(cur)
+    return False
+
+
+def check(current: JobState | str, target: JobState | str, *, redo: bool = False, job_id: int | None = None) -> None:
+    """Raise :class:`~jobs.errors.TransitionError` unless the transition is allowed."""
+    if not allowed(current, target, redo=redo):
+        who = f"Job {job_id}" if job_id is not None else "The job"
+        hint = "Steps are done in order: " + " → ".join(s.value for s in JobState if s not in (
+            JobState.FAILED, JobState.CANCELLED, JobState.NEEDS_ATTENTION)) + "."
+        if not redo and cur_is_past(current, target):
+            hint = f"Going back needs an explicit redo: embroform step {job_id or 'ID'} redo {target}."
+        raise TransitionError(f"{who} cannot go from '{current}' to '{target}'.", hint)
+
+
+def cur_is_past(current: JobState | str, target: JobState | str) -> bool:
+    """Whether ``target`` lies before ``current`` on the job's line."""
+    order = [JobState.QUEUED, JobState.COMPUTING, JobState.READY, *_PHYSICAL_STATES, JobState.DONE]
+    try:
+        return order.index(JobState(target)) <= order.index(JobState(current))
+    except ValueError:
+        return False
