@@ -1,7 +1,20 @@
 """Flattening each patch to the plane (paper section 4.1): LSCM, then ARAP.
 
-OWNER: geometry helper — implementation pending. The types below are the
-contract that later stages code against.
+Each patch (a topological disk) is laid flat near-isometrically: LSCM gives a
+start that is exact for developable patches, then flip-free ARAP
+(:mod:`embroform._geometry_arap`) removes the remaining conformal scale
+distortion. The result is at true scale (ARAP fits rotations, not
+similarities, and a final least-squares scale matches the edge lengths), face
+side up (the outside of the mesh seen from outside: counter-clockwise
+triangles; a mirrored start is reflected before ARAP), with no flipped
+triangle. Whether the boundary crosses itself is measured and reported per
+patch; the built-in segmentation splits such patches before they get here.
+
+Error figures: the relative edge-length error of an edge is
+``|2D length / 3D length - 1|``. A patch's area-weighted RMS is
+``sqrt(sum_t A_t mean_k e_tk^2 / sum_t A_t)`` over its triangles ``t`` and
+their three edges ``k``, with ``A_t`` the 3D area; the total RMS pools all
+patches the same way.
 """
 
 from __future__ import annotations
@@ -9,6 +22,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from ._geometry_arap import edge_errors, flatten_disk, signed_areas
+from ._geometry_mesh import Topology, build_topology, chart_shape, local_mesh
+from .errors import FlattenError
+from .params import FlattenParams
+from .progress import NEVER, CancelToken, Progress, no_progress
 
 
 @dataclass(frozen=True)
@@ -51,6 +70,8 @@ class FlatPatch:
     max_edge_error: float
     area_ratio: float
     flipped: int
+    boundary_simple: bool = True
+    area: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -65,9 +86,170 @@ class FlatPatches:
     max_edge_error : float
     flipped : int
         Total flipped triangles (must be 0).
+    self_crossing : int
+        Patches whose 2D boundary crosses itself (0 for built-in segmentations).
     """
 
     patches: tuple[FlatPatch, ...]
     rms_edge_error: float
     max_edge_error: float
     flipped: int
+    self_crossing: int = 0
+
+
+def boundary_is_simple(uv: np.ndarray, loop: np.ndarray) -> bool:
+    """Whether a closed 2D polygon neither crosses nor touches itself.
+
+    Parameters
+    ----------
+    uv : (p, 2) float64
+    loop : (b,) int64
+        Vertex indices of the closed loop (first not repeated).
+
+    Returns
+    -------
+    bool
+    """
+    from shapely.geometry import LinearRing
+
+    if len(loop) < 3:
+        return False
+    return bool(LinearRing(uv[loop]).is_simple)
+
+
+def best_scale(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.ndarray) -> float:
+    """Uniform scale of ``uv`` minimising the area-weighted squared edge error.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    uv : (p, 2) float64
+    tris : (k, 3) int64
+    areas : (k,) float64
+
+    Returns
+    -------
+    float
+    """
+    nxt = np.roll(tris, -1, axis=1)
+    ratio = np.linalg.norm(uv[nxt] - uv[tris], axis=2) / np.maximum(np.linalg.norm(points[nxt] - points[tris], axis=2), 1e-300)
+    w = np.repeat(areas[:, None], 3, axis=1)
+    den = float(np.sum(w * ratio**2))
+    return float(np.sum(w * ratio)) / den if den > 0 else 1.0
+
+
+def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int) -> FlatPatch:
+    """Flatten the patch made of faces ``fids`` (a topological disk).
+
+    Parameters
+    ----------
+    topo : Topology
+    fids : (k,) int64
+        Global face ids, in the order kept by ``FlatPatch.faces``.
+    index : int
+        Patch index to record.
+    iterations : int
+        ARAP iterations.
+
+    Returns
+    -------
+    FlatPatch
+
+    Raises
+    ------
+    FlattenError
+        If the faces are not one topological disk.
+    """
+    mask = np.zeros(topo.n_faces, dtype=bool)
+    mask[fids] = True
+    shape = chart_shape(topo, mask)
+    if not shape.is_disk:
+        raise FlattenError(
+            f"Patch {index} {shape.defect()}, so it cannot be flattened.",
+            "Use the built-in segmentation or fix the labels so that every patch is one disk.",
+        )
+    verts, tris = local_mesh(topo, fids)
+    points = topo.vertices[verts]
+    loop = np.searchsorted(verts, shape.loops[0])
+    uv = flatten_disk(points, tris, loop, iterations)
+    areas = topo.areas[fids]
+    uv = uv * best_scale(points, uv, tris, areas)
+    sa = signed_areas(uv, tris)
+    if _polygon_area(uv[loop]) < 0:
+        loop = loop[::-1]
+    err = edge_errors(points, uv, tris)
+    total = float(areas.sum())
+    rms = float(np.sqrt(np.sum(areas * np.mean(err**2, axis=1)) / total)) if total > 0 else 0.0
+    return FlatPatch(
+        index=index,
+        faces=np.asarray(fids, dtype=np.int64),
+        vertices=verts,
+        triangles=tris,
+        uv=uv,
+        boundary=np.asarray(loop, dtype=np.int64),
+        rms_edge_error=rms,
+        max_edge_error=float(err.max()) if err.size else 0.0,
+        area_ratio=float(sa.sum() / total) if total > 0 else 1.0,
+        flipped=int(np.count_nonzero(sa <= 0)),
+        boundary_simple=boundary_is_simple(uv, loop),
+        area=total,
+    )
+
+
+def _polygon_area(poly: np.ndarray) -> float:
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def pooled_rms(patches: tuple[FlatPatch, ...] | list[FlatPatch]) -> float:
+    """Area-weighted RMS edge error pooled over patches (fraction)."""
+    total = sum(p.area for p in patches)
+    if total <= 0:
+        return 0.0
+    return float(np.sqrt(sum(p.area * p.rms_edge_error**2 for p in patches) / total))
+
+
+def flatten(mesh, seg, params: FlattenParams, progress: Progress = no_progress, cancel: CancelToken = NEVER) -> FlatPatches:
+    """Flatten every patch of a segmentation.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The welded closed mesh.
+    seg : Segmentation
+        Face labels; every patch must be a topological disk.
+    params : FlattenParams
+    progress : Progress
+        Called as ``progress("flatten", fraction, message)``.
+    cancel : CancelToken
+        Polled between patches.
+
+    Returns
+    -------
+    FlatPatches
+
+    Raises
+    ------
+    FlattenError
+        If a patch is not a topological disk.
+    """
+    topo = build_topology(mesh.vertices, mesh.faces)
+    labels = np.asarray(seg.labels, dtype=np.int64)
+    order = np.argsort(labels, kind="stable")
+    starts = np.searchsorted(labels[order], np.arange(seg.n_patches + 1))
+    patches = []
+    for i in range(seg.n_patches):
+        cancel.check()
+        progress("flatten", i / max(seg.n_patches, 1), f"patch {i + 1} of {seg.n_patches}")
+        fids = order[starts[i] : starts[i + 1]]
+        if len(fids) == 0:
+            raise FlattenError(f"Patch {i} has no faces.", "Number the patches 0 .. n-1 without gaps.")
+        patches.append(flatten_faces(topo, fids, i, params.arap_iterations))
+    progress("flatten", 1.0, "done")
+    return FlatPatches(
+        patches=tuple(patches),
+        rms_edge_error=pooled_rms(patches),
+        max_edge_error=max((p.max_edge_error for p in patches), default=0.0),
+        flipped=sum(p.flipped for p in patches),
+        self_crossing=sum(not p.boundary_simple for p in patches),
+    )

@@ -192,6 +192,16 @@ class SegmentParams:
         Seed count of the first cone-fitting pass.
     lloyd_iterations : int
         Refinement iterations of region growing per pass.
+    sharp_angle_deg : float
+        Edges with a larger dihedral angle (degrees) bound the first charts.
+    min_patch_area : float
+        Smallest patch as a fraction of the mesh's area (crease regions below
+        it join their neighbours).
+    cone_tolerance : float
+        Normal deviation from a chart's fitted normal cone (about radians)
+        that region growing regards as a good fit.
+    arap_iterations : int
+        ARAP iterations when flattening candidate charts.
     """
 
     max_rms_edge_error: float = 0.02
@@ -199,6 +209,10 @@ class SegmentParams:
     min_patch_faces: int = 12
     initial_patches: int = 8
     lloyd_iterations: int = 8
+    sharp_angle_deg: float = 60.0
+    min_patch_area: float = 0.005
+    cone_tolerance: float = 0.15
+    arap_iterations: int = 20
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,25 @@
 """Piecewise-developable segmentation (paper section 4.1).
 
-OWNER: geometry helper — implementation pending. The types below are the
-contract that later stages (flatten, graph, layout) code against.
+The built-in method is a D-Charts-style segmentation (Julius, Kraevoy and
+Sheffer 2005) driven by the flattening error itself:
+
+1. Sharp creases (dihedral angle above ``sharp_angle_deg``) bound the first
+   charts; regions too small to stand alone join their neighbours by region
+   growing. A smooth mesh starts as one chart.
+2. Every chart is made a topological disk: separate pieces are separated,
+   rings, spheres and charts that touch themselves are split in two.
+3. Greedy splitting: every chart is flattened (LSCM, then flip-free ARAP); the
+   chart whose flattening is invalid (boundary crossing itself) or adds most
+   squared edge error is split in two, trying several splits and keeping the
+   best: a two-region Lloyd split with cone fitting (region growing where a
+   region prefers faces whose normals lie on its fitted normal cone), and
+   cuts through the vertex of largest distortion (a seam through a cone point
+   such as a horn tip). Splitting stops when the pooled area-weighted RMS
+   edge-length error is at most ``max_rms_edge_error`` or ``max_patches`` is
+   reached.
+
+New boundaries are smoothed (no one-triangle teeth). The result depends only
+on the mesh, the parameters and ``seed``.
 """
 
 from __future__ import annotations
@@ -9,6 +27,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from ._geometry_grow import DualGraph
+from ._geometry_mesh import build_topology, chart_shape
+from .errors import LabelsError
+from .params import SegmentParams
+from .progress import NEVER, CancelToken, Progress, no_progress
 
 
 @dataclass(frozen=True)
@@ -29,3 +53,88 @@ class Segmentation:
     labels: np.ndarray
     n_patches: int
     method: str
+
+
+def segment(mesh, params: SegmentParams, seed: int = 0, progress: Progress = no_progress, cancel: CancelToken = NEVER) -> Segmentation:
+    """Segment a closed mesh into few piecewise-developable disk patches.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Welded, closed, outward-oriented mesh.
+    params : SegmentParams
+    seed : int
+        Drives every arbitrary choice; the same seed gives the same labels.
+    progress : Progress
+        Called as ``progress("segment", fraction, message)``.
+    cancel : CancelToken
+        Polled inside every loop.
+
+    Returns
+    -------
+    Segmentation
+        ``method == "dcharts"``; every patch a connected topological disk.
+    """
+    from ._geometry_segment import Segmenter
+
+    topo = build_topology(mesh.vertices, mesh.faces)
+    seg = Segmenter(topo, DualGraph(topo), params, seed, progress, cancel)
+    labels = seg.run()
+    return Segmentation(labels=labels, n_patches=int(labels.max()) + 1, method="dcharts")
+
+
+def segmentation_from_labels(mesh, labels: np.ndarray) -> Segmentation:
+    """Validate imported face labels (EvoDevelop's format) against a mesh.
+
+    Labels may be any non-negative integers; they are renumbered to
+    ``0 .. n-1`` in increasing order of the original values.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    labels : (m,) integer array
+        One patch label per face, in the mesh's face order.
+
+    Returns
+    -------
+    Segmentation
+        ``method == "labels-file"``.
+
+    Raises
+    ------
+    LabelsError
+        Wrong count, negative or non-integer labels, or a patch that is not
+        one connected topological disk (the message names the patch and the
+        defect).
+    """
+    arr = np.asarray(labels)
+    m = int(len(mesh.faces))
+    if arr.ndim != 1:
+        raise LabelsError(f"Face labels must be a flat list of integers, got an array of shape {arr.shape}.", "Give one integer per face.")
+    if len(arr) != m:
+        raise LabelsError(
+            f"The labels give {len(arr)} values but the mesh has {m} faces.",
+            "Use the labels file written for this mesh (one integer per face, in the mesh's face order); intake does not reorder faces of a clean mesh.",
+        )
+    if arr.dtype.kind == "f":
+        bad = np.flatnonzero(~np.isfinite(arr) | (arr != np.round(arr)))
+        if len(bad):
+            raise LabelsError(f"Label of face {int(bad[0])} is {arr[bad[0]]!r}, not an integer.", "Write one integer per face.")
+        arr = arr.astype(np.int64)
+    elif arr.dtype.kind not in "iu":
+        raise LabelsError(f"Face labels must be integers, got values of type {arr.dtype}.", "Write one integer per face.")
+    arr = arr.astype(np.int64)
+    neg = np.flatnonzero(arr < 0)
+    if len(neg):
+        raise LabelsError(f"Face {int(neg[0])} has the negative label {int(arr[neg[0]])}; {len(neg)} faces have negative labels.", "Use labels 0, 1, 2, ...")
+    values, dense = np.unique(arr, return_inverse=True)
+    topo = build_topology(mesh.vertices, mesh.faces)
+    for i, value in enumerate(values.tolist()):
+        mask = dense == i
+        shape = chart_shape(topo, mask)
+        if not shape.is_disk:
+            raise LabelsError(
+                f"Patch {value} ({int(mask.sum())} faces) {shape.defect()}; every patch must be one topological disk.",
+                "Split that patch (or join its pieces to neighbours) so that it is one disk, or use the built-in segmentation.",
+            )
+    return Segmentation(labels=dense.astype(np.int64), n_patches=len(values), method="labels-file")

@@ -1,0 +1,252 @@
+"""Near-isometric flattening of one disk chart: LSCM start, then flip-free ARAP.
+
+The ARAP here is the per-triangle local/global method of Liu et al. 2008
+("A local/global approach to mesh parameterization"): the energy
+``sum_t A_t |J_t - R_t|_F^2`` is minimised alternately over the rotations
+``R_t`` (closed form in 2D) and the 2D positions (one sparse solve with a
+prefactored matrix). Each global step is taken along the line from the current
+positions only as far as no triangle inverts (the largest step at which a
+triangle's signed area reaches zero is the smallest positive root of a
+quadratic), so a flip-free start stays flip-free. Because the energy is a
+convex quadratic along that line with its minimum at the full step, every
+shortened step still lowers it.
+
+The start is LSCM (libigl); if LSCM inverts a triangle the start is Tutte's
+embedding onto a circle (always flip-free). For a developable chart LSCM is
+already an exact isometry up to scale, so ARAP only confirms it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+_AREA_EPS = 1e-14
+
+
+def local_frames(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each triangle laid isometrically in its own plane, seen from its normal side.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    tris : (k, 3) int64
+
+    Returns
+    -------
+    inv_x : (k, 2, 2) float64
+        Inverse of ``[x2 - x1, x3 - x1]`` (columns) in the local frame.
+    areas : (k,) float64
+        3D triangle areas.
+    """
+    p1, p2, p3 = points[tris[:, 0]], points[tris[:, 1]], points[tris[:, 2]]
+    e1, e2 = p2 - p1, p3 - p1
+    l1 = np.linalg.norm(e1, axis=1)
+    xhat = e1 / np.maximum(l1, 1e-300)[:, None]
+    cross = np.cross(e1, e2)
+    dbl = np.linalg.norm(cross, axis=1)
+    yhat = np.cross(cross / np.maximum(dbl, 1e-300)[:, None], xhat)
+    x = np.zeros((len(tris), 2, 2))
+    x[:, 0, 0] = l1
+    x[:, 0, 1] = np.einsum("ij,ij->i", e2, xhat)
+    x[:, 1, 1] = np.einsum("ij,ij->i", e2, yhat)
+    det = x[:, 0, 0] * x[:, 1, 1]
+    inv = np.zeros_like(x)
+    inv[:, 0, 0] = x[:, 1, 1] / det
+    inv[:, 0, 1] = -x[:, 0, 1] / det
+    inv[:, 1, 1] = x[:, 0, 0] / det
+    return inv, 0.5 * dbl
+
+
+def signed_areas(uv: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Signed 2D areas (positive = counter-clockwise).
+
+    Parameters
+    ----------
+    uv : (p, 2) float64
+    tris : (k, 3) int64
+
+    Returns
+    -------
+    (k,) float64
+    """
+    a, b, c = uv[tris[:, 0]], uv[tris[:, 1]], uv[tris[:, 2]]
+    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+
+def _gradient_operator(inv_x: np.ndarray, tris: np.ndarray, n: int) -> sp.csr_matrix:
+    """Sparse ``G`` with ``(G @ uv)[2t + k] = J_t[:, k]``, shape (2k, n)."""
+    k = len(tris)
+    rows, cols, vals = [], [], []
+    for col in range(2):
+        r = 2 * np.arange(k) + col
+        m0, m1 = inv_x[:, 0, col], inv_x[:, 1, col]
+        rows += [r, r, r]
+        cols += [tris[:, 0], tris[:, 1], tris[:, 2]]
+        vals += [-(m0 + m1), m0, m1]
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(2 * k, n))
+
+
+def _closest_rotations(jac: np.ndarray) -> np.ndarray:
+    """Closest rotation to each 2x2 matrix, shape (k, 2, 2)."""
+    a, b, c, d = jac[:, 0, 0], jac[:, 0, 1], jac[:, 1, 0], jac[:, 1, 1]
+    theta = np.arctan2(c - b, a + d)
+    cs, sn = np.cos(theta), np.sin(theta)
+    rot = np.empty_like(jac)
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = cs, -sn, sn, cs
+    return rot
+
+
+def _max_safe_step(uv: np.ndarray, step: np.ndarray, tris: np.ndarray) -> float:
+    """Largest ``alpha`` in (0, 1] keeping every triangle's area positive, shrunk by 0.8."""
+    a, b, c = uv[tris[:, 0]], uv[tris[:, 1]], uv[tris[:, 2]]
+    da, db, dc = step[tris[:, 0]], step[tris[:, 1]], step[tris[:, 2]]
+    e1, e2 = b - a, c - a
+    d1, d2 = db - da, dc - da
+    q2 = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    q1 = e1[:, 0] * d2[:, 1] + d1[:, 0] * e2[:, 1] - e1[:, 1] * d2[:, 0] - d1[:, 1] * e2[:, 0]
+    q0 = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    alpha = np.full(len(tris), np.inf)
+    lin = np.abs(q2) < 1e-30 * np.maximum(np.abs(q0), 1e-300)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = -q0[lin] / q1[lin]
+        alpha[lin] = np.where(r > 0, r, np.inf)
+        quad = ~lin
+        disc = q1[quad] ** 2 - 4 * q2[quad] * q0[quad]
+        ok = disc >= 0
+        sq = np.sqrt(np.where(ok, disc, 0.0))
+        r1 = (-q1[quad] - sq) / (2 * q2[quad])
+        r2 = (-q1[quad] + sq) / (2 * q2[quad])
+        r1 = np.where(ok & (r1 > 0), r1, np.inf)
+        r2 = np.where(ok & (r2 > 0), r2, np.inf)
+        alpha[quad] = np.minimum(r1, r2)
+    amax = float(alpha.min()) if len(alpha) else np.inf
+    return 1.0 if amax > 1.0 / 0.8 else 0.8 * amax
+
+
+def _two_far_vertices(points: np.ndarray, loop: np.ndarray) -> tuple[int, int]:
+    p = points[loop]
+    a = int(loop[np.argmax(np.linalg.norm(p - p[0], axis=1))])
+    b = int(loop[np.argmax(np.linalg.norm(p - points[a], axis=1))])
+    return a, b
+
+
+def _lscm(points: np.ndarray, tris: np.ndarray, loop: np.ndarray) -> np.ndarray | None:
+    import igl
+
+    a, b = _two_far_vertices(points, loop)
+    if a == b:
+        return None
+    try:
+        uv, _ = igl.lscm(points, tris, np.array([a, b], dtype=np.int64), np.array([[0.0, 0.0], [1.0, 0.0]]))
+    except Exception:  # libigl reports solver failures as generic runtime errors
+        return None
+    uv = np.asarray(uv, dtype=np.float64)
+    if uv.shape != (len(points), 2) or not np.all(np.isfinite(uv)):
+        return None
+    return uv
+
+
+def _tutte(points: np.ndarray, tris: np.ndarray, loop: np.ndarray) -> np.ndarray:
+    n = len(points)
+    seg = np.linalg.norm(points[np.roll(loop, -1)] - points[loop], axis=1)
+    t = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / max(seg.sum(), 1e-300)
+    uv = np.zeros((n, 2))
+    uv[loop, 0] = np.cos(2 * np.pi * t)
+    uv[loop, 1] = np.sin(2 * np.pi * t)
+    e = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    adj = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(n, n)).tocsr()
+    lap = sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj
+    free = np.setdiff1d(np.arange(n), loop)
+    if len(free):
+        lff = lap[free][:, free].tocsc()
+        rhs = -(lap[free][:, loop] @ uv[loop])
+        uv[free] = splu(lff).solve(rhs)
+    return uv
+
+
+def _normalise(uv: np.ndarray, tris: np.ndarray, area3d: float) -> np.ndarray:
+    """Reflect to counter-clockwise if needed and scale to the 3D area."""
+    sa = signed_areas(uv, tris)
+    if sa.sum() < 0:
+        uv = uv * np.array([-1.0, 1.0])
+        sa = -sa
+    total = sa.sum()
+    if total > 0:
+        uv = uv * np.sqrt(area3d / total)
+    return uv - uv.mean(axis=0)
+
+
+def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterations: int, tol: float = 1e-12) -> np.ndarray:
+    """Flatten one disk chart near-isometrically, counter-clockwise, flip-free.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+        The chart's vertex positions.
+    tris : (k, 3) int64
+        Local triangles, counter-clockwise seen from outside.
+    loop : (b,) int64
+        Local boundary loop.
+    iterations : int
+        Maximum ARAP local/global iterations.
+    tol : float
+        Stop when the relative energy decrease falls below this.
+
+    Returns
+    -------
+    (p, 2) float64
+        2D positions in mesh units. No triangle has non-positive area unless
+        the chart is degenerate.
+    """
+    inv_x, areas = local_frames(points, tris)
+    area3d = float(areas.sum())
+    uv = _lscm(points, tris, loop)
+    if uv is not None:
+        uv = _normalise(uv, tris, area3d)
+    if uv is None or np.any(signed_areas(uv, tris) <= _AREA_EPS * area3d):
+        uv = _normalise(_tutte(points, tris, loop), tris, area3d)
+    n = len(points)
+    g = _gradient_operator(inv_x, tris, n)
+    w = np.repeat(areas, 2)
+    gw = g.T.multiply(w).tocsr()
+    lap = (gw @ g).tocsc()
+    free = np.arange(1, n)
+    solver = splu(lap[free][:, free].tocsc())
+    lap_f0 = lap[free][:, [0]]
+    prev = np.inf
+    for _ in range(iterations):
+        jac = (g @ uv).reshape(-1, 2, 2).transpose(0, 2, 1)
+        rot = _closest_rotations(jac)
+        energy = float(np.sum(areas * np.sum((jac - rot) ** 2, axis=(1, 2))))
+        if (np.isfinite(prev) and prev - energy <= tol * prev) or energy <= 1e-24 * area3d:
+            break
+        prev = energy
+        rhs = gw @ rot.transpose(0, 2, 1).reshape(-1, 2)
+        target = uv.copy()
+        target[free] = solver.solve(rhs[free] - lap_f0 @ uv[[0]])
+        step = target - uv
+        uv = uv + _max_safe_step(uv, step, tris) * step
+    return uv
+
+
+def edge_errors(points: np.ndarray, uv: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Relative length error of each triangle's three edges.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    uv : (p, 2) float64
+    tris : (k, 3) int64
+
+    Returns
+    -------
+    (k, 3) float64
+        ``|uv length / 3D length - 1|`` for edges ``(0,1), (1,2), (2,0)``.
+    """
+    nxt = np.roll(tris, -1, axis=1)
+    l3 = np.linalg.norm(points[nxt] - points[tris], axis=2)
+    l2 = np.linalg.norm(uv[nxt] - uv[tris], axis=2)
+    return np.abs(l2 / np.maximum(l3, 1e-300) - 1.0)

@@ -1,0 +1,257 @@
+"""Mesh topology helpers shared by segmentation, flattening and the patch graph.
+
+Everything here is a pure function over arrays. ``Topology`` caches the edge
+structure of a closed, manifold, consistently oriented triangle mesh; the
+``chart_*`` functions describe a subset of its faces (a chart, or patch).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Topology:
+    """Edge structure of a closed manifold triangle mesh.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+        Counter-clockwise seen from outside.
+    edges : (e, 2) int64
+        Unique undirected edges, smaller vertex first.
+    face_edges : (m, 3) int64
+        Edge id of face corner ``k``'s outgoing edge ``(f[k], f[k+1])``.
+    edge_faces : (e, 2) int64
+        The two faces of each edge (closed manifold mesh).
+    neighbors : (m, 3) int64
+        Face across edge ``face_edges[:, k]``.
+    normals : (m, 3) float64
+        Unit face normals.
+    areas : (m,) float64
+        Face areas.
+    centroids : (m, 3) float64
+        Face centroids.
+    edge_lengths : (e,) float64
+        3D edge lengths.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    edges: np.ndarray
+    face_edges: np.ndarray
+    edge_faces: np.ndarray
+    neighbors: np.ndarray
+    normals: np.ndarray
+    areas: np.ndarray
+    centroids: np.ndarray
+    edge_lengths: np.ndarray
+
+    @property
+    def n_faces(self) -> int:
+        return int(len(self.faces))
+
+
+def build_topology(vertices: np.ndarray, faces: np.ndarray) -> Topology:
+    """Edge structure of a closed manifold mesh.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+
+    Returns
+    -------
+    Topology
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    m = len(f)
+    half = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)
+    key = np.sort(half, axis=1)
+    edges, inverse = np.unique(key, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    face_edges = inverse.reshape(m, 3)
+    order = np.argsort(inverse, kind="stable")
+    counts = np.bincount(inverse, minlength=len(edges))
+    if np.any(counts != 2):
+        raise ValueError("mesh is not closed and edge-manifold")
+    edge_faces = (order // 3).reshape(-1, 2)
+    other = np.where(edge_faces[face_edges, 0] == np.arange(m)[:, None], edge_faces[face_edges, 1], edge_faces[face_edges, 0])
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    norm = np.linalg.norm(cross, axis=1)
+    normals = cross / np.maximum(norm, 1e-300)[:, None]
+    lengths = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
+    return Topology(v, f, edges, face_edges, edge_faces, other, normals, 0.5 * norm, v[f].mean(axis=1), lengths)
+
+
+@dataclass(frozen=True)
+class ChartShape:
+    """Topological description of one chart (a set of faces).
+
+    Attributes
+    ----------
+    components : int
+        Connected components (through shared edges).
+    euler : int
+        Euler characteristic V - E + F.
+    loops : list of (b,) int64
+        Boundary loops as global vertex ids, in the faces' orientation.
+    pinched : (p,) int64
+        Global vertices where the chart's boundary passes more than once.
+    """
+
+    components: int
+    euler: int
+    loops: list[np.ndarray]
+    pinched: np.ndarray
+
+    @property
+    def is_disk(self) -> bool:
+        return self.components == 1 and self.euler == 1 and len(self.loops) == 1 and len(self.pinched) == 0
+
+    def defect(self) -> str:
+        """One phrase naming why the chart is not a disk (empty if it is)."""
+        if self.components != 1:
+            return f"is not connected ({self.components} separate pieces)"
+        if len(self.pinched):
+            return f"touches itself at {len(self.pinched)} vertex/vertices (e.g. vertex {int(self.pinched[0])})"
+        if len(self.loops) != 1:
+            return f"has {len(self.loops)} boundary loops (a disk has one; it has holes or is a ring)"
+        if self.euler != 1:
+            return f"has Euler characteristic {self.euler} (a disk has 1)"
+        return ""
+
+
+def face_components(topo: Topology, mask: np.ndarray) -> np.ndarray:
+    """Connected components of the faces in ``mask`` (through shared edges).
+
+    Parameters
+    ----------
+    topo : Topology
+    mask : (m,) bool
+
+    Returns
+    -------
+    (m,) int64
+        Component id per face in ``mask`` (0, 1, ...), -1 elsewhere.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ef = topo.edge_faces
+    keep = mask[ef[:, 0]] & mask[ef[:, 1]]
+    a, b = ef[keep, 0], ef[keep, 1]
+    m = topo.n_faces
+    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m))
+    _, comp = connected_components(graph, directed=False)
+    out = np.full(m, -1, dtype=np.int64)
+    ids = comp[mask]
+    _, relabel = np.unique(ids, return_inverse=True)
+    out[mask] = relabel
+    return out
+
+
+def chart_boundary_halfedges(topo: Topology, mask: np.ndarray) -> np.ndarray:
+    """Directed boundary edges of a chart, in the faces' counter-clockwise order.
+
+    Parameters
+    ----------
+    topo : Topology
+    mask : (m,) bool
+
+    Returns
+    -------
+    (h, 2) int64
+        ``(from, to)`` global vertex ids.
+    """
+    fids = np.flatnonzero(mask)
+    nb = topo.neighbors[fids]
+    out_mask = ~mask[nb]
+    f = topo.faces[fids]
+    start = f[out_mask]
+    end = np.roll(f, -1, axis=1)[out_mask]
+    return np.stack([start, end], axis=1)
+
+
+def chart_shape(topo: Topology, mask: np.ndarray) -> ChartShape:
+    """Describe the topology of the chart given by ``mask``.
+
+    Parameters
+    ----------
+    topo : Topology
+    mask : (m,) bool
+
+    Returns
+    -------
+    ChartShape
+    """
+    fids = np.flatnonzero(mask)
+    comp = face_components(topo, mask)
+    n_comp = int(comp.max() + 1) if len(fids) else 0
+    fe = topo.face_edges[fids].reshape(-1)
+    n_e = len(np.unique(fe))
+    n_v = len(np.unique(topo.faces[fids]))
+    half = chart_boundary_halfedges(topo, mask)
+    loops: list[np.ndarray] = []
+    pinched = np.zeros(0, dtype=np.int64)
+    if len(half):
+        starts, counts = np.unique(half[:, 0], return_counts=True)
+        pinched = starts[counts > 1].astype(np.int64)
+        if len(pinched) == 0:
+            nxt = dict(zip(half[:, 0].tolist(), half[:, 1].tolist(), strict=True))
+            seen: set[int] = set()
+            for s in half[:, 0].tolist():
+                if s in seen:
+                    continue
+                loop = [s]
+                seen.add(s)
+                cur = nxt[s]
+                while cur != s:
+                    loop.append(cur)
+                    seen.add(cur)
+                    cur = nxt[cur]
+                loops.append(np.asarray(loop, dtype=np.int64))
+    return ChartShape(n_comp, n_v - n_e + len(fids), loops, pinched)
+
+
+def angle_defects(topo: Topology) -> np.ndarray:
+    """Angle defect (discrete Gaussian curvature) of every vertex.
+
+    Returns
+    -------
+    (n,) float64
+        ``2 pi - sum of incident corner angles``.
+    """
+    v, f = topo.vertices, topo.faces
+    total = np.zeros(len(v))
+    for k in range(3):
+        a = v[f[:, (k + 1) % 3]] - v[f[:, k]]
+        b = v[f[:, (k + 2) % 3]] - v[f[:, k]]
+        cosang = np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
+        np.add.at(total, f[:, k], np.arccos(np.clip(cosang, -1.0, 1.0)))
+    return 2.0 * np.pi - total
+
+
+def local_mesh(topo: Topology, fids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Re-index a chart as its own mesh.
+
+    Parameters
+    ----------
+    topo : Topology
+    fids : (k,) int64
+        Global face ids.
+
+    Returns
+    -------
+    verts : (p,) int64
+        Global vertex id of each local vertex (sorted).
+    tris : (k, 3) int64
+        Local vertex indices per face, same corner order as the mesh.
+    """
+    f = topo.faces[fids]
+    verts, inv = np.unique(f.reshape(-1), return_inverse=True)
+    return verts.astype(np.int64), inv.reshape(-1, 3).astype(np.int64)

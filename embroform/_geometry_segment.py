@@ -1,0 +1,325 @@
+"""The built-in segmentation's working state (see :mod:`embroform.segment`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._geometry_grow import DualGraph, cone_factors, distances_from, grow, smooth_boundaries
+from ._geometry_mesh import Topology, chart_shape, face_components
+from .errors import SegmentationError
+from .flatten import FlatPatch, flatten_faces
+from .params import SegmentParams
+from .progress import CancelToken, Progress
+
+_INVALID = 1e30
+
+
+class Segmenter:
+    """Greedy, flattening-driven splitting of charts into developable disks.
+
+    Parameters
+    ----------
+    topo : Topology
+    graph : DualGraph
+    params : SegmentParams
+    seed : int
+    progress : Progress
+    cancel : CancelToken
+    """
+
+    def __init__(self, topo: Topology, graph: DualGraph, params: SegmentParams, seed: int, progress: Progress, cancel: CancelToken) -> None:
+        self.topo = topo
+        self.graph = graph
+        self.params = params
+        self.rng = np.random.default_rng(seed)
+        self.progress = progress
+        self.cancel = cancel
+        self.total_area = float(topo.areas.sum())
+        self.labels = np.zeros(topo.n_faces, dtype=np.int64)
+        self.flats: dict[int, FlatPatch] = {}
+        self.stuck: set[int] = set()
+        self.next_label = 1
+        f = topo.faces
+        order = np.argsort(f.reshape(-1), kind="stable")
+        self._vf_order = order // 3
+        self._vf_start = np.searchsorted(f.reshape(-1)[order], np.arange(len(topo.vertices) + 1))
+
+    # ------------------------------------------------------------ driver
+
+    def run(self) -> np.ndarray:
+        """Segment; returns labels (m,) int64 numbered 0 .. n-1."""
+        self.progress("segment", 0.0, "creases")
+        self._initial()
+        self.progress("segment", 0.05, "disks")
+        self._make_disks()
+        self.progress("segment", 0.15, "flattening charts")
+        for r in self._live():
+            self._flatten(r)
+        target = self.params.max_rms_edge_error
+        while True:
+            self.cancel.check()
+            live = self._live()
+            invalid = [r for r in live if self._badness(r) >= _INVALID and r not in self.stuck]
+            rms = self._pooled_rms()
+            if not invalid and (rms <= target or len(live) >= self.params.max_patches):
+                break
+            cand = invalid or [r for r in live if r not in self.stuck]
+            if not cand:
+                break
+            worst = max(cand, key=lambda r: (self._badness(r), -r))
+            self.progress("segment", min(0.95, 0.15 + 0.8 * len(live) / max(self.params.max_patches, 1)), f"{len(live)} charts, RMS {rms:.4f}")
+            if not self._split_best(worst):
+                self.stuck.add(worst)
+        self.progress("segment", 1.0, "done")
+        return self._compact()
+
+    def _live(self) -> list[int]:
+        return np.unique(self.labels).tolist()
+
+    def _compact(self) -> np.ndarray:
+        # number patches by their first face so the order is stable
+        _, first = np.unique(self.labels, return_index=True)
+        order = np.argsort(first)
+        remap = np.empty(self.labels.max() + 1, dtype=np.int64)
+        uniq = np.unique(self.labels)
+        remap[uniq[order]] = np.arange(len(uniq))
+        return remap[self.labels]
+
+    def _new_label(self) -> int:
+        lab = self.next_label
+        self.next_label += 1
+        return lab
+
+    # ------------------------------------------------------------ quality
+
+    def _flatten(self, r: int) -> FlatPatch:
+        fids = np.flatnonzero(self.labels == r)
+        flat = flatten_faces(self.topo, fids, r, self._iterations())
+        self.flats[r] = flat
+        return flat
+
+    def _iterations(self) -> int:
+        return self.params.arap_iterations
+
+    def _badness(self, r: int) -> float:
+        flat = self.flats[r]
+        if flat.flipped or not flat.boundary_simple:
+            return _INVALID + flat.area
+        return flat.area * flat.rms_edge_error**2
+
+    def _pooled_rms(self) -> float:
+        total = sum(f.area for f in self.flats.values())
+        return float(np.sqrt(sum(f.area * f.rms_edge_error**2 for f in self.flats.values()) / total))
+
+    # ------------------------------------------------------------ first charts
+
+    def _initial(self) -> None:
+        topo, graph = self.topo, self.graph
+        cos_sharp = np.cos(np.radians(self.params.sharp_angle_deg))
+        ef = topo.edge_faces
+        smooth = np.einsum("ij,ij->i", topo.normals[ef[:, 0]], topo.normals[ef[:, 1]]) > cos_sharp
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        m = topo.n_faces
+        a, b = ef[smooth, 0], ef[smooth, 1]
+        _, comp = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)), directed=False)
+        area = np.bincount(comp, weights=topo.areas)
+        big = np.flatnonzero(area >= self.params.min_patch_area * self.total_area)
+        if len(big) <= 1:
+            self.labels[:] = 0
+            self.next_label = 1
+            return
+        remap = np.full(len(area), -1, dtype=np.int64)
+        remap[big] = np.arange(len(big))
+        lab = remap[comp]
+        free = lab < 0
+        if np.any(free):
+            nb = topo.neighbors
+            seeds = [(int(f), int(lab[f])) for f in np.flatnonzero(~free & free[nb].any(axis=1))]
+            allowed = free.copy()
+            allowed[[f for f, _ in seeds]] = True
+            owner = grow(graph, allowed, seeds)
+            for f, r in owner.items():
+                lab[f] = r
+        self.labels = lab
+        self.next_label = int(lab.max()) + 1
+
+    # ------------------------------------------------------------ disks
+
+    def _make_disks(self) -> None:
+        for _ in range(20 * self.params.max_patches):
+            self.cancel.check()
+            changed = False
+            for r in self._live():
+                mask = self.labels == r
+                shape = chart_shape(self.topo, mask)
+                if shape.is_disk:
+                    continue
+                changed = True
+                if shape.components > 1:
+                    self._separate(r, mask)
+                elif not self._split_topology(r):
+                    raise SegmentationError(f"Chart {r} ({int(mask.sum())} faces) {shape.defect()} and could not be split into disks.", "Try another --seed or report the mesh.")
+                break
+            if not changed:
+                return
+        raise SegmentationError("Could not make every chart a topological disk.", "Try another --seed or report the mesh.")
+
+    def _separate(self, r: int, mask: np.ndarray) -> None:
+        comp = face_components(self.topo, mask)
+        sizes = np.bincount(comp[mask])
+        keep = int(np.argmax(sizes))
+        for c in range(len(sizes)):
+            if c == keep:
+                continue
+            part = comp == c
+            if sizes[c] < self.params.min_patch_faces:
+                nbl = self.labels[self.topo.neighbors[part]]
+                nbl = nbl[nbl != r]
+                if len(nbl):
+                    self.labels[part] = int(np.bincount(nbl).argmax())
+                    continue
+            self.labels[part] = self._new_label()
+
+    def _split_topology(self, r: int) -> bool:
+        """Split a non-disk chart, preferring a split into two disks."""
+        best = None
+        for new in self._candidates(r, with_cuts=False):
+            a = chart_shape(self.topo, new == r)
+            b = chart_shape(self.topo, new == self.next_label)
+            score = (a.is_disk + b.is_disk, -abs(int((new == r).sum()) - int((new == self.next_label).sum())))
+            if best is None or score > best[0]:
+                best = (score, new)
+        if best is None:
+            return False
+        self.labels = best[1]
+        self._new_label()
+        return True
+
+    # ------------------------------------------------------------ splits
+
+    def _split_best(self, r: int) -> bool:
+        """Split chart ``r`` by the candidate with least resulting error."""
+        lab_new = self.next_label
+        best = None
+        for new in self._candidates(r, with_cuts=True):
+            self.cancel.check()
+            pa, pb = new == r, new == lab_new
+            if pa.sum() < self.params.min_patch_faces or pb.sum() < self.params.min_patch_faces:
+                continue
+            if not (chart_shape(self.topo, pa).is_disk and chart_shape(self.topo, pb).is_disk):
+                continue
+            fa = flatten_faces(self.topo, np.flatnonzero(pa), r, self._iterations())
+            fb = flatten_faces(self.topo, np.flatnonzero(pb), lab_new, self._iterations())
+            score = sum(
+                (_INVALID if (f.flipped or not f.boundary_simple) else 0.0) + f.area * f.rms_edge_error**2 for f in (fa, fb)
+            )
+            if best is None or score < best[0]:
+                best = (score, new, fa, fb)
+        if best is None:
+            return False
+        if best[0] >= self._badness(r) and self._badness(r) < _INVALID:
+            return False
+        self.labels = best[1]
+        self._new_label()
+        self.flats[r] = best[2]
+        self.flats[lab_new] = best[3]
+        return True
+
+    def _candidates(self, r: int, with_cuts: bool):
+        """Yield label arrays with chart ``r`` split into ``r`` and ``next_label``."""
+        mask = self.labels == r
+        fids = np.flatnonzero(mask)
+        if len(fids) < 2:
+            return
+        start = int(fids[self.rng.integers(len(fids))])
+        d0 = distances_from(self.graph, mask, [start])
+        a = max(d0, key=lambda f: (d0[f], -f))
+        da = distances_from(self.graph, mask, [a])
+        b = max(da, key=lambda f: (da[f], -f))
+        if a == b:
+            return
+        yield self._lloyd_split(r, mask, a, b)
+        if with_cuts and r in self.flats:
+            for p in self._worst_points(r):
+                ring = self._ring(p, mask)
+                if len(ring) < 4:
+                    continue
+                k = len(ring)
+                for i, j in ((0, k // 2), (k // 4, (3 * k) // 4)):
+                    yield self._grow_split(r, mask, ring[i], ring[j], None)
+
+    def _grow_split(self, r: int, mask: np.ndarray, a: int, b: int, factors) -> np.ndarray:
+        new_lab = self.next_label
+        owner = grow(self.graph, mask, [(a, r), (b, new_lab)], factors)
+        labels = self.labels.copy()
+        for f, lab in owner.items():
+            labels[f] = lab
+        return smooth_boundaries(self.topo, labels, mask)
+
+    def _lloyd_split(self, r: int, mask: np.ndarray, a: int, b: int) -> np.ndarray:
+        new_lab = self.next_label
+        fids = np.flatnonzero(mask)
+        labels = self._grow_split(r, mask, a, b, None)
+        for _ in range(self.params.lloyd_iterations):
+            factors = cone_factors(self.topo, labels, [r, new_lab], fids, self.params.cone_tolerance)
+            seeds = []
+            for lab in (r, new_lab):
+                part = labels == lab
+                if not part.any():
+                    return labels
+                seeds.append(self._centre(part))
+            nxt = self._grow_split(r, mask, seeds[0], seeds[1], factors)
+            if np.array_equal(nxt, labels):
+                break
+            labels = nxt
+        return labels
+
+    def _centre(self, part: np.ndarray) -> int:
+        """Face of ``part`` farthest from its boundary (ties: lowest id)."""
+        nb = self.topo.neighbors
+        fids = np.flatnonzero(part)
+        edge = fids[(~part[nb[fids]]).any(axis=1)]
+        if len(edge) == 0 or len(edge) == len(fids):
+            return int(fids[0])
+        d = distances_from(self.graph, part, edge.tolist())
+        return max(d, key=lambda f: (d[f], -f))
+
+    def _worst_points(self, r: int, count: int = 2) -> list[int]:
+        """Interior vertices of chart ``r`` with the largest local flattening error."""
+        flat = self.flats[r]
+        err = _face_errors(self.topo, flat)
+        tri = flat.triangles
+        acc = np.zeros(len(flat.vertices))
+        np.add.at(acc, tri.reshape(-1), np.repeat(err * self.topo.areas[flat.faces], 3))
+        acc[flat.boundary] = -1.0
+        out: list[int] = []
+        for i in np.argsort(-acc, kind="stable"):
+            if acc[i] <= 0 or len(out) >= count:
+                break
+            v = int(flat.vertices[i])
+            if all(np.linalg.norm(self.topo.vertices[v] - self.topo.vertices[u]) > 0.2 * np.sqrt(flat.area) for u in out):
+                out.append(v)
+        return out
+
+    def _ring(self, v: int, mask: np.ndarray) -> list[int]:
+        """Faces of chart ``mask`` around vertex ``v``, ordered by angle."""
+        faces = self._vf_order[self._vf_start[v] : self._vf_start[v + 1]]
+        faces = faces[mask[faces]]
+        topo = self.topo
+        n = topo.normals[faces].sum(axis=0)
+        n /= max(np.linalg.norm(n), 1e-300)
+        d = topo.centroids[faces] - topo.vertices[v]
+        x = d[0] - n * (d[0] @ n)
+        x /= max(np.linalg.norm(x), 1e-300)
+        y = np.cross(n, x)
+        ang = np.arctan2(d @ y, d @ x)
+        return faces[np.argsort(ang, kind="stable")].tolist()
+
+
+def _face_errors(topo: Topology, flat: FlatPatch) -> np.ndarray:
+    from ._geometry_arap import edge_errors
+
+    pts = topo.vertices[flat.vertices]
+    return np.mean(edge_errors(pts, flat.uv, flat.triangles) ** 2, axis=1)
