@@ -282,7 +282,7 @@ class JobDB:
                 "INSERT INTO devices (name, kind, model, connection, settings, created_at) VALUES (?, ?, ?, ?, ?, ?)",
                 (name, kind, model, connection, json.dumps(settings or {}), now()),
             )
-            self.event(None, "device_added", device=name, kind=kind, model=model)
+            self.event(None, "device_added", device=name, device_kind=kind, model=model)
             return int(cur.lastrowid)
 
     def devices(self) -> list[dict[str, Any]]:

@@ -1,0 +1,139 @@
+"""Running one machine step through a device adapter, at most once.
+
+:func:`run_machine_step` is what the dashboard and ``embroform simulate`` call
+to send a job's file to a machine. Order matters: the step is committed as
+``started`` first; only then is anything sent. While the machine works, a
+heartbeat renews the step's lease. Any fault, a lost link, an abort, or the
+job being cancelled ends the step in ``needs_attention`` (or ``cancelled``),
+never in a silent resend: a process that died leaves an expired lease that
+:func:`jobs.steps.recover` turns into ``needs_attention``.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import Any, Protocol
+
+from embroform.errors import Cancelled, EmbroFormError
+from embroform.progress import CancelToken, Progress, no_progress
+
+from . import steps
+from .db import JobDB
+from .errors import JobError, LeaseLost, TransitionError
+from .states import DEVICE_KIND, StepName
+
+DEFAULT_STEP_LEASE_S = 15.0
+
+
+class MachineAdapter(Protocol):
+    """What the step machine needs of a machine; see :mod:`jobs.devices`.
+
+    Attributes
+    ----------
+    name : str
+        Unique device name (registered in the ``devices`` table).
+    kind : str
+        ``laser`` or ``embroidery``.
+    model : str
+    """
+
+    name: str
+    kind: str
+    model: str
+
+    def run(self, step: StepName, files: list[Path], settings: dict[str, Any],
+            progress: Progress, cancel: CancelToken) -> str:
+        """Send the step's job to the machine and wait until it reports the end.
+
+        Returns a short message for the step record. Raises an
+        ``EmbroFormError`` (such as controller's ``DeviceError``) on a fault
+        and :class:`~embroform.errors.Cancelled` after aborting on ``cancel``.
+        Must turn the laser off / stop the machine on every abort path.
+        """
+        ...
+
+
+class _StepHeartbeat(threading.Thread):
+    def __init__(self, db_path: Path, lease: steps.StepLease, lease_s: float, token: CancelToken) -> None:
+        super().__init__(daemon=True, name=f"step-heartbeat-{lease.job_id}")
+        self.db_path, self.lease, self.lease_s, self.token = db_path, lease, lease_s, token
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        db = JobDB(self.db_path, actor=self.lease.owner)
+        try:
+            while not self.stop.wait(self.lease_s / 3.0):
+                try:
+                    self.lease = steps.renew_step(db, self.lease, self.lease_s)
+                except LeaseLost as exc:
+                    self.token.cancel(exc.message)
+                    return
+                except JobError:
+                    continue
+        finally:
+            db.close()
+
+
+def step_files(db: JobDB, job_id: int, step: StepName) -> list[Path]:
+    """Absolute paths of the files the step's instructions name."""
+    instr = db.step(job_id, step)["instructions"] or {}
+    return [db.data_dir / f for f in instr.get("files", [])]
+
+
+def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: MachineAdapter, *,
+                     operator: str | None = None, lease_s: float = DEFAULT_STEP_LEASE_S,
+                     progress: Progress = no_progress) -> str:
+    """Start a machine step, send it through ``adapter``, and record how it ended.
+
+    Returns
+    -------
+    str
+        The step's final state: ``done``, ``needs_attention`` or ``cancelled``.
+
+    Raises
+    ------
+    TransitionError
+        If the step cannot start (not next, already started or needing attention).
+    """
+    step = StepName(str(step))
+    want = DEVICE_KIND.get(step)
+    if want is None:
+        raise TransitionError(f"Step '{step}' is done by hand, not on a machine.",
+                              f"Start it and confirm it: embroform step {job_id} start {step}.")
+    if adapter.kind != want:
+        raise TransitionError(f"Step '{step}' needs a {want} machine; '{adapter.name}' is a {adapter.kind}.")
+    steps.recover(db)
+    device_id = db.add_device(adapter.name, adapter.kind, model=adapter.model)
+    lease = steps.start_step(db, job_id, step, operator=operator, device_id=device_id, lease_s=lease_s)
+    # From here on the step is on disk as started: whatever happens, it is not sent again by itself.
+    token = CancelToken(check_fn=lambda: db.job(job_id)["state"] == "cancelled", interval=16)
+    beat = _StepHeartbeat(db.path, lease, lease_s, token)
+    beat.start()
+    try:
+        message = adapter.run(step, step_files(db, job_id, step), db.step(job_id, step)["instructions"].get("settings", {}),
+                              progress, token)
+    except Cancelled as exc:
+        if db.job(job_id)["state"] == "cancelled":
+            return "cancelled"
+        return _attention(db, lease, f"Aborted on the machine: {exc.message}")
+    except EmbroFormError as exc:
+        return _attention(db, lease, f"The machine reported a fault: {exc}")
+    except Exception as exc:  # noqa: BLE001 - any failure while sending leaves the step for the operator
+        return _attention(db, lease, f"Sending the step failed ({type(exc).__name__}: {exc})")
+    finally:
+        beat.stop.set()
+        beat.join(timeout=5)
+    try:
+        steps.finish_step(db, lease, message=message)
+    except LeaseLost:
+        return db.step(job_id, step)["state"]
+    return "done"
+
+
+def _attention(db: JobDB, lease: steps.StepLease, message: str) -> str:
+    try:
+        steps.attention(db, lease, message)
+    except LeaseLost:
+        pass
+    return db.step(lease.job_id, lease.step)["state"]

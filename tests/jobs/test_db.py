@@ -1,0 +1,72 @@
+"""The database file: WAL, schema version, and clear errors for corrupted or locked files."""
+
+from __future__ import annotations
+
+import sqlite3
+
+import pytest
+
+from jobs import queue
+from jobs.db import JobDB
+from jobs.errors import DatabaseError
+from jobs.schema import SCHEMA_VERSION
+
+
+def test_fresh_database_is_wal_versioned_and_seeded(db):
+    assert db.query("PRAGMA journal_mode")[0]["journal_mode"] == "wal"
+    assert db.query("PRAGMA user_version")[0]["user_version"] == SCHEMA_VERSION
+    keys = [m["key"] for m in db.materials()]
+    assert keys == sorted(["cotton", "waxed-cotton", "tpu", "faux-leather", "felt"])
+    leather = db.material("faux-leather")
+    assert (leather["thickness_mm"], leather["weight_g_m2"], leather["bending_rigidity_mN_m"]) == (1.5, 426.0, 0.328)
+
+
+def test_reopening_applies_no_migration_twice(data_dir):
+    JobDB.in_folder(data_dir).close()
+    with JobDB.in_folder(data_dir) as db:
+        assert len(db.query("SELECT * FROM _sqlite_migrations")) == 1
+        assert len(db.materials()) == 5
+
+
+def test_corrupted_file_gives_a_clear_error(data_dir):
+    (data_dir / "jobs.db").write_bytes(b"this is not sqlite, just some bytes " * 200)
+    with pytest.raises(DatabaseError, match="corrupted") as info:
+        JobDB.in_folder(data_dir)
+    assert "backup" in info.value.hint and str(data_dir / "jobs.db") in info.value.message
+
+
+def test_newer_schema_is_refused(data_dir):
+    JobDB.in_folder(data_dir).close()
+    raw = sqlite3.connect(data_dir / "jobs.db")
+    raw.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
+    raw.close()
+    with pytest.raises(DatabaseError, match="newer"):
+        JobDB.in_folder(data_dir)
+
+
+def test_locked_file_gives_a_clear_error(data_dir, meshes):
+    JobDB.in_folder(data_dir).close()
+    holder = sqlite3.connect(data_dir / "jobs.db", isolation_level=None)
+    holder.execute("BEGIN IMMEDIATE")
+    try:
+        db = JobDB.in_folder(data_dir, timeout=0.2)
+        with pytest.raises(DatabaseError, match="locked") as info:
+            queue.claim(db, "w")
+        assert "claim a job" in info.value.message
+        with pytest.raises(DatabaseError, match="locked"):
+            queue.submit(db, [meshes / "ball.obj"], roots=[meshes])
+        assert db.jobs() == []  # readers are not blocked in WAL mode
+        db.close()
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+    assert not (data_dir / "jobs").exists()
+
+
+def test_cli_prints_one_paragraph_for_a_corrupted_file(data_dir, capsys):
+    from tui.cli import main
+
+    (data_dir / "jobs.db").write_bytes(b"garbage" * 1000)
+    assert main(["--data-dir", str(data_dir), "jobs"]) == 3
+    err = capsys.readouterr().err
+    assert err.startswith("error: The job database") and "corrupted" in err and "Traceback" not in err
