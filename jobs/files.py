@@ -6,7 +6,7 @@ Layout of a data folder::
     DATA/jobs/000012-3f2a9c1b04de/    one job: id and the mesh's content hash
         input/mesh.obj                the submitted mesh (copied; extension from a whitelist)
         out/                          the pipeline's files
-    DATA/objects/ab/abcdef…           every artifact by SHA-256 (hard link or copy)
+    DATA/objects/ab/abcdef…           a copy of every artifact, by SHA-256
 
 No file or folder name is built from user text: job folders are named by id
 and hash, the mesh copy by a fixed name and a whitelisted extension.
@@ -88,18 +88,15 @@ def check_inside(path: Path, roots: list[Path]) -> Path:
 def store_object(data_dir: Path, path: Path, sha: str) -> str:
     """Keep ``path``'s bytes under ``objects/`` by hash; returns the relative object path.
 
-    A hard link when the file system allows it (the pipeline replaces files by
-    rename, so the linked bytes never change), a copy otherwise.
+    A copy, not a hard link: a writer that rewrites a file in place would
+    otherwise change the stored bytes behind their hash.
     """
     rel = Path("objects") / sha[:2] / sha
     target = data_dir / rel
     if not target.exists():
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = target.with_name(f".{sha}.{os.getpid()}.tmp")
-        try:
-            os.link(path, tmp)
-        except OSError:
-            shutil.copyfile(path, tmp)
+        shutil.copyfile(path, tmp)
         os.replace(tmp, target)
     return rel.as_posix()
 

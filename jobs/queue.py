@@ -22,7 +22,7 @@ from typing import Any
 
 from embroform.errors import EmbroFormError
 from embroform.mesh import load_mesh
-from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL, MATERIALS, Hoop, parse_hoop
+from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL, MATERIALS, parse_hoop
 from embroform.pipeline import STAGES
 
 from . import states
@@ -185,7 +185,7 @@ def check_mesh(path: Path, roots: list[Path], *, repair: bool = False) -> MeshIn
     return MeshInput(real, sha256_file(real), ext, real.stem[:80])
 
 
-def _check_options(db: JobDB, material: str, hoop: str, priority: int, until: str | None) -> tuple[str, Hoop]:
+def _check_options(db: JobDB, material: str, hoop: str, priority: int, until: str | None) -> str:
     try:
         mat = db.material(material)
     except JobError as exc:
@@ -200,8 +200,7 @@ def _check_options(db: JobDB, material: str, hoop: str, priority: int, until: st
         raise SubmitError(f"Priority must be an integer, not {priority!r}.")
     if until is not None and until not in STAGES:
         raise SubmitError(f"Unknown stage '{until}'.", f"Use one of: {', '.join(STAGES)}.")
-    spec = h.name if h.name != "custom" else f"{h.width_mm:g}x{h.height_mm:g}"
-    return spec, h
+    return h.name if h.name != "custom" else f"{h.width_mm:g}x{h.height_mm:g}"
 
 
 def submit(
@@ -227,12 +226,12 @@ def submit(
     SubmitError
         For the first refused input or option; nothing is queued.
     """
-    spec, h = _check_options(db, material, hoop, priority, until)
+    spec = _check_options(db, material, hoop, priority, until)
     files, is_batch = expand_inputs(inputs)
     allowed = roots if roots is not None else mesh_roots(db)
     meshes = [check_mesh(f, allowed, repair=repair) for f in files]
     params = {"until": until, "seed": int(seed), "repair": bool(repair)}
-    return enqueue(db, meshes, material=material, hoop=spec, hoop_obj=h, priority=priority,
+    return enqueue(db, meshes, material=material, hoop=spec, priority=priority,
                    params=params, batch_id=uuid.uuid4().hex[:12] if is_batch else None)
 
 
@@ -240,12 +239,11 @@ def enqueue(
     db: JobDB,
     meshes: list[MeshInput],
     *,
-    material: str,
-    hoop: str,
-    hoop_obj: Hoop,
-    priority: int,
-    params: dict[str, Any],
-    batch_id: str | None,
+    material: str = DEFAULT_MATERIAL,
+    hoop: str = DEFAULT_HOOP,
+    priority: int = 0,
+    params: dict[str, Any] | None = None,
+    batch_id: str | None = None,
 ) -> Submission:
     """Insert checked meshes as queued jobs in one transaction (see :func:`submit`).
 
@@ -253,6 +251,8 @@ def enqueue(
     transaction is rolled back and the folders made so far are removed.
     """
     mat = db.material(material)
+    hoop_obj = parse_hoop(hoop)
+    params = params or {"until": None, "seed": 0, "repair": False}
     made: list[Path] = []
     ids: list[int] = []
     t = now()

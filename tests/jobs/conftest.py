@@ -1,18 +1,14 @@
-"""Fixtures of the job tests: a data folder, a tiny valid mesh, fake runners and machines."""
+"""Fixtures of the job tests: a data folder, small valid meshes, a database, a queued job."""
 
 from __future__ import annotations
 
-import os
-import time
 from pathlib import Path
 
 import pytest
 import trimesh
 
-from embroform.progress import CancelToken
 from jobs import queue
 from jobs.db import JobDB
-from jobs.states import StepName
 
 
 @pytest.fixture
@@ -42,65 +38,3 @@ def db(data_dir: Path):
 def submitted(db: JobDB, meshes: Path) -> int:
     """The id of one queued job."""
     return queue.submit(db, [meshes / "ball.obj"], roots=[meshes], until="mesh").job_ids[0]
-
-
-def fake_runner(delay: float = 0.0, fail_at: str | None = None, stages=("mesh", "segment")):
-    """A stand-in for run_pipeline: writes one file per stage, polls the cancel token."""
-
-    def run(mesh_path, out_dir, params, *, until=None, repair=False, progress, cancel: CancelToken,
-            on_stage_done, labels_path=None):
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        done = []
-        for stage in stages:
-            progress(stage, 0.0, "starting")
-            end = time.monotonic() + delay
-            while True:
-                cancel.check()
-                if time.monotonic() >= end:
-                    break
-                time.sleep(0.002)
-            if stage == fail_at:
-                raise ValueError(f"boom in {stage}")
-            f = out / f"{stage}.json"
-            f.write_text(f'{{"stage": "{stage}", "mesh": "{Path(mesh_path).name}"}}\n')
-            on_stage_done(stage, [f])
-            done.append(stage)
-        return type("R", (), {"metrics": {"stages": done}, "files": ()})()
-
-    return run
-
-
-def computed(db: JobDB, job_id: int) -> None:
-    """Run the job's compute step with the fake runner (to reach 'ready' quickly)."""
-    from jobs.worker import run_job
-
-    lease = queue.claim(db, "test-worker")
-    assert lease is not None and lease.job_id == job_id
-    assert run_job(db, lease, runner=fake_runner()) == "ready"
-
-
-class FakeMachine:
-    """A machine adapter that logs every job it receives to a file (one line per send)."""
-
-    def __init__(self, kind: str, log: Path, *, seconds: float = 0.0, fault: str | None = None) -> None:
-        self.name = f"fake-{kind}"
-        self.kind = kind
-        self.model = "fake"
-        self.log, self.seconds, self.fault = log, seconds, fault
-
-    def run(self, step: StepName, files, settings, progress, cancel: CancelToken) -> str:
-        with open(self.log, "a") as fh:
-            fh.write(f"{step} {os.getpid()}\n")
-        end = time.monotonic() + self.seconds
-        while time.monotonic() < end:
-            cancel.check()
-            time.sleep(0.01)
-        if self.fault:
-            from embroform.errors import EmbroFormError
-
-            raise EmbroFormError(self.fault)
-        return f"{step} finished"
-
-    def sends(self) -> list[str]:
-        return self.log.read_text().splitlines() if self.log.exists() else []
