@@ -1,0 +1,361 @@
+"""Embroidery machine files from a stitch plan, each one checked by reading it back.
+
+pyembroidery encodes; this module decides which formats can carry the design
+and proves each file with the project's own decoder (:mod:`.decode`) before
+anyone writes it to disk. Limits of each format for this design's lacing:
+
+======  ============  ===========================================================
+format  max move      long lacing floats
+======  ============  ===========================================================
+EXP     12.7 mm       kept: a float becomes jump records (0x80 0x04) ending in one
+                      stitch; EXP machines (Bernina, Melco) do not trim on jumps.
+DST     12.1 mm       kept only up to 2 jump records in a row (floats up to 36.3
+                      mm per axis): Tajima machines and readers take 3 or more
+                      jumps in a row as a trim. Longer floats: refused.
+JEF     12.7 mm       kept only without jumps (floats up to 12.7 mm per axis):
+                      Janome machines and readers trim at a jump longer than
+                      3 mm. Longer floats: refused.
+PES     204.7 mm      refused: pyembroidery's PEC encoder writes a float as one
+                      long stitch and every later jump as a trim-jump (flag
+                      0x20), which Brother machines cut; no project decoder.
+VP3     25.5 mm stitch refused: no jump records (a long move is one long-stitch
+                      record); not verifiable by a project decoder.
+======  ============  ===========================================================
+
+Never used, because each silently corrupts a float: the long-stitch
+contingency ``CONTINGENCY_LONG_STITCH_NONE``, ``encode=False``, a raised
+``max_stitch`` (the writers truncate with ``dx & 0xFF``), and pyembroidery's
+tie-on/tie-off contingencies (they put penetrations inside a float).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pyembroidery
+from pyembroidery import EmbPattern, EmbThread
+
+from ..params import Hoop
+from ..stitches import StitchKind, StitchPlan
+from .decode import Decoded, decode_dst, decode_exp, decode_jef
+from .errors import FormatRefused, VerificationError
+
+CENTRE_TOLERANCE_MM = 0.5
+"""The design's bounding box centre may be this far from the hoop centre."""
+
+_TO_PYEMB = {
+    StitchKind.STITCH: pyembroidery.STITCH,
+    StitchKind.JUMP: pyembroidery.JUMP,
+    StitchKind.TRIM: pyembroidery.TRIM,
+    StitchKind.COLOR_CHANGE: pyembroidery.COLOR_CHANGE,
+}
+
+# The encoder settings every file is written with (the defaults, made explicit).
+ENCODER_SETTINGS = {
+    "tie_on": pyembroidery.CONTINGENCY_TIE_ON_NONE,
+    "tie_off": pyembroidery.CONTINGENCY_TIE_OFF_NONE,
+    "long_stitch_contingency": pyembroidery.CONTINGENCY_LONG_STITCH_JUMP_NEEDLE,
+}
+
+
+@dataclass(frozen=True)
+class FormatSpec:
+    """What a format can carry.
+
+    Attributes
+    ----------
+    name : str
+        File extension without the dot.
+    writer : module
+        pyembroidery writer module.
+    max_move_units : int
+        Largest move per record, 0.1 mm (per axis).
+    trim_jump_run : int or None
+        Machines read this many jump records in a row as a trim.
+    trim_jump_units : int or None
+        Machines trim at a jump run longer than this, 0.1 mm (per axis).
+    decoder : callable or None
+        The project's decoder; ``None`` means the format is always refused.
+    floats : str
+        How the format carries a long float (for messages and docs).
+    """
+
+    name: str
+    writer: object
+    max_move_units: int
+    trim_jump_run: int | None
+    trim_jump_units: int | None
+    decoder: Callable[[bytes], Decoded] | None
+    floats: str
+
+
+FORMATS: dict[str, FormatSpec] = {
+    "exp": FormatSpec(
+        "exp", pyembroidery.ExpWriter, 127, None, None, decode_exp,
+        "a long float becomes jump records ending in one stitch; EXP machines do not trim on jumps",
+    ),
+    "dst": FormatSpec(
+        "dst", pyembroidery.DstWriter, 121, 3, None, decode_dst,
+        "DST machines and readers take 3 or more jump records in a row as a trim, so a float may "
+        "need at most 2 jumps (36.3 mm per axis)",
+    ),
+    "jef": FormatSpec(
+        "jef", pyembroidery.JefWriter, 127, None, 30, decode_jef,
+        "Janome machines and readers trim at a jump longer than 3 mm, so a float must fit in one "
+        "record (12.7 mm per axis)",
+    ),
+    "pes": FormatSpec(
+        "pes", pyembroidery.PesWriter, 2047, None, 0, None,
+        "pyembroidery's PEC encoder writes a float as one long stitch and every later jump as a "
+        "trim-jump that Brother machines cut, and this project has no PES decoder to verify the file",
+    ),
+    "vp3": FormatSpec(
+        "vp3", pyembroidery.Vp3Writer, 255, None, None, None,
+        "VP3 has no jump records (a long move is one long-stitch record), and this project has no "
+        "VP3 decoder to verify the file",
+    ),
+}  # fmt: skip
+EMBROIDERY_FORMATS: tuple[str, ...] = tuple(FORMATS)
+
+
+def plan_units(plan: StitchPlan) -> np.ndarray:
+    """(n, 2) int64: the plan's positions in 0.1 mm (y up), as the files carry them."""
+    return np.rint(plan.xy * 10.0).astype(np.int64)
+
+
+def _thread(hex_colour: str, name: str) -> EmbThread:
+    t = EmbThread()
+    t.set_hex_color(hex_colour)
+    t.description = name
+    t.catalog_number = ""
+    t.chart = "EmbroForm"
+    return t
+
+
+def to_pattern(plan: StitchPlan, name: str = "EMBROFORM") -> EmbPattern:
+    """The plan as a pyembroidery pattern (absolute records, 0.1 mm, y down)."""
+    pat = EmbPattern()
+    pat.extras["name"] = name
+    for colour, name in zip(plan.colours, plan.colour_names, strict=True):
+        pat.add_thread(_thread(colour, name))
+    units = plan_units(plan)
+    for (x, y), kind in zip(units.tolist(), plan.kinds.tolist(), strict=True):
+        if kind == StitchKind.END:
+            pat.add_command(pyembroidery.END)
+        else:
+            pat.add_stitch_absolute(_TO_PYEMB[StitchKind(kind)], x, -y)
+    return pat
+
+
+def _encode(writer: object, pattern: EmbPattern) -> bytes:
+    buf = io.BytesIO()
+    EmbPattern.write_embroidery(writer, pattern, buf, dict(ENCODER_SETTINGS))
+    return buf.getvalue()
+
+
+def lacing_float_jumps(plan: StitchPlan, max_move_units: int) -> np.ndarray:
+    """(f,) int64: jump records each lacing float needs at ``max_move_units``."""
+    units = plan_units(plan)
+    lace = units[: plan.block_starts[1]][plan.kinds[: plan.block_starts[1]] == StitchKind.STITCH]
+    steps = np.abs(np.diff(lace, axis=0)).max(axis=1) if len(lace) > 1 else np.zeros(0, np.int64)
+    return np.maximum(np.ceil(steps / max_move_units).astype(np.int64) - 1, 0)
+
+
+def refusal(spec: FormatSpec, plan: StitchPlan) -> str | None:
+    """Why ``spec`` cannot carry this plan's lacing, or ``None`` if it can."""
+    if spec.decoder is None:
+        return f"{spec.name.upper()} is not written for EmbroForm designs: {spec.floats}."
+    jumps = lacing_float_jumps(plan, spec.max_move_units)
+    longest = plan.figures.get("longest_float_mm", 0.0)
+    if spec.trim_jump_run is not None and len(jumps) and jumps.max() >= spec.trim_jump_run:
+        return (
+            f"{spec.name.upper()} would cut the lacing: its longest float ({longest:.1f} mm) needs "
+            f"{int(jumps.max())} jump records in a row, and {spec.floats}."
+        )
+    if spec.trim_jump_units is not None and len(jumps) and jumps.max() > 0:
+        return (
+            f"{spec.name.upper()} would cut the lacing: {int((jumps > 0).sum())} floats (the longest "
+            f"{longest:.1f} mm) need jump records, and {spec.floats}."
+        )
+    return None
+
+
+def _jump_runs(
+    kinds: np.ndarray, deltas: np.ndarray, lo: int, hi: int
+) -> list[tuple[int, int, int]]:
+    """Runs of consecutive jumps inside records ``lo..hi``: (start, count, max axis travel)."""
+    runs = []
+    i = lo
+    while i < hi:
+        if kinds[i] == StitchKind.JUMP:
+            j = i
+            while j < hi and kinds[j] == StitchKind.JUMP:
+                j += 1
+            travel = np.abs(deltas[i:j].sum(axis=0)).max()
+            runs.append((i, j - i, int(travel)))
+            i = j
+        else:
+            i += 1
+    return runs
+
+
+def verify(decoded: Decoded, plan: StitchPlan, spec: FormatSpec, hoop: Hoop) -> dict[str, float]:
+    """Check a decoded file against the plan; return the file's own figures.
+
+    Checks: every delta within the format's limit; the penetrations exactly
+    where the plan puts them (0.1 mm grid, same order); exactly one colour
+    change, between the lacing and the tunnels; no trim, stated or implied
+    (a jump run the machine reads as a trim), between the first and the last
+    lacing penetration; every position inside the hoop; the design's bounding
+    box centred on the hoop centre.
+
+    Raises
+    ------
+    VerificationError
+        Listing every failed check.
+    """
+    problems: list[str] = []
+    k, d, xy = decoded.kinds, decoded.deltas, decoded.xy
+    moving = np.isin(k, (StitchKind.STITCH, StitchKind.JUMP))
+    over = (
+        np.abs(d[moving]).max(axis=1) > spec.max_move_units if moving.any() else np.zeros(0, bool)
+    )
+    if over.any():
+        problems.append(f"{int(over.sum())} records move more than {spec.max_move_units / 10} mm")
+    want = plan_units(plan)[plan.kinds == StitchKind.STITCH]
+    got = decoded.penetrations()
+    if got.shape != want.shape:
+        problems.append(f"{len(got)} penetrations in the file, {len(want)} in the plan")
+    elif not np.array_equal(got, want):
+        bad = int(np.flatnonzero(np.any(got != want, axis=1))[0])
+        problems.append(
+            f"penetration {bad} is at {got[bad].tolist()} (0.1 mm), the plan has {want[bad].tolist()}"
+        )
+    ccs = np.flatnonzero(k == StitchKind.COLOR_CHANGE)
+    n_lace = int((plan.kinds[: plan.block_starts[1]] == StitchKind.STITCH).sum())
+    st_idx = np.flatnonzero(k == StitchKind.STITCH)
+    if len(ccs) != 1:
+        problems.append(f"{len(ccs)} colour changes, expected exactly one")
+    elif len(st_idx) > n_lace and not (st_idx[n_lace - 1] < ccs[0] < st_idx[n_lace]):
+        problems.append("the colour change is not between the lacing and the tunnels")
+    if n_lace >= 2 and len(st_idx) >= n_lace:
+        lo, hi = int(st_idx[0]), int(st_idx[n_lace - 1])
+        trims = int((k[lo:hi] == StitchKind.TRIM).sum())
+        if trims:
+            problems.append(f"{trims} trims inside the lacing block")
+        for start, count, travel in _jump_runs(k, d, lo, hi):
+            if spec.trim_jump_run is not None and count >= spec.trim_jump_run:
+                problems.append(
+                    f"{count} jumps in a row at record {start} inside the lacing (read as a trim)"
+                )
+            if spec.trim_jump_units is not None and travel > spec.trim_jump_units:
+                problems.append(
+                    f"a {travel / 10:.1f} mm jump at record {start} inside the lacing (read as a trim)"
+                )
+    pos = xy[moving]
+    half = np.array([hoop.width_mm, hoop.height_mm]) * 5.0
+    if len(pos) and np.any(np.abs(pos) > half):
+        problems.append(f"positions outside the {hoop.width_mm:g} x {hoop.height_mm:g} mm hoop")
+    if len(pos):
+        centre = (pos.min(axis=0) + pos.max(axis=0)) / 20.0
+        if float(np.hypot(*centre)) > CENTRE_TOLERANCE_MM:
+            problems.append(
+                f"the design's centre is {centre.round(2).tolist()} mm from the hoop centre"
+            )
+    if problems:
+        raise VerificationError(
+            f"The {spec.name.upper()} file read back does not match the stitch plan: "
+            + "; ".join(problems)
+            + ".",
+            "The file was not written. This is a defect of the export; report it with the design.",
+        )
+    return file_figures(decoded, spec)
+
+
+def file_figures(decoded: Decoded, spec: FormatSpec) -> dict[str, float]:
+    """Counts of a decoded file: ``stitches``, ``jumps``, ``trims``, ``colour_changes``.
+
+    ``trims`` counts trim records plus the jump runs the format's machines
+    read as trims (DST: 3 or more jumps in a row; JEF: a run over 3 mm).
+    """
+    implied = 0
+    for _, count, travel in _jump_runs(decoded.kinds, decoded.deltas, 0, len(decoded.kinds)):
+        if spec.trim_jump_run is not None and count >= spec.trim_jump_run:
+            implied += 1
+        elif spec.trim_jump_units is not None and travel > spec.trim_jump_units:
+            implied += 1
+    return {
+        "stitches": decoded.count(StitchKind.STITCH),
+        "jumps": decoded.count(StitchKind.JUMP),
+        "trims": decoded.count(StitchKind.TRIM) + implied,
+        "colour_changes": decoded.count(StitchKind.COLOR_CHANGE),
+    }
+
+
+def encode_verified(plan: StitchPlan, name: str, hoop: Hoop) -> tuple[bytes, dict[str, float]]:
+    """Encode the plan in format ``name`` and prove the bytes with the decoder.
+
+    Returns
+    -------
+    data : bytes
+    figures : dict
+        The file's own counts (see :func:`file_figures`).
+
+    Raises
+    ------
+    FormatRefused
+        If the format cannot carry this design's lacing (see the module table).
+    VerificationError
+        If the encoded bytes, decoded, do not match the plan.
+    """
+    spec = FORMATS[name]
+    why = refusal(spec, plan)
+    if why is not None:
+        raise FormatRefused(why, "Use design.exp (EXP keeps long floats as jumps without trims).")
+    data = _encode(spec.writer, to_pattern(plan))
+    figures = verify(spec.decoder(data), plan, spec, hoop)
+    return data, figures
+
+
+def inf_bytes(plan: StitchPlan) -> bytes:
+    """The Bernina/Melco INF colour file for ``design.exp`` (one record per block)."""
+    return _encode(pyembroidery.InfWriter, to_pattern(plan))
+
+
+def check_inf(data: bytes, plan: StitchPlan) -> None:
+    """Read the INF colour list back: one RGB record per colour block, in order.
+
+    Layout (big-endian): version 1, 8, the records' byte length, the colour
+    count; per record: its length, index, R, G, B, needle, name, 0, chart, 0.
+    """
+    count = int.from_bytes(data[12:16], "big")
+    if count != len(plan.colours):
+        raise VerificationError(
+            f"The INF file lists {count} colours, the plan has {len(plan.colours)}."
+        )
+    i = 16
+    for n, colour in enumerate(plan.colours):
+        length = int.from_bytes(data[i : i + 2], "big")
+        rgb = "#" + data[i + 4 : i + 7].hex()
+        if rgb != colour.lower():
+            raise VerificationError(f"INF colour {n} is {rgb}, the plan has {colour}.")
+        i += length
+    if i != len(data):
+        raise VerificationError(
+            f"The INF file has {len(data) - i} bytes after its last colour record."
+        )
+
+
+def float_limit_mm(spec: FormatSpec) -> float:
+    """Longest float per axis the format keeps without cutting the lacing, mm."""
+    if spec.decoder is None:
+        return 0.0
+    if spec.trim_jump_run is not None:
+        return spec.trim_jump_run * spec.max_move_units / 10.0
+    if spec.trim_jump_units is not None:
+        return spec.max_move_units / 10.0
+    return math.inf
