@@ -1,0 +1,1 @@
+"""GRBL 1.1: message tables, reply parsing, job preparation, and the streaming driver."""
