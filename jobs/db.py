@@ -13,6 +13,7 @@ with a message naming the file and what to do (locked, corrupted, too new).
 from __future__ import annotations
 
 import contextlib
+import getpass
 import json
 import os
 import socket
@@ -35,9 +36,9 @@ _JSON_COLUMNS = ("params", "instructions", "detail", "cut", "engrave", "settings
 def default_actor() -> str:
     """``user@host:pid`` of this process, recorded on every event it writes."""
     try:
-        user = os.getlogin()
-    except OSError:
-        user = os.environ.get("USER", "user")
+        user = getpass.getuser()
+    except (KeyError, OSError):
+        user = "user"
     return f"{user}@{socket.gethostname()}:{os.getpid()}"
 
 

@@ -1,9 +1,264 @@
-"""Subcommands of this group (owner: see the module's issue). Placeholder: registers nothing yet."""
+"""``embroform submit``, ``worker``, ``jobs``, ``job``, ``step``, ``cancel``, ``retry``, ``simulate``
+(owner: the job database issue).
+
+Every command works on the job database of the data folder (``--data-dir`` or
+``$EMBROFORM_DATA``); the logic lives in :mod:`jobs`, this module only parses
+arguments and prints.
+"""
 
 from __future__ import annotations
 
 import argparse
+import getpass
+import json
+import sys
+from typing import Any
+
+from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL, HOOPS, MATERIALS
+from jobs import queue, report, steps
+from jobs.db import JobDB
+from jobs.states import ALL_STEPS, PHYSICAL_STEPS
+
+from .common import data_dir
+
+_STAGES = ("mesh", "segment", "flatten", "graph", "layout", "points", "areas", "route", "stitches", "export")
+
+
+def _open(args: argparse.Namespace) -> JobDB:
+    return JobDB.in_folder(data_dir(args))
+
+
+def _operator(args: argparse.Namespace) -> str:
+    return getattr(args, "operator", None) or getpass.getuser()
+
+
+def _print_json(value: Any) -> None:
+    json.dump(value, sys.stdout, indent=2, default=str)
+    sys.stdout.write("\n")
+
+
+# ------------------------------------------------------------------ handlers
+
+
+def cmd_submit(args: argparse.Namespace) -> int:
+    with _open(args) as db:
+        sub = queue.submit(db, args.mesh, material=args.material, hoop=args.hoop, priority=args.priority,
+                           until=args.until, seed=args.seed, repair=args.repair)
+    if args.json:
+        _print_json({"job_ids": list(sub.job_ids), "batch_id": sub.batch_id})
+    else:
+        if sub.batch_id:
+            print(f"batch {sub.batch_id}: {len(sub.job_ids)} jobs")
+        for job_id in sub.job_ids:
+            print(job_id)
+    return 0
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    from jobs.worker import run_workers
+
+    folder = data_dir(args)
+    if not args.quiet:
+        print(f"{args.jobs} worker(s) on {folder / 'jobs.db'}" + (" (burst)" if args.burst else ""), flush=True)
+    return run_workers(folder, args.jobs, burst=args.burst, lease_s=args.lease, poll_s=args.poll, quiet=args.quiet)
+
+
+def _pct(job: dict[str, Any]) -> str:
+    if job["state"] == "computing" and job["progress_stage"]:
+        return f"{job['progress_stage']} {100 * (job['progress'] or 0):.0f}%"
+    if job["state"] == "failed":
+        return f"failed in {job['error_stage'] or '?'}"
+    return ""
+
+
+def cmd_jobs(args: argparse.Namespace) -> int:
+    with _open(args) as db:
+        rows = db.jobs(state=args.state, batch_id=args.batch)
+    if args.json:
+        _print_json([report.job_summary(j) for j in rows])
+        return 0
+    if not rows:
+        print("no jobs")
+        return 0
+    print(f"{'ID':>5}  {'STATE':<16} {'NAME':<24} {'MATERIAL':<13} {'PRIO':>4}  {'BATCH':<12} NOTE")
+    for j in rows:
+        print(f"{j['id']:>5}  {j['state']:<16} {j['name'][:24]:<24} {j['material']:<13} {j['priority']:>4}  "
+              f"{(j['batch_id'] or '-'):<12} {_pct(j)}")
+    return 0
+
+
+def cmd_job(args: argparse.Namespace) -> int:
+    with _open(args) as db:
+        rep = report.job_report(db, args.id)
+    if args.json:
+        _print_json(rep)
+        return 0
+    print(f"job {rep['id']}  {rep['name']}  [{rep['state']}]")
+    print(f"  mesh      {rep['mesh_path']}  (sha256 {rep['mesh_sha256'][:16]}…)")
+    print(f"  material  {rep['material']}   hoop {rep['hoop']}   priority {rep['priority']}   "
+          f"batch {rep['batch_id'] or '-'}")
+    print(f"  folder    {rep['folder']}")
+    if rep["error_message"]:
+        print(f"  error     in stage {rep['error_stage']}: {rep['error_message']}")
+    print("steps:")
+    for s in rep["steps"]:
+        extra = " ".join(x for x in (
+            f"attempts {s['attempts']}" if s["attempts"] else "",
+            f"by {s['operator']}" if s["operator"] else "",
+            f"device {s['device_id']}" if s["device_id"] else "",
+            s["started_at"] or "", f"- {s['message']}" if s["message"] else "") if x)
+        print(f"  {s['name']:<11} {s['state']:<16} {extra}")
+        if s["note"]:
+            for line in s["note"].splitlines():
+                print(f"  {'':<11} note: {line}")
+    current = next((s for s in rep["steps"] if s["name"] == rep["step"]), None)
+    if current and current["name"] != "compute" and current["state"] in ("started", "needs_attention"):
+        name, label = current["name"], "now" if current["state"] == "started" else "needs attention"
+    else:
+        name, label = rep["next_step"], "next"
+    if name:
+        instr = next(s for s in rep["steps"] if s["name"] == name)["instructions"]
+        print(f"{label}: {name} - {instr.get('title', '')}")
+        for item in instr.get("checklist", []):
+            print(f"  [ ] {item}")
+        for f in instr.get("files", []):
+            print(f"  file: {f}")
+    print("files:")
+    for a in rep["files"]:
+        print(f"  {a['stage']:<9} {a['kind']:<10} {a['size']:>9}  {a['path']}")
+    print("events:")
+    for e in rep["events"]:
+        move = f"{e['from_state'] or ''} → {e['to_state']}" if e["to_state"] else ""
+        d = e["detail"] or {}
+        what = d.get("stage") or d.get("message") or d.get("note") or d.get("reason") or d.get("text") or ""
+        print(f"  {e['at']}  {e['kind']:<16} {e['step'] or '':<11} {move:<28} {e['actor']}  {what}".rstrip())
+    return 0
+
+
+def cmd_step(args: argparse.Namespace) -> int:
+    operator = _operator(args)
+    with _open(args) as db:
+        step = args.step
+        if step is None:
+            if args.action == "start":
+                nxt = steps.next_step(db, args.id)
+                if nxt is None:
+                    from jobs.errors import TransitionError
+
+                    raise TransitionError(f"Job {args.id} has no step to start now (it is '{db.job(args.id)['state']}').",
+                                          f"See: embroform job {args.id}")
+                step = nxt.value
+            else:
+                step = db.job(args.id)["step"]
+        if args.action == "start":
+            steps.recover(db)
+            steps.start_step(db, args.id, step, operator=operator)
+        elif args.action == "confirm":
+            steps.confirm(db, args.id, step, operator=operator, note=args.note)
+        elif args.action == "redo":
+            steps.redo(db, args.id, step, operator=operator, note=args.note)
+        else:
+            if not args.note:
+                from jobs.errors import JobError
+
+                raise JobError("A note needs its text.", f"embroform step {args.id} note {step} -m 'TEXT'")
+            steps.add_note(db, args.id, step, args.note, operator=operator)
+        job = db.job(args.id)
+    if not args.quiet:
+        print(f"job {args.id}: {args.action} {step} → job is '{job['state']}'")
+    return 0
+
+
+def cmd_cancel(args: argparse.Namespace) -> int:
+    with _open(args) as db:
+        for job_id in args.id:
+            queue.cancel(db, job_id, reason=args.reason or "", actor=_operator(args))
+    return 0
+
+
+def cmd_retry(args: argparse.Namespace) -> int:
+    with _open(args) as db:
+        for job_id in args.id:
+            queue.requeue(db, job_id, reason="retry from the command line", actor=_operator(args))
+    return 0
+
+
+# ------------------------------------------------------------------ parsers
 
 
 def register(sub: argparse._SubParsersAction, formatter: type) -> None:
-    """Add this group's subcommands to the parser."""
+    """Add the job commands to the parser."""
+    p = sub.add_parser(
+        "submit", formatter_class=formatter, help="queue one or many meshes as jobs",
+        description="Queue meshes for the pipeline. Each MESH is a file, a folder (all its mesh files) or a "
+        "quoted glob; a folder, a glob or several meshes form a batch with a batch id. Every mesh is "
+        "checked first (inside an allowed folder, readable, closed and valid) and every option too: if "
+        "anything is refused, nothing is queued. Prints the new job ids, one per line.\n\n"
+        "Allowed folders: $EMBROFORM_MESH_ROOTS (separated by ':'), else the current and the home folder.",
+    )
+    p.add_argument("mesh", nargs="+", metavar="MESH", help="mesh file, folder or quoted glob")
+    p.add_argument("--material", default=DEFAULT_MATERIAL, help=f"sheet material ({', '.join(MATERIALS)}; default {DEFAULT_MATERIAL})")
+    p.add_argument("--hoop", default=DEFAULT_HOOP, help=f"hoop preset or WxH in mm ({', '.join(HOOPS)}; default {DEFAULT_HOOP})")
+    p.add_argument("--priority", type=int, default=0, help="higher runs first (default 0)")
+    p.add_argument("--until", choices=_STAGES, default=None, help="last pipeline stage to run (default: all available)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the pipeline (default 0)")
+    p.add_argument("--repair", action="store_true", help="apply the safe mesh repairs")
+    p.add_argument("--json", action="store_true", help="print {job_ids, batch_id} as JSON")
+    p.set_defaults(func=cmd_submit)
+
+    p = sub.add_parser(
+        "worker", formatter_class=formatter, help="run the pipeline for queued jobs",
+        description="Run N worker processes that claim queued jobs (highest priority first) and run the "
+        "pipeline on them, each under a lease that is renewed while it works. A job whose worker died is "
+        "reclaimed once its lease expires. Ctrl-C (or SIGTERM) gives the running jobs back to the queue.",
+    )
+    p.add_argument("-j", "--jobs", type=int, default=1, metavar="N", help="number of worker processes (default 1)")
+    p.add_argument("--burst", action="store_true", help="exit when there is nothing left to claim")
+    p.add_argument("--lease", type=float, default=queue.DEFAULT_LEASE_S, metavar="S",
+                   help=f"lease in seconds (default {queue.DEFAULT_LEASE_S:g})")
+    p.add_argument("--poll", type=float, default=1.0, metavar="S", help="seconds between looks at an empty queue")
+    p.set_defaults(func=cmd_worker)
+
+    p = sub.add_parser("jobs", formatter_class=formatter, help="list the jobs",
+                       description="List the jobs of the data folder with their state, material, priority and batch.")
+    p.add_argument("--state", default=None, help="only jobs in this state")
+    p.add_argument("--batch", default=None, help="only jobs of this batch id")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_jobs)
+
+    p = sub.add_parser("job", formatter_class=formatter, help="show one job: steps, instructions, files, events",
+                       description="Show one job: its state, every step with attempts, operator and device, the "
+                       "next step's instructions with the material's settings, its files and its audit log.")
+    p.add_argument("id", type=int, help="job id")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_job)
+
+    p = sub.add_parser(
+        "step", formatter_class=formatter, help="start, confirm, redo or annotate a fabrication step",
+        description="Walk a job through the physical steps of the paper (5.2): laser_cut, stabiliser, engrave, "
+        "embroider, wash. 'start' records the step as started (default: the next one); 'confirm' says it "
+        "finished (also for a step needing attention after a crash or a machine fault); 'redo' does a "
+        "step again, resetting it and every later step ('redo compute' recomputes the job); 'note' adds "
+        "a note. Steps cannot be skipped, and a started step is never sent twice by itself.",
+    )
+    p.add_argument("id", type=int, help="job id")
+    p.add_argument("action", choices=("start", "confirm", "redo", "note"), help="what to do")
+    p.add_argument("step", nargs="?", choices=[s.value for s in ALL_STEPS], default=None,
+                   help=f"the step ({', '.join(s.value for s in PHYSICAL_STEPS)}; default: next or current)")
+    p.add_argument("-m", "--note", default=None, help="note to record with the action")
+    p.add_argument("--operator", default=None, help="who does it (default: the login name)")
+    p.set_defaults(func=cmd_step)
+
+    p = sub.add_parser("cancel", formatter_class=formatter, help="cancel jobs",
+                       description="Cancel jobs. A worker computing one stops at its next check; a machine "
+                       "step running it is aborted. Cancelled jobs stay in the list, with their files.")
+    p.add_argument("id", type=int, nargs="+", help="job ids")
+    p.add_argument("--reason", default=None, help="why (recorded)")
+    p.add_argument("--operator", default=None, help="who cancels (default: the login name)")
+    p.set_defaults(func=cmd_cancel)
+
+    p = sub.add_parser("retry", formatter_class=formatter, help="queue failed jobs again",
+                       description="Queue failed (or ready) jobs to be computed again; every step is reset.")
+    p.add_argument("id", type=int, nargs="+", help="job ids")
+    p.add_argument("--operator", default=None, help="who asks (default: the login name)")
+    p.set_defaults(func=cmd_retry)

@@ -1,0 +1,69 @@
+"""The job commands through the real argument parser, on a temporary --data-dir."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tui.cli import main
+
+
+@pytest.fixture
+def cli(data_dir, meshes, monkeypatch, capsys):
+    monkeypatch.setenv("EMBROFORM_MESH_ROOTS", str(meshes))
+
+    def run(*argv: str) -> tuple[int, str, str]:
+        code = main(["--data-dir", str(data_dir), *argv])
+        out = capsys.readouterr()
+        return code, out.out, out.err
+
+    return run
+
+
+def test_submit_worker_jobs_job_and_steps(cli, meshes, data_dir):
+    code, out, _ = cli("submit", str(meshes), "--until", "mesh", "--material", "tpu", "--json")
+    assert code == 0
+    sub = json.loads(out)
+    assert len(sub["job_ids"]) == 2 and sub["batch_id"]
+    assert cli("-q", "worker", "-j", "2", "--burst")[0] == 0
+    code, out, _ = cli("jobs", "--json")
+    listed = json.loads(out)
+    assert [j["state"] for j in listed] == ["ready", "ready"]
+    assert {j["batch_id"] for j in listed} == {sub["batch_id"]}
+    job_id = str(sub["job_ids"][0])
+    assert "laser_cut" in cli("job", job_id)[1]
+    assert cli("step", job_id, "start")[0] == 0
+    code, out, err = cli("step", job_id, "start", "engrave")
+    assert code == 2 and "cannot" in err
+    assert cli("step", job_id, "confirm", "-m", "clean cut", "--operator", "ana")[0] == 0
+    assert cli("step", job_id, "note", "laser_cut", "-m", "sheet was warped")[0] == 0
+    rep = json.loads(cli("job", job_id, "--json")[1])
+    laser = next(s for s in rep["steps"] if s["name"] == "laser_cut")
+    assert laser["state"] == "done" and laser["operator"] == "ana" and "warped" in laser["note"]
+    assert rep["next_step"] == "stabiliser" and rep["files"]
+    assert [e["kind"] for e in rep["events"]][-3:] == ["step_started", "step_confirmed", "note"]
+    text = cli("job", job_id)[1]
+    assert "next: stabiliser" in text and "Layer 2" in text
+
+
+def test_bad_submission_exits_nonzero_with_nothing_queued(cli, meshes, tmp_path):
+    code, _, err = cli("submit", str(meshes / "ball.obj"), "--material", "cardboard")
+    assert code == 2 and "Unknown material" in err
+    (meshes / "bad.obj").write_text("v 0 0 0\nf 1 1 1\n")
+    code, _, err = cli("submit", str(meshes))
+    assert code == 2 and "refused" in err
+    assert cli("jobs")[1].strip() == "no jobs"
+
+
+def test_cancel_and_retry(cli, meshes):
+    job_id = cli("submit", str(meshes / "ball.obj"))[1].strip()
+    assert cli("cancel", job_id, "--reason", "test")[0] == 0
+    assert json.loads(cli("job", job_id, "--json")[1])["state"] == "cancelled"
+    code, _, err = cli("retry", job_id)
+    assert code == 2 and "cannot go from 'cancelled'" in err
+
+
+def test_unknown_job(cli):
+    code, _, err = cli("job", "99")
+    assert code == 2 and "no job 99" in err
