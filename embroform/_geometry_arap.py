@@ -179,7 +179,7 @@ def _normalise(uv: np.ndarray, tris: np.ndarray, area3d: float) -> np.ndarray:
     return uv - uv.mean(axis=0)
 
 
-def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterations: int, tol: float = 1e-12) -> np.ndarray:
+def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterations: int, polish: int = 0, tol: float = 1e-12) -> np.ndarray:
     """Flatten one disk chart near-isometrically, counter-clockwise, flip-free.
 
     Parameters
@@ -192,6 +192,8 @@ def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterati
         Local boundary loop.
     iterations : int
         Maximum ARAP local/global iterations.
+    polish : int
+        Iterations of :func:`polish_edge_lengths` after ARAP.
     tol : float
         Stop when the relative energy decrease falls below this.
 
@@ -225,6 +227,64 @@ def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterati
             break
         prev = energy
         rhs = gw @ rot.transpose(0, 2, 1).reshape(-1, 2)
+        target = uv.copy()
+        target[free] = solver.solve(rhs[free] - lap_f0 @ uv[[0]])
+        step = target - uv
+        uv = uv + _max_safe_step(uv, step, tris) * step
+    if polish > 0:
+        uv = polish_edge_lengths(points, tris, uv, polish)
+    return uv
+
+
+def polish_edge_lengths(points: np.ndarray, tris: np.ndarray, uv: np.ndarray, iterations: int, tol: float = 1e-10) -> np.ndarray:
+    """Lower the area-weighted squared relative edge-length error directly.
+
+    Local/global iterations on ``sum_e w_e |u_i - u_j - l_e d_e|^2 / l_e^2``:
+    the local step sets each edge's direction ``d_e`` to its current one, the
+    global step is one solve with a positive-weight graph Laplacian. The
+    energy equals the area-weighted squared relative edge error of
+    :func:`edge_errors` (``w_e`` is a third of the area of the edge's
+    triangles), and each step is shortened as in ARAP so no triangle inverts.
+
+    Parameters
+    ----------
+    points : (p, 3) float64
+    tris : (k, 3) int64
+    uv : (p, 2) float64
+        Flip-free start.
+    iterations : int
+    tol : float
+        Stop when the relative energy decrease falls below this.
+
+    Returns
+    -------
+    (p, 2) float64
+    """
+    n = len(points)
+    _, areas = local_frames(points, tris)
+    half = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    hw = np.tile(areas / 3.0, 3)
+    key = np.sort(half, axis=1)
+    edges, inv = np.unique(key, axis=0, return_inverse=True)
+    w = np.bincount(inv.reshape(-1), weights=hw, minlength=len(edges))
+    length = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
+    k = w / np.maximum(length, 1e-300) ** 2
+    i, j = edges[:, 0], edges[:, 1]
+    lap = sp.coo_matrix((np.r_[k, k, -k, -k], (np.r_[i, j, i, j], np.r_[i, j, j, i])), shape=(n, n)).tocsc()
+    free = np.arange(1, n)
+    solver = splu(lap[free][:, free].tocsc())
+    lap_f0 = lap[free][:, [0]]
+    inc = sp.coo_matrix((np.r_[np.ones(len(i)), -np.ones(len(j))], (np.r_[i, j], np.r_[np.arange(len(i)), np.arange(len(j))])), shape=(n, len(edges))).tocsr()
+    prev = np.inf
+    for _ in range(iterations):
+        vec = uv[i] - uv[j]
+        cur = np.linalg.norm(vec, axis=1)
+        energy = float(np.sum(w * (cur / np.maximum(length, 1e-300) - 1.0) ** 2))
+        if (np.isfinite(prev) and prev - energy <= tol * prev) or energy <= 1e-28:
+            break
+        prev = energy
+        target_vec = vec * (length / np.maximum(cur, 1e-300))[:, None]
+        rhs = inc @ (target_vec * k[:, None])
         target = uv.copy()
         target[free] = solver.solve(rhs[free] - lap_f0 @ uv[[0]])
         step = target - uv

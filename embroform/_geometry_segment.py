@@ -12,6 +12,7 @@ from .params import SegmentParams
 from .progress import CancelToken, Progress
 
 _INVALID = 1e30
+_INVALID_RMS = 0.1
 
 
 class Segmenter:
@@ -94,18 +95,25 @@ class Segmenter:
 
     def _flatten(self, r: int) -> FlatPatch:
         fids = np.flatnonzero(self.labels == r)
-        flat = flatten_faces(self.topo, fids, r, self._iterations())
+        flat = flatten_faces(self.topo, fids, r, *self._iterations())
         self.flats[r] = flat
         return flat
 
-    def _iterations(self) -> int:
-        return self.params.arap_iterations
+    def _iterations(self) -> tuple[int, int]:
+        return self.params.arap_iterations, self.params.polish_iterations
 
     def _badness(self, r: int) -> float:
         flat = self.flats[r]
         if flat.flipped or not flat.boundary_simple:
             return _INVALID + flat.area
         return flat.area * flat.rms_edge_error**2
+
+    def _score(self, flat: FlatPatch) -> float:
+        """Squared error contribution, with an invalid chart counted as badly distorted."""
+        err = flat.rms_edge_error**2
+        if flat.flipped or not flat.boundary_simple:
+            err = max(err, _INVALID_RMS**2)
+        return flat.area * err
 
     def _pooled_rms(self) -> float:
         total = sum(f.area for f in self.flats.values())
@@ -210,16 +218,12 @@ class Segmenter:
                 continue
             if not (chart_shape(self.topo, pa).is_disk and chart_shape(self.topo, pb).is_disk):
                 continue
-            fa = flatten_faces(self.topo, np.flatnonzero(pa), r, self._iterations())
-            fb = flatten_faces(self.topo, np.flatnonzero(pb), lab_new, self._iterations())
-            score = sum(
-                (_INVALID if (f.flipped or not f.boundary_simple) else 0.0) + f.area * f.rms_edge_error**2 for f in (fa, fb)
-            )
+            fa = flatten_faces(self.topo, np.flatnonzero(pa), r, *self._iterations())
+            fb = flatten_faces(self.topo, np.flatnonzero(pb), lab_new, *self._iterations())
+            score = self._score(fa) + self._score(fb)
             if best is None or score < best[0]:
                 best = (score, new, fa, fb)
-        if best is None:
-            return False
-        if best[0] >= self._badness(r) and self._badness(r) < _INVALID:
+        if best is None or best[0] >= self._score(self.flats[r]):
             return False
         self.labels = best[1]
         self._new_label()
@@ -242,13 +246,17 @@ class Segmenter:
             return
         yield self._lloyd_split(r, mask, a, b)
         if with_cuts and r in self.flats:
-            for p in self._worst_points(r):
+            for p in self._worst_points(r, self.params.split_points):
                 ring = self._ring(p, mask)
                 if len(ring) < 4:
                     continue
                 k = len(ring)
                 for i, j in ((0, k // 2), (k // 4, (3 * k) // 4)):
                     yield self._grow_split(r, mask, ring[i], ring[j], None)
+                dp = distances_from(self.graph, mask, [ring[0]])
+                far = max(dp, key=lambda f: (dp[f], -f))
+                if far != ring[0]:
+                    yield self._lloyd_split(r, mask, ring[0], far)
 
     def _grow_split(self, r: int, mask: np.ndarray, a: int, b: int, factors) -> np.ndarray:
         new_lab = self.next_label

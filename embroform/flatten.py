@@ -3,7 +3,8 @@
 Each patch (a topological disk) is laid flat near-isometrically: LSCM gives a
 start that is exact for developable patches, then flip-free ARAP
 (:mod:`embroform._geometry_arap`) removes the remaining conformal scale
-distortion. The result is at true scale (ARAP fits rotations, not
+distortion, and a few local/global iterations on the edge lengths themselves
+lower the edge-length error that ARAP's Jacobian energy only approximates. The result is at true scale (ARAP fits rotations, not
 similarities, and a final least-squares scale matches the edge lengths), face
 side up (the outside of the mesh seen from outside: counter-clockwise
 triangles; a mirrored start is reflected before ARAP), with no flipped
@@ -138,7 +139,7 @@ def best_scale(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.n
     return float(np.sum(w * ratio)) / den if den > 0 else 1.0
 
 
-def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int) -> FlatPatch:
+def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int, polish: int = 0) -> FlatPatch:
     """Flatten the patch made of faces ``fids`` (a topological disk).
 
     Parameters
@@ -150,6 +151,8 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int)
         Patch index to record.
     iterations : int
         ARAP iterations.
+    polish : int
+        Edge-length polishing iterations after ARAP.
 
     Returns
     -------
@@ -171,9 +174,15 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int)
     verts, tris = local_mesh(topo, fids)
     points = topo.vertices[verts]
     loop = np.searchsorted(verts, shape.loops[0])
-    uv = flatten_disk(points, tris, loop, iterations)
     areas = topo.areas[fids]
+    uv = flatten_disk(points, tris, loop, iterations, polish)
     uv = uv * best_scale(points, uv, tris, areas)
+    if polish > 0 and not boundary_is_simple(uv, loop):
+        # polishing can pull a concave notch across itself: keep ARAP's map then
+        plain = flatten_disk(points, tris, loop, iterations, 0)
+        plain = plain * best_scale(points, plain, tris, areas)
+        if boundary_is_simple(plain, loop):
+            uv = plain
     sa = signed_areas(uv, tris)
     if _polygon_area(uv[loop]) < 0:
         loop = loop[::-1]
@@ -244,7 +253,7 @@ def flatten(mesh, seg, params: FlattenParams, progress: Progress = no_progress, 
         fids = order[starts[i] : starts[i + 1]]
         if len(fids) == 0:
             raise FlattenError(f"Patch {i} has no faces.", "Number the patches 0 .. n-1 without gaps.")
-        patches.append(flatten_faces(topo, fids, i, params.arap_iterations))
+        patches.append(flatten_faces(topo, fids, i, params.arap_iterations, params.polish_iterations))
     progress("flatten", 1.0, "done")
     return FlatPatches(
         patches=tuple(patches),

@@ -202,17 +202,23 @@ class SegmentParams:
         that region growing regards as a good fit.
     arap_iterations : int
         ARAP iterations when flattening candidate charts.
+    polish_iterations : int
+        Edge-length polishing iterations when flattening candidate charts.
+    split_points : int
+        Points of largest distortion tried as cut points when splitting a chart.
     """
 
     max_rms_edge_error: float = 0.02
     max_patches: int = 25
     min_patch_faces: int = 12
     initial_patches: int = 8
-    lloyd_iterations: int = 8
+    lloyd_iterations: int = 4
     sharp_angle_deg: float = 60.0
     min_patch_area: float = 0.005
     cone_tolerance: float = 0.15
-    arap_iterations: int = 20
+    arap_iterations: int = 10
+    polish_iterations: int = 5
+    split_points: int = 2
 
 
 @dataclass(frozen=True)
@@ -223,9 +229,12 @@ class FlattenParams:
     ----------
     arap_iterations : int
         ARAP local/global iterations after the LSCM start.
+    polish_iterations : int
+        Local/global iterations on the edge lengths after ARAP (flip-free).
     """
 
     arap_iterations: int = 30
+    polish_iterations: int = 30
 
 
 @dataclass(frozen=True)
