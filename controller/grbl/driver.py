@@ -680,6 +680,7 @@ class _Stream:
         self.report_seen = 0
         self.start = driver.clock()
         self.last_ack_time = self.start
+        self.status_at_ack = driver._status_count
 
     # The loop: acknowledge, feed, poll, watch for faults, report.
     def run(self) -> StreamResult:
@@ -749,6 +750,14 @@ class _Stream:
                 pass  # nothing more can be sent; the stall is what gets reported
             return self._finish(Outcome.INTERRUPTED, exc)
 
+    def _idle_since_ack(self) -> bool:
+        report = self.d._status
+        return (
+            self.d._status_count > self.status_at_ack
+            and report is not None
+            and report.state in ("Idle", "Check")
+        )
+
     def _in_check_mode(self) -> bool:
         report = self.d._status
         return report is not None and report.state == "Check"
@@ -763,6 +772,7 @@ class _Stream:
             self.acked += 1
             self.bytes_acked += size
             self.last_ack_time = self.d.clock()
+            self.status_at_ack = self.d._status_count
             if isinstance(reply, ErrorReply):
                 return GrblError(reply.code, line.source_line, line.text, error_meaning(reply.code))
         return None
@@ -772,9 +782,10 @@ class _Stream:
         while self.sent < len(lines):
             line = lines[self.sent]
             size = len(line.text) + 1
-            if line.is_system or self.mode is StreamMode.SEND_RESPONSE:
-                if self.pending:
-                    return
+            if line.is_system and (self.pending or not self._idle_since_ack()):
+                return  # '$' commands need an idle machine (error:8 otherwise)
+            if self.mode is StreamMode.SEND_RESPONSE and self.pending:
+                return
             elif self.pending and self.pending[-1][0].is_system:
                 return
             if self.in_flight + size > d.rx_buffer:

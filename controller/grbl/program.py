@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
@@ -107,9 +108,17 @@ def prepare(text: str, *, name: str = "<text>", rapid=(6000.0, 6000.0, 600.0)) -
         seconds = 0.0
         if not line.startswith("$"):
             try:
-                move = apply(state, words(line))
+                ws = words(line)
             except GcodeSyntaxError as exc:
-                raise InputError(f"{where} is not valid GRBL G-code: {exc}.", "Fix the line.") from exc
+                raise InputError(f"{where} is not valid G-code: {exc}.", "Fix the line.") from exc
+            trial = copy.deepcopy(state)
+            try:
+                move = apply(trial, ws)
+            except GcodeSyntaxError:
+                # a command the time model does not know: GRBL decides (a '$C' check pass finds it)
+                out.append(ProgramLine(number, line, 0.0))
+                continue
+            state = trial
             seconds = move.seconds
             if move.laser in (3, 4):
                 max_power = max(max_power, move.power)
