@@ -16,6 +16,7 @@ import contextlib
 import getpass
 import json
 import os
+import random
 import socket
 import sqlite3
 import time
@@ -29,6 +30,9 @@ from .errors import DatabaseError, JobNotFound
 from .schema import SCHEMA_VERSION, migrations, schema_version
 
 DB_NAME = "jobs.db"
+
+_BUSY_S = 0.05
+"""SQLite's own wait for a lock outside write transactions (reads during a checkpoint)."""
 
 _JSON_COLUMNS = ("params", "instructions", "detail", "cut", "engrave", "settings", "value")
 
@@ -78,7 +82,8 @@ class JobDB:
         self.actor = actor or default_actor()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with self._errors("open"):
-            self.conn = sqlite3.connect(str(self.path), timeout=timeout, isolation_level=None)
+            # A short driver timeout: write transactions wait in _begin_immediate.
+            self.conn = sqlite3.connect(str(self.path), timeout=min(timeout, _BUSY_S), isolation_level=None)
         self.conn.row_factory = sqlite3.Row
         try:
             with self._errors("open"):
@@ -166,8 +171,7 @@ class JobDB:
         sqlite3.Connection
             The connection, for ``execute`` calls inside the transaction.
         """
-        with self._errors(doing):
-            self.conn.execute("BEGIN IMMEDIATE")
+        self._begin_immediate(doing)
         try:
             with self._errors(doing):
                 yield self.conn
@@ -177,6 +181,22 @@ class JobDB:
             raise
         with self._errors(doing):
             self.conn.execute("COMMIT")
+
+    def _begin_immediate(self, doing: str) -> None:
+        # SQLite's own busy handler sleeps in growing steps (up to 100 ms) and
+        # convoys under many writers; retry here with short random pauses instead.
+        deadline = time.monotonic() + self.timeout
+        pause = 0.0005
+        while True:
+            try:
+                self.conn.execute("BEGIN IMMEDIATE")
+                return
+            except sqlite3.OperationalError as exc:
+                text = str(exc).lower()
+                if ("locked" not in text and "busy" not in text) or time.monotonic() >= deadline:
+                    raise self._translate(exc, doing) from exc
+            time.sleep(random.uniform(0.0, pause))
+            pause = min(pause * 2.0, 0.01)
 
     def query(self, sql: str, params: tuple | list | dict = ()) -> list[dict[str, Any]]:
         """Rows of a read query as dicts (JSON columns decoded)."""
@@ -237,6 +257,10 @@ class JobDB:
         if job_id is None:
             return self.query("SELECT * FROM events ORDER BY id")
         return self.query("SELECT * FROM events WHERE job_id = ? ORDER BY id", (int(job_id),))
+
+    def events_after(self, after_id: int = 0, limit: int = 500) -> list[dict[str, Any]]:
+        """Events with ``id > after_id``, oldest first (for following the log)."""
+        return self.query("SELECT * FROM events WHERE id > ? ORDER BY id LIMIT ?", (int(after_id), int(limit)))
 
     def artifacts(self, job_id: int) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM artifacts WHERE job_id = ? ORDER BY id", (int(job_id),))

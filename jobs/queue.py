@@ -301,14 +301,17 @@ def claim(db: JobDB, owner: str, *, lease_s: float = DEFAULT_LEASE_S) -> Lease |
     """
     t = now()
     with db.write("claim a job") as conn:
-        row = conn.execute(
-            "SELECT id, state, lease_owner FROM jobs "
-            "WHERE state = 'queued' OR (state = 'computing' AND lease_expires < ?) "
-            "ORDER BY priority DESC, id LIMIT 1",
-            (t,),
-        ).fetchone()
-        if row is None:
+        # Two index-ordered look-ups (an OR would sort every queued row on each claim).
+        queued = conn.execute(
+            "SELECT id, state, lease_owner, priority FROM jobs WHERE state = 'queued' "
+            "ORDER BY priority DESC, id LIMIT 1").fetchone()
+        expired = conn.execute(
+            "SELECT id, state, lease_owner, priority FROM jobs WHERE state = 'computing' AND lease_expires < ? "
+            "ORDER BY priority DESC, id LIMIT 1", (t,)).fetchone()
+        found = [r for r in (queued, expired) if r is not None]
+        if not found:
             return None
+        row = min(found, key=lambda r: (-r["priority"], r["id"]))
         got = conn.execute(
             "UPDATE jobs SET state = 'computing', step = 'compute', token = token + 1, lease_owner = ?, "
             "lease_expires = ?, attempts = attempts + 1, updated_at = ?, progress_stage = NULL, progress = NULL "
@@ -483,6 +486,16 @@ def cancel(db: JobDB, job_id: int, *, reason: str = "", actor: str | None = None
         conn.execute("UPDATE steps SET state = 'cancelled', finished_at = ?, lease_expires = NULL "
                      "WHERE job_id = ? AND state IN ('started', 'needs_attention')", (t, job_id))
         db.event(job_id, "cancelled", actor=actor, from_state=job["state"], to_state="cancelled", reason=reason)
+
+
+def set_priority(db: JobDB, job_id: int, priority: int, *, actor: str | None = None) -> None:
+    """Change a job's priority (higher is claimed first); one event."""
+    with db.write("change a priority") as conn:
+        job = db.job(job_id)
+        if job["state"] in states.TERMINAL:
+            raise TransitionError(f"Job {job_id} is '{job['state']}'; its priority no longer matters.")
+        conn.execute("UPDATE jobs SET priority = ?, updated_at = ? WHERE id = ?", (int(priority), now(), job_id))
+        db.event(job_id, "priority", actor=actor, before=job["priority"], after=int(priority))
 
 
 def requeue(db: JobDB, job_id: int, *, reason: str = "", actor: str | None = None) -> None:

@@ -18,7 +18,7 @@ from sqlite_utils.migrations import Migrations
 
 from embroform.params import MATERIALS, Material
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """The newest schema this code knows; a database with a higher version is refused."""
 
 JOB_STATES = (
@@ -162,6 +162,13 @@ def m0001_initial(db: Database) -> None:
         db.execute(statement)
     db["materials"].insert_all([material_row(m) for m in MATERIALS.values()])
     db.execute("PRAGMA user_version = 1")
+
+
+@migrations(name="0002_lease_index")
+def m0002_lease_index(db: Database) -> None:
+    # Reclaiming looks for computing jobs whose lease ran out.
+    db.execute("CREATE INDEX jobs_lease ON jobs (state, lease_expires)")
+    db.execute("PRAGMA user_version = 2")
 
 
 def _statements(script: str) -> list[str]:

@@ -205,8 +205,11 @@ def recover(db: JobDB) -> list[tuple[int, str]]:
 
 
 def confirm(db: JobDB, job_id: int, step: StepName | str, *, operator: str | None = None,
-            note: str | None = None) -> None:
-    """The operator says the step is finished (a started manual step, or one needing attention)."""
+            note: str | None = None, ticked: list[int] | None = None) -> None:
+    """The operator says the step is finished (a started manual step, or one needing attention).
+
+    ``ticked`` lists the checklist items the operator ticked (recorded on the event).
+    """
     step = _physical(step)
     with db.write("confirm a step"):
         job = db.job(job_id)
@@ -217,7 +220,7 @@ def confirm(db: JobDB, job_id: int, step: StepName | str, *, operator: str | Non
             raise TransitionError(f"Step '{step}' of job {job_id} cannot be confirmed: {why}.",
                                   "Only a started step or one needing attention can be confirmed.")
         _finish(db, job_id, step, row, kind="step_confirmed", actor=operator or db.actor, operator=operator,
-                note=note, from_state=job["state"])
+                note=note, from_state=job["state"], was=row["state"], ticked=list(ticked or []))
 
 
 def redo(db: JobDB, job_id: int, step: StepName | str, *, operator: str | None = None,

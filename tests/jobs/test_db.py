@@ -24,7 +24,7 @@ def test_fresh_database_is_wal_versioned_and_seeded(db):
 def test_reopening_applies_no_migration_twice(data_dir):
     JobDB.in_folder(data_dir).close()
     with JobDB.in_folder(data_dir) as db:
-        assert len(db.query("SELECT * FROM _sqlite_migrations")) == 1
+        assert len(db.query("SELECT * FROM _sqlite_migrations")) == SCHEMA_VERSION
         assert len(db.materials()) == 5
 
 

@@ -116,3 +116,22 @@ def test_real_pipeline_first_stages(db, data_dir, mesh_path):
     arts = db.artifacts(job_id)
     assert {a["stage"] for a in arts} >= {"mesh"}
     assert all(Path(data_dir / a["path"]).stat().st_size == a["size"] for a in arts)
+
+
+def test_priority_change_and_event_feed(db, meshes):
+    a, b = queue.submit(db, [meshes], roots=[meshes]).job_ids
+    queue.set_priority(db, b, 9, actor="ana")
+    assert queue.claim(db, "w").job_id == b
+    feed = db.events_after(0)
+    assert [e["id"] for e in feed] == sorted(e["id"] for e in feed)
+    assert db.events_after(feed[-2]["id"]) == feed[-1:]
+    assert any(e["kind"] == "priority" and e["detail"]["after"] == 9 for e in feed)
+
+
+def test_expired_lease_is_reclaimed_before_lower_priority_queued_jobs(db, meshes):
+    a = queue.submit(db, [meshes / "ball.obj"], roots=[meshes], priority=5).job_ids[0]
+    queue.claim(db, "dies", lease_s=0.01)
+    b = queue.submit(db, [meshes / "box.stl"], roots=[meshes]).job_ids[0]
+    time.sleep(0.05)
+    assert queue.claim(db, "w").job_id == a
+    assert queue.claim(db, "w").job_id == b
