@@ -1,0 +1,51 @@
+"""Fixtures of the dashboard tests: apps over the fake or the real job system."""
+
+from __future__ import annotations
+
+from collections.abc import Awaitable, Callable
+from datetime import timezone
+
+import pytest
+
+from tui.app import DashboardApp
+from tui.demo import demo_backend
+from tui.fake import FakeBackend
+
+
+async def wait_until(pilot, cond: Callable[[], bool], timeout: float = 10.0, what: str = "") -> None:
+    """Let the app run until ``cond()`` holds (fails after ``timeout`` seconds)."""
+    import time
+
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what or cond}")
+        await pilot.pause(0.02)
+
+
+@pytest.fixture
+def fake(tmp_path) -> FakeBackend:
+    backend = FakeBackend(tmp_path, machine_s=0.4, compute_s=0.2)
+    yield backend
+    backend.close()
+
+
+@pytest.fixture
+def still_demo(tmp_path) -> FakeBackend:
+    """The demo jobs with a fixed clock and no computing: the same screen every run."""
+    backend = demo_backend(tmp_path, fixed_time=True, auto_compute=False)
+    yield backend
+    backend.close()
+
+
+@pytest.fixture
+def make_app() -> Callable[..., DashboardApp]:
+    def make(backend, **kwargs) -> DashboardApp:
+        kwargs.setdefault("poll_interval", 0.05)
+        kwargs.setdefault("tz", timezone.utc)
+        return DashboardApp(backend, **kwargs)
+
+    return make
+
+
+Waiter = Callable[..., Awaitable[None]]

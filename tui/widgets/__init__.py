@@ -1,0 +1,1 @@
+"""Widgets of the dashboard (Textual only here and in tui/screens)."""
