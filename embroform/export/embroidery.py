@@ -151,9 +151,16 @@ def to_pattern(plan: StitchPlan, name: str = "EMBROFORM") -> EmbPattern:
     return pat
 
 
+JEF_DATE = "20260101000000"
+"""JEF headers carry a date; a fixed one keeps the files byte-reproducible."""
+
+
 def _encode(writer: object, pattern: EmbPattern) -> bytes:
     buf = io.BytesIO()
-    EmbPattern.write_embroidery(writer, pattern, buf, dict(ENCODER_SETTINGS))
+    settings = dict(ENCODER_SETTINGS)
+    if writer is pyembroidery.JefWriter:
+        settings["date"] = JEF_DATE
+    EmbPattern.write_embroidery(writer, pattern, buf, settings)
     return buf.getvalue()
 
 

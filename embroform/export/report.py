@@ -103,7 +103,7 @@ def report_pdf(
     buf = io.BytesIO()
     doc = SimpleDocTemplate(
         buf, pagesize=A4, leftMargin=18 * mm, rightMargin=18 * mm, topMargin=16 * mm, bottomMargin=16 * mm,
-        title=title, author="EmbroForm", invariant=1,
+        title=title, author="EmbroForm", invariant=1, pageCompression=0,
     )  # fmt: skip
     styles = getSampleStyleSheet()
     body = styles["BodyText"]

@@ -1,0 +1,47 @@
+"""report.pdf: pictures, figures, material and the checklist of section 5.2."""
+
+from __future__ import annotations
+
+import re
+
+from embroform.export import write_report
+from embroform.export.report import fabrication_steps, report_pdf
+from embroform.params import MATERIALS, Params
+from embroform.stitches import draw_stitch_plan
+
+from .designs import small_plan
+
+
+def test_report_has_pictures_figures_material_and_checklist(tmp_path):
+    plan, contour = small_plan()
+    png = draw_stitch_plan(plan, contour).to_png(300)
+    (tmp_path / "route.png").write_bytes(draw_stitch_plan(plan).to_png(200))
+    figures = {"tunnels": 6, "embroidery_minutes": 3.5, "stitches": plan.figures["stitches"]}
+    data = report_pdf(
+        [("stitch plan", png), ("route", tmp_path / "route.png")], figures, MATERIALS["felt"]
+    )
+    assert data.startswith(b"%PDF")
+    assert len(re.findall(rb"/Subtype /Image", data)) == 2
+    for text in (
+        b"Fabrication steps",
+        b"embroidery_minutes",
+        b"polyester felt",
+        b"Peel the excess",
+        b"500 Hz",
+    ):
+        assert text in data, text
+
+
+def test_checklist_follows_section_5_2():
+    steps = fabrication_steps(MATERIALS["tpu"])
+    order = ["Laser-cut", "stabiliser directly", "Engrave", "Peel", "stabiliser underneath", "Hoop", "lowest speed",
+             "lacing (purple)", "colour stop", "tunnels (red)", "Wash", "Pull"]  # fmt: skip
+    pos = [next(i for i, s in enumerate(steps) if key in s) for key in order]
+    assert pos == sorted(pos)
+    assert any("bobbin" in s and "normal thread" in s for s in steps)
+
+
+def test_write_report_is_atomic(tmp_path):
+    path = write_report(tmp_path / "report.pdf", [], {"tunnels": 1}, Params())
+    assert path.read_bytes().startswith(b"%PDF")
+    assert [p.name for p in tmp_path.iterdir()] == ["report.pdf"]
