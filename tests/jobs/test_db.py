@@ -70,3 +70,17 @@ def test_cli_prints_one_paragraph_for_a_corrupted_file(data_dir, capsys):
     assert main(["--data-dir", str(data_dir), "jobs"]) == 3
     err = capsys.readouterr().err
     assert err.startswith("error: The job database") and "corrupted" in err and "Traceback" not in err
+
+
+def test_old_schema_is_migrated_in_place(data_dir):
+    from sqlite_utils import Database
+
+    from jobs.schema import migrations
+
+    raw = sqlite3.connect(data_dir / "jobs.db", isolation_level=None)
+    migrations.apply(Database(raw), stop_before="0002_lease_index")
+    assert raw.execute("PRAGMA user_version").fetchone()[0] == 1
+    raw.close()
+    with JobDB.in_folder(data_dir) as db:
+        assert db.query("PRAGMA user_version")[0]["user_version"] == SCHEMA_VERSION == 2
+        assert db.query("SELECT name FROM sqlite_master WHERE name = 'jobs_lease'")

@@ -73,6 +73,7 @@ def _pct(job: dict[str, Any]) -> str:
 
 def cmd_jobs(args: argparse.Namespace) -> int:
     with _open(args) as db:
+        steps.recover(db)  # a machine step whose process died shows as needing attention
         rows = db.jobs(state=args.state, batch_id=args.batch)
     if args.json:
         _print_json([report.job_summary(j) for j in rows])
@@ -89,6 +90,7 @@ def cmd_jobs(args: argparse.Namespace) -> int:
 
 def cmd_job(args: argparse.Namespace) -> int:
     with _open(args) as db:
+        steps.recover(db)
         rep = report.job_report(db, args.id)
     if args.json:
         _print_json(rep)
