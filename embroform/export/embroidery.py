@@ -42,7 +42,7 @@ from pyembroidery import EmbPattern, EmbThread
 from ..params import Hoop
 from ..stitches import StitchKind, StitchPlan
 from .decode import Decoded, decode_dst, decode_exp, decode_jef
-from .errors import FormatRefused, VerificationError
+from .errors import ExportError, FormatRefused, VerificationError
 
 CENTRE_TOLERANCE_MM = 0.5
 """The design's bounding box centre may be this far from the hoop centre."""
@@ -320,12 +320,30 @@ def encode_verified(plan: StitchPlan, name: str, hoop: Hoop) -> tuple[bytes, dic
         If the encoded bytes, decoded, do not match the plan.
     """
     spec = FORMATS[name]
+    check_fits_hoop(plan, hoop)
     why = refusal(spec, plan)
     if why is not None:
         raise FormatRefused(why, "Use design.exp (EXP keeps long floats as jumps without trims).")
     data = _encode(spec.writer, to_pattern(plan))
     figures = verify(spec.decoder(data), plan, spec, hoop)
     return data, figures
+
+
+def check_fits_hoop(plan: StitchPlan, hoop: Hoop) -> None:
+    """Refuse a plan with a needle position outside the hoop's field (centred on (0, 0)).
+
+    Raises
+    ------
+    ExportError
+    """
+    x0, y0, x1, y1 = plan.needle_extent()
+    hw, hh = hoop.width_mm / 2, hoop.height_mm / 2
+    if x0 < -hw or x1 > hw or y0 < -hh or y1 > hh:
+        raise ExportError(
+            f"The embroidery reaches x {x0:.1f}..{x1:.1f} mm, y {y0:.1f}..{y1:.1f} mm from the hoop "
+            f"centre, outside the {hoop.width_mm:g} x {hoop.height_mm:g} mm field of the {hoop.name} hoop.",
+            "Choose a larger hoop or a smaller object size; the lacing and tunnels reach beyond the cut contour.",
+        )
 
 
 def inf_bytes(plan: StitchPlan) -> bytes:

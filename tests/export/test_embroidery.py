@@ -193,7 +193,7 @@ def test_the_check_catches_a_tampered_file():
 def test_design_outside_the_hoop_is_refused_and_nothing_is_written(tmp_path):
     plan, contour = small_plan()
     small_hoop = P.replace(hoop=Hoop("tiny", 50.0, 50.0))
-    with pytest.raises(VerificationError, match="hoop"):
+    with pytest.raises(ExportError, match="outside the 50 x 50 mm field"):
         write_machine_files(tmp_path / "out", plan, contour, small_hoop)
     assert not (tmp_path / "out").exists()
 
