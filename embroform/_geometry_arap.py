@@ -99,30 +99,39 @@ def _closest_rotations(jac: np.ndarray) -> np.ndarray:
 
 
 def _max_safe_step(uv: np.ndarray, step: np.ndarray, tris: np.ndarray) -> float:
-    """Largest ``alpha`` in (0, 1] keeping every triangle's area positive, shrunk by 0.8."""
-    a, b, c = uv[tris[:, 0]], uv[tris[:, 1]], uv[tris[:, 2]]
-    da, db, dc = step[tris[:, 0]], step[tris[:, 1]], step[tris[:, 2]]
-    e1, e2 = b - a, c - a
-    d1, d2 = db - da, dc - da
-    q2 = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-    q1 = e1[:, 0] * d2[:, 1] + d1[:, 0] * e2[:, 1] - e1[:, 1] * d2[:, 0] - d1[:, 1] * e2[:, 0]
-    q0 = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    alpha = np.full(len(tris), np.inf)
-    lin = np.abs(q2) < 1e-30 * np.maximum(np.abs(q0), 1e-300)
+    """Largest ``alpha`` in (0, 1] keeping every triangle's area positive.
+
+    Each doubled signed area is ``q0 + q1 alpha + q2 alpha^2`` with ``q0 > 0``.
+    If every one stays positive on [0, 1] the full step is taken; otherwise
+    0.8 times the smallest positive root.
+    """
+    p, d = uv[tris], step[tris]
+    e, f = p[:, 1:] - p[:, :1], d[:, 1:] - d[:, :1]
+
+    def cross(x, y):
+        return x[:, 0] * y[:, 1] - x[:, 1] * y[:, 0]
+
+    q0 = cross(e[:, 0], e[:, 1])
+    q1 = cross(e[:, 0], f[:, 1]) + cross(f[:, 0], e[:, 1])
+    q2 = cross(f[:, 0], f[:, 1])
     with np.errstate(divide="ignore", invalid="ignore"):
-        r = -q0[lin] / q1[lin]
-        alpha[lin] = np.where(r > 0, r, np.inf)
-        quad = ~lin
-        disc = q1[quad] ** 2 - 4 * q2[quad] * q0[quad]
-        ok = disc >= 0
-        sq = np.sqrt(np.where(ok, disc, 0.0))
-        r1 = (-q1[quad] - sq) / (2 * q2[quad])
-        r2 = (-q1[quad] + sq) / (2 * q2[quad])
-        r1 = np.where(ok & (r1 > 0), r1, np.inf)
-        r2 = np.where(ok & (r2 > 0), r2, np.inf)
-        alpha[quad] = np.minimum(r1, r2)
-    amax = float(alpha.min()) if len(alpha) else np.inf
-    return 1.0 if amax > 1.0 / 0.8 else 0.8 * amax
+        vertex = np.where(q2 > 0, -q1 / (2 * q2), -1.0)
+        dips = (vertex > 0) & (vertex < 1) & (q0 - q1 * q1 / (4 * q2) <= 0)
+    bad = (q0 + q1 + q2 <= 0) | dips
+    if not np.any(bad):
+        return 1.0
+    q0, q1, q2 = q0[bad], q1[bad], q2[bad]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = np.maximum(q1 * q1 - 4 * q2 * q0, 0.0)
+        sq = np.sqrt(disc)
+        quad = np.abs(q2) > 1e-14 * np.maximum(np.abs(q1), np.abs(q0))
+        r1 = np.where(quad, (-q1 - sq) / (2 * q2), -q0 / q1)
+        r2 = np.where(quad, (-q1 + sq) / (2 * q2), np.inf)
+    roots = np.concatenate([r1, r2])
+    roots = roots[np.isfinite(roots) & (roots > 0)]
+    if len(roots) == 0:
+        return 1.0
+    return float(min(1.0, 0.8 * roots.min()))
 
 
 def _two_far_vertices(points: np.ndarray, loop: np.ndarray) -> tuple[int, int]:

@@ -68,7 +68,7 @@ def fit_cone(normals: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, floa
     return axis, float(axis @ mean)
 
 
-def cone_factors(topo: Topology, labels: np.ndarray, regions: list[int], faces: np.ndarray, tolerance: float) -> dict[int, list[float]]:
+def cone_factors(topo: Topology, labels: np.ndarray, regions: list[int], faces: np.ndarray, tolerance: float) -> dict[int, np.ndarray]:
     """Per-region cone-fit cost factor ``1 + (N.n - c)^2 / tolerance^2`` on ``faces``.
 
     Parameters
@@ -85,9 +85,9 @@ def cone_factors(topo: Topology, labels: np.ndarray, regions: list[int], faces: 
     Returns
     -------
     dict
-        Region -> list of length m (entries outside ``faces`` are 1).
+        Region -> (m,) float64 factors (1 outside ``faces``).
     """
-    out: dict[int, list[float]] = {}
+    out: dict[int, np.ndarray] = {}
     m = topo.n_faces
     for r in regions:
         sel = labels == r
@@ -96,12 +96,34 @@ def cone_factors(topo: Topology, labels: np.ndarray, regions: list[int], faces: 
             axis, c = fit_cone(topo.normals[sel], topo.areas[sel])
             dev = topo.normals[faces] @ axis - c
             fac[faces] = 1.0 + (dev / tolerance) ** 2
-        out[r] = fac.tolist()
+        out[r] = fac
     return out
 
 
-def grow(graph: DualGraph, allowed: np.ndarray, seeds: list[tuple[int, int]], factors: dict[int, list[float]] | None = None) -> dict[int, int]:
+def _subgraph(graph: DualGraph, allowed: np.ndarray, factor: np.ndarray | None):
+    """CSR dual graph restricted to ``allowed`` (local indices) and its face ids."""
+    from scipy.sparse import csr_matrix
+
+    fids = np.flatnonzero(allowed)
+    local = np.full(len(allowed), -1, dtype=np.int64)
+    local[fids] = np.arange(len(fids))
+    rows = np.repeat(np.arange(len(fids)), 3)
+    cols = local[graph.topo.neighbors[fids]].reshape(-1)
+    w = graph.base[fids].reshape(-1)
+    keep = cols >= 0
+    if factor is not None:
+        w = w * factor[graph.topo.neighbors[fids]].reshape(-1)
+    mat = csr_matrix((np.maximum(w[keep], 1e-300), (rows[keep], cols[keep])), shape=(len(fids), len(fids)))
+    return mat, fids, local
+
+
+def grow(graph: DualGraph, allowed: np.ndarray, seeds: list[tuple[int, int]], factors: dict[int, np.ndarray] | None = None) -> np.ndarray:
     """Grow regions from seed faces over the allowed faces (Dijkstra).
+
+    Without ``factors`` every face joins the region of its nearest seed (the
+    regions are connected: a face's shortest path stays in its region). With
+    per-region ``factors`` each region measures with its own metric; pieces
+    of a region cut off from its seeds then join a neighbouring region.
 
     Parameters
     ----------
@@ -112,35 +134,73 @@ def grow(graph: DualGraph, allowed: np.ndarray, seeds: list[tuple[int, int]], fa
         Seed faces (must be allowed) and the region each starts; a region
         may have several.
     factors : dict, optional
-        Region label -> per-face cost factor (see :func:`cone_factors`).
+        Region label -> (m,) per-face cost factor (see :func:`cone_factors`).
 
     Returns
     -------
-    dict
-        Face -> region label for every allowed face reachable from a seed.
+    (m,) int64
+        Region label per face, -1 for faces not allowed or unreachable.
     """
-    nb, base = graph.nb_list, graph.base_list
-    ok = allowed.tolist()
-    owner: dict[int, int] = {}
-    heap: list[tuple[float, int, int]] = [(0.0, f, r) for f, r in sorted(seeds)]
-    heapq.heapify(heap)
-    while heap:
-        d, f, r = heapq.heappop(heap)
-        if f in owner:
-            continue
-        owner[f] = r
-        fac = factors[r] if factors is not None else None
-        row_n, row_b = nb[f], base[f]
-        for k in range(3):
-            g = row_n[k]
-            if ok[g] and g not in owner:
-                step = row_b[k] * (fac[g] if fac is not None else 1.0)
-                heapq.heappush(heap, (d + step, g, r))
-    return owner
+    from scipy.sparse.csgraph import dijkstra
+
+    out = np.full(len(allowed), -1, dtype=np.int64)
+    seed_f = np.asarray([f for f, _ in seeds], dtype=np.int64)
+    seed_r = np.asarray([r for _, r in seeds], dtype=np.int64)
+    if factors is None:
+        mat, fids, local = _subgraph(graph, allowed, None)
+        _, _, src = dijkstra(mat, indices=local[seed_f], min_only=True, return_predecessors=True)
+        ok = src >= 0
+        lab_of_local = np.full(len(fids), -1, dtype=np.int64)
+        lab_of_local[local[seed_f]] = seed_r
+        out[fids[ok]] = lab_of_local[src[ok]]
+        return out
+    regions = sorted(set(seed_r.tolist()))
+    best = None
+    fids = np.flatnonzero(allowed)
+    for r in regions:
+        mat, fids, local = _subgraph(graph, allowed, factors[r])
+        d = dijkstra(mat, indices=local[seed_f[seed_r == r]], min_only=True)
+        if best is None:
+            best, lab = d, np.full(len(fids), r, dtype=np.int64)
+        else:
+            closer = d < best
+            best = np.where(closer, d, best)
+            lab[closer] = r
+    lab[~np.isfinite(best)] = -1
+    out[fids] = lab
+    return _reconnect(graph.topo, out, seed_f)
 
 
-def distances_from(graph: DualGraph, allowed: np.ndarray, sources: list[int]) -> dict[int, float]:
-    """Dual-graph distance (plain centroid steps) from a set of source faces.
+def _reconnect(topo: Topology, labels: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """Give region pieces without a seed to the neighbouring region they touch most."""
+    from ._geometry_mesh import face_components
+
+    labels = labels.copy()
+    seed_set = set(seeds.tolist())
+    nb = topo.neighbors
+    for _ in range(4):
+        changed = False
+        for r in sorted(set(labels[labels >= 0].tolist())):
+            comp = face_components(topo, labels == r)
+            n = int(comp.max()) + 1
+            if n <= 1:
+                continue
+            for c in range(n):
+                piece = np.flatnonzero(comp == c)
+                if seed_set.intersection(piece.tolist()):
+                    continue
+                nl = labels[nb[piece]].reshape(-1)
+                nl = nl[(nl >= 0) & (nl != r)]
+                if len(nl):
+                    labels[piece] = int(np.bincount(nl).argmax())
+                    changed = True
+        if not changed:
+            break
+    return labels
+
+
+def distances_from(graph: DualGraph, allowed: np.ndarray, sources: list[int]) -> np.ndarray:
+    """Dual-graph distance (crease-weighted centroid steps) from source faces.
 
     Parameters
     ----------
@@ -150,25 +210,22 @@ def distances_from(graph: DualGraph, allowed: np.ndarray, sources: list[int]) ->
 
     Returns
     -------
-    dict
-        Face -> distance, for faces reachable inside ``allowed``.
+    (m,) float64
+        Distance per face; ``inf`` outside ``allowed`` or where unreachable.
     """
-    nb, base = graph.nb_list, graph.base_list
-    ok = allowed.tolist()
-    dist: dict[int, float] = {}
-    heap = [(0.0, s) for s in sorted(set(sources))]
-    heapq.heapify(heap)
-    while heap:
-        d, f = heapq.heappop(heap)
-        if f in dist:
-            continue
-        dist[f] = d
-        row_n, row_b = nb[f], base[f]
-        for k in range(3):
-            g = row_n[k]
-            if ok[g] and g not in dist:
-                heapq.heappush(heap, (d + row_b[k], g))
-    return dist
+    from scipy.sparse.csgraph import dijkstra
+
+    mat, fids, local = _subgraph(graph, allowed, None)
+    d = dijkstra(mat, indices=local[np.asarray(sorted(set(sources)), dtype=np.int64)], min_only=True)
+    out = np.full(len(allowed), np.inf)
+    out[fids] = d
+    return out
+
+
+def farthest(dist: np.ndarray) -> int:
+    """Face with the largest finite distance (lowest id among ties)."""
+    d = np.where(np.isfinite(dist), dist, -1.0)
+    return int(np.argmax(d))
 
 
 def smooth_boundaries(topo: Topology, labels: np.ndarray, movable: np.ndarray, passes: int = 4) -> np.ndarray:
@@ -213,3 +270,41 @@ def smooth_boundaries(topo: Topology, labels: np.ndarray, movable: np.ndarray, p
             taken[f] = True
             labels[f] = new
     return labels
+
+
+def shortest_path(graph: DualGraph, allowed: np.ndarray, sources: list[int], targets: set[int]) -> list[int]:
+    """Cheapest dual-graph path inside ``allowed`` from any source to any target.
+
+    Parameters
+    ----------
+    graph : DualGraph
+    allowed : (m,) bool
+    sources : list of int
+    targets : set of int
+
+    Returns
+    -------
+    list of int
+        Faces from a source to a target (empty if none is reachable).
+    """
+    nb, base = graph.nb_list, graph.base_list
+    ok = allowed.tolist()
+    parent: dict[int, int] = {}
+    heap = [(0.0, s, -1) for s in sorted(set(sources))]
+    heapq.heapify(heap)
+    while heap:
+        d, f, p = heapq.heappop(heap)
+        if f in parent:
+            continue
+        parent[f] = p
+        if f in targets:
+            path = [f]
+            while parent[path[-1]] >= 0:
+                path.append(parent[path[-1]])
+            return path[::-1]
+        row_n, row_b = nb[f], base[f]
+        for k in range(3):
+            g = row_n[k]
+            if ok[g] and g not in parent:
+                heapq.heappush(heap, (d + row_b[k], g, f))
+    return []

@@ -142,16 +142,19 @@ def face_components(topo: Topology, mask: np.ndarray) -> np.ndarray:
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    ef = topo.edge_faces
-    keep = mask[ef[:, 0]] & mask[ef[:, 1]]
-    a, b = ef[keep, 0], ef[keep, 1]
-    m = topo.n_faces
-    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m))
+    fids = np.flatnonzero(mask)
+    out = np.full(topo.n_faces, -1, dtype=np.int64)
+    if len(fids) == 0:
+        return out
+    local = np.full(topo.n_faces, -1, dtype=np.int64)
+    local[fids] = np.arange(len(fids))
+    nb = local[topo.neighbors[fids]]
+    rows = np.repeat(np.arange(len(fids)), 3).reshape(-1, 3)
+    keep = nb >= 0
+    k = len(fids)
+    graph = coo_matrix((np.ones(int(keep.sum())), (rows[keep], nb[keep])), shape=(k, k))
     _, comp = connected_components(graph, directed=False)
-    out = np.full(m, -1, dtype=np.int64)
-    ids = comp[mask]
-    _, relabel = np.unique(ids, return_inverse=True)
-    out[mask] = relabel
+    out[fids] = comp
     return out
 
 

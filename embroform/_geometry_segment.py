@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._geometry_grow import DualGraph, cone_factors, distances_from, grow, smooth_boundaries
+from ._geometry_grow import (
+    DualGraph,
+    cone_factors,
+    distances_from,
+    farthest,
+    grow,
+    shortest_path,
+    smooth_boundaries,
+)
 from ._geometry_mesh import Topology, chart_shape, face_components
 from .errors import SegmentationError
 from .flatten import FlatPatch, flatten_faces
@@ -148,8 +156,7 @@ class Segmenter:
             allowed = free.copy()
             allowed[[f for f, _ in seeds]] = True
             owner = grow(graph, allowed, seeds)
-            for f, r in owner.items():
-                lab[f] = r
+            lab[owner >= 0] = owner[owner >= 0]
         self.labels = lab
         self.next_label = int(lab.max()) + 1
 
@@ -210,20 +217,31 @@ class Segmenter:
     def _split_best(self, r: int) -> bool:
         """Split chart ``r`` by the candidate with least resulting error."""
         lab_new = self.next_label
+        current = self._score(self.flats[r])
         best = None
+        seen: set[bytes] = set()
         for new in self._candidates(r, with_cuts=True):
             self.cancel.check()
             pa, pb = new == r, new == lab_new
+            key = np.packbits(pa).tobytes()
+            if key in seen:
+                continue
+            seen.add(key)
             if pa.sum() < self.params.min_patch_faces or pb.sum() < self.params.min_patch_faces:
                 continue
             if not (chart_shape(self.topo, pa).is_disk and chart_shape(self.topo, pb).is_disk):
                 continue
-            fa = flatten_faces(self.topo, np.flatnonzero(pa), r, *self._iterations())
-            fb = flatten_faces(self.topo, np.flatnonzero(pb), lab_new, *self._iterations())
+            bound = current if best is None else min(current, best[0])
+            big, small = (pa, pb) if pa.sum() >= pb.sum() else (pb, pa)
+            f_big = flatten_faces(self.topo, np.flatnonzero(big), r if big is pa else lab_new, *self._iterations())
+            if self._score(f_big) >= bound:
+                continue  # the larger part alone is already no better
+            f_small = flatten_faces(self.topo, np.flatnonzero(small), r if small is pa else lab_new, *self._iterations())
+            fa, fb = (f_big, f_small) if big is pa else (f_small, f_big)
             score = self._score(fa) + self._score(fb)
-            if best is None or score < best[0]:
+            if score < bound:
                 best = (score, new, fa, fb)
-        if best is None or best[0] >= self._score(self.flats[r]):
+        if best is None:
             return False
         self.labels = best[1]
         self._new_label()
@@ -234,14 +252,42 @@ class Segmenter:
     def _candidates(self, r: int, with_cuts: bool):
         """Yield label arrays with chart ``r`` split into ``r`` and ``next_label``."""
         mask = self.labels == r
+        for labels in self._raw_candidates(r, with_cuts):
+            yield self._open_enclosed(r, mask, labels)
+
+    def _open_enclosed(self, r: int, mask: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """If one part encloses the other, give the inner part a corridor to the chart's rim.
+
+        The corridor is the cheapest strip of the outer part's faces from the
+        inner part to the chart's outer boundary; moving it to the inner part
+        cuts the ring open, so both parts can be disks.
+        """
+        new_lab = self.next_label
+        nb = self.topo.neighbors
+        for inner, outer in ((new_lab, r), (r, new_lab)):
+            outer_mask = labels == outer
+            if len(chart_shape(self.topo, outer_mask).loops) <= 1:
+                continue
+            fids = np.flatnonzero(outer_mask)
+            nl = labels[nb[fids]]
+            sources = fids[(nl == inner).any(axis=1)].tolist()
+            targets = set(fids[(~mask[nb[fids]]).any(axis=1)].tolist())
+            if not sources or not targets:
+                continue
+            path = shortest_path(self.graph, outer_mask, sources, targets)
+            if path:
+                labels = labels.copy()
+                labels[path] = inner
+        return labels
+
+    def _raw_candidates(self, r: int, with_cuts: bool):
+        mask = self.labels == r
         fids = np.flatnonzero(mask)
         if len(fids) < 2:
             return
         start = int(fids[self.rng.integers(len(fids))])
-        d0 = distances_from(self.graph, mask, [start])
-        a = max(d0, key=lambda f: (d0[f], -f))
-        da = distances_from(self.graph, mask, [a])
-        b = max(da, key=lambda f: (da[f], -f))
+        a = farthest(distances_from(self.graph, mask, [start]))
+        b = farthest(distances_from(self.graph, mask, [a]))
         if a == b:
             return
         yield self._lloyd_split(r, mask, a, b)
@@ -253,8 +299,7 @@ class Segmenter:
                 k = len(ring)
                 for i, j in ((0, k // 2), (k // 4, (3 * k) // 4)):
                     yield self._grow_split(r, mask, ring[i], ring[j], None)
-                dp = distances_from(self.graph, mask, [ring[0]])
-                far = max(dp, key=lambda f: (dp[f], -f))
+                far = farthest(distances_from(self.graph, mask, [ring[0]]))
                 if far != ring[0]:
                     yield self._lloyd_split(r, mask, ring[0], far)
 
@@ -262,8 +307,7 @@ class Segmenter:
         new_lab = self.next_label
         owner = grow(self.graph, mask, [(a, r), (b, new_lab)], factors)
         labels = self.labels.copy()
-        for f, lab in owner.items():
-            labels[f] = lab
+        labels[owner >= 0] = owner[owner >= 0]
         return smooth_boundaries(self.topo, labels, mask)
 
     def _lloyd_split(self, r: int, mask: np.ndarray, a: int, b: int) -> np.ndarray:
@@ -291,8 +335,7 @@ class Segmenter:
         edge = fids[(~part[nb[fids]]).any(axis=1)]
         if len(edge) == 0 or len(edge) == len(fids):
             return int(fids[0])
-        d = distances_from(self.graph, part, edge.tolist())
-        return max(d, key=lambda f: (d[f], -f))
+        return farthest(distances_from(self.graph, part, edge.tolist()))
 
     def _worst_points(self, r: int, count: int = 2) -> list[int]:
         """Interior vertices of chart ``r`` with the largest local flattening error."""
