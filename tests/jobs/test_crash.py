@@ -8,7 +8,7 @@ import signal
 import time
 
 import pytest
-from jobfakes import FakeMachine, computed, fake_runner
+from tests.jobs.jobfakes import FakeMachine, computed, fake_runner
 
 from jobs import queue, steps, worker
 from jobs.db import JobDB

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 import pytest
-from jobfakes import fake_runner
+from tests.jobs.jobfakes import fake_runner
 
 from jobs import queue, worker
 from jobs.db import JobDB

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sqlite3
 
 import pytest
-from jobfakes import FakeMachine, computed
+from tests.jobs.jobfakes import FakeMachine, computed
 
 from jobs import queue, states, steps
 from jobs.errors import TransitionError
