@@ -189,7 +189,9 @@ def write_machine_files(
         [plan.xy[np.isin(plan.kinds, (StitchKind.STITCH, StitchKind.JUMP))]], rings
     )
     engrave = calibration_lines(hx, hy)
-    files["cut.gcode"] = cut_program(rings_to_polygon(rings), material, s_max=s_max).encode("ascii")
+    files["cut.gcode"] = cut_program(
+        rings_to_polygon(rings), material, hoop=hoop, s_max=s_max
+    ).encode("ascii")
     files["engrave.gcode"] = engrave_program((hx, hy), material, s_max=s_max).encode("ascii")
     files["frame.gcode"] = frame_program(rings_to_polygon(rings), hoop, s_max=s_max).encode("ascii")
     files["laser.pdf"] = laser_pdf(rings, engrave, hoop, material)

@@ -42,7 +42,8 @@ from pyembroidery import EmbPattern, EmbThread
 from ..params import Hoop
 from ..stitches import StitchKind, StitchPlan
 from .decode import Decoded, decode_dst, decode_exp, decode_jef
-from .errors import ExportError, FormatRefused, VerificationError
+from .errors import FormatRefused, VerificationError
+from .laser import check_in_hoop
 
 CENTRE_TOLERANCE_MM = 0.5
 """The design's bounding box centre may be this far from the hoop centre."""
@@ -336,14 +337,8 @@ def check_fits_hoop(plan: StitchPlan, hoop: Hoop) -> None:
     ------
     ExportError
     """
-    x0, y0, x1, y1 = plan.needle_extent()
-    hw, hh = hoop.width_mm / 2, hoop.height_mm / 2
-    if x0 < -hw or x1 > hw or y0 < -hh or y1 > hh:
-        raise ExportError(
-            f"The embroidery reaches x {x0:.1f}..{x1:.1f} mm, y {y0:.1f}..{y1:.1f} mm from the hoop "
-            f"centre, outside the {hoop.width_mm:g} x {hoop.height_mm:g} mm field of the {hoop.name} hoop.",
-            "Choose a larger hoop or a smaller object size; the lacing and tunnels reach beyond the cut contour.",
-        )
+    moving = np.isin(plan.kinds, (StitchKind.STITCH, StitchKind.JUMP))
+    check_in_hoop(plan.xy[moving], hoop, "embroidery (lacing and tunnels)")
 
 
 def inf_bytes(plan: StitchPlan) -> bytes:

@@ -150,13 +150,31 @@ def _footer() -> list[str]:
     return ["M5 S0", "G0 X0 Y0", "M5", "M2"]
 
 
+def check_in_hoop(points: np.ndarray, hoop: Hoop, what: str) -> None:
+    """Refuse points (n, 2) mm outside the hoop field centred on (0, 0).
+
+    Raises
+    ------
+    ExportError
+    """
+    pts = np.asarray(points, float).reshape(-1, 2)
+    (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
+    hw, hh = hoop.width_mm / 2, hoop.height_mm / 2
+    if x0 < -hw or x1 > hw or y0 < -hh or y1 > hh:
+        raise ExportError(
+            f"The {what} reaches x {x0:.1f}..{x1:.1f} mm, y {y0:.1f}..{y1:.1f} mm from the hoop centre, "
+            f"outside the {hoop.width_mm:g} x {hoop.height_mm:g} mm field of the {hoop.name} hoop.",
+            "Choose a larger hoop or a smaller object size.",
+        )
+
+
 def _join(lines: list[str]) -> str:
     text = "\n".join(lines) + "\n"
     check_gcode(text)
     return text
 
 
-def cut_program(contour, material: Material, *, s_max: int = 1000) -> str:
+def cut_program(contour, material: Material, *, hoop: Hoop | None = None, s_max: int = 1000) -> str:
     """``cut.gcode``: the contour cut with the material's cut setting.
 
     Parameters
@@ -164,9 +182,14 @@ def cut_program(contour, material: Material, *, s_max: int = 1000) -> str:
     contour : (n, 2) float, shapely Polygon or MultiPolygon
         mm, hoop frame.
     material : Material
+    hoop : Hoop, optional
+        If given, a contour outside its field is refused.
     s_max : int
         The machine's ``$30``.
     """
+    rings = contour_rings(contour)
+    if hoop is not None:
+        check_in_hoop(np.vstack(rings), hoop, "cut contour")
     c = material.cut
     head = _header(
         f"laser cut: {material.name} {material.thickness_mm:g} mm",
@@ -175,7 +198,7 @@ def cut_program(contour, material: Material, *, s_max: int = 1000) -> str:
             f"cut {c.power_pct:g}% = S{s_value(c.power_pct, s_max)}, {c.speed_mm_min:g} mm/min, {c.passes} pass{'es' if c.passes != 1 else ''}"
         ],
     )
-    return _join(head + _paths(contour_rings(contour), c, s_max) + _footer())
+    return _join(head + _paths(rings, c, s_max) + _footer())
 
 
 def engrave_program(
@@ -207,12 +230,8 @@ def frame_program(contour, hoop: Hoop, *, s_max: int = 1000) -> str:
     """
     rings = contour_rings(contour)
     pts = np.vstack(rings)
+    check_in_hoop(pts, hoop, "cut contour")
     (x0, y0), (x1, y1) = pts.min(axis=0), pts.max(axis=0)
-    if x1 - x0 > hoop.width_mm or y1 - y0 > hoop.height_mm:
-        raise ExportError(
-            f"The cut contour ({x1 - x0:.1f} x {y1 - y0:.1f} mm) does not fit the "
-            f"{hoop.width_mm:g} x {hoop.height_mm:g} mm hoop."
-        )
     box = [(x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)]
     lines = _header("frame: bounding box of the cut at zero power (laser off)", s_max, [])
     lines += [f"G0 X{_num(x0)} Y{_num(y0)}"]
