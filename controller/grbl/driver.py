@@ -741,7 +741,14 @@ class _Stream:
                     if not d._replies and d._lost is None and not d._abort.is_set():
                         d._cond.wait(min(0.02, max(0.0, next_poll - d.clock())))
         except ConnectionLost as exc:
-            return self._finish(Outcome.INTERRUPTED, exc)
+            lost = ConnectionLost(
+                f"Lost the connection to {d.transport.name} after {self.acked} of {len(lines)} "
+                f"lines ({exc.message}); the job is interrupted.",
+                "Nothing was resent. The controller finishes the moves it had buffered, then stops; "
+                "check the machine, reconnect, and re-establish its position before a new run.",
+            )
+            lost.__cause__ = exc
+            return self._finish(Outcome.INTERRUPTED, lost)
         except DeviceStalled as exc:
             try:
                 d.feed_hold()

@@ -35,7 +35,7 @@ class GrblFaults:
     garbage_every : int or None
         After every n-th ``ok``, also send a line of noise.
     split_replies : bool
-        Send replies a byte at a time with short gaps, so the host reads
+        Send replies three bytes at a time with short gaps, so the host reads
         partial lines.
     reply_latency : float
         Extra seconds before each reply is sent (a slow link or a busy bridge).

@@ -344,7 +344,7 @@ class GrblSimulator:
             return
         allowed = self._out_pacer.allowance(now)
         if self.faults.split_replies:
-            allowed = min(allowed, 1)
+            allowed = min(allowed, 3)
         if allowed <= 0:
             return
         try:
@@ -358,7 +358,7 @@ class GrblSimulator:
         self._out_pacer.used(now, written)
         self.bytes_out += written
         if self.faults.split_replies:
-            time.sleep(0.0005)
+            time.sleep(0.0002)  # let the host read a fragment before the rest arrives
 
     def _reply(self, data: bytes) -> None:
         ready = time.monotonic() + self.faults.reply_latency

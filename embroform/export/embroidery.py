@@ -274,6 +274,8 @@ def verify(decoded: Decoded, plan: StitchPlan, spec: FormatSpec, hoop: Hoop) -> 
             problems.append(
                 f"the design's centre is {centre.round(2).tolist()} mm from the hoop centre"
             )
+    if decoded.format == "dst" and len(pos):
+        problems += _dst_header_problems(decoded.header, pos)
     if problems:
         raise VerificationError(
             f"The {spec.name.upper()} file read back does not match the stitch plan: "
@@ -282,6 +284,29 @@ def verify(decoded: Decoded, plan: StitchPlan, spec: FormatSpec, hoop: Hoop) -> 
             "The file was not written. This is a defect of the export; report it with the design.",
         )
     return file_figures(decoded, spec)
+
+
+def _dst_header_problems(header: dict, pos: np.ndarray) -> list[str]:
+    """The DST header's colour count and extents against the decoded records.
+
+    The extents are compared per axis as unordered pairs, because writers
+    disagree on which of ``+Y``/``-Y`` is up; for a centred design they agree.
+    """
+    out = []
+    if header.get("CO", "").strip() != "1":
+        out.append(f"the DST header counts {header.get('CO')!r} colour changes, expected 1")
+    try:
+        ext = {k: abs(int(header[k])) for k in ("+X", "-X", "+Y", "-Y")}
+    except (KeyError, ValueError):
+        return [*out, "the DST header lacks its extents"]
+    lo, hi = pos.min(axis=0), pos.max(axis=0)
+    for axis, (a, b) in enumerate((("+X", "-X"), ("+Y", "-Y"))):
+        want = sorted((int(hi[axis]), int(-lo[axis])))
+        if np.abs(np.subtract(sorted((ext[a], ext[b])), want)).max() > 5:
+            out.append(
+                f"the DST header extents {a}/{b} = {ext[a]}/{ext[b]} do not match the records"
+            )
+    return out
 
 
 def file_figures(decoded: Decoded, spec: FormatSpec) -> dict[str, float]:

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from controller.grbl.codes import ALARMS, ERRORS, REALTIME_BYTES, Realtime, alarm_meaning, error_meaning
+from controller.grbl.codes import (
+    ALARMS,
+    ERRORS,
+    REALTIME_BYTES,
+    Realtime,
+    alarm_meaning,
+    error_meaning,
+)
 from controller.grbl.protocol import (
     AlarmReply,
     Banner,

@@ -223,3 +223,16 @@ def test_inf_lists_the_two_thread_colours(small_files):
         bytes.fromhex(mf.plan.colours[0][1:]) in data
         and bytes.fromhex(mf.plan.colours[1][1:]) in data
     )
+
+
+def test_the_check_reads_the_dst_header():
+    plan, contour = small_plan()
+    plan, _, _ = centre_design(plan, contour_rings(contour))
+    data, _ = encode_verified(plan, "dst", P.hoop)
+    assert b"CO:  1" in data
+    with pytest.raises(VerificationError, match="colour changes"):
+        verify(decode_dst(data.replace(b"CO:  1", b"CO:  3", 1)), plan, FORMATS["dst"], P.hoop)
+    i = data.index(b"+X:")
+    wrong = data[: i + 3] + b"  999" + data[i + 8 :]
+    with pytest.raises(VerificationError, match="extents"):
+        verify(decode_dst(wrong), plan, FORMATS["dst"], P.hoop)
