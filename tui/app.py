@@ -31,6 +31,7 @@ from .screens.job import JobPane
 from .screens.log import LogPane
 from .screens.modals import AskScreen, ConfirmScreen, HelpScreen, SubmitRequest, SubmitScreen
 from .screens.queue import STATE_FILTERS, QueuePane
+from .widgets.checklist import Checklist
 
 TABS = ("queue", "job", "devices", "log")
 
@@ -355,8 +356,7 @@ class DashboardApp(App[None]):
             f"Start {step} of job {job.id} ({job.name}) on its machine now? The step is recorded "
             "as started first; if it is interrupted it is never resent by itself.", "Start", "Not yet",
             f"{step} of job {job.id}", self.backend.run_step, job.id, step,
-            done=lambda _: f"Job {job.id}: {step} finished on its machine. "
-                           "Check the work, tick the checklist and confirm (y).",
+            done=lambda _: f"Job {job.id}: {step} finished on its machine.",
             group="machine", danger=False)
 
     def action_confirm_step(self) -> None:
@@ -365,8 +365,15 @@ class DashboardApp(App[None]):
             return
         detail, step = found
         ticked = self.job_pane.ticked()
-        self.call_backend("confirm", self.backend.confirm_step, detail.job.id, step, ticked,
-                          done=lambda _: f"Job {detail.job.id}: {step} confirmed done.")
+        items = self.job_pane.query_one(Checklist).items
+        label, args = "confirm", (self.backend.confirm_step, detail.job.id, step, ticked)
+        done = lambda _: f"Job {detail.job.id}: {step} confirmed done."  # noqa: E731
+        if len(ticked) < len(items):
+            self.ask_then_call(f"{len(items) - len(ticked)} of {len(items)} checklist items of {step} are not "
+                               "ticked. Confirm the step is done anyway?", "Confirm", "Go back", label, *args,
+                               done=done)
+        else:
+            self.call_backend(label, *args, done=done)
 
     def action_redo_step(self) -> None:
         found = self._current_step()

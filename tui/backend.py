@@ -24,7 +24,7 @@ from typing import Any, Protocol
 
 from .preview_data import Preview
 
-ACTIVE_DEVICE_STATES = frozenset({"run", "hold", "jog", "home", "stitching", "colour_stop", "delivering"})
+ACTIVE_DEVICE_STATES = frozenset({"run", "hold", "jog", "home", "stitching", "paused", "colour_stop", "delivering"})
 """Device states (lower case) in which a machine is busy with a job."""
 
 
@@ -204,7 +204,7 @@ class DeviceInfo:
     @property
     def busy(self) -> bool:
         """Whether the machine is running (or holding) a job."""
-        return self.connected and self.state.lower() in ACTIVE_DEVICE_STATES
+        return self.connected and self.state.lower().split(":")[0] in ACTIVE_DEVICE_STATES
 
 
 class Backend(Protocol):

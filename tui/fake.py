@@ -300,7 +300,13 @@ class FakeBackend:
             self._dev(name, state="Idle" if name == "laser" else "finished", progress=1.0, eta_s=0.0,
                       laser_off=True if name == "laser" else None, message="",
                       buffer_fill=0.0 if name == "laser" else None, log=(*dev.log, f"job {job_id} {step}: finished"))
-            self._set_step(job_id, step, message="machine finished; confirm to go on")
+            self._set_step(job_id, step, state="done", message="machine finished")
+            self._advance(job_id, step)
+
+    def _advance(self, job_id: int, step: str) -> None:
+        nxt = STEPS.index(step) + 1
+        self._set_job(job_id, state=STEPS[nxt] if nxt < len(STEPS) else "done",
+                      step=STEPS[nxt] if nxt < len(STEPS) else step)
 
     def confirm_step(self, job_id: int, step: str, ticked: Sequence[int] = (), note: str = "") -> None:
         with self._lock:
@@ -310,17 +316,12 @@ class FakeBackend:
                 raise FakeError(f"'{step}' cannot be confirmed by the operator.", "Wait for compute to finish.")
             if job.state != "needs_attention":
                 self._check_at(job, step)
-                if st.kind == "machine" and (st.state != "started" or "finished" not in st.message):
-                    raise FakeError(f"Job {job.id}'s {step} has not run on its machine yet.",
-                                    "Start it on the machine first.")
-            count = len(st.instructions.get("checklist", []))
-            if set(ticked) != set(range(count)):
-                raise FakeError(f"{count - len(set(ticked))} checklist item(s) of {step} are not ticked.",
-                                "Tick every item once it is done, then confirm.")
+                if st.kind == "machine":
+                    raise FakeError(f"Job {job.id}'s {step} runs on its machine; it is not confirmed by hand.",
+                                    "Start it on the machine (s).")
             self._set_step(job.id, step, state="done", message=note)
-            nxt = STEPS.index(step) + 1
-            self._set_job(job.id, state=STEPS[nxt] if nxt < len(STEPS) else "done",
-                          step=STEPS[nxt] if nxt < len(STEPS) else step)
+            self._event("step_confirmed", job.id, step, ticked=sorted(ticked))
+            self._advance(job.id, step)
 
     def redo_step(self, job_id: int, step: str) -> None:
         with self._lock:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Awaitable, Callable
-from datetime import timezone
+from datetime import UTC
 
 import pytest
 
@@ -42,7 +42,7 @@ def still_demo(tmp_path) -> FakeBackend:
 def make_app() -> Callable[..., DashboardApp]:
     def make(backend, **kwargs) -> DashboardApp:
         kwargs.setdefault("poll_interval", 0.05)
-        kwargs.setdefault("tz", timezone.utc)
+        kwargs.setdefault("tz", UTC)
         return DashboardApp(backend, **kwargs)
 
     return make

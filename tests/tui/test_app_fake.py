@@ -45,6 +45,7 @@ async def test_whole_job_through_the_fake(fake, make_app, tmp_path: Path) -> Non
         for step in ("laser_cut", "stabiliser", "engrave", "embroider", "wash"):
             await wait_until(pilot, lambda s=step: app.detail.current.name == s
                              and app.job_pane.query_one("#checklist").items, what=f"at {step}")
+            await tick_all(pilot, app)
             if app.detail.current.kind == "machine":
                 await pilot.press("s")
                 await wait_until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
@@ -57,10 +58,8 @@ async def test_whole_job_through_the_fake(fake, make_app, tmp_path: Path) -> Non
                     await pilot.press("k")
                     await wait_until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
                     await pilot.press("y")
-                await wait_until(pilot, lambda s=step: "finished" in app.detail.step(s).message,
-                                 what=f"{step} finished")
-            await tick_all(pilot, app)
-            await pilot.press("y")
+            else:
+                await pilot.press("y")
             await wait_until(pilot, lambda s=step: app.detail.step(s).state == "done", what=f"{step} done")
         await wait_until(pilot, lambda: app.detail.job.state == "done")
         assert [s.state for s in fake.job(job_id).steps] == ["done"] * 6
