@@ -288,11 +288,23 @@ class PointsParams:
     max_spacing_mm : float or None
         Largest gap between neighbouring points on a boundary (paper: 20 mm);
         ``None`` adds no points (Figure 13, left).
+    min_spacing_mm : float or None
+        Closest two merge points may be (tunnel centres); closer candidates
+        crowd and only the most curved is kept. ``None`` derives it from the
+        tunnel: ``length + 2 * skirt_margin + stitch_gap`` (7 mm), so the
+        lacing's stitch points beside one tunnel stay out of the next one's
+        skirt box.
+    min_gap_mm : float or None
+        A set whose points are closer than this to each other is dropped (its
+        boundaries already nearly meet). ``None`` derives ``2 * d_out`` (4 mm):
+        closer, the two tunnels would overlap beyond their boundaries.
     """
 
     window_mesh_units: int = 3
     top_fraction: float = 0.10
     max_spacing_mm: float | None = 20.0
+    min_spacing_mm: float | None = None
+    min_gap_mm: float | None = None
 
 
 CRITERIA: dict[str, PointsParams] = {

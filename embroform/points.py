@@ -1,0 +1,721 @@
+"""Merge point sets on the layout's contour (paper sections 3.3 and 4.2).
+
+A *merge set* is a group of contour points that are one point of the 3D
+surface and must be pulled together: two copies of a point of an open seam,
+or three (or more) copies of a 3D corner where several patches meet.
+
+Matching is explicit and exact. Every contour edge of the layout is one mesh
+edge of one boundary chain (``Layout.contour_vertex`` gives its two global
+vertex ids, ``PatchGraph.boundaries`` the chain), so a point on it has a
+*seam parameter* ``s`` on that chain (``j + t`` on chain edge ``j``). The
+other patch's copy of the same edge is elsewhere on the contour, and the
+point with the same ``s`` on it is the matching point. A 3D corner's copies
+are the contour points whose global vertex is the corner.
+
+Selection, in order (all thresholds in :class:`embroform.params.PointsParams`):
+
+1. **Curvature.** Each contour edge ``k`` gets the turning angle of the
+   window of ``window_mesh_units`` edges centred on it (the sum of the signed
+   turns between consecutive edges of the window, absolute value). The edges
+   with the largest ``top_fraction`` of angles are candidates; the candidate
+   point is the edge's midpoint, its set the midpoint plus its matching point.
+2. **Corners.** Every 3D corner with at least two distinct contour copies is
+   a set (copies that coincide, glued by the layout, count once).
+3. **Too close.** A set whose points lie closer than ``min_gap_mm`` to each
+   other is dropped (its boundaries already nearly meet), unless it has three
+   or more distinct points.
+4. **Crowding.** Greedily by decreasing turning angle (corners first), a set
+   is kept only if each of its points is at least ``min_spacing_mm`` from
+   every point already kept; corner sets with three or more points are
+   always kept.
+5. **Spacing.** Along each copy of each boundary, between neighbouring
+   anchors (kept points, boundary ends, the ends of a glued span), gaps
+   longer than ``max_spacing_mm`` receive evenly spaced new sets (even in 3D
+   arc length), as few as close every gap, unless that would put points
+   closer than ``min_spacing_mm``; gaps that stay too long are counted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .draw import TUNNEL, Canvas, colour
+from .errors import StageError
+from .params import Params
+from .progress import NEVER, CancelToken, Progress, no_progress
+from .results import freeze
+
+KIND_CURVATURE = 0
+KIND_CORNER = 1
+KIND_SPACING = 2
+KIND_NAMES = ("curvature", "corner", "spacing")
+
+
+class PointsError(StageError):
+    """The contour cannot be matched to the patch graph."""
+
+    stage = "points"
+
+
+@dataclass(frozen=True)
+class MergeSets:
+    """The merge point sets on the contour.
+
+    Points are numbered in contour order (counter-clockwise from contour point
+    0); sets are numbered by their first point.
+
+    Attributes
+    ----------
+    point_xy : (p, 2) float64
+        Point positions, mm, hoop frame (on the contour).
+    point_set : (p,) int64
+        Merge set of each point.
+    point_edge : (p,) int64
+        Contour edge the point lies on (from contour point ``e`` to ``e + 1``).
+    point_t : (p,) float64
+        Position on that edge, in [0, 1).
+    point_arc : (p,) float64
+        Arc length along the contour from contour point 0, mm.
+    point_patch : (p,) int64
+        Patch whose copy the point is.
+    point_boundary : (p,) int64
+        Boundary the point lies on (-1 for a corner copy, which ends two).
+    point_param : (p,) float64
+        Seam parameter on that boundary's chain (``j + t``; nan for corners).
+    point_tangent : (p, 2) float64
+        Unit vector along the contour (counter-clockwise direction).
+    point_normal : (p, 2) float64
+        Unit vector across the contour, pointing out of the patch.
+    point_chain_dir : (p,) int64
+        +1 if the contour runs along the boundary chain (increasing ``s``)
+        at the point, -1 if against it, 0 for corners.
+    set_kind : (s,) int64
+        0 curvature, 1 corner, 2 spacing (``KIND_NAMES``).
+    set_boundary : (s,) int64
+        Boundary of a seam set, -1 for a corner set.
+    set_param : (s,) float64
+        Seam parameter of a seam set (nan for corners).
+    set_vertex : (s,) int64
+        Global vertex of a corner set, -1 otherwise.
+    set_score : (s,) float64
+        Turning angle (radians) that selected the set; inf for corners, 0
+        for spacing sets.
+    near_boundary, near_param : (q,) int64, (q,) float64
+        Candidates dropped because their copies already nearly meet; they
+        close their seam there (used by ``seams_laced_fraction``).
+    candidates : int
+        Curvature candidates before filtering.
+    dropped_close, dropped_crowded, added_spacing : int
+    long_gaps : int
+        Gaps along a boundary copy still longer than ``max_spacing_mm``.
+    max_gap_mm : float
+        Longest gap between neighbouring anchors on any boundary copy.
+    min_spacing_mm, min_gap_mm : float
+        The thresholds used.
+    """
+
+    point_xy: np.ndarray
+    point_set: np.ndarray
+    point_edge: np.ndarray
+    point_t: np.ndarray
+    point_arc: np.ndarray
+    point_patch: np.ndarray
+    point_boundary: np.ndarray
+    point_param: np.ndarray
+    point_tangent: np.ndarray
+    point_normal: np.ndarray
+    point_chain_dir: np.ndarray
+    set_kind: np.ndarray
+    set_boundary: np.ndarray
+    set_param: np.ndarray
+    set_vertex: np.ndarray
+    set_score: np.ndarray
+    near_boundary: np.ndarray
+    near_param: np.ndarray
+    candidates: int
+    dropped_close: int
+    dropped_crowded: int
+    added_spacing: int
+    long_gaps: int
+    max_gap_mm: float
+    min_spacing_mm: float
+    min_gap_mm: float
+    point_xyz: np.ndarray
+    chain_offset: np.ndarray
+    chain_arclen_mm: np.ndarray
+    chain_loop: np.ndarray
+    glued_lo: np.ndarray
+    glued_hi: np.ndarray
+    end_set: np.ndarray
+
+    @property
+    def n_sets(self) -> int:
+        return int(len(self.set_kind))
+
+    @property
+    def n_points(self) -> int:
+        return int(len(self.point_set))
+
+    def members(self, s: int) -> np.ndarray:
+        """(m,) int64: the points of set ``s`` in contour order."""
+        return np.flatnonzero(self.point_set == s)
+
+
+# ------------------------------------------------------------------ contour
+
+
+@dataclass(frozen=True)
+class ContourMap:
+    """The contour's edges matched to boundary chains (internal helper).
+
+    Attributes
+    ----------
+    xy : (c, 2) float64
+    patch, vertex : (c,) int64
+    edge_boundary : (c,) int64
+        Boundary of contour edge ``e`` (from point e to e + 1).
+    edge_chain : (c,) int64
+        Chain edge index j of contour edge e on that boundary.
+    edge_dir : (c,) int64
+        +1 if the contour edge runs from chain vertex j to j + 1.
+    arc : (c + 1,) float64
+        Arc length at each contour point (and the total at the end).
+    lookup : dict (boundary, chain edge, patch) -> contour edge
+    """
+
+    xy: np.ndarray
+    patch: np.ndarray
+    vertex: np.ndarray
+    edge_boundary: np.ndarray
+    edge_chain: np.ndarray
+    edge_dir: np.ndarray
+    arc: np.ndarray
+    lookup: dict
+
+    @property
+    def n(self) -> int:
+        return int(len(self.xy))
+
+    def at(self, e: int, t: float) -> np.ndarray:
+        a, b = self.xy[e], self.xy[(e + 1) % self.n]
+        return a + t * (b - a)
+
+    def param(self, e: int, t: float) -> float:
+        j = float(self.edge_chain[e])
+        return j + t if self.edge_dir[e] > 0 else j + 1.0 - t
+
+    def locate(self, b: int, s: float, patch: int) -> tuple[int, float] | None:
+        """Contour edge and t of the copy on ``patch`` of seam point (b, s)."""
+        j = int(math.floor(s))
+        frac = s - j
+        for jj, ff in ((j, frac), (j - 1, 1.0)) if frac < 1e-12 else ((j, frac),):
+            e = self.lookup.get((b, jj, patch))
+            if e is None:
+                continue
+            t = ff if self.edge_dir[e] > 0 else 1.0 - ff
+            if t >= 1.0 - 1e-12:
+                return ((e + 1) % self.n, 0.0)
+            return (e, t)
+        return None
+
+
+def contour_map(layout, graph) -> ContourMap:
+    """Match every contour edge of ``layout`` to its boundary chain edge.
+
+    Raises
+    ------
+    PointsError
+        If a contour edge is not an edge of any boundary of its patch.
+    """
+    xy = np.asarray(layout.contour_mm, dtype=np.float64)
+    patch = np.asarray(layout.contour_patch, dtype=np.int64)
+    vertex = np.asarray(layout.contour_vertex, dtype=np.int64)
+    n = len(xy)
+    if n < 3:
+        raise PointsError("The layout's contour has fewer than three points.", "Run the layout stage again.")
+    edge_of: dict[tuple[int, int], tuple[int, int]] = {}
+    for b in graph.boundaries:
+        ch = np.asarray(b.vertices, dtype=np.int64)
+        for j in range(len(ch) - 1):
+            u, w = int(ch[j]), int(ch[j + 1])
+            edge_of[(min(u, w), max(u, w))] = (b.index, j)
+    eb = np.empty(n, np.int64)
+    ej = np.empty(n, np.int64)
+    ed = np.empty(n, np.int64)
+    lookup: dict[tuple[int, int, int], int] = {}
+    for e in range(n):
+        u, w = int(vertex[e]), int(vertex[(e + 1) % n])
+        hit = edge_of.get((min(u, w), max(u, w)))
+        if hit is None or patch[e] not in graph.boundaries[hit[0]].patches:
+            raise PointsError(
+                f"Contour edge {e} (mesh vertices {u}-{w}, patch {patch[e]}) is not on any boundary of that patch.",
+                "The layout and the patch graph do not belong together; run both stages again.",
+            )
+        eb[e], ej[e] = hit
+        ed[e] = 1 if int(graph.boundaries[hit[0]].vertices[hit[1]]) == u else -1
+        lookup[(hit[0], hit[1], int(patch[e]))] = e
+    seg = np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    return ContourMap(xy, patch, vertex, eb, ej, ed, arc, lookup)
+
+
+def turning_angles(xy: np.ndarray, window: int) -> np.ndarray:
+    """Windowed turning angle of every edge of a closed polygon.
+
+    Parameters
+    ----------
+    xy : (c, 2) float64
+        Polygon points; edge ``k`` runs from point k to k + 1.
+    window : int
+        Number of edges in the window centred on each edge (odd; 3 in the paper).
+
+    Returns
+    -------
+    (c,) float64
+        Absolute total turn (radians) across each edge's window.
+    """
+    d = np.roll(xy, -1, axis=0) - xy
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    turn = (np.roll(ang, -1) - ang + np.pi) % (2 * np.pi) - np.pi  # turn from edge k to k+1
+    h = max(window, 1) // 2
+    total = np.zeros(len(xy))
+    for off in range(-h, h):
+        total += np.roll(turn, -off)
+    return np.abs(total)
+
+
+# ------------------------------------------------------------------ selection
+
+
+@dataclass
+class _Set:
+    kind: int
+    boundary: int
+    param: float
+    vertex: int
+    score: float
+    copies: list  # [(edge, t, patch)]
+
+
+def _tangent(cm: ContourMap, e: int, t: float) -> np.ndarray:
+    n = cm.n
+    d_out = cm.xy[(e + 1) % n] - cm.xy[e]
+    if t > 1e-9:
+        v = d_out
+    else:
+        d_in = cm.xy[e] - cm.xy[(e - 1) % n]
+        v = d_in / max(np.linalg.norm(d_in), 1e-12) + d_out / max(np.linalg.norm(d_out), 1e-12)
+        if np.linalg.norm(v) < 1e-9:
+            v = d_out
+    return v / max(float(np.linalg.norm(v)), 1e-12)
+
+
+def _seam_set(cm: ContourMap, graph, b: int, s: float, kind: int, score: float) -> _Set | None:
+    copies = []
+    for p in graph.boundaries[b].patches:
+        hit = cm.locate(b, s, p)
+        if hit is not None:
+            copies.append((hit[0], hit[1], p))
+    if len(copies) < 2:
+        return None
+    return _Set(kind, b, s, -1, score, copies)
+
+
+def _positions(cm: ContourMap, st: _Set) -> np.ndarray:
+    return np.array([cm.at(e, t) for e, t, _ in st.copies])
+
+
+def _distinct_corner_copies(cm: ContourMap, v: int, tol: float) -> list:
+    idx = np.flatnonzero(cm.vertex == v)
+    out: list = []
+    for i in idx:
+        if all(np.linalg.norm(cm.xy[i] - cm.xy[j]) > tol for j, _, _ in out):
+            out.append((int(i), 0.0, int(cm.patch[i])))
+    return out
+
+
+def merge_points(
+    layout,
+    graph,
+    mesh,
+    params: Params,
+    progress: Progress = no_progress,
+    cancel: CancelToken = NEVER,
+) -> MergeSets:
+    """Find the merge point sets on the layout's contour.
+
+    Parameters
+    ----------
+    layout : Layout
+        The packed layout (contour in mm with its patch and vertex mapping).
+    graph : PatchGraph
+        Boundaries as ordered chains of global vertex ids.
+    mesh : Mesh
+        The mesh (3D lengths along the chains, for even spacing).
+    params : Params
+        ``params.points`` (criteria) and ``params.tunnel`` (derived thresholds).
+    progress, cancel
+        Progress callback (stage ``"points"``) and cancel token.
+
+    Returns
+    -------
+    MergeSets
+
+    Raises
+    ------
+    PointsError
+        If the contour does not match the patch graph.
+    """
+    pp, tp = params.points, params.tunnel
+    min_spacing = pp.min_spacing_mm if pp.min_spacing_mm is not None else tp.length_mm + 2 * tp.skirt_margin_mm + tp.stitch_gap_mm
+    min_gap = pp.min_gap_mm if pp.min_gap_mm is not None else 2 * tp.d_out_mm
+    glue_tol = 1e-6 * max(1.0, float(np.ptp(np.asarray(layout.contour_mm), axis=0).max()))
+    cm = contour_map(layout, graph)
+    progress("points", 0.1, "turning angles")
+    lengths = np.diff(cm.arc)
+    ang = turning_angles(cm.xy, pp.window_mesh_units)
+    valid = lengths > glue_tol
+    k_top = max(1, int(math.ceil(pp.top_fraction * int(valid.sum()))))
+    order = np.argsort(-np.where(valid, ang, -1.0), kind="stable")[:k_top]
+
+    sets: dict[tuple, _Set] = {}
+    for e in order:
+        cancel.check()
+        b = int(cm.edge_boundary[e])
+        s = cm.param(int(e), 0.5)
+        key = ("seam", b, round(s, 9))
+        st = _seam_set(cm, graph, b, s, KIND_CURVATURE, float(ang[e]))
+        if st is None:
+            continue
+        if key in sets:
+            sets[key].score = max(sets[key].score, st.score)
+        else:
+            sets[key] = st
+    candidates = len(sets)
+    corner_sets = []
+    for v in np.asarray(graph.corners, dtype=np.int64):
+        copies = _distinct_corner_copies(cm, int(v), glue_tol)
+        if len(copies) >= 2:
+            corner_sets.append(_Set(KIND_CORNER, -1, float("nan"), int(v), float("inf"), copies))
+
+    # too close: drop seam sets whose copies nearly meet (corners with >= 3 copies never)
+    near: list[tuple[int, float]] = []
+    kept: list[_Set] = []
+    dropped_close = 0
+    for st in [*corner_sets, *sets.values()]:
+        pos = _positions(cm, st)
+        spread = max(float(np.linalg.norm(pos[i] - pos[j])) for i in range(len(pos)) for j in range(i + 1, len(pos)))
+        if len(pos) < 3 and spread < min_gap:
+            dropped_close += 1
+            if st.boundary >= 0:
+                near.append((st.boundary, st.param))
+            continue
+        kept.append(st)
+    progress("points", 0.4, "crowding")
+    # crowding: greedy by score
+    kept.sort(key=lambda s: (-s.score, s.kind, s.boundary, s.param if s.boundary >= 0 else s.vertex))
+    accepted: list[_Set] = []
+    acc_pos = np.zeros((0, 2))
+    dropped_crowded = 0
+    for st in kept:
+        cancel.check()
+        pos = _positions(cm, st)
+        protected = st.kind == KIND_CORNER and len(pos) >= 3
+        if not protected and len(acc_pos):
+            dmin = np.min(np.linalg.norm(pos[:, None, :] - acc_pos[None, :, :], axis=2))
+            if dmin < min_spacing:
+                dropped_crowded += 1
+                continue
+        accepted.append(st)
+        acc_pos = np.vstack([acc_pos, pos])
+
+    progress("points", 0.6, "spacing")
+    added, long_gaps, max_gap = _add_spacing(cm, graph, mesh, layout, accepted, pp.max_spacing_mm, min_spacing, min_gap, near, cancel)
+    accepted += added
+    progress("points", 0.9, "numbering")
+    ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
+    return _with_seams(ms, graph, mesh, layout)
+
+
+def _point_3d(mesh, graph, b: int, s: float, vertex: int) -> np.ndarray:
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    if b < 0:
+        return v[vertex]
+    ch = np.asarray(graph.boundaries[b].vertices)
+    j = min(int(math.floor(s)), len(ch) - 2)
+    t = s - j
+    return (1 - t) * v[ch[j]] + t * v[ch[j + 1]]
+
+
+def _with_seams(ms: MergeSets, graph, mesh, layout) -> MergeSets:
+    """Add the 3D data that the seam-closure figure needs."""
+    import dataclasses
+
+    scale = float(layout.scale_mm_per_unit)
+    xyz = [_point_3d(mesh, graph, int(ms.set_boundary[s]), float(ms.set_param[s]), int(ms.set_vertex[s])) for s in ms.point_set]
+    offs, arcs, loops = [0], [], []
+    for b in graph.boundaries:
+        ch = np.asarray(b.vertices, dtype=np.int64)
+        arcs.append(_chain_arclength(mesh, ch) * scale)
+        offs.append(offs[-1] + len(ch))
+        loops.append(bool(ch[0] == ch[-1] and len(ch) > 2))
+    nb = len(graph.boundaries)
+    lo = np.full(nb, np.nan)
+    hi = np.full(nb, np.nan)
+    for bi, span in zip(np.asarray(layout.kept), np.asarray(layout.touch_span).reshape(-1, 2), strict=False):
+        lo[int(bi)], hi[int(bi)] = float(span[0]), float(span[1]) + 1.0
+    corner_of = {int(ms.set_vertex[s]): s for s in range(ms.n_sets) if ms.set_kind[s] == KIND_CORNER}
+    ends = np.full((nb, 2), -1, dtype=np.int64)
+    for b in graph.boundaries:
+        if not loops[b.index]:
+            ends[b.index] = [corner_of.get(int(b.vertices[0]), -1), corner_of.get(int(b.vertices[-1]), -1)]
+    return dataclasses.replace(
+        ms,
+        point_xyz=freeze(np.asarray(xyz, np.float64).reshape(-1, 3)),
+        chain_offset=freeze(np.asarray(offs, np.int64)),
+        chain_arclen_mm=freeze(np.concatenate(arcs) if arcs else np.zeros(0)),
+        chain_loop=freeze(np.asarray(loops, bool)),
+        glued_lo=freeze(lo),
+        glued_hi=freeze(hi),
+        end_set=freeze(ends),
+    )
+
+
+def seam_closure(ms: MergeSets, laced_sets: np.ndarray) -> tuple[float, float, float]:
+    """Seam length closed by the lacing, total seam length and the longest closed gap.
+
+    A piece of seam counts as laced when it lies between two neighbouring
+    *closure points* of its boundary: laced merge sets, points whose copies
+    already nearly meet, the ends of a glued span (the span itself is glued),
+    and the boundary's end corners when their set is laced or their copies
+    coincide in the layout. A loop boundary needs at least two closure
+    points. Lengths are 3D arc lengths along the chains times the scale.
+
+    Parameters
+    ----------
+    ms : MergeSets
+    laced_sets : (s,) bool
+        Which merge sets the route laces.
+
+    Returns
+    -------
+    laced_mm, total_mm, max_gap_mm : float
+    """
+    laced_mm = total_mm = max_gap = 0.0
+    laced_sets = np.asarray(laced_sets, dtype=bool)
+    for b in range(len(ms.chain_loop)):
+        arc = ms.chain_arclen_mm[ms.chain_offset[b] : ms.chain_offset[b + 1]]
+        k = len(arc) - 1
+        total_mm += float(arc[-1])
+        if k < 1:
+            continue
+        pts = [float(ms.set_param[s]) for s in range(ms.n_sets) if ms.set_boundary[s] == b and laced_sets[s]]
+        pts += [float(x) for bb, x in zip(ms.near_boundary, ms.near_param, strict=True) if bb == b]
+        if not np.isnan(ms.glued_lo[b]):
+            pts += [float(ms.glued_lo[b]), float(ms.glued_hi[b])]
+        if not ms.chain_loop[b]:
+            for end, s in zip((0.0, float(k)), ms.end_set[b], strict=True):
+                if s < 0 or laced_sets[s]:
+                    pts.append(end)
+        pts = sorted(set(pts))
+        if len(pts) < 2:
+            continue
+        at = np.interp(pts, np.arange(k + 1), arc)
+        gaps = list(np.diff(at))
+        if ms.chain_loop[b]:
+            gaps.append(float(arc[-1] - at[-1] + at[0]))
+        laced_mm += float(sum(gaps))
+        open_gaps = [g for g, x0, x1 in zip(gaps, pts, pts[1:] + pts[:1], strict=False) if (x0, x1) != (ms.glued_lo[b], ms.glued_hi[b])]
+        max_gap = max(max_gap, max(open_gaps, default=0.0))
+    return laced_mm, total_mm, max_gap
+
+
+def _chain_arclength(mesh, chain: np.ndarray) -> np.ndarray:
+    p = np.asarray(mesh.vertices)[chain]
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+
+
+def _side_arc(cm: ContourMap, b: int, s: float, patch: int) -> float | None:
+    hit = cm.locate(b, s, patch)
+    if hit is None:
+        return None
+    e, t = hit
+    return float(cm.arc[e] + t * (cm.arc[e + 1] - cm.arc[e]))
+
+
+def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, min_gap, near, cancel):
+    """Add seam sets so no two neighbouring anchors on a boundary copy are too far apart."""
+    corner_params: dict[int, list[float]] = {}
+    for st in accepted:
+        if st.boundary >= 0:
+            corner_params.setdefault(st.boundary, []).append(st.param)
+    glued: dict[int, tuple[int, int]] = {}
+    for bi, span in zip(np.asarray(layout.kept), np.asarray(layout.touch_span).reshape(-1, 2), strict=False):
+        glued[int(bi)] = (int(span[0]), int(span[1]) + 1)
+    total = cm.arc[-1]
+    added: list[_Set] = []
+    long_gaps = 0
+    max_gap = 0.0
+    for b in graph.boundaries:
+        cancel.check()
+        ch = np.asarray(b.vertices, dtype=np.int64)
+        k = len(ch) - 1
+        loop = bool(ch[0] == ch[-1])
+        anchors = sorted(corner_params.get(b.index, []))
+        if not loop:
+            anchors = [0.0, *anchors, float(k)]
+        if b.index in glued:
+            lo, hi = glued[b.index]
+            anchors = sorted([a for a in anchors if not lo < a < hi] + [float(lo), float(hi)])
+        if loop and len(anchors) < 2:
+            extra = [a for a in (0.0, k / 2.0) if a not in anchors][: 2 - len(anchors)]
+            for a in extra:
+                st = _seam_set(cm, graph, b.index, a, KIND_SPACING, 0.0)
+                if st is not None:
+                    added.append(st)
+                    anchors.append(a)
+            anchors.sort()
+        if len(anchors) < 1:
+            continue
+        s3d = _chain_arclength(mesh, ch)
+        intervals = list(zip(anchors[:-1], anchors[1:], strict=True))
+        if loop:
+            intervals.append((anchors[-1], anchors[0] + k))
+        for a0, a1 in intervals:
+            if b.index in glued and (a0, a1) == (float(glued[b.index][0]), float(glued[b.index][1])):
+                continue
+            gap = 0.0
+            for p in b.patches:
+                x0 = _side_arc(cm, b.index, a0 % k if loop else a0, p)
+                x1 = _side_arc(cm, b.index, a1 % k if loop else a1, p)
+                if x0 is None or x1 is None:
+                    continue
+                g = abs(x1 - x0)
+                if loop or g > total / 2:
+                    g = min(g, total - g)
+                gap = max(gap, g)
+            if max_spacing is None or gap <= max_spacing:
+                max_gap = max(max_gap, gap)
+                continue
+            count = int(math.ceil(gap / max_spacing)) - 1
+            while count > 0 and gap / (count + 1) < min_spacing:
+                count -= 1
+            if gap / (count + 1) > max_spacing:
+                long_gaps += 1
+            max_gap = max(max_gap, gap / (count + 1))
+            # even in 3D arc length
+            l0 = np.interp(a0, np.arange(k + 1), s3d) if a0 <= k else s3d[-1] + np.interp(a0 - k, np.arange(k + 1), s3d)
+            l1 = np.interp(a1, np.arange(k + 1), s3d) if a1 <= k else s3d[-1] + np.interp(a1 - k, np.arange(k + 1), s3d)
+            for i in range(1, count + 1):
+                li = l0 + (l1 - l0) * i / (count + 1)
+                li_mod = li % s3d[-1] if loop else li
+                s = float(np.interp(li_mod, s3d, np.arange(k + 1)))
+                st = _seam_set(cm, graph, b.index, s, KIND_SPACING, 0.0)
+                if st is None:
+                    continue
+                pos = _positions(cm, st)
+                if np.linalg.norm(pos[0] - pos[1]) < min_gap:
+                    near.append((b.index, s))
+                    continue
+                added.append(st)
+    return added, long_gaps, max_gap
+
+
+def _assemble(cm, sets, near, candidates, dropped_close, dropped_crowded, added, long_gaps, max_gap, min_spacing, min_gap) -> MergeSets:
+    rows = []
+    for si, st in enumerate(sets):
+        for e, t, p in st.copies:
+            arc = cm.arc[e] + t * (cm.arc[e + 1] - cm.arc[e])
+            rows.append((arc, si, e, t, p))
+    rows.sort()
+    first: dict[int, int] = {}
+    for _, si, *_ in rows:
+        first.setdefault(si, len(first))
+    new_id = np.array([first[i] for i in range(len(sets))], dtype=np.int64) if sets else np.zeros(0, np.int64)
+    inv = np.argsort(new_id)
+    sets_sorted = [sets[i] for i in inv]
+    p_xy, p_set, p_edge, p_t, p_arc, p_patch, p_b, p_s, p_tan, p_nrm, p_dir = ([] for _ in range(11))
+    for arc, si, e, t, p in rows:
+        st = sets[si]
+        tan = _tangent(cm, e, t)
+        p_xy.append(cm.at(e, t))
+        p_set.append(new_id[si])
+        p_edge.append(e)
+        p_t.append(t)
+        p_arc.append(arc)
+        p_patch.append(p)
+        p_b.append(st.boundary)
+        p_s.append(st.param)
+        p_tan.append(tan)
+        p_nrm.append(np.array([tan[1], -tan[0]]))
+        if st.boundary < 0:
+            p_dir.append(0)
+        else:
+            ee = e if t > 0 or cm.edge_boundary[e] == st.boundary else (e - 1) % cm.n
+            p_dir.append(int(cm.edge_dir[ee]))
+
+    def arr(x, dt, shape=(0,)):
+        return freeze(np.asarray(x, dtype=dt).reshape((-1, *shape[1:])) if len(x) else np.zeros(shape, dt))
+
+    return MergeSets(
+        point_xy=arr(p_xy, np.float64, (0, 2)),
+        point_set=arr(p_set, np.int64),
+        point_edge=arr(p_edge, np.int64),
+        point_t=arr(p_t, np.float64),
+        point_arc=arr(p_arc, np.float64),
+        point_patch=arr(p_patch, np.int64),
+        point_boundary=arr(p_b, np.int64),
+        point_param=arr(p_s, np.float64),
+        point_tangent=arr(p_tan, np.float64, (0, 2)),
+        point_normal=arr(p_nrm, np.float64, (0, 2)),
+        point_chain_dir=arr(p_dir, np.int64),
+        set_kind=arr([s.kind for s in sets_sorted], np.int64),
+        set_boundary=arr([s.boundary for s in sets_sorted], np.int64),
+        set_param=arr([s.param for s in sets_sorted], np.float64),
+        set_vertex=arr([s.vertex for s in sets_sorted], np.int64),
+        set_score=arr([s.score for s in sets_sorted], np.float64),
+        near_boundary=arr([b for b, _ in near], np.int64),
+        near_param=arr([s for _, s in near], np.float64),
+        candidates=int(candidates),
+        dropped_close=int(dropped_close),
+        dropped_crowded=int(dropped_crowded),
+        added_spacing=int(added),
+        long_gaps=int(long_gaps),
+        max_gap_mm=float(max_gap),
+        min_spacing_mm=float(min_spacing),
+        min_gap_mm=float(min_gap),
+        point_xyz=np.zeros((0, 3)),
+        chain_offset=np.zeros(1, np.int64),
+        chain_arclen_mm=np.zeros(0),
+        chain_loop=np.zeros(0, bool),
+        glued_lo=np.zeros(0),
+        glued_hi=np.zeros(0),
+        end_set=np.zeros((0, 2), np.int64),
+    )
+
+
+# ------------------------------------------------------------------ picture
+
+
+def draw_points(merge_sets: MergeSets, layout, title: str = "") -> Canvas:
+    """The contour with the merge sets numbered (paper Figure 7).
+
+    Corner sets are drawn larger; each set's points are joined by a thin
+    dashed line so the matching is visible.
+    """
+    ms = merge_sets
+    c = Canvas(title=title or f"{ms.n_sets} merge sets, {ms.n_points} points")
+    c.polygon(layout.contour_mm, fill="#f4f1ea", stroke="#333333", width=1.0)
+    for s in range(ms.n_sets):
+        idx = ms.members(s)
+        if len(idx) >= 2:
+            c.polyline(ms.point_xy[idx], stroke=colour(s), width=0.6, dash=True)
+    for i in range(ms.n_points):
+        s = int(ms.point_set[i])
+        big = ms.set_kind[s] == KIND_CORNER
+        c.dot(ms.point_xy[i], radius_px=3.5 if big else 2.5, fill=TUNNEL if big else "#1f4e9c")
+        c.label(ms.point_xy[i] + 2.5 * ms.point_normal[i], str(s), size_px=8)
+    return c

@@ -1,0 +1,633 @@
+"""The lacing route: tunnels, connecting, skirting and detouring (paper section 3.3).
+
+Tunnels
+-------
+Every merge point carries one hollow edge tunnel, centred on the point,
+oriented across the contour (``across`` = outward unit normal, ``along`` =
+unit tangent). Its footprint in its own frame (``u`` along, ``w`` across) is
+``|u| <= length/2`` and ``-d_in <= w <= d_out`` (the stitch plan's
+``tunnel_local_points``); its *skirt box* is the footprint grown by
+``skirt_margin`` on every side.
+
+Connecting
+----------
+The areas are visited in the order chosen by :mod:`embroform.areas`, each
+from its chosen entry endpoint, zig-zagging step by step between its two
+sides. The lacing runs through each tunnel along the boundary in the
+direction the area gives it (the entry-direction rule): it enters at a
+stitch point ``reach`` before the tunnel centre and leaves at a stitch point
+``reach`` after it, ``reach = length/2 + skirt_margin + stitch_gap/2``, so
+both stitch points lie just outside the tunnel's own skirt box and the
+string is straight through the tunnel (the centre is a polyline vertex that
+is not a stitch point).
+
+Skirting
+--------
+No lacing stitch point may lie inside any skirt box. An entry or exit stitch
+that falls in a neighbour's box is moved further along its tangent; a
+connection between two tunnels that would cross any tunnel's footprint
+(the float would be caught by that tunnel's stitches) is routed around the
+boxes by the shortest path through the corners of the skirt boxes.
+
+Detouring
+---------
+Each area is scanned inside-out (its connections by increasing length, so
+the pair closest together first). A connection that crosses one scanned
+before is detoured away from the patch so that it becomes the outermost:
+the stitch points of the scanned lacing that lie on the far side of it are
+projected onto it, and the detour's stitch points are placed
+``detour_offset`` beyond them along the projection direction (the upper
+hull of those points, so the detour stays convex). A detour point that would
+fall on the patch or in a skirt box is not used; that crossing is reported
+with its place and reason.
+
+Figures
+-------
+``lacing_length_mm`` is the polyline's length. ``pull_distance_mm`` is how
+much string the person pulls out to close everything: the length of the
+route between the first and the last tunnel centre, minus the length the
+same string has on the closed object, where each tunnel sits at its merge
+point's 3D position (times the scale) and the string runs straight from one
+tunnel to the next (a lower bound of the closed length, so the pull figure
+is an upper bound).
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+
+import numpy as np
+
+from .areas import LacingAreas
+from .draw import LACING, TUNNEL, Canvas
+from .params import Params
+from .points import MergeSets, seam_closure
+from .progress import NEVER, CancelToken, Progress, no_progress
+from .results import freeze
+
+
+@dataclass(frozen=True)
+class Route:
+    """One continuous lacing and the tunnels it runs through.
+
+    Attributes
+    ----------
+    lacing_xy : (k, 2) float64
+        The lacing polyline, mm, hoop frame; starts and ends at free ends.
+    lacing_stitch : (k,) bool
+        Which vertices are stitch points (first and last are).
+    lacing_tunnel : (k,) int64
+        Tunnel whose centre a vertex is (the string passes under it), else -1.
+    tunnel_xy : (t, 2) float64
+        Tunnel centres (on the boundary), mm.
+    tunnel_across : (t, 2) float64
+        Unit vector across the boundary, pointing out of the patch.
+    tunnel_along : (t, 2) float64
+        Unit vector along the boundary (the contour's counter-clockwise direction).
+    tunnel_sign : (t,) int64
+        +1 if the lacing runs through the tunnel along ``tunnel_along``, -1 against it.
+    tunnel_set : (t,) int64
+        Merge set of each tunnel.
+    tunnel_point : (t,) int64
+        Merge point of each tunnel (tunnel i is merge point i).
+    tunnel_order : (t,) int64
+        Tunnels in the order the lacing passes them.
+    width_mm, length_mm, d_in_mm, d_out_mm, skirt_margin_mm : float
+        Tunnel dimensions used (from ``params.tunnel``).
+    crossing_xy : (x, 2) float64
+        Where the lacing still crosses itself after detouring.
+    crossing_reason : tuple of str
+        Why each crossing was left.
+    skirt_violations : int
+        Lacing stitch points inside a skirt box.
+    extra_tunnel_passes : int
+        Lacing segments crossing a tunnel footprint other than its own pass.
+    tunnel_overlaps : int
+        Pairs of tunnels whose footprints overlap.
+    direction_violations : int
+        Boundaries whose tunnels are not all entered from one direction of the seam.
+    detours : int
+        Connections detoured.
+    unrouted : int
+        Connections for which no path around the skirt boxes was found.
+    lacing_length_mm, pull_distance_mm : float
+    seams_laced_fraction : float
+        Laced seam length / total seam length (3D; see ``points.seam_closure``).
+    max_laced_gap_mm : float
+        Longest seam piece between neighbouring closure points.
+    merge_sets_unlaced : int
+        Merge sets with at least one point the lacing does not pass.
+    """
+
+    lacing_xy: np.ndarray
+    lacing_stitch: np.ndarray
+    lacing_tunnel: np.ndarray
+    tunnel_xy: np.ndarray
+    tunnel_across: np.ndarray
+    tunnel_along: np.ndarray
+    tunnel_sign: np.ndarray
+    tunnel_set: np.ndarray
+    tunnel_point: np.ndarray
+    tunnel_order: np.ndarray
+    width_mm: float
+    length_mm: float
+    d_in_mm: float
+    d_out_mm: float
+    skirt_margin_mm: float
+    crossing_xy: np.ndarray
+    crossing_reason: tuple[str, ...]
+    skirt_violations: int
+    extra_tunnel_passes: int
+    tunnel_overlaps: int
+    direction_violations: int
+    detours: int
+    unrouted: int
+    lacing_length_mm: float
+    pull_distance_mm: float
+    seams_laced_fraction: float
+    max_laced_gap_mm: float
+    merge_sets_unlaced: int
+
+    @property
+    def n_tunnels(self) -> int:
+        return int(len(self.tunnel_xy))
+
+    @property
+    def lacing_crossings(self) -> int:
+        return int(len(self.crossing_xy))
+
+    def tunnel_specs(self) -> list:
+        """The tunnels as :class:`embroform.stitches.TunnelSpec`, in lacing order."""
+        from .stitches import TunnelSpec
+
+        return [
+            TunnelSpec(self.tunnel_xy[i], self.tunnel_across[i], self.tunnel_along[i], int(self.tunnel_set[i]))
+            for i in self.tunnel_order
+        ]
+
+    def boxes(self, grow: float = 0.0) -> np.ndarray:
+        """(t, 4) float64: each tunnel's box in its frame, ``[u_lo, u_hi, w_lo, w_hi]``, grown by ``grow``."""
+        h = self.length_mm / 2
+        row = np.array([-h - grow, h + grow, -self.d_in_mm - grow, self.d_out_mm + grow])
+        return np.tile(row, (self.n_tunnels, 1))
+
+
+# ------------------------------------------------------------------ geometry
+
+
+class _Boxes:
+    """Oriented tunnel boxes for fast point and segment tests."""
+
+    def __init__(self, centre: np.ndarray, along: np.ndarray, across: np.ndarray, lim: np.ndarray) -> None:
+        self.c, self.a, self.n, self.lim = centre, along, across, lim
+
+    def local(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = q[None, :] - self.c
+        return np.einsum("ij,ij->i", d, self.a), np.einsum("ij,ij->i", d, self.n)
+
+    def contains(self, q: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+        u, w = self.local(q)
+        lim = self.lim
+        return (u > lim[:, 0] + eps) & (u < lim[:, 1] - eps) & (w > lim[:, 2] + eps) & (w < lim[:, 3] - eps)
+
+    def hits(self, p: np.ndarray, q: np.ndarray, eps: float = 1e-7) -> np.ndarray:
+        """(t,) bool: does segment p-q pass through the open interior of each box."""
+        u0, w0 = self.local(p)
+        u1, w1 = self.local(q)
+        t0 = np.zeros(len(self.c))
+        t1 = np.ones(len(self.c))
+        for s0, s1, lo, hi in ((u0, u1, self.lim[:, 0], self.lim[:, 1]), (w0, w1, self.lim[:, 2], self.lim[:, 3])):
+            d = s1 - s0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ta = (lo + eps - s0) / d
+                tb = (hi - eps - s0) / d
+            lo_t = np.where(d > 0, ta, np.where(d < 0, tb, -np.inf))
+            hi_t = np.where(d > 0, tb, np.where(d < 0, ta, np.inf))
+            inside = (s0 > lo + eps) & (s0 < hi - eps)
+            lo_t = np.where((d == 0) & ~inside, np.inf, lo_t)
+            t0 = np.maximum(t0, lo_t)
+            t1 = np.minimum(t1, hi_t)
+        return t1 - t0 > 1e-9
+
+    def corners(self, i: int, grow: float) -> np.ndarray:
+        lo_u, hi_u, lo_w, hi_w = self.lim[i] + np.array([-grow, grow, -grow, grow])
+        return np.array([self.c[i] + u * self.a[i] + w * self.n[i] for u, w in ((lo_u, lo_w), (hi_u, lo_w), (hi_u, hi_w), (lo_u, hi_w))])
+
+
+def _segments_cross(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Proper crossings between segment p-q and segments a[i]-b[i]."""
+    def orient(x, y, z):
+        return (y[..., 0] - x[..., 0]) * (z[..., 1] - x[..., 1]) - (y[..., 1] - x[..., 1]) * (z[..., 0] - x[..., 0])
+
+    d1 = orient(a, b, p[None])
+    d2 = orient(a, b, q[None])
+    d3 = orient(p[None], q[None], a)
+    d4 = orient(p[None], q[None], b)
+    tol = 1e-9
+    return (d1 * d2 < -tol) & (d3 * d4 < -tol)
+
+
+def _crossings(xy: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
+    """All proper crossings between non-adjacent segments of a polyline."""
+    a, b = xy[:-1], xy[1:]
+    out = []
+    lo = np.minimum(a, b)
+    hi = np.maximum(a, b)
+    for i in range(len(a)):
+        cand = np.flatnonzero(
+            (np.arange(len(a)) > i + 1) & (lo[:, 0] <= hi[i, 0]) & (hi[:, 0] >= lo[i, 0]) & (lo[:, 1] <= hi[i, 1]) & (hi[:, 1] >= lo[i, 1])
+        )
+        if not len(cand):
+            continue
+        hit = cand[_segments_cross(a[i], b[i], a[cand], b[cand])]
+        for j in hit:
+            d1, d2 = b[i] - a[i], b[j] - a[j]
+            den = d1[0] * d2[1] - d1[1] * d2[0]
+            t = ((a[j][0] - a[i][0]) * d2[1] - (a[j][1] - a[i][1]) * d2[0]) / den if den else 0.5
+            out.append((i, int(j), a[i] + t * d1))
+    return out
+
+
+def _shortest_around(p: np.ndarray, q: np.ndarray, foot: _Boxes, skirt: _Boxes, cancel: CancelToken) -> list[np.ndarray] | None:
+    """Waypoints of a shortest path p -> q that crosses no footprint (None if none found)."""
+    if not foot.hits(p, q).any():
+        return []
+    involved: set[int] = set(np.flatnonzero(foot.hits(p, q)).tolist())
+    for _ in range(6):
+        cancel.check()
+        nodes = [p, q]
+        for i in sorted(involved):
+            for c in skirt.corners(i, 0.05):
+                if not skirt.contains(c).any():
+                    nodes.append(c)
+        pts = np.array(nodes)
+        m = len(pts)
+        dist = [np.inf] * m
+        prev = [-1] * m
+        dist[0] = 0.0
+        heap = [(0.0, 0)]
+        blockers: set[int] = set()
+        while heap:
+            d, i = heapq.heappop(heap)
+            if d > dist[i]:
+                continue
+            if i == 1:
+                break
+            for j in range(1, m):
+                if j == i:
+                    continue
+                nd = d + float(np.linalg.norm(pts[j] - pts[i]))
+                if nd >= dist[j]:
+                    continue
+                h = foot.hits(pts[i], pts[j])
+                if h.any():
+                    blockers.update(np.flatnonzero(h).tolist())
+                    continue
+                dist[j] = nd
+                prev[j] = i
+                heapq.heappush(heap, (nd, j))
+        if np.isfinite(dist[1]):
+            path = []
+            j = prev[1]
+            while j > 0:
+                path.append(pts[j])
+                j = prev[j]
+            return path[::-1]
+        new = blockers - involved
+        if not new:
+            return None
+        involved |= new
+    return None
+
+
+def _upper_hull(points: np.ndarray) -> list[int]:
+    """Indices of the upper convex hull of points sorted by x (endpoints included)."""
+    hull: list[int] = []
+    for i in range(len(points)):
+        while len(hull) >= 2:
+            o, a = points[hull[-2]], points[hull[-1]]
+            b = points[i]
+            if (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]) >= 0:
+                hull.pop()
+            else:
+                break
+        hull.append(i)
+    return hull
+
+
+# ------------------------------------------------------------------ route
+
+
+def route(
+    areas: LacingAreas,
+    merge_sets: MergeSets,
+    layout,
+    params: Params,
+    progress: Progress = no_progress,
+    cancel: CancelToken = NEVER,
+) -> Route:
+    """Place the tunnels and route the one continuous lacing through them.
+
+    Parameters
+    ----------
+    areas : LacingAreas
+        Areas with their order and entry endpoints.
+    merge_sets : MergeSets
+    layout : Layout
+        The contour (for the detour's patch test) and the scale.
+    params : Params
+        ``params.tunnel`` gives every dimension.
+    progress, cancel
+        Progress callback (stage ``"route"``) and cancel token.
+
+    Returns
+    -------
+    Route
+    """
+    from shapely.geometry import Point, Polygon
+    from shapely.prepared import prep
+
+    ms, tp = merge_sets, params.tunnel
+    t = ms.n_points
+    half = tp.length_mm / 2
+    reach = half + tp.skirt_margin_mm + tp.stitch_gap_mm / 2
+    foot_lim = np.tile([-half, half, -tp.d_in_mm, tp.d_out_mm], (t, 1))
+    g = tp.skirt_margin_mm
+    skirt_lim = foot_lim + np.array([-g, g, -g, g])
+    foot = _Boxes(ms.point_xy, ms.point_tangent, ms.point_normal, foot_lim)
+    skirt = _Boxes(ms.point_xy, ms.point_tangent, ms.point_normal, skirt_lim)
+    patch = Polygon(np.asarray(layout.contour_mm))
+    if not patch.is_valid:
+        patch = patch.buffer(0)
+    patch_p = prep(patch)
+
+    # visits in lacing order
+    visits: list[tuple[int, int, int]] = []  # (point, sign, area)
+    for ai in areas.order:
+        for p, sgn in areas.sequence(int(ai), int(areas.entry[ai])):
+            visits.append((p, sgn, int(ai)))
+    sign = np.zeros(t, dtype=np.int64)
+    for p, sgn, _ in visits:
+        sign[p] = sgn
+    progress("route", 0.2, f"{len(visits)} tunnels")
+
+    # pass segments with skirted stitch points
+    passes = []
+    skirt_bad = 0
+    for p, sgn, _ in visits:
+        cancel.check()
+        d = sgn * ms.point_tangent[p]
+        ends = []
+        for s in (-1.0, 1.0):
+            best = None
+            for extra in np.arange(0.0, 4.01, 0.4):
+                q = ms.point_xy[p] + s * d * (reach + extra)
+                if not skirt.contains(q).any():
+                    best = q
+                    break
+            if best is None:
+                best = ms.point_xy[p] + s * d * reach
+                skirt_bad += 1
+            ends.append(best)
+        passes.append((ends[0], ms.point_xy[p], ends[1]))
+
+    # connections, routed around the footprints
+    pieces: list[list[np.ndarray]] = []  # waypoints between pass i and i+1
+    unrouted = 0
+    for i in range(len(passes) - 1):
+        cancel.check()
+        a, b = passes[i][2], passes[i + 1][0]
+        way = _shortest_around(a, b, foot, skirt, cancel)
+        if way is None:
+            unrouted += 1
+            way = []
+        pieces.append(way)
+    progress("route", 0.5, "detouring")
+
+    # detour inside-out within each area
+    detours = 0
+    reasons: dict[int, str] = {}
+    off = tp.detour_offset_mm
+    scanned_pts: dict[int, list[np.ndarray]] = {}
+    scanned_segs: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+    conn_area = [visits[i][2] if visits[i][2] == visits[i + 1][2] else -1 for i in range(len(passes) - 1)]
+    order_conn = sorted(range(len(pieces)), key=lambda i: float(np.linalg.norm(passes[i + 1][1] - passes[i][1])))
+    for i in order_conn:
+        cancel.check()
+        area = conn_area[i]
+        if area < 0:
+            continue
+        path = [passes[i][2], *pieces[i], passes[i + 1][0]]
+        segs = scanned_segs.setdefault(area, [])
+        pts_scanned = scanned_pts.setdefault(area, [])
+        if segs and _path_crosses(path, segs):
+            new = _detour(path, np.array(pts_scanned), off, patch, patch_p, skirt, Point)
+            if new is None:
+                reasons[i] = "the detour would put stitch points on the patch or in a skirt box"
+            elif _path_crosses(new, segs):
+                reasons[i] = "no detour beyond the scanned lacing clears the crossing"
+            else:
+                pieces[i] = new[1:-1]
+                path = new
+                detours += 1
+        segs.extend(zip(path[:-1], path[1:], strict=True))
+        segs.append((passes[i][0], passes[i][2]))
+        segs.append((passes[i + 1][0], passes[i + 1][2]))
+        pts_scanned.extend([*path, passes[i][0], passes[i + 1][2]])
+    progress("route", 0.8, "figures")
+
+    # assemble the polyline
+    xy: list[np.ndarray] = []
+    stitch: list[bool] = []
+    tun: list[int] = []
+    for i, (e, c, x) in enumerate(passes):
+        p = visits[i][0]
+        xy += [e, c, x]
+        stitch += [True, False, True]
+        tun += [-1, p, -1]
+        if i < len(pieces):
+            for w in pieces[i]:
+                xy.append(w)
+                stitch.append(True)
+                tun.append(-1)
+    lac = np.array(xy, dtype=np.float64).reshape(-1, 2)
+    mask = np.array(stitch, dtype=bool)
+    tunnel_of = np.array(tun, dtype=np.int64)
+
+    # figures
+    stitch_pts = lac[mask]
+    skirt_viol = int(sum(skirt.contains(q).any() for q in stitch_pts))
+    extra = 0
+    for k in range(len(lac) - 1):
+        h = foot.hits(lac[k], lac[k + 1])
+        own = {int(tunnel_of[k]), int(tunnel_of[k + 1])} - {-1}
+        extra += int(sum(1 for j in np.flatnonzero(h) if j not in own))
+    overlaps = _tunnel_overlaps(foot, ms)
+    cx = _crossings(lac) if len(lac) >= 4 else []
+    seg_conn = _segment_connection(len(passes), pieces)
+    crossing_xy, crossing_reason = [], []
+    for i, j, where in cx:
+        ci, cj = seg_conn[i], seg_conn[j]
+        why = next((reasons[c] for c in (ci, cj) if c in reasons), None)
+        if why is None:
+            ai, aj = (conn_area[c] if c >= 0 else -1 for c in (ci, cj))
+            why = "between lacing of different areas" if ai != aj or ai < 0 else "inside one area"
+        crossing_xy.append(where)
+        crossing_reason.append(why)
+    length = float(np.linalg.norm(np.diff(lac, axis=0), axis=1).sum()) if len(lac) > 1 else 0.0
+    centres = np.flatnonzero(tunnel_of >= 0)
+    if len(centres) >= 2:
+        inner = lac[centres[0] : centres[-1] + 1]
+        l2d = float(np.linalg.norm(np.diff(inner, axis=0), axis=1).sum())
+        x3 = ms.point_xyz[tunnel_of[centres]] * float(layout.scale_mm_per_unit)
+        l3d = float(np.linalg.norm(np.diff(x3, axis=0), axis=1).sum())
+        pull = max(0.0, l2d - l3d)
+    else:
+        pull = 0.0
+    visited = np.zeros(t, dtype=bool)
+    visited[[p for p, _, _ in visits]] = True
+    laced_sets = np.ones(ms.n_sets, dtype=bool)
+    for p in np.flatnonzero(~visited):
+        laced_sets[ms.point_set[p]] = False
+    laced, total, max_gap = seam_closure(ms, laced_sets)
+    dir_viol = direction_violations(ms, sign)
+    progress("route", 1.0, "done")
+    return Route(
+        lacing_xy=freeze(lac),
+        lacing_stitch=freeze(mask),
+        lacing_tunnel=freeze(tunnel_of),
+        tunnel_xy=freeze(np.array(ms.point_xy)),
+        tunnel_across=freeze(np.array(ms.point_normal)),
+        tunnel_along=freeze(np.array(ms.point_tangent)),
+        tunnel_sign=freeze(sign),
+        tunnel_set=freeze(np.array(ms.point_set)),
+        tunnel_point=freeze(np.arange(t, dtype=np.int64)),
+        tunnel_order=freeze(np.array([p for p, _, _ in visits], dtype=np.int64)),
+        width_mm=float(tp.width_mm),
+        length_mm=float(tp.length_mm),
+        d_in_mm=float(tp.d_in_mm),
+        d_out_mm=float(tp.d_out_mm),
+        skirt_margin_mm=float(tp.skirt_margin_mm),
+        crossing_xy=freeze(np.array(crossing_xy, dtype=np.float64).reshape(-1, 2)),
+        crossing_reason=tuple(crossing_reason),
+        skirt_violations=skirt_viol,
+        extra_tunnel_passes=int(extra),
+        tunnel_overlaps=int(overlaps),
+        direction_violations=int(dir_viol),
+        detours=int(detours),
+        unrouted=int(unrouted),
+        lacing_length_mm=length,
+        pull_distance_mm=float(pull),
+        seams_laced_fraction=float(laced / total) if total > 0 else 1.0,
+        max_laced_gap_mm=float(max_gap),
+        merge_sets_unlaced=int((~laced_sets).sum()),
+    )
+
+
+def _segment_connection(n_passes: int, pieces: list[list[np.ndarray]]) -> list[int]:
+    """For each polyline segment, the connection index it belongs to (-1 inside a pass)."""
+    out: list[int] = []
+    for i in range(n_passes):
+        out += [-1, -1]
+        if i < len(pieces):
+            out += [i] * (len(pieces[i]) + 1)
+    return out
+
+
+def _path_crosses(path: list[np.ndarray], segs: list[tuple[np.ndarray, np.ndarray]]) -> bool:
+    a = np.array([s[0] for s in segs])
+    b = np.array([s[1] for s in segs])
+    return any(_segments_cross(p, q, a, b).any() for p, q in zip(path[:-1], path[1:], strict=True))
+
+
+def _detour(path, scanned: np.ndarray, off: float, patch, patch_p, skirt: _Boxes, Point) -> list[np.ndarray] | None:
+    """The connection detoured beyond the scanned stitch points, away from the patch."""
+    p, q = path[0], path[-1]
+    d = q - p
+    length = float(np.linalg.norm(d))
+    if length < 1e-9 or not len(scanned):
+        return None
+    u = d / length
+    nrm = np.array([-u[1], u[0]])
+    mid = (p + q) / 2
+    probe = max(1.0, 0.1 * length)
+    away = nrm if patch.distance(Point(*(mid + probe * nrm))) >= patch.distance(Point(*(mid - probe * nrm))) else -nrm
+    rel = scanned - p
+    tau = rel @ u
+    h = rel @ away
+    sel = (tau > 0.02 * length) & (tau < 0.98 * length) & (h > -1e-9)
+    if not sel.any():
+        return None
+    pts = np.vstack([[0.0, 0.0], np.stack([tau[sel], h[sel]], axis=1), [length, 0.0]])
+    pts = pts[np.argsort(pts[:, 0], kind="stable")]
+    hull = _upper_hull(pts)
+    out = [p]
+    for k in hull[1:-1]:
+        tt, hh = pts[k]
+        w = p + tt * u + (hh + off) * away
+        for _ in range(6):
+            if not skirt.contains(w).any():
+                break
+            w = w + off * away
+        if patch_p.contains(Point(*w)) or skirt.contains(w).any():
+            return None
+        out.append(w)
+    out.append(q)
+    return out
+
+
+def _tunnel_overlaps(foot: _Boxes, ms: MergeSets) -> int:
+    """Pairs of tunnel footprints that overlap (tested by corner containment and edges)."""
+    count = 0
+    t = len(ms.point_xy)
+    for i in range(t):
+        near = np.flatnonzero(np.linalg.norm(ms.point_xy - ms.point_xy[i], axis=1) < 10.0)
+        ci = foot.corners(i, 0.0)
+        for j in near:
+            if j <= i:
+                continue
+            cj = foot.corners(int(j), 0.0)
+            sub_i = _Boxes(foot.c[[i]], foot.a[[i]], foot.n[[i]], foot.lim[[i]])
+            sub_j = _Boxes(foot.c[[j]], foot.a[[j]], foot.n[[j]], foot.lim[[j]])
+            hit = any(sub_i.contains(c)[0] for c in cj) or any(sub_j.contains(c)[0] for c in ci)
+            if not hit:
+                hit = any(sub_j.hits(ci[k], ci[(k + 1) % 4])[0] for k in range(4))
+            count += int(hit)
+    return count
+
+
+def direction_violations(ms: MergeSets, sign: np.ndarray) -> int:
+    """Boundaries whose tunnels are not all entered from one direction of the seam chain.
+
+    A tunnel's direction on its seam is ``sign * point_chain_dir`` (+1 when
+    the lacing runs with the chain's increasing parameter). Corner tunnels
+    sit where two boundaries end and are not counted.
+    """
+    bad = 0
+    for b in np.unique(ms.point_boundary[ms.point_boundary >= 0]):
+        sel = (ms.point_boundary == b) & (sign != 0)
+        dirs = set((sign[sel] * ms.point_chain_dir[sel]).tolist())
+        bad += int(len(dirs) > 1)
+    return bad
+
+
+# ------------------------------------------------------------------ picture
+
+
+def draw_route(rt: Route, layout, title: str = "") -> Canvas:
+    """The contour, the tunnels (red) and the lacing (purple), as in the paper's Figure 5."""
+    c = Canvas(title=title or f"lacing {rt.lacing_length_mm:.0f} mm through {rt.n_tunnels} tunnels")
+    c.polygon(layout.contour_mm, fill="#f4f1ea", stroke="#333333", width=1.0)
+    h = rt.length_mm / 2
+    for i in range(rt.n_tunnels):
+        p, a, n = rt.tunnel_xy[i], rt.tunnel_along[i], rt.tunnel_across[i]
+        box = [p + u * a + w * n for u, w in ((-h, -rt.d_in_mm), (h, -rt.d_in_mm), (h, rt.d_out_mm), (-h, rt.d_out_mm))]
+        c.polygon(box, fill=TUNNEL, stroke=TUNNEL, width=0.5)
+    if len(rt.lacing_xy) >= 2:
+        c.polyline(rt.lacing_xy, stroke=LACING, width=1.2)
+        for q in rt.lacing_xy[rt.lacing_stitch]:
+            c.dot(q, radius_px=1.2, fill=LACING)
+    for q in rt.crossing_xy:
+        c.dot(q, radius_px=4.0, fill="#ff9900")
+    return c
