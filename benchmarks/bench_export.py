@@ -17,15 +17,14 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "tests"))
-
-from export.designs import ring_design  # noqa: E402  (the tests' synthetic designs)
+sys.path.insert(0, str(HERE.parent))
 
 from embroform.export import centre_design, write_machine_files  # noqa: E402
 from embroform.export.embroidery import FormatRefused, encode_verified  # noqa: E402
 from embroform.export.laser import contour_rings  # noqa: E402
 from embroform.params import Params  # noqa: E402
 from embroform.stitches import estimate_minutes  # noqa: E402
+from tests.export.designs import ring_design  # noqa: E402  (the tests' synthetic designs)
 
 PAPER_BIRD_MINUTES = 20.0
 PAPER_BIRD_TUNNELS = 54
