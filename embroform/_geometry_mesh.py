@@ -119,6 +119,8 @@ class ChartShape:
             return f"is not connected ({self.components} separate pieces)"
         if len(self.pinched):
             return f"touches itself at {len(self.pinched)} vertex/vertices (e.g. vertex {int(self.pinched[0])})"
+        if len(self.loops) == 0:
+            return "is a closed surface with no boundary (a disk has one boundary loop)"
         if len(self.loops) != 1:
             return f"has {len(self.loops)} boundary loops (a disk has one; it has holes or is a ring)"
         if self.euler != 1:

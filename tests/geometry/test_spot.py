@@ -1,0 +1,32 @@
+"""The issue's figures on the shared spot.obj mesh at default settings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from embroform.flatten import flatten
+from embroform.graph import build_graph
+from embroform.mesh import load_mesh
+from embroform.params import Params
+from embroform.segment import segment
+
+from .helpers import assert_all_disks
+
+
+@pytest.mark.slow
+def test_spot_at_default_settings(mesh_path):
+    params = Params()
+    mesh = load_mesh(mesh_path("spot.obj"))
+    seg = segment(mesh, params.segment, seed=params.seed)
+    assert seg.n_patches <= 25
+    assert_all_disks(mesh, seg.labels)
+    counts = np.bincount(seg.labels)
+    assert counts.min() >= params.segment.min_patch_faces
+    flat = flatten(mesh, seg, params.flatten)
+    assert flat.flipped == 0
+    assert flat.self_crossing == 0
+    assert flat.rms_edge_error <= 0.02
+    assert flat.max_edge_error < 0.6
+    graph = build_graph(mesh, seg)
+    assert len(graph.boundaries) >= seg.n_patches - 1
