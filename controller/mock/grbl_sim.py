@@ -15,7 +15,10 @@ It behaves like the firmware where a sender can tell the difference:
   moving, then the banner), ``$$``, ``$X``, ``$H``, ``$C``, ``$I``, ``$G``,
   ``$N=value``, laser mode ``$32``;
 * the link is paced at ``baud`` (10 bits per byte) in both directions, because
-  a pseudo-terminal has no baud rate of its own.
+  a pseudo-terminal has no baud rate of its own: bytes are taken from the
+  pseudo-terminal no faster than the wire would deliver them, and a byte the
+  host writes after a pause starts its transmission no earlier than the last
+  moment the simulator saw the line empty (it looks every half millisecond).
 
 The simulator records whether the laser is emitting at every moment
 (:attr:`GrblSimulator.laser_on`, :attr:`laser_events`): in laser mode only
@@ -62,30 +65,39 @@ class _Block:
 
 
 class _Pacer:
-    """Token bucket for one direction of the link: ``rate`` bytes/s, at most ``burst`` at once."""
+    """Paces one direction of the link at ``baud / 10`` bytes per second.
 
-    def __init__(self, baud: int | None, burst: int = 64) -> None:
+    ``wire`` is when the wire finishes the bytes let through so far; ``idle``
+    the last moment nothing was waiting to cross it. A byte can start no
+    earlier than both, so idle time is never "saved up" into a burst: a byte
+    written after a pause still takes its full transmission time.
+    """
+
+    def __init__(self, baud: int | None) -> None:
         self.rate = None if baud is None else baud / 10.0
-        self.burst = burst
         self.wire = 0.0
+        self.idle = 0.0
+
+    def mark_idle(self, now: float) -> None:
+        self.idle = now
+
+    def _start(self) -> float:
+        return max(self.wire, self.idle)
 
     def allowance(self, now: float) -> int:
         if self.rate is None:
             return 1 << 16
-        start = max(self.wire, now - self.burst / self.rate)
-        return int((now - start) * self.rate)
+        return int((now - self._start()) * self.rate)
 
     def used(self, now: float, count: int) -> None:
         if self.rate is not None:
-            start = max(self.wire, now - self.burst / self.rate)
-            self.wire = start + count / self.rate
+            self.wire = self._start() + count / self.rate
 
     def wait(self, now: float) -> float:
         """Seconds until at least one byte may pass."""
         if self.rate is None:
             return 0.0
-        start = max(self.wire, now - self.burst / self.rate)
-        return max(0.0, start + 1.0 / self.rate - now)
+        return max(0.0, self._start() + 1.0 / self.rate - now)
 
 
 class GrblSimulator:
@@ -307,12 +319,13 @@ class GrblSimulator:
         fd = self._rfd
         if fd is None:
             return
-        allowed = self._in.allowance(now)
+        allowed = min(self._in.allowance(now), 4096)
         if allowed <= 0:
             return
         try:
-            data = os.read(fd, min(allowed, 4096))
+            data = os.read(fd, allowed)
         except BlockingIOError:
+            self._in.mark_idle(now)
             return
         except OSError:
             self._close_link()
@@ -322,6 +335,8 @@ class GrblSimulator:
                 self._close_link()  # the host closed its end of the pipe
             return
         self._in.used(now, len(data))
+        if len(data) < allowed:
+            self._in.mark_idle(now)  # the host's bytes so far are all in: later ones start from now
         self.bytes_in += len(data)
         for byte in data:
             if byte in REALTIME_BYTES:
@@ -336,6 +351,8 @@ class GrblSimulator:
         self.rx_peak = max(self.rx_peak, len(self._rx))
 
     def _pump_output(self, now: float) -> None:
+        if not self._out:
+            self._out_pacer.mark_idle(now)
         while self._replies and self._replies[0][0] <= now:
             self._out += self._replies.popleft()[1]
         if not self._out or self._wfd is None or self._stalled:

@@ -210,9 +210,9 @@ def test_overrides_change_speed_and_report(raw):
 def test_paced_link_runs_at_the_baud_rate(raw):
     host, sim = raw(baud=9600)
     host.lines(until="Grbl")
-    payload = "G4P0\n" * 96  # 480 bytes at 960 bytes/s, less the 64-byte burst an idle link allows
+    payload = "G4P0\n" * 96  # 480 bytes at 960 bytes/s: half a second, however idle the link was
     start = time.monotonic()
     host.send(payload)
     host.lines(count=96, timeout=3.0)
     elapsed = time.monotonic() - start
-    assert (480 - 64) / 960 < elapsed < 1.5
+    assert 0.95 * 480 / 960 < elapsed < 1.5
