@@ -146,7 +146,7 @@ class JobDB:
                 "Check that the folder exists and that you may write to it, or choose "
                 "another one with --data-dir.",
             )
-        return DatabaseError(f"{where} failed to {doing}: {exc}.", "Rerun with --debug for details.")
+        return DatabaseError(f"{where} failed to {doing}: {str(exc).rstrip('.')}.", "Rerun with --debug for details.")
 
     def _migrate(self) -> None:
         found = schema_version(self.db)

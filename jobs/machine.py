@@ -12,6 +12,7 @@ never in a silent resend: a process that died leaves an expired lease that
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -24,6 +25,8 @@ from .errors import JobError, LeaseLost, TransitionError
 from .states import DEVICE_KIND, StepName
 
 DEFAULT_STEP_LEASE_S = 15.0
+WATCH_S = 0.25
+"""Seconds between the heartbeat's looks at whether the job was cancelled."""
 
 
 class MachineAdapter(Protocol):
@@ -61,11 +64,18 @@ class _StepHeartbeat(threading.Thread):
         self.stop = threading.Event()
 
     def run(self) -> None:
+        # Its own connection: the machine's threads poll the token, never the database.
         db = JobDB(self.db_path, actor=self.lease.owner)
+        renew_at = time.monotonic() + self.lease_s / 3.0
         try:
-            while not self.stop.wait(self.lease_s / 3.0):
+            while not self.stop.wait(min(WATCH_S, self.lease_s / 3.0)):
                 try:
-                    self.lease = steps.renew_step(db, self.lease, self.lease_s)
+                    if db.job(self.lease.job_id)["state"] == "cancelled":
+                        self.token.cancel("The job was cancelled.")
+                        return
+                    if time.monotonic() >= renew_at:
+                        self.lease = steps.renew_step(db, self.lease, self.lease_s)
+                        renew_at = time.monotonic() + self.lease_s / 3.0
                 except LeaseLost as exc:
                     self.token.cancel(exc.message)
                     return
@@ -83,8 +93,11 @@ def step_files(db: JobDB, job_id: int, step: StepName) -> list[Path]:
 
 def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: MachineAdapter, *,
                      operator: str | None = None, lease_s: float = DEFAULT_STEP_LEASE_S,
-                     progress: Progress = no_progress) -> str:
+                     progress: Progress = no_progress, files: list[Path] | None = None) -> str:
     """Start a machine step, send it through ``adapter``, and record how it ended.
+
+    files : list of Path, optional
+        What to send; default: the files the step's instructions name.
 
     Returns
     -------
@@ -107,12 +120,13 @@ def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: Mach
     device_id = db.add_device(adapter.name, adapter.kind, model=adapter.model)
     lease = steps.start_step(db, job_id, step, operator=operator, device_id=device_id, lease_s=lease_s)
     # From here on the step is on disk as started: whatever happens, it is not sent again by itself.
-    token = CancelToken(check_fn=lambda: db.job(job_id)["state"] == "cancelled", interval=16)
+    token = CancelToken()  # cancelled by the heartbeat when the job is cancelled or the lease lost
     beat = _StepHeartbeat(db.path, lease, lease_s, token)
     beat.start()
     try:
-        message = adapter.run(step, step_files(db, job_id, step), db.step(job_id, step)["instructions"].get("settings", {}),
-                              progress, token)
+        send = files if files is not None else step_files(db, job_id, step)
+        settings = db.step(job_id, step)["instructions"].get("settings", {})
+        message = adapter.run(step, send, settings, progress, token)
     except Cancelled as exc:
         if db.job(job_id)["state"] == "cancelled":
             return "cancelled"

@@ -294,20 +294,22 @@ def enqueue(
 # --------------------------------------------------------------------- claiming
 
 
-def claim(db: JobDB, owner: str, *, lease_s: float = DEFAULT_LEASE_S) -> Lease | None:
+def claim(db: JobDB, owner: str, *, lease_s: float = DEFAULT_LEASE_S, job_id: int | None = None) -> Lease | None:
     """Atomically take the next queued job (or one whose lease expired).
 
-    Highest priority first, then oldest. Returns ``None`` when nothing is claimable.
+    Highest priority first, then oldest; with ``job_id``, only that job.
+    Returns ``None`` when nothing is claimable.
     """
     t = now()
+    only, args = ("", ()) if job_id is None else (" AND id = ?", (int(job_id),))
     with db.write("claim a job") as conn:
         # Two index-ordered look-ups (an OR would sort every queued row on each claim).
         queued = conn.execute(
-            "SELECT id, state, lease_owner, priority FROM jobs WHERE state = 'queued' "
-            "ORDER BY priority DESC, id LIMIT 1").fetchone()
+            f"SELECT id, state, lease_owner, priority FROM jobs WHERE state = 'queued'{only} "
+            "ORDER BY priority DESC, id LIMIT 1", args).fetchone()
         expired = conn.execute(
-            "SELECT id, state, lease_owner, priority FROM jobs WHERE state = 'computing' AND lease_expires < ? "
-            "ORDER BY priority DESC, id LIMIT 1", (t,)).fetchone()
+            f"SELECT id, state, lease_owner, priority FROM jobs WHERE state = 'computing' AND lease_expires < ?{only} "
+            "ORDER BY priority DESC, id LIMIT 1", (t, *args)).fetchone()
         found = [r for r in (queued, expired) if r is not None]
         if not found:
             return None

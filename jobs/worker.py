@@ -37,6 +37,9 @@ from .errors import JobError, LeaseLost
 from .queue import Lease
 from .steps import recover
 
+WATCH_S = 0.25
+"""Seconds between the heartbeat's looks at whether the job is still this worker's."""
+
 Runner = Callable[..., Any]
 """A callable with the signature of :func:`embroform.pipeline.run_pipeline`."""
 
@@ -54,11 +57,16 @@ def job_params(db: JobDB, job: dict[str, Any]) -> Params:
 
 
 class _Heartbeat(threading.Thread):
-    """Renews a lease every ``lease_s / 3`` on its own connection; cancels the token if lost."""
+    """Renews a lease every ``lease_s / 3`` on its own connection, and cancels the
+    pipeline's token when the job was cancelled or the lease lost (looked at every
+    :data:`WATCH_S`). The token itself never touches the database, so stages may
+    poll it from any thread."""
 
-    def __init__(self, db_path: Path, lease: Lease, lease_s: float, token: CancelToken) -> None:
+    def __init__(self, db_path: Path, lease: Lease, lease_s: float, token: CancelToken,
+                 shutdown: threading.Event | None = None) -> None:
         super().__init__(daemon=True, name=f"heartbeat-{lease.job_id}")
         self.db_path, self.lease, self.lease_s, self.token = db_path, lease, lease_s, token
+        self.shutdown = shutdown
         self.stop = threading.Event()
         self.progress: tuple[str, float] | None = None
 
@@ -68,10 +76,19 @@ class _Heartbeat(threading.Thread):
         except JobError as exc:
             self.token.cancel(f"heartbeat could not open the database: {exc.message}")
             return
+        renew_at = time.monotonic() + self.lease_s / 3.0
         try:
-            while not self.stop.wait(self.lease_s / 3.0):
+            while not self.stop.wait(min(WATCH_S, self.lease_s / 3.0)):
+                if self.shutdown is not None and self.shutdown.is_set():
+                    self.token.cancel("worker shutting down")
+                    return
                 try:
-                    self.lease = queue.renew(db, self.lease, lease_s=self.lease_s, progress=self.progress)
+                    if not queue.still_held(db, self.lease):
+                        self.token.cancel("The job was cancelled or reclaimed.")
+                        return
+                    if time.monotonic() >= renew_at:
+                        self.lease = queue.renew(db, self.lease, lease_s=self.lease_s, progress=self.progress)
+                        renew_at = time.monotonic() + self.lease_s / 3.0
                 except LeaseLost as exc:
                     self.token.cancel(exc.message)
                     return
@@ -94,9 +111,8 @@ def run_job(db: JobDB, lease: Lease, *, runner: Runner | None = None, lease_s: f
         from embroform.pipeline import run_pipeline as runner
     job = db.job(lease.job_id)
     folder = db.data_dir / job["folder"]
-    token = CancelToken(check_fn=lambda: not queue.still_held(db, lease) or bool(shutdown and shutdown.is_set()),
-                        interval=64)
-    beat = _Heartbeat(db.path, lease, lease_s, token)
+    token = CancelToken()
+    beat = _Heartbeat(db.path, lease, lease_s, token, shutdown)
     current = {"stage": None}
 
     def progress(stage: str, fraction: float, message: str = "") -> None:
@@ -150,8 +166,11 @@ def _fail(db: JobDB, lease: Lease, stage: str | None, exc: BaseException) -> str
 
 def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: float = queue.DEFAULT_LEASE_S,
          poll_s: float = 1.0, runner: Runner | None = None, shutdown: threading.Event | None = None,
-         max_jobs: int | None = None, log: Callable[[str], None] | None = None) -> int:
+         max_jobs: int | None = None, log: Callable[[str], None] | None = None,
+         job_id: int | None = None) -> int:
     """One worker's loop: claim and run jobs until stopped (or, with ``burst``, until none is left).
+
+    ``job_id`` restricts the worker to that one job (the simulator uses it).
 
     Returns
     -------
@@ -165,7 +184,7 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
     try:
         while not shutdown.is_set() and (max_jobs is None or done < max_jobs):
             recover(db)
-            lease = queue.claim(db, owner, lease_s=lease_s)
+            lease = queue.claim(db, owner, lease_s=lease_s, job_id=job_id)
             if lease is None:
                 if burst:
                     break

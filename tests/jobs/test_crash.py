@@ -8,12 +8,12 @@ import signal
 import time
 
 import pytest
-from tests.jobs.jobfakes import FakeMachine, computed, fake_runner
 
 from jobs import queue, steps, worker
 from jobs.db import JobDB
 from jobs.errors import TransitionError
 from jobs.machine import run_machine_step
+from tests.jobs.jobfakes import FakeMachine, computed, fake_runner
 
 LEASE = 0.6
 

@@ -7,11 +7,11 @@ import time
 from pathlib import Path
 
 import pytest
-from tests.jobs.jobfakes import fake_runner
 
 from jobs import queue, worker
 from jobs.db import JobDB
 from jobs.errors import LeaseLost
+from tests.jobs.jobfakes import fake_runner
 
 
 def test_claims_highest_priority_then_oldest(db, meshes):

@@ -5,12 +5,12 @@ from __future__ import annotations
 import sqlite3
 
 import pytest
-from tests.jobs.jobfakes import FakeMachine, computed
 
 from jobs import queue, states, steps
 from jobs.errors import TransitionError
 from jobs.machine import run_machine_step
 from jobs.states import PHYSICAL_STEPS, JobState, StepName
+from tests.jobs.jobfakes import FakeMachine, computed
 
 
 def test_state_table_forward_and_back():

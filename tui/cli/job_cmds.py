@@ -185,6 +185,33 @@ def cmd_retry(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from jobs.devices import StandInEmbroidery, mock_laser
+    from jobs.simulate import simulate
+
+    folder = data_dir(args)
+    laser = mock_laser(time_scale=args.speed)
+    embroidery = StandInEmbroidery(folder / "machines" / "embroidery-volume")
+    try:
+        with JobDB.in_folder(folder) as db:
+            sim = simulate(db, args.mesh, laser=laser, embroidery=embroidery, until=args.until,
+                           material=args.material, hoop=args.hoop,
+                           log=None if (args.quiet or args.json) else lambda m: print(m, flush=True))
+    finally:
+        laser.close()
+    if args.json:
+        _print_json({"job_id": sim.job_id, "state": sim.state, "placeholders": sim.placeholders,
+                     "timeline": sim.timeline})
+    else:
+        print(f"timeline of job {sim.job_id} (seconds since submission):")
+        for e in sim.timeline:
+            print(f"  {e['t_s']:8.2f}  {e['kind']:<16} {e['step'] or '':<11} {e['to_state'] or '':<16} {e['what']}")
+        if sim.placeholders:
+            print("placeholder machine files (the pipeline stopped before export): " + ", ".join(sim.placeholders))
+        print(f"job {sim.job_id}: {sim.state}")
+    return 0 if sim.state == "done" else 1
+
+
 # ------------------------------------------------------------------ parsers
 
 
@@ -258,6 +285,22 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     p.add_argument("--reason", default=None, help="why (recorded)")
     p.add_argument("--operator", default=None, help="who cancels (default: the login name)")
     p.set_defaults(func=cmd_cancel)
+
+    p = sub.add_parser(
+        "simulate", formatter_class=formatter, help="run one job from submission to done on mock machines",
+        description="Submit MESH, compute it, and walk it through every physical step headless: the laser "
+        "steps on the GRBL simulator, the embroidery step on a mock machine, the manual steps and the "
+        "colour stop confirmed automatically. Prints the job's timeline from its audit log. If the "
+        "pipeline stops before export (see --until), clearly named placeholder machine files are sent "
+        "instead and the timeline says so. Uses the job database of --data-dir like every job command.",
+    )
+    p.add_argument("mesh", metavar="MESH", help="mesh file (inside an allowed folder, as for submit)")
+    p.add_argument("--until", choices=_STAGES, default=None, help="last pipeline stage (default: all available)")
+    p.add_argument("--material", default=DEFAULT_MATERIAL, help=f"sheet material (default {DEFAULT_MATERIAL})")
+    p.add_argument("--hoop", default=DEFAULT_HOOP, help=f"hoop (default {DEFAULT_HOOP})")
+    p.add_argument("--speed", type=float, default=50.0, help="simulated laser runs this many times faster (default 50)")
+    p.add_argument("--json", action="store_true", help="print the result and timeline as JSON")
+    p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("retry", formatter_class=formatter, help="queue failed jobs again",
                        description="Queue failed (or ready) jobs to be computed again; every step is reset.")
