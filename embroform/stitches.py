@@ -178,7 +178,8 @@ class StitchPlan:
     figures : dict
         ``stitches``, ``lacing_stitches``, ``tunnel_stitches``, ``jumps`` (jump
         records at EXP's 12.7 mm limit), ``trims``, ``colour_changes``,
-        ``tunnels``, ``lacing_length_mm``, ``longest_float_mm``,
+        ``tunnels``, ``lacing_stitches_in_skirts`` (route stitch points inside a
+        tunnel's skirt box: should be 0), ``lacing_length_mm``, ``longest_float_mm``,
         ``design_width_mm``, ``design_height_mm``, ``embroidery_minutes``.
     """
 
@@ -297,7 +298,11 @@ def _hold_run(run: np.ndarray, spacing_mm: float) -> list[np.ndarray]:
 
 
 def lacing_stitch_points(
-    lacing_xy: np.ndarray, stitch_mask: np.ndarray, curve_spacing_mm: float
+    lacing_xy: np.ndarray,
+    stitch_mask: np.ndarray,
+    curve_spacing_mm: float,
+    keep_out: list[TunnelSpec] | tuple[TunnelSpec, ...] = (),
+    tunnel_params: TunnelParams | None = None,
 ) -> np.ndarray:
     """Needle penetrations of the lacing.
 
@@ -306,7 +311,9 @@ def lacing_stitch_points(
     points is not straight (it deviates more than ``STRAIGHT_TOLERANCE_MM``
     from the chord) it is held by extra stitches: one at each vertex turning
     more than ``CORNER_DEG`` and, on curved pieces, at equal arc-length
-    spacing of at most ``curve_spacing_mm``.
+    spacing of at most ``curve_spacing_mm``. No holding stitch is ever put
+    inside a tunnel's skirt box (section 3.3.1): the string passes under the
+    tunnel there, and a lacing stitch would be bound by the tunnel stitches.
 
     Parameters
     ----------
@@ -315,6 +322,10 @@ def lacing_stitch_points(
     stitch_mask : (k,) bool
         Which vertices are stitch points; the first and last must be.
     curve_spacing_mm : float
+    keep_out : sequence of TunnelSpec
+        Tunnels whose skirt boxes get no holding stitch.
+    tunnel_params : TunnelParams, optional
+        Dimensions of the skirt boxes (default ``TunnelParams()``).
 
     Returns
     -------
@@ -340,9 +351,14 @@ def lacing_stitch_points(
     if curve_spacing_mm <= 0:
         raise StitchPlanError("params.stitch.curve_stitch_spacing_mm must be positive.")
     idx = np.flatnonzero(mask)
+    tp = tunnel_params or TunnelParams()
     pts: list[np.ndarray] = [xy[idx[0]]]
     for a, b in zip(idx[:-1], idx[1:], strict=True):
-        pts.extend(_hold_run(xy[a : b + 1], curve_spacing_mm))
+        held = _hold_run(xy[a : b + 1], curve_spacing_mm)
+        if held and keep_out:
+            inside = in_skirt_boxes(np.asarray(held), keep_out, tp)
+            held = [h for h, bad in zip(held, inside, strict=True) if not bad]
+        pts.extend(held)
         pts.append(xy[b])
     out = np.asarray(pts)
     keep = np.concatenate([[True], np.hypot(*np.diff(out, axis=0).T) > _DUPLICATE_MM])
@@ -350,6 +366,74 @@ def lacing_stitch_points(
 
 
 # ------------------------------------------------------------------ tunnels
+
+
+def in_skirt_boxes(points: np.ndarray, tunnels, tp: TunnelParams) -> np.ndarray:
+    """(n,) bool: which points (n, 2) mm lie in any tunnel's skirt box.
+
+    The box is the tunnel's footprint (``length_mm`` along, ``d_in_mm`` inside
+    to ``d_out_mm`` outside) grown by ``skirt_margin_mm`` on every side.
+    """
+    pts = np.asarray(points, float).reshape(-1, 2)
+    out = np.zeros(len(pts), dtype=bool)
+    m = tp.skirt_margin_mm
+    for t in tunnels:
+        rel = pts - t.position
+        s = rel @ t.along
+        c = rel @ t.across
+        inner, outer = (tp.d_in_mm, tp.d_out_mm) if t.edge else (tp.width_mm / 2, tp.width_mm / 2)
+        out |= (np.abs(s) <= tp.length_mm / 2 + m) & (c >= -inner - m) & (c <= outer + m)
+    return out
+
+
+def tunnels_from_arrays(
+    position: np.ndarray, across: np.ndarray, along: np.ndarray, merge_set: np.ndarray
+) -> list[TunnelSpec]:
+    """Tunnel specs from the route stage's arrays, with ``along`` made orthonormal to ``across``.
+
+    Parameters
+    ----------
+    position, across, along : (t, 2) float
+    merge_set : (t,) int
+
+    Raises
+    ------
+    StitchPlanError
+        If a direction is degenerate or ``along`` is far from perpendicular.
+    """
+    pos = np.asarray(position, float).reshape(-1, 2)
+    acr = np.asarray(across, float).reshape(-1, 2)
+    alo = np.asarray(along, float).reshape(-1, 2)
+    out = []
+    for i in range(len(pos)):
+        a = acr[i] / max(float(np.hypot(*acr[i])), 1e-300)
+        t = alo[i] / max(float(np.hypot(*alo[i])), 1e-300)
+        if not (np.isfinite(a).all() and np.isfinite(t).all()) or abs(float(a @ t)) > 0.2:
+            raise StitchPlanError(
+                f"Tunnel {i}: its across and along directions are degenerate or not perpendicular."
+            )
+        t = t - (t @ a) * a
+        out.append(
+            TunnelSpec(pos[i], a, t / np.hypot(*t), int(np.asarray(merge_set).reshape(-1)[i]))
+        )
+    return out
+
+
+def plan_from_route(
+    route: Any, params: Params, *, progress: Progress = no_progress, cancel: CancelToken = NEVER
+):
+    """:func:`build_stitch_plan` from a route-stage result (``embroform.route.Route``).
+
+    Uses its ``lacing_xy``, ``lacing_stitch``, ``tunnel_xy``, ``tunnel_across``,
+    ``tunnel_along`` and ``tunnel_set``.
+    """
+    tunnels = tunnels_from_arrays(
+        route.tunnel_xy, route.tunnel_across, route.tunnel_along, route.tunnel_set
+    )
+    return build_stitch_plan(
+        route.lacing_xy, route.lacing_stitch, tunnels, params, progress=progress, cancel=cancel
+    )
+
 
 TIE_IN_COUNT = 3
 
@@ -525,7 +609,9 @@ def build_stitch_plan(
             "The route stage placed no tunnels; check the merge sets.",
         )
     sp = params.stitch
-    lace = lacing_stitch_points(lacing_xy, lacing_stitch_mask, sp.curve_stitch_spacing_mm)
+    lace = lacing_stitch_points(
+        lacing_xy, lacing_stitch_mask, sp.curve_stitch_spacing_mm, tunnels, params.tunnel
+    )
     progress("stitches", 0.1, f"{len(lace)} lacing stitches")
     xy: list[np.ndarray] = [lace[:1], lace]
     kinds: list[np.ndarray] = [np.array([StitchKind.JUMP]), np.full(len(lace), StitchKind.STITCH)]
@@ -572,6 +658,7 @@ def build_stitch_plan(
     starts = np.array([0, block_start], dtype=np.int64)
     figures = plan_figures(all_xy, all_kinds, starts, sp)
     figures["tunnels"] = len(tunnels)
+    figures["lacing_stitches_in_skirts"] = int(in_skirt_boxes(lace, tunnels, params.tunnel).sum())
     progress(
         "stitches", 1.0, f"{figures['stitches']} stitches, {figures['embroidery_minutes']} min"
     )

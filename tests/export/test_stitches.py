@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -16,8 +18,11 @@ from embroform.stitches import (
     TunnelSpec,
     build_stitch_plan,
     estimate_minutes,
+    in_skirt_boxes,
     lacing_stitch_points,
+    plan_from_route,
     tunnel_local_points,
+    tunnels_from_arrays,
 )
 
 from .designs import circle_tunnels, long_float_plan, small_plan, zigzag_lacing
@@ -180,3 +185,41 @@ def test_plan_saves_and_loads(tmp_path):
     back = load_result(StitchPlan, tmp_path, "stitches")
     assert np.array_equal(back.xy, plan.xy) and np.array_equal(back.kinds, plan.kinds)
     assert back.figures == plan.figures and back.colours == plan.colours
+
+
+def test_no_holding_stitch_inside_a_tunnel_skirt_box():
+    # The route passes a tunnel as entry stitch, tunnel centre (no stitch), exit stitch,
+    # bent at the centre: the bend is not held there (the tunnel holds the string).
+    t = TunnelSpec([0.0, 0.0], [0.0, 1.0], [1.0, 0.0], 0)
+    xy = np.array([[-6.0, 1.0], [0.0, 0.0], [6.0, 1.0]])
+    mask = np.array([True, False, True])
+    free = lacing_stitch_points(xy, mask, 6.0)
+    assert len(free) > 2  # without the tunnel the bend would be held
+    held = lacing_stitch_points(xy, mask, 6.0, keep_out=[t], tunnel_params=P.tunnel)
+    assert np.allclose(held, xy[[0, 2]])
+    assert not in_skirt_boxes(held, [t], P.tunnel).any()
+    assert in_skirt_boxes(
+        np.array([[0.0, 0.0], [0.0, -3.4], [0.0, -3.6]]), [t], P.tunnel
+    ).tolist() == [True, True, False]
+
+
+def test_plan_from_route_arrays():
+    tunnels = circle_tunnels()
+    xy, mask = zigzag_lacing()
+    along = np.array([t.along for t in tunnels]) * 3.0 + 0.01 * np.array(
+        [t.across for t in tunnels]
+    )
+    route = SimpleNamespace(
+        lacing_xy=xy,
+        lacing_stitch=mask,
+        tunnel_xy=np.array([t.position for t in tunnels]),
+        tunnel_across=np.array([t.across for t in tunnels]),
+        tunnel_along=along,  # not unit, slightly skewed: made orthonormal
+        tunnel_set=np.array([t.merge_set for t in tunnels]),
+    )
+    plan = plan_from_route(route, P)
+    direct = build_stitch_plan(xy, mask, tunnels, P)
+    assert np.allclose(plan.xy, direct.xy, atol=1e-9)
+    assert plan.figures["lacing_stitches_in_skirts"] == 0
+    with pytest.raises(StitchPlanError):
+        tunnels_from_arrays(np.zeros((1, 2)), [[1.0, 0.0]], [[1.0, 0.0]], [0])
