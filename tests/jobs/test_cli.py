@@ -67,3 +67,15 @@ def test_cancel_and_retry(cli, meshes):
 def test_unknown_job(cli):
     code, _, err = cli("job", "99")
     assert code == 2 and "no job 99" in err
+
+
+def test_materials_list_and_edit(cli):
+    code, out, _ = cli("materials")
+    assert code == 0 and "faux-leather" in out and "0.328" in out
+    assert cli("materials", "--set", "felt", "cut.power_pct=48", "thickness_mm=1.6")[0] == 0
+    felt = next(m for m in json.loads(cli("materials", "--json")[1]) if m["key"] == "felt")
+    assert felt["cut"]["power_pct"] == 48.0 and felt["thickness_mm"] == 1.6
+    code, _, err = cli("materials", "--set", "felt", "cut.power_pct=140")
+    assert code == 2 and "percentage" in err
+    code, _, err = cli("materials", "--set", "felt", "colour=red")
+    assert code == 2 and "no field 'colour'" in err

@@ -162,3 +162,37 @@ def test_notes_are_kept(db, submitted):
     steps.add_note(db, submitted, "laser_cut", "sheet slightly warped", operator="ana")
     steps.add_note(db, submitted, "laser_cut", "used weights", operator="ana")
     assert db.step(submitted, "laser_cut")["note"] == "sheet slightly warped\nused weights"
+
+
+def test_cancel_aborts_a_running_machine_step(db, submitted, tmp_path, data_dir):
+    import threading
+    import time
+
+    from jobs.db import JobDB
+
+    computed(db, submitted)
+    machine = FakeMachine("laser", tmp_path / "laser.log", seconds=30.0)
+    result = {}
+
+    def run():
+        with JobDB.in_folder(data_dir) as own:
+            result["end"] = run_machine_step(own, submitted, "laser_cut", machine)
+
+    t = threading.Thread(target=run)
+    t0 = time.monotonic()
+    t.start()
+    while not machine.sends():
+        time.sleep(0.01)
+    queue.cancel(db, submitted, reason="stop")
+    t.join(timeout=10)
+    assert result["end"] == "cancelled" and time.monotonic() - t0 < 5
+    assert db.step(submitted, "laser_cut")["state"] == "cancelled"
+    assert len(machine.sends()) == 1
+
+
+def test_confirm_records_ticked_items(db, submitted):
+    computed(db, submitted)
+    steps.start_step(db, submitted, "laser_cut")
+    steps.confirm(db, submitted, "laser_cut", operator="ana", ticked=[0, 2])
+    ev = db.events(submitted)[-1]
+    assert ev["kind"] == "step_confirmed" and ev["detail"]["ticked"] == [0, 2] and ev["detail"]["was"] == "started"

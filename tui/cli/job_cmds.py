@@ -178,6 +178,33 @@ def cmd_cancel(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_materials(args: argparse.Namespace) -> int:
+    from jobs.errors import JobError
+    from jobs.materials import edit_material
+
+    with _open(args) as db:
+        if args.set:
+            key, *pairs = args.set
+            changes = {}
+            for pair in pairs:
+                field, sep, value = pair.partition("=")
+                if not sep:
+                    raise JobError(f"'{pair}' is not FIELD=VALUE.", "For example: cut.power_pct=40")
+                changes[field.strip()] = value.strip()
+            edit_material(db, key, changes)
+        rows = db.materials()
+    if args.json:
+        _print_json(rows)
+        return 0
+    print(f"{'KEY':<13} {'NAME':<30} {'MM':>5} {'G/M2':>6} {'mN·m':>6}  CUT (power %, mm/min, passes)   ENGRAVE")
+    for m in rows:
+        c, e = m["cut"], m["engrave"]
+        print(f"{m['key']:<13} {m['name'][:30]:<30} {m['thickness_mm']:>5g} {m['weight_g_m2']:>6g} "
+              f"{m['bending_rigidity_mN_m']:>6g}  {c['power_pct']:g} %, {c['speed_mm_min']:g}, {c['passes']:<13}"
+              f"{e['power_pct']:g} %, {e['speed_pct']:g} % speed, {e['frequency_hz']:g} Hz")
+    return 0
+
+
 def cmd_retry(args: argparse.Namespace) -> int:
     with _open(args) as db:
         for job_id in args.id:
@@ -301,6 +328,18 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     p.add_argument("--speed", type=float, default=50.0, help="simulated laser runs this many times faster (default 50)")
     p.add_argument("--json", action="store_true", help="print the result and timeline as JSON")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser(
+        "materials", formatter_class=formatter, help="list or edit the sheet materials",
+        description="List the shop's sheet materials (seeded with the paper's five) with their laser "
+        "settings, or edit one: --set KEY FIELD=VALUE... where FIELD is name, thickness_mm, weight_g_m2, "
+        "bending_rigidity_mN_m, or cut./engrave. followed by power_pct, speed_mm_min, speed_pct, passes, "
+        "frequency_hz. Edits are recorded in the audit log and reach the instructions of jobs computed "
+        "afterwards.",
+    )
+    p.add_argument("--set", nargs="+", metavar="ARG", help="KEY FIELD=VALUE [FIELD=VALUE ...]")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_materials)
 
     p = sub.add_parser("retry", formatter_class=formatter, help="queue failed jobs again",
                        description="Queue failed (or ready) jobs to be computed again; every step is reset.")
