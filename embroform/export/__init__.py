@@ -48,6 +48,7 @@ __all__ = [
     "MachineFiles",
     "VerificationError",
     "centre_design",
+    "tie_in_depths",
     "fabrication_steps",
     "report_pdf",
     "write_machine_files",
@@ -67,7 +68,8 @@ class MachineFiles:
         ``stitches``, ``jumps``, ``trims``, ``colour_changes`` (as read back from
         design.exp), ``embroidery_minutes``, ``tunnels``, ``lacing_length_mm``,
         ``longest_float_mm``, ``design_width_mm``, ``design_height_mm``,
-        ``recentre_mm``, ``tie_in_min_depth_mm``, ``formats_written``,
+        ``recentre_mm``, ``tie_in_min_depth_mm``, ``tunnels_shallow_tie_in``
+        (tunnels whose tie-ins lie less than ``d_in / 2`` inside), ``formats_written``,
         ``formats_refused``.
     refused : dict
         Format name to the reason it was not written.
@@ -104,15 +106,22 @@ def centre_design(
     return plan.translated(shift), [np.asarray(r, float) + shift for r in rings], shift
 
 
-def _tie_in_depth(plan: StitchPlan, rings: Sequence[np.ndarray]) -> float:
-    """Smallest distance of a tie-in stitch inside the cut contour, mm (negative: outside)."""
+def tie_in_depths(plan: StitchPlan, rings: Sequence[np.ndarray]) -> np.ndarray:
+    """(m,) float64: per tunnel, the smallest distance of its tie-ins inside the cut, mm.
+
+    Negative where a tie-in lies outside the contour. The paper's tunnels need
+    ``d_in`` (2 mm) of material under the tie-in; much less tears (section 6.2).
+    """
     shape = rings_to_polygon(rings)
     boundary = shape.boundary
-    depth = [
-        (1.0 if shape.contains(sg.Point(p)) else -1.0) * boundary.distance(sg.Point(p))
-        for p in plan.tie_in_points().reshape(-1, 2)
-    ]
-    return round(float(min(depth)), 3) if depth else 0.0
+    ties = plan.tie_in_points()
+    out = np.empty(len(ties))
+    for i, pts in enumerate(ties):
+        out[i] = min(
+            (1.0 if shape.contains(sg.Point(p)) else -1.0) * boundary.distance(sg.Point(p))
+            for p in pts
+        )
+    return out
 
 
 def write_machine_files(
@@ -229,7 +238,9 @@ def write_machine_files(
     ):
         figures[key] = f.get(key)
     figures["recentre_mm"] = [float(shift[0]), float(shift[1])]
-    figures["tie_in_min_depth_mm"] = _tie_in_depth(plan, rings)
+    depths = tie_in_depths(plan, rings)
+    figures["tie_in_min_depth_mm"] = round(float(depths.min()), 3) if len(depths) else 0.0
+    figures["tunnels_shallow_tie_in"] = int((depths < 0.5 * params.tunnel.d_in_mm).sum())
     figures["formats_written"] = ["exp", *[n for n in formats if n != "exp" and n not in refused]]
     figures["formats_refused"] = sorted(refused)
     return MachineFiles(tuple(paths), figures, refused, plan, tuple(rings))

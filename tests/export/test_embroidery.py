@@ -10,7 +10,7 @@ import numpy as np
 import pyembroidery
 import pytest
 
-from embroform.export import MachineFiles, centre_design, write_machine_files
+from embroform.export import MachineFiles, centre_design, tie_in_depths, write_machine_files
 from embroform.export.decode import decode_dst, decode_exp, decode_jef
 from embroform.export.embroidery import (
     ENCODER_SETTINGS,
@@ -25,6 +25,7 @@ from embroform.export.errors import ExportError, FormatRefused, VerificationErro
 from embroform.export.laser import contour_rings
 from embroform.params import Hoop, Params
 from embroform.stitches import StitchKind as K
+from embroform.stitches import TunnelSpec, build_stitch_plan
 
 from .designs import long_float_plan, short_plan, small_plan
 
@@ -207,6 +208,7 @@ def test_off_centre_design_is_recentred_with_its_contour(tmp_path):
     assert abs(x0 + x1) / 2 <= 0.05 and abs(y0 + y1) / 2 <= 0.05
     # The contour moved with the plan: the tie-ins are still d_in inside it.
     assert mf.figures["tie_in_min_depth_mm"] == pytest.approx(P.tunnel.d_in_mm, abs=0.1)
+    assert mf.figures["tunnels_shallow_tie_in"] == 0
 
 
 def test_unknown_format_is_an_error(tmp_path):
@@ -236,3 +238,18 @@ def test_the_check_reads_the_dst_header():
     wrong = data[: i + 3] + b"  999" + data[i + 8 :]
     with pytest.raises(VerificationError, match="extents"):
         verify(decode_dst(wrong), plan, FORMATS["dst"], P.hoop)
+
+
+def test_tunnel_on_a_convex_corner_is_reported_shallow(tmp_path):
+    square = np.array([[-30.0, -30.0], [30.0, -30.0], [30.0, 30.0], [-30.0, 30.0]])
+    diag = np.array([1.0, 1.0]) / np.sqrt(2)
+    tunnels = [
+        TunnelSpec([30.0, 30.0], diag, [-diag[1], diag[0]], 0),  # on the corner
+        TunnelSpec([-30.0, 0.0], [-1.0, 0.0], [0.0, -1.0], 0),  # on an edge
+    ]
+    lace = np.array([[35.0, 38.0], [-38.0, 5.0], [-38.0, -5.0]])
+    plan = build_stitch_plan(lace, np.ones(3, bool), tunnels, P)
+    mf = write_machine_files(tmp_path, plan, square, P)
+    depths = tie_in_depths(mf.plan, mf.rings)
+    assert sorted(np.round(depths, 2).tolist()) == [0.28, 2.0]
+    assert mf.figures["tunnels_shallow_tie_in"] == 1
