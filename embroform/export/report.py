@@ -52,6 +52,8 @@ def fabrication_steps(
         "and its axes with the centre lines.",
         "Thread the silk top thread for the lacing and the removable (or water-soluble) lacing "
         "bobbin; set the machine to its lowest speed.",
+        "Switch off the machine's automatic cutting of connecting (jump) stitches and its "
+        "securing stitches at jumps, so every lacing float stays one uncut thread.",
         "Embroider colour 1, the lacing (purple), from design.exp.",
         f"At the colour stop: {colour_stop_instruction}",
         "Embroider colour 2, the tunnels (red).",

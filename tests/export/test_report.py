@@ -35,7 +35,7 @@ def test_report_has_pictures_figures_material_and_checklist(tmp_path):
 def test_checklist_follows_section_5_2():
     steps = fabrication_steps(MATERIALS["tpu"])
     order = ["Laser-cut", "stabiliser directly", "Engrave", "Peel", "stabiliser underneath", "Hoop", "lowest speed",
-             "lacing (purple)", "colour stop", "tunnels (red)", "Wash", "Pull"]  # fmt: skip
+             "automatic cutting", "lacing (purple)", "colour stop", "tunnels (red)", "Wash", "Pull"]  # fmt: skip
     pos = [next(i for i, s in enumerate(steps) if key in s) for key in order]
     assert pos == sorted(pos)
     assert any("bobbin" in s and "normal thread" in s for s in steps)
