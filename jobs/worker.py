@@ -40,6 +40,12 @@ from .steps import recover
 WATCH_S = 0.25
 """Seconds between the heartbeat's looks at whether the job is still this worker's."""
 
+PROGRESS_S = 1.0
+"""At most one progress write per this many seconds (the lease is renewed with it)."""
+
+CLAIM_RETRIES = 5
+"""Consecutive database errors a worker loop waits out before it gives up."""
+
 Runner = Callable[..., Any]
 """A callable with the signature of :func:`embroform.pipeline.run_pipeline`."""
 
@@ -77,6 +83,8 @@ class _Heartbeat(threading.Thread):
             self.token.cancel(f"heartbeat could not open the database: {exc.message}")
             return
         renew_at = time.monotonic() + self.lease_s / 3.0
+        progress_at = time.monotonic() + PROGRESS_S
+        written: tuple[str, float] | None = None
         try:
             while not self.stop.wait(min(WATCH_S, self.lease_s / 3.0)):
                 if self.shutdown is not None and self.shutdown.is_set():
@@ -86,9 +94,12 @@ class _Heartbeat(threading.Thread):
                     if not queue.still_held(db, self.lease):
                         self.token.cancel("The job was cancelled or reclaimed.")
                         return
-                    if time.monotonic() >= renew_at:
-                        self.lease = queue.renew(db, self.lease, lease_s=self.lease_s, progress=self.progress)
-                        renew_at = time.monotonic() + self.lease_s / 3.0
+                    t = time.monotonic()
+                    fresh = self.progress is not None and self.progress != written and t >= progress_at
+                    if t >= renew_at or fresh:
+                        sent = self.progress
+                        self.lease = queue.renew(db, self.lease, lease_s=self.lease_s, progress=sent)
+                        renew_at, progress_at, written = t + self.lease_s / 3.0, t + PROGRESS_S, sent
                 except LeaseLost as exc:
                     self.token.cancel(exc.message)
                     return
@@ -182,9 +193,20 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
     db = JobDB.in_folder(data_dir, actor=owner)
     done = 0
     try:
+        errors = 0
         while not shutdown.is_set() and (max_jobs is None or done < max_jobs):
-            recover(db)
-            lease = queue.claim(db, owner, lease_s=lease_s, job_id=job_id)
+            try:
+                recover(db)
+                lease = queue.claim(db, owner, lease_s=lease_s, job_id=job_id)
+                errors = 0
+            except JobError as exc:  # a long lock held by another process: wait it out a few times
+                errors += 1
+                if errors >= CLAIM_RETRIES:
+                    raise
+                if log:
+                    log(f"{owner}: {exc.message} (retrying)")
+                shutdown.wait(poll_s)
+                continue
             if lease is None:
                 if burst:
                     break

@@ -135,3 +135,18 @@ def test_expired_lease_is_reclaimed_before_lower_priority_queued_jobs(db, meshes
     time.sleep(0.05)
     assert queue.claim(db, "w").job_id == a
     assert queue.claim(db, "w").job_id == b
+
+
+def test_progress_is_written_while_computing(db, submitted, data_dir):
+    t = threading.Thread(target=worker.work, args=(data_dir,),
+                         kwargs={"runner": fake_runner(delay=1.6), "burst": True})
+    t.start()
+    seen = set()
+    while t.is_alive():
+        job = db.job(submitted)
+        if job["state"] == "computing" and job["progress_stage"]:
+            seen.add(job["progress_stage"])
+        time.sleep(0.05)
+    t.join()
+    assert seen and seen <= {"mesh", "segment"}
+    assert db.job(submitted)["state"] == "ready"
