@@ -21,6 +21,7 @@ from .progress import CancelToken, Progress
 
 _INVALID = 1e30
 _INVALID_RMS = 0.1
+_COARSE_REGION = 0.04
 
 
 class Segmenter:
@@ -141,7 +142,9 @@ class Segmenter:
         a, b = ef[smooth, 0], ef[smooth, 1]
         _, comp = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)), directed=False)
         area = np.bincount(comp, weights=topo.areas)
-        big = np.flatnonzero(area >= self.params.min_patch_area * self.total_area)
+        count = np.bincount(comp)
+        # a crease region stands alone if it is big, or has few faces but a large area (a box side)
+        big = np.flatnonzero((area >= self.params.min_patch_area * self.total_area) & ((count >= self.params.min_patch_faces) | (area >= _COARSE_REGION * self.total_area)))
         if len(big) <= 1:
             self.labels[:] = 0
             self.next_label = 1
@@ -218,6 +221,8 @@ class Segmenter:
         """Split chart ``r`` by the candidate with least resulting error."""
         lab_new = self.next_label
         current = self._score(self.flats[r])
+        # a chart whose flattening is invalid may be split below the size limit
+        min_faces = self.params.min_patch_faces if self._badness(r) < _INVALID else 1
         best = None
         seen: set[bytes] = set()
         for new in self._candidates(r, with_cuts=True):
@@ -227,7 +232,7 @@ class Segmenter:
             if key in seen:
                 continue
             seen.add(key)
-            if pa.sum() < self.params.min_patch_faces or pb.sum() < self.params.min_patch_faces:
+            if min(pa.sum(), pb.sum()) < min_faces:
                 continue
             if not (chart_shape(self.topo, pa).is_disk and chart_shape(self.topo, pb).is_disk):
                 continue

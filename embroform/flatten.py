@@ -175,14 +175,15 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
     points = topo.vertices[verts]
     loop = np.searchsorted(verts, shape.loops[0])
     areas = topo.areas[fids]
-    uv = flatten_disk(points, tris, loop, iterations, polish)
-    uv = uv * best_scale(points, uv, tris, areas)
-    if polish > 0 and not boundary_is_simple(uv, loop):
-        # polishing can pull a concave notch across itself: keep ARAP's map then
-        plain = flatten_disk(points, tris, loop, iterations, 0)
-        plain = plain * best_scale(points, plain, tris, areas)
-        if boundary_is_simple(plain, loop):
-            uv = plain
+    # Fewer iterations can keep a concave notch from being pulled across
+    # itself; the segmentation checks its charts with SegmentParams' counts,
+    # which are among these fall-backs.
+    tries = [(iterations, polish), (iterations, 0), (10, 5), (10, 0), (0, 0)]
+    for it, po in dict.fromkeys(tries):
+        uv = flatten_disk(points, tris, loop, it, po)
+        uv = uv * best_scale(points, uv, tris, areas)
+        if boundary_is_simple(uv, loop):
+            break
     sa = signed_areas(uv, tris)
     if _polygon_area(uv[loop]) < 0:
         loop = loop[::-1]

@@ -22,10 +22,15 @@ def primitive(kind: str, **kw) -> Mesh:
 
 
 def perturbed(mesh: Mesh, amount: float, seed: int) -> Mesh:
-    """Move every vertex randomly by up to ``amount`` times the mean edge length."""
+    """Move every vertex randomly by up to ``amount`` times the shortest edge length.
+
+    Relative to the shortest edge so that sliver triangles (a coarse
+    cylinder's sides) keep their shape and the mesh stays a recognisable,
+    valid closed surface.
+    """
     topo = build_topology(mesh.vertices, mesh.faces)
     rng = np.random.default_rng(seed)
-    step = amount * float(topo.edge_lengths.mean())
+    step = amount * float(topo.edge_lengths.min())
     v = mesh.vertices + rng.uniform(-step, step, size=mesh.vertices.shape)
     return mesh_from_arrays(v, mesh.faces, name=mesh.name + "-perturbed")
 

@@ -66,8 +66,8 @@ def _check_graph(mesh, seg, flat, graph):
         assert sum(v in s for s in verts_of) >= 3
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(shape=st.sampled_from(SHAPES), amount=st.floats(0.0, 0.2), seed=st.integers(0, 1000))
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shape=st.sampled_from(SHAPES), amount=st.floats(0.0, 0.3), seed=st.integers(0, 1000))
 def test_invariants_on_perturbed_primitives(shape, amount, seed):
     kind, kw = shape
     mesh = perturbed(primitive(kind, **kw), amount, seed)

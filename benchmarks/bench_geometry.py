@@ -1,0 +1,102 @@
+"""Benchmark of the geometry stages on the shared meshes.
+
+Prints, per mesh, the wall time of intake, segmentation, flattening and the
+patch graph, the peak resident memory of the process that ran them (each mesh
+runs in a fresh Python process, so the figure is that mesh's own peak), and
+the figures the issue asks for: patches, pooled area-weighted RMS and maximum
+edge-length error, flipped triangles and self-crossing boundaries.
+
+Usage::
+
+    python benchmarks/bench_geometry.py [--meshes DIR] [--seed N] [MESH ...]
+
+The meshes are read in place from ``../shared/meshes`` (or ``--meshes``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+DEFAULT_MESHES = ("spot.obj", "bunny.off", "decimated-knight.off", "fandisk.obj")
+
+
+def run_one(path: Path, seed: int) -> dict:
+    from embroform.flatten import flatten
+    from embroform.graph import build_graph
+    from embroform.mesh import load_mesh
+    from embroform.params import Params
+
+    params = Params()
+    t0 = time.perf_counter()
+    mesh = load_mesh(path)
+    t1 = time.perf_counter()
+    seg = segment_mesh(mesh, params, seed)
+    t2 = time.perf_counter()
+    flat = flatten(mesh, seg, params.flatten)
+    t3 = time.perf_counter()
+    graph = build_graph(mesh, seg)
+    t4 = time.perf_counter()
+    peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {
+        "mesh": path.name,
+        "faces": len(mesh.faces),
+        "mesh_s": t1 - t0,
+        "segment_s": t2 - t1,
+        "flatten_s": t3 - t2,
+        "graph_s": t4 - t3,
+        "total_s": t3 - t0,
+        "peak_mib": peak_kib / 1024,
+        "patches": seg.n_patches,
+        "boundaries": len(graph.boundaries),
+        "rms": flat.rms_edge_error,
+        "max": flat.max_edge_error,
+        "flipped": flat.flipped,
+        "crossing": flat.self_crossing,
+    }
+
+
+def segment_mesh(mesh, params, seed):
+    from embroform.segment import segment
+
+    return segment(mesh, params.segment, seed=seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("meshes", nargs="*", default=list(DEFAULT_MESHES), help="mesh file names inside --meshes")
+    ap.add_argument("--meshes", dest="folder", default=str(Path(__file__).resolve().parents[1].parent / "shared" / "meshes"), help="folder of the shared meshes")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--one", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.one:
+        print(json.dumps(run_one(Path(args.one), args.seed)))
+        return 0
+    rows = []
+    for name in args.meshes:
+        path = Path(args.folder) / name
+        if not path.exists():
+            print(f"skip {name}: {path} not found", file=sys.stderr)
+            continue
+        out = subprocess.run([sys.executable, __file__, "--one", str(path), "--seed", str(args.seed)], capture_output=True, text=True, check=True)
+        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        r = rows[-1]
+        print(f"# {r['mesh']}: done in {r['total_s'] + r['graph_s']:.2f} s", file=sys.stderr)
+    head = "| mesh | faces | intake s | segment s | flatten s | graph s | intake+seg+flat s | peak RSS MiB | patches | boundaries | RMS edge error | max edge error | flipped | self-crossing |"
+    print(head)
+    print("|" + "|".join(["---"] * (head.count("|") - 1)) + "|")
+    for r in rows:
+        print(
+            f"| {r['mesh']} | {r['faces']} | {r['mesh_s']:.2f} | {r['segment_s']:.2f} | {r['flatten_s']:.2f} | {r['graph_s']:.2f} | "
+            f"{r['total_s']:.2f} | {r['peak_mib']:.0f} | {r['patches']} | {r['boundaries']} | {r['rms']:.4f} | {r['max']:.3f} | {r['flipped']} | {r['crossing']} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
