@@ -13,8 +13,8 @@ DST     12.1 mm       kept only up to 2 jump records in a row (floats up to 36.3
                       mm per axis): Tajima machines and readers take 3 or more
                       jumps in a row as a trim. Longer floats: refused.
 JEF     12.7 mm       kept only without jumps (floats up to 12.7 mm per axis):
-                      Janome machines and readers trim at a jump longer than
-                      3 mm. Longer floats: refused.
+                      JEF readers (pyembroidery: any jump run over 3 mm) insert
+                      trims and Janome machines may cut jumps. Longer: refused.
 PES     204.7 mm      refused: pyembroidery's PEC encoder writes a float as one
                       long stitch and every later jump as a trim-jump (flag
                       0x20), which Brother machines cut; no project decoder.
@@ -106,7 +106,7 @@ FORMATS: dict[str, FormatSpec] = {
     ),
     "jef": FormatSpec(
         "jef", pyembroidery.JefWriter, 127, None, 30, decode_jef,
-        "Janome machines and readers trim at a jump longer than 3 mm, so a float must fit in one "
+        "JEF readers insert a trim at a jump run longer than 3 mm and Janome machines may cut jumps, so a float must fit in one "
         "record (12.7 mm per axis)",
     ),
     "pes": FormatSpec(
