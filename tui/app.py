@@ -109,6 +109,8 @@ class DashboardApp(App[None]):
         self._preview_key: tuple[Any, ...] | None = None
         self._preview: Preview | None = None
         self._last_error = ""
+        self.reports: list[tuple[bool, str]] = []
+        """Everything told to the operator, in order: ``(ok, text)``."""
 
     # ------------------------------------------------------------------ layout
     def compose(self) -> ComposeResult:
@@ -256,31 +258,34 @@ class DashboardApp(App[None]):
         self.poll()
 
     def _report(self, ok: bool, text: str) -> None:
+        self.reports.append((ok, text))
         self.notify(text, severity="information" if ok else "error", timeout=6 if ok else 12)
         self.log_pane.note(("" if ok else "error: ") + text)
 
     # ----------------------------------------------------------------- actions
     def action_show_tab(self, tab: str) -> None:
         self.tabs.active = tab
+        self._focus_tab(tab)
 
     def on_tabbed_content_tab_activated(self, event: TabbedContent.TabActivated) -> None:
         if event.pane.id:
-            self.call_after_refresh(self._focus_tab, event.pane.id)
+            self._focus_tab(event.pane.id)
 
     def _focus_tab(self, tab: str) -> None:
-        """Put the focus inside the tab so its key bindings are live (and in the Footer)."""
+        """Put the focus inside the tab at once, so its key bindings are live (and in the
+        Footer), and so no focus left behind in a hidden tab brings that tab back."""
         if self.tabs.active != tab:
             return  # the operator has moved on
         selector = {"queue": "#queue-table", "job": "#checklist, #job-buttons Button",
                     "devices": ".device Button", "log": "#event-log"}[tab]
         pane = self.tabs.query_one(f"TabPane#{tab}")
-        if self.focused is not None and pane in self.focused.ancestors:
+        focused = pane.screen.focused
+        if focused is not None and pane in focused.ancestors:
             return
         for widget in pane.query(selector):
             if widget.focusable and widget.display:
-                widget.focus()
+                pane.screen.set_focus(widget)
                 return
-        pane.focus()
 
     def action_help(self) -> None:
         self.push_screen(HelpScreen())

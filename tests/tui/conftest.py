@@ -49,3 +49,39 @@ def make_app() -> Callable[..., DashboardApp]:
 
 
 Waiter = Callable[..., Awaitable[None]]
+
+
+@pytest.fixture
+def mesh_file(tmp_path):
+    """A small closed mesh (the built-in pebble) in an allowed folder."""
+    from embroform.examples import write_example
+
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    path = folder / "pebble.obj"
+    write_example("pebble", path)
+    return path
+
+
+@pytest.fixture
+def make_real(tmp_path):
+    """JobsBackend over a fresh database in tmp_path with the mock machines.
+
+    Compute stops after the mesh stage (cheap), in one worker process.
+    """
+    from tui.adapters import JobsBackend, mock_machines
+
+    made = []
+
+    def make(*, time_scale: float = 40.0, workers: int = 1, stitches_per_s: float = 400.0,
+             step_lease_s: float = 15.0):
+        data = tmp_path / "data"
+        machines = mock_machines(data, time_scale=time_scale, stitches_per_s=stitches_per_s)
+        backend = JobsBackend(data, machines, workers=workers, until="mesh", mesh_roots=[tmp_path],
+                              worker_poll_s=0.1, step_lease_s=step_lease_s)
+        made.append(backend)
+        return backend
+
+    yield make
+    for backend in made:
+        backend.close()

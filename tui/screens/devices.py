@@ -63,6 +63,7 @@ class DevicePanel(Vertical):
     def __init__(self, device: DeviceInfo) -> None:
         super().__init__(id=css_id(device.name), classes="device")
         self.device = device
+        self._ready = False
 
     def compose(self) -> ComposeResult:
         yield Static(device_text(self.device), markup=False, classes="device-status")
@@ -75,10 +76,13 @@ class DevicePanel(Vertical):
             yield Button("Continue", id="continue", variant="primary", compact=True)
 
     def on_mount(self) -> None:
+        self._ready = True
         self.show(self.device)
 
     def show(self, dev: DeviceInfo) -> None:
         self.device = dev
+        if not self._ready:
+            return  # drawn by on_mount once the panel's widgets exist
         self.query_one(".device-status", Static).update(device_text(dev))
         bar = self.query_one(ProgressBar)
         bar.update(progress=0 if dev.progress is None else round(dev.progress * 100, 1))

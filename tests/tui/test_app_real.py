@@ -1,0 +1,176 @@
+"""The dashboard driven like an operator against the real job database and the mock machines.
+
+The job database is a fresh one in ``tmp_path``; compute runs in a real
+``embroform worker`` process (stopping after the mesh stage to stay quick);
+the laser is controller's GRBL simulator behind the real ``LaserService``.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from jobs import steps
+from jobs.db import JobDB
+from tests.tui.conftest import wait_until
+from tui.screens.modals import ConfirmScreen, SubmitScreen
+
+pytestmark = pytest.mark.asyncio
+
+
+def laser_of(backend):
+    return backend.machines["laser"]
+
+
+async def answer_yes(pilot, app) -> None:
+    await wait_until(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="a question")
+    await pilot.press("y")
+    await wait_until(pilot, lambda: not isinstance(app.screen, ConfirmScreen), what="the question to close")
+
+
+async def tick_all(pilot, app) -> None:
+    checklist = app.job_pane.query_one("#checklist")
+    checklist.focus()
+    await pilot.pause()
+    for i in range(len(checklist.items)):
+        checklist.highlighted = i
+        await pilot.press("space")
+
+
+async def submit_and_open(pilot, app, backend, mesh) -> int:
+    await wait_until(pilot, lambda: app.started, what="backend started")
+    await pilot.press("n")
+    await wait_until(pilot, lambda: isinstance(app.screen, SubmitScreen))
+    app.screen.query_one("#path").value = str(mesh)
+    await pilot.click("#ok")
+    await wait_until(pilot, lambda: backend.jobs(), what="job submitted")
+    job_id = backend.jobs()[0].id
+    await wait_until(pilot, lambda: backend.job(job_id).job.state == "ready", timeout=30, what="computed")
+    await wait_until(pilot, lambda: app.queue_pane.selected_job_id() == job_id)
+    app.queue_pane.query_one("#queue-table").focus()
+    await pilot.press("enter")
+    await wait_until(pilot, lambda: app.detail is not None and app.detail.job.state == "ready")
+    return job_id
+
+
+async def test_whole_job_submit_to_done_with_the_colour_stop(make_real, make_app, mesh_file, tmp_path) -> None:
+    backend = make_real()
+    app = make_app(backend, start_dir=tmp_path)
+    async with app.run_test(size=(80, 24)) as pilot:
+        job_id = await submit_and_open(pilot, app, backend, mesh_file)
+        for step in ("laser_cut", "stabiliser", "engrave", "embroider", "wash"):
+            await wait_until(pilot, lambda s=step: app.detail.current.name == s
+                             and app.job_pane.query_one("#checklist").items, what=f"at {step}")
+            await tick_all(pilot, app)
+            if app.detail.current.kind == "machine":
+                await pilot.press("s")
+                await answer_yes(pilot, app)
+                if step == "embroider":
+                    await wait_until(pilot, lambda: any(d.state == "colour_stop" for d in app.devices_seen),
+                                     what="colour stop")
+                    banner = app.job_pane.query_one("#job-colour-stop")
+                    assert banner.display and "bobbin" in str(banner.render())
+                    await pilot.press("k")
+                    await answer_yes(pilot, app)
+            else:
+                await pilot.press("y")
+            await wait_until(pilot, lambda s=step: app.detail.step(s).state == "done", timeout=20,
+                             what=f"{step} done")
+        await wait_until(pilot, lambda: app.detail.job.state == "done")
+    with JobDB.in_folder(backend.data_dir) as db:
+        kinds = [(e["kind"], e["step"]) for e in db.events(job_id)]
+        assert ("step_finished", "laser_cut") in kinds and ("step_finished", "embroider") in kinds
+        assert ("step_confirmed", "wash") in kinds
+        confirmed = [e for e in db.events(job_id) if e["kind"] == "step_confirmed" and e["step"] == "wash"]
+        assert confirmed[0]["detail"]["ticked"] == [0, 1, 2]
+    sim = laser_of(backend).simulator
+    assert len([line for line in sim.received_lines if line.startswith("G1")]) >= 8  # two jobs streamed
+    assert not sim.laser_on
+
+
+async def test_abort_asks_says_the_laser_is_off_and_the_step_waits_for_redo(make_real, make_app, mesh_file,
+                                                                            tmp_path) -> None:
+    backend = make_real(time_scale=0.5)  # the stand-in square takes ~16 s: time to abort
+    app = make_app(backend, start_dir=tmp_path)
+    async with app.run_test(size=(80, 24)) as pilot:
+        job_id = await submit_and_open(pilot, app, backend, mesh_file)
+        await pilot.press("s")
+        await answer_yes(pilot, app)
+        sim = laser_of(backend).simulator
+        await wait_until(pilot, lambda: sim.laser_on, what="the laser firing")
+        await pilot.press("3")
+        await wait_until(pilot, lambda: app.tabs.active == "devices")
+        await pilot.press("a")
+        await wait_until(pilot, lambda: isinstance(app.screen, ConfirmScreen))
+        assert "laser is switched off" in str(app.screen.question)
+        await pilot.press("n")  # the first answer is no: nothing happens
+        await pilot.pause(0.2)
+        assert sim.laser_on and backend.job(job_id).job.state == "laser_cut"
+        await pilot.press("a")
+        await answer_yes(pilot, app)
+        await wait_until(pilot, lambda: any("The laser is off" in t for ok, t in app.reports), what="laser off")
+        assert not sim.laser_on
+        await wait_until(pilot, lambda: backend.job(job_id).job.state == "needs_attention")
+        await pilot.press("2")
+        await wait_until(pilot, lambda: app.detail.job.state == "needs_attention")
+        assert "NEEDS ATTENTION" in str(app.job_pane.query_one("#job-attention").render())
+        await pilot.press("r")
+        await answer_yes(pilot, app)
+        await wait_until(pilot, lambda: app.detail.step("laser_cut").state == "pending", what="redo")
+        assert backend.job(job_id).job.state == "laser_cut"
+
+
+async def test_a_lost_laser_link_is_shown_and_the_step_is_not_resent(make_real, make_app, mesh_file,
+                                                                     tmp_path) -> None:
+    backend = make_real(time_scale=0.5)
+    app = make_app(backend, start_dir=tmp_path)
+    async with app.run_test(size=(80, 24)) as pilot:
+        job_id = await submit_and_open(pilot, app, backend, mesh_file)
+        await pilot.press("s")
+        await answer_yes(pilot, app)
+        sim = laser_of(backend).simulator
+        await wait_until(pilot, lambda: sim.laser_on, what="the laser firing")
+        sent = len(sim.received_lines)
+        sim.disconnect()
+        await wait_until(pilot, lambda: any("disconnected" in t for ok, t in app.reports if not ok),
+                         what="the operator told")
+        await wait_until(pilot, lambda: backend.job(job_id).job.state == "needs_attention")
+        await pilot.press("3")
+        await wait_until(pilot, lambda: app.tabs.active == "devices")
+        panel = app.devices_pane.query_one("#dev-laser")
+        assert "DISCONNECTED" in str(panel.query_one(".device-status").render())
+        assert panel.has_class("-disconnected")
+        assert "lost" in str(panel.query_one(".device-message").render()).lower()
+        await pilot.pause(0.5)
+        assert len(sim.received_lines) == sent  # nothing resent
+        assert "needs_attention" in backend.job(job_id).steps[1].state
+
+
+async def test_restart_shows_a_step_the_dead_dashboard_left_started_as_needs_attention(
+        make_real, make_app, mesh_file, tmp_path) -> None:
+    first = make_real()
+    first.start()
+    (job_id,) = first.submit([mesh_file], "cotton", "bernina-jumbo")
+    import time
+
+    end = time.monotonic() + 30
+    while first.job(job_id).job.state != "ready":
+        assert time.monotonic() < end, "compute did not finish"
+        time.sleep(0.1)
+    # The dashboard that drove the laser dies right after recording the step as started.
+    steps.start_step(first.db, job_id, "laser_cut", operator="dashboard", lease_s=0.05)
+    first.close()
+    time.sleep(0.1)
+    second = make_real(workers=0)
+    app = make_app(second, start_dir=tmp_path)
+    async with app.run_test(size=(80, 24)) as pilot:
+        await wait_until(pilot, lambda: app.started and app.jobs_seen, what="jobs shown")
+        assert app.jobs_seen[0].state == "needs_attention"
+        app.open_job(job_id)
+        await wait_until(pilot, lambda: app.detail is not None)
+        banner = str(app.job_pane.query_one("#job-attention").render())
+        assert "never resent" in banner and "Confirm" in banner
+        assert app.job_pane.query_one("#confirm").display and app.job_pane.query_one("#redo").display
+        await pilot.press("y")
+        await answer_yes(pilot, app)  # the checklist was not ticked: asked first
+        await wait_until(pilot, lambda: app.detail.step("laser_cut").state == "done", what="confirmed")
+        assert app.detail.current.name == "stabiliser"
