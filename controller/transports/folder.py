@@ -36,7 +36,18 @@ class FsOps:
         os.replace(src, dst)
 
     def read_bytes(self, path: Path) -> bytes:
-        return path.read_bytes()
+        """Read a file, first asking the kernel to drop its cached pages (where it can),
+        so that a read-back after a write comes from the device, not from memory."""
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_BINARY", 0))
+        try:
+            if hasattr(os, "posix_fadvise"):
+                os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+            chunks = []
+            while chunk := os.read(fd, 1 << 20):
+                chunks.append(chunk)
+            return b"".join(chunks)
+        finally:
+            os.close(fd)
 
     def unlink(self, path: Path) -> None:
         path.unlink()
