@@ -27,7 +27,7 @@ from embroform.params import Hoop, Params
 from embroform.stitches import StitchKind as K
 from embroform.stitches import TunnelSpec, build_stitch_plan
 
-from .designs import long_float_plan, short_plan, small_plan
+from .designs import circle_tunnels, long_float_plan, short_plan, small_plan, zigzag_lacing
 
 GOLDEN = Path(__file__).parent / "golden"
 UPDATE = os.environ.get("EMBROFORM_UPDATE_GOLDEN") == "1"
@@ -253,3 +253,18 @@ def test_tunnel_on_a_convex_corner_is_reported_shallow(tmp_path):
     depths = tie_in_depths(mf.plan, mf.rings)
     assert sorted(np.round(depths, 2).tolist()) == [0.28, 2.0]
     assert mf.figures["tunnels_shallow_tie_in"] == 1
+
+
+def test_cancel_stops_before_anything_is_written(tmp_path):
+    from embroform.errors import Cancelled
+    from embroform.progress import CancelToken
+
+    plan, contour = small_plan()
+    token = CancelToken()
+    token.cancel("test")
+    with pytest.raises(Cancelled):
+        write_machine_files(tmp_path / "out", plan, contour, P, cancel=token)
+    assert not (tmp_path / "out").exists()
+    xy, mask = zigzag_lacing()
+    with pytest.raises(Cancelled):
+        build_stitch_plan(xy, mask, circle_tunnels(), P, cancel=token)
