@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -112,6 +113,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--jobs", type=int, default=2000, help="jobs for the claim benchmark")
     ap.add_argument("--procs", type=int, nargs="+", default=[1, 4, 8])
+    ap.add_argument("--repeat", type=int, default=3, help="runs per process count (the machine may be shared)")
     ap.add_argument("--dir", type=Path, default=Path(tempfile.gettempdir()), help="where the databases go")
     ap.add_argument("--until", default=None, help="last stage for the batch (default: all available)")
     ap.add_argument("--workers", type=int, default=2)
@@ -122,7 +124,9 @@ def main() -> None:
     print(f"database folder {args.dir} ({' '.join(fs[0].split()[1:2]) if fs else '?'}), {os.cpu_count()} CPUs")
     if not args.batch_only:
         for p in args.procs:
-            print(f"claims: {p} process(es): {bench_claims(args.jobs, p, args.dir):8.0f} claims/s ({args.jobs} jobs)")
+            runs = sorted(bench_claims(args.jobs, p, args.dir) for _ in range(args.repeat))
+            print(f"claims: {p} process(es): median {statistics.median(runs):6.0f} claims/s, "
+                  f"range {runs[0]:.0f}-{runs[-1]:.0f} over {args.repeat} runs of {args.jobs} jobs")
     if not args.claims_only:
         bench_batch(args.until, args.workers, args.dir)
 
