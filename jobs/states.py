@@ -153,19 +153,24 @@ def allowed(current: JobState | str, target: JobState | str, *, redo: bool = Fal
 
 def check(current: JobState | str, target: JobState | str, *, redo: bool = False, job_id: int | None = None) -> None:
     """Raise :class:`~jobs.errors.TransitionError` unless the transition is allowed."""
-    if not allowed(current, target, redo=redo):
-        who = f"Job {job_id}" if job_id is not None else "The job"
-        hint = "Steps are done in order: " + " → ".join(s.value for s in JobState if s not in (
-            JobState.FAILED, JobState.CANCELLED, JobState.NEEDS_ATTENTION)) + "."
-        if not redo and cur_is_past(current, target):
-            hint = f"Going back needs an explicit redo: embroform step {job_id or 'ID'} redo {target}."
-        raise TransitionError(f"{who} cannot go from '{current}' to '{target}'.", hint)
+    if allowed(current, target, redo=redo):
+        return
+    who = f"Job {job_id}" if job_id is not None else "The job"
+    if not redo and _is_back(current, target):
+        hint = f"Going back needs an explicit redo: embroform step {job_id or 'ID'} redo {target}."
+    elif JobState(current) in TERMINAL:
+        hint = f"'{current}' is final."
+    else:
+        hint = "Steps are done in order: " + " → ".join(_LINE) + "."
+    raise TransitionError(f"{who} cannot go from '{current}' to '{target}'.", hint)
 
 
-def cur_is_past(current: JobState | str, target: JobState | str) -> bool:
-    """Whether ``target`` lies before ``current`` on the job's line."""
-    order = [JobState.QUEUED, JobState.COMPUTING, JobState.READY, *_PHYSICAL_STATES, JobState.DONE]
+_LINE = (JobState.QUEUED, JobState.COMPUTING, JobState.READY, *_PHYSICAL_STATES, JobState.DONE)
+
+
+def _is_back(current: JobState | str, target: JobState | str) -> bool:
+    """Whether ``target`` lies at or before ``current`` on the job's line."""
     try:
-        return order.index(JobState(target)) <= order.index(JobState(current))
+        return _LINE.index(JobState(target)) <= _LINE.index(JobState(current))
     except ValueError:
         return False

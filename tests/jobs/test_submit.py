@@ -46,19 +46,33 @@ def test_user_file_name_never_becomes_a_file_name(db, tmp_path):
     assert job["name"] == "..; rm -rf ~ "
 
 
+def _garbage(d: Path) -> Path:
+    (d / "garbage.obj").write_bytes(b"\x00\xffnot a mesh at all")
+    return d / "garbage.obj"
+
+
+def _empty(d: Path) -> Path:
+    (d / "empty.stl").write_bytes(b"")
+    return d / "empty.stl"
+
+
+def _open(d: Path) -> Path:
+    trimesh.Trimesh(*_open_box()).export(d / "open.obj")
+    return d / "open.obj"
+
+
+def _text(d: Path) -> Path:
+    (d / "notes.txt").write_text("hello")
+    return d / "notes.txt"
+
+
 @pytest.mark.parametrize(
     "make, match",
-    [
-        (lambda d: (d / "garbage.obj").write_bytes(b"\x00\xffnot a mesh at all"), "refused"),
-        (lambda d: (d / "empty.stl").write_bytes(b""), "refused"),
-        (lambda d: trimesh.Trimesh(*_open_box()).export(d / "open.obj"), "refused"),
-        (lambda d: (d / "notes.txt").write_text("hello"), "not a mesh file"),
-    ],
+    [(_garbage, "refused"), (_empty, "refused"), (_open, "refused"), (_text, "not a mesh file")],
     ids=["unreadable", "empty", "open-mesh", "wrong-extension"],
 )
 def test_bad_mesh_is_refused(db, meshes, make, match):
-    bad = make(meshes) and None
-    bad = max((p for p in meshes.iterdir() if p.name not in ("ball.obj", "box.stl")), key=os.path.getmtime)
+    bad = make(meshes)
     with pytest.raises(SubmitError, match=match):
         queue.submit(db, [meshes / "ball.obj", bad], roots=[meshes])
     _nothing_queued(db)
