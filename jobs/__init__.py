@@ -1,4 +1,17 @@
 """The job database, the batch queue and the fabrication step machine.
 
+Modules (see docs/jobs.md):
+
+- ``db``: :class:`~jobs.db.JobDB`, one SQLite connection (WAL, ``BEGIN IMMEDIATE`` writes, audit events);
+- ``schema``: the tables as numbered migrations (schema version in ``PRAGMA user_version``);
+- ``states``: job and step states and the transition rules;
+- ``queue``: submit (all or nothing), claim with lease and fencing token, results, cancel, requeue;
+- ``worker``: worker loops and processes (``embroform worker -j N``);
+- ``steps``: the physical step machine (start, finish, confirm, redo, note, crash recovery);
+- ``machine``: running one machine step at most once through a device adapter;
+- ``devices``: adapters over ``controller/`` and the simulator's placeholder files;
+- ``simulate``: one job from submission to done on mock machines;
+- ``instructions``, ``materials``, ``files``, ``report``: operator texts, material edits, job folders, views.
+
 Imports nothing of ``tui`` and never imports ``textual``.
 """
