@@ -124,10 +124,126 @@ def _run_graph(ctx: RunContext) -> list[Path]:
     return save_result(g, ctx.out_dir, "patch_graph")
 
 
+def _run_layout(ctx: RunContext) -> list[Path]:
+    from .layout import draw_layout, layout
+
+    lay = layout(
+        ctx.results["flatten"], ctx.results["graph"], ctx.results["mesh"], ctx.params,
+        progress=ctx.sub_progress("layout"), cancel=ctx.cancel,
+    )
+    ctx.results["layout"] = lay
+    w, h = lay.bbox_mm[2] - lay.bbox_mm[0], lay.bbox_mm[3] - lay.bbox_mm[1]
+    ctx.metrics.update(
+        {
+            "overlap_area_mm2": round(lay.overlap_area_mm2, 6),
+            "min_clearance_mm": round(lay.min_clearance_mm, 3) if lay.min_clearance_mm != float("inf") else None,
+            "layout_bbox_mm": [round(float(w), 3), round(float(h), 3)],
+            "hoop_mm": [lay.hoop.width_mm, lay.hoop.height_mm],
+            "hoop_fill": round(lay.hoop_fill, 4),
+            "object_max_dim_mm": round(lay.object_max_dim_mm, 2),
+            "spanning_trees": lay.spanning_trees,
+            "anneal_states_per_s": round(lay.anneal_states_per_s, 1),
+            "layout_scale_mm_per_unit": round(lay.scale_mm_per_unit, 6),
+            "layout_pruned_boundaries": list(lay.pruned),
+            "layout_notes": list(lay.notes),
+            "layout_splits": list(lay.splits),
+        }
+    )
+    files = save_result(lay, ctx.out_dir, "layout")
+    files += write_picture(ctx, draw_layout(lay, ctx.results["flatten"]), "layout")
+    return files
+
+
+def _run_points(ctx: RunContext) -> list[Path]:
+    from .points import KIND_NAMES, draw_points, merge_points
+
+    ms = merge_points(
+        ctx.results["layout"], ctx.results["graph"], ctx.results["mesh"], ctx.params,
+        progress=ctx.sub_progress("points"), cancel=ctx.cancel,
+    )
+    ctx.results["points"] = ms
+    kinds = {name: int((ms.set_kind == k).sum()) for k, name in enumerate(KIND_NAMES)}
+    ctx.metrics.update(
+        {
+            "merge_sets": ms.n_sets,
+            "merge_points": ms.n_points,
+            "merge_sets_by_kind": kinds,
+            "merge_candidates": ms.candidates,
+            "merge_dropped_close": ms.dropped_close,
+            "merge_dropped_crowded": ms.dropped_crowded,
+            "merge_added_spacing": ms.added_spacing,
+            "merge_long_gaps": ms.long_gaps,
+            "merge_max_gap_mm": round(ms.max_gap_mm, 3),
+        }
+    )
+    files = save_result(ms, ctx.out_dir, "merge_sets")
+    files += write_picture(ctx, draw_points(ms, ctx.results["layout"]), "points")
+    return files
+
+
+def _run_areas(ctx: RunContext) -> list[Path]:
+    from .areas import draw_areas, lacing_areas
+
+    ms = ctx.results["points"]
+    la = lacing_areas(ms, ctx.results["layout"], ctx.params, seed=ctx.params.seed, progress=ctx.sub_progress("areas"), cancel=ctx.cancel)
+    ctx.results["areas"] = la
+    ctx.metrics.update(
+        {
+            "lacing_areas": la.n_areas,
+            "areas_connect_length_mm": round(la.connect_length_mm, 3),
+            "areas_merged_single": la.merged_single,
+            "areas_direction_conflicts": la.direction_conflicts,
+            "areas_unassigned_sets": [
+                {"set": int(s), "x_mm": round(float(xy[0]), 3), "y_mm": round(float(xy[1]), 3)}
+                for s, xy in zip(la.unassigned, la.unassigned_xy, strict=True)
+            ],
+        }
+    )
+    files = save_result(la, ctx.out_dir, "lacing_areas")
+    files += write_picture(ctx, draw_areas(la, ms, ctx.results["layout"]), "areas")
+    return files
+
+
+def _run_route(ctx: RunContext) -> list[Path]:
+    from .route import draw_route, route
+
+    rt = route(ctx.results["areas"], ctx.results["points"], ctx.results["layout"], ctx.params, progress=ctx.sub_progress("route"), cancel=ctx.cancel)
+    ctx.results["route"] = rt
+    ctx.metrics.update(
+        {
+            "tunnels": rt.n_tunnels,
+            "lacing_length_mm": round(rt.lacing_length_mm, 3),
+            "pull_distance_mm": round(rt.pull_distance_mm, 3),
+            "lacing_crossings": rt.lacing_crossings,
+            "lacing_crossing_list": [
+                {"x_mm": round(float(xy[0]), 3), "y_mm": round(float(xy[1]), 3), "reason": why}
+                for xy, why in zip(rt.crossing_xy, rt.crossing_reason, strict=True)
+            ],
+            "skirt_violations": rt.skirt_violations,
+            "extra_tunnel_passes": rt.extra_tunnel_passes,
+            "tunnel_overlaps": rt.tunnel_overlaps,
+            "direction_violations": rt.direction_violations,
+            "lacing_detours": rt.detours,
+            "seams_laced_fraction": round(rt.seams_laced_fraction, 6),
+            "max_laced_gap_mm": round(rt.max_laced_gap_mm, 3),
+            "merge_sets_unlaced": rt.merge_sets_unlaced,
+        }
+    )
+    files = save_result(rt, ctx.out_dir, "route")
+    files += write_picture(ctx, draw_route(rt, ctx.results["layout"]), "route")
+    return files
+
+
 RUNNERS: dict[str, Callable[[RunContext], list[Path]]] = {
     "mesh": _run_mesh,
     "segment": _run_segment,
     "flatten": _run_flatten,
     "graph": _run_graph,
+    "layout": _run_layout,
 }
 """Implemented stages in pipeline order (pipeline.STAGES gives the full list)."""
+
+if "layout" in RUNNERS:
+    # The merge points, areas and route work on the layout's result; they
+    # join the pipeline as soon as the layout runner is registered above.
+    RUNNERS.update({"points": _run_points, "areas": _run_areas, "route": _run_route})

@@ -47,8 +47,10 @@ initial temperature 1, cooling 0.99 per iteration, 3000 iterations) searches
 the visiting order of the areas and the traversal direction of each coupled
 group, with the best entry endpoints for an order found exactly by dynamic
 programming. The cost is the total length of the straight connections
-between areas, in units of the mean pairwise connection so that the
-temperature is scale free.
+between areas; temperatures are in units of the mean cost change of a random
+move (so the schedule is scale free), the temperature is cooled once per
+sweep of three proposals per area, and the best state found is polished by
+best-improvement local moves.
 """
 
 from __future__ import annotations
@@ -294,7 +296,12 @@ def anneal_order(
         Direction-coupling group of each area; flipping a group swaps each
         member's allowed entries 0/1 with 2/3.
     t0, cooling, iterations
-        Annealing schedule; the temperature multiplies by ``cooling`` per iteration.
+        Annealing schedule. Temperatures are in units of the mean cost
+        change of a random move at the start; the temperature multiplies by
+        ``cooling`` after every sweep of ``3 a`` proposals (three per area;
+        cooling every proposal freezes a 7-area search in a local optimum
+        long before 3000 iterations, see tests/route/test_areas.py). The
+        best state is finally polished by best-improvement moves.
     seed : int
 
     Returns
@@ -335,40 +342,75 @@ def anneal_order(
     cur_f = np.zeros(ng, dtype=bool)
     cur_c, cur_e = evaluate(cur_o, cur_f)
     best = (cur_o.copy(), cur_e.copy(), cur_f.copy(), cur_c)
+    def propose(o: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o, f = o.copy(), f.copy()
+        move = rng.integers(4 if flippable else 3) if a >= 2 else 3
+        if move == 0:
+            i, j = sorted(rng.choice(a, 2, replace=False))
+            o[i : j + 1] = o[i : j + 1][::-1]
+        elif move == 1:
+            i, j = rng.choice(a, 2, replace=False)
+            o[i], o[j] = o[j], o[i]
+        elif move == 2:
+            i, j = rng.choice(a, 2, replace=False)
+            o = np.insert(np.delete(o, i), j, o[i])
+        elif flippable:
+            g = flippable[rng.integers(len(flippable))]
+            f[g] = ~f[g]
+        return o, f
+
+    flippable = [g for g in range(ng) if np.any(allowed[groups == g][:, :2] != allowed[groups == g][:, 2:])]
+
+    # temperature unit: the mean cost change of a random move from the start
+    deltas = [abs(evaluate(*propose(cur_o, cur_f))[0] - cur_c) for _ in range(min(32, 4 * a))]
+    deltas = [d for d in deltas if np.isfinite(d) and d > 0]
+    unit = float(np.mean(deltas)) if deltas else unit
     t = t0
     it = 0
+    sweep = 3 * max(1, a)
     if a >= 2 or ng > 0:
         for it in range(1, iterations + 1):
             if it % 64 == 0:
                 cancel.check()
-            o, f = cur_o.copy(), cur_f.copy()
-            move = rng.integers(4) if a >= 2 else 3
-            if move == 0:
-                i, j = sorted(rng.choice(a, 2, replace=False))
-                o[i : j + 1] = o[i : j + 1][::-1]
-            elif move == 1:
-                i, j = rng.choice(a, 2, replace=False)
-                o[i], o[j] = o[j], o[i]
-            elif move == 2:
-                i, j = rng.choice(a, 2, replace=False)
-                item = o[i]
-                o = np.insert(np.delete(o, i), j, item)
-            else:
-                if ng == 0:
-                    continue
-                g = rng.integers(ng)
-                f[g] = ~f[g]
+            o, f = propose(cur_o, cur_f)
             c, e = evaluate(o, f)
             delta = (c - cur_c) / unit
             if delta <= 0 or rng.random() < math.exp(-delta / max(t, 1e-12)):
                 cur_o, cur_f, cur_c, cur_e = o, f, c, e
                 if c < best[3] - 1e-12:
                     best = (o.copy(), e.copy(), f.copy(), c)
-            t *= cooling
+            if it % sweep == 0:
+                t *= cooling
+    best = _polish(best, evaluate, a, cancel)
     order_best, entries_seq, flips, total = best
     entry = np.zeros(a, dtype=np.int64)
     entry[order_best] = entries_seq
     return order_best, entry, flips, float(total), it
+
+
+def _polish(best, evaluate, a: int, cancel: CancelToken, passes: int = 3):
+    """Best-improvement local search (moves of one area, reversals) from the annealed best."""
+    o, e, f, c = best
+    for _ in range(passes):
+        improved = False
+        for i in range(a):
+            cancel.check()
+            for j in range(a):
+                if i == j:
+                    continue
+                for cand in (np.insert(np.delete(o, i), j, o[i]), _reversed(o, min(i, j), max(i, j))):
+                    cc, ee = evaluate(cand, f)
+                    if cc < c - 1e-12:
+                        o, e, c, improved = cand, ee, cc, True
+        if not improved:
+            break
+    return o, e, f, c
+
+
+def _reversed(o: np.ndarray, i: int, j: int) -> np.ndarray:
+    out = o.copy()
+    out[i : j + 1] = out[i : j + 1][::-1]
+    return out
 
 
 def exact_order(cost: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

@@ -487,12 +487,13 @@ def _with_seams(ms: MergeSets, graph, mesh, layout) -> MergeSets:
 def seam_closure(ms: MergeSets, laced_sets: np.ndarray) -> tuple[float, float, float]:
     """Seam length closed by the lacing, total seam length and the longest closed gap.
 
-    A piece of seam counts as laced when it lies between two neighbouring
-    *closure points* of its boundary: laced merge sets, points whose copies
-    already nearly meet, the ends of a glued span (the span itself is glued),
-    and the boundary's end corners when their set is laced or their copies
-    coincide in the layout. A loop boundary needs at least two closure
-    points. Lengths are 3D arc lengths along the chains times the scale.
+    Each boundary is cut into pieces by all its merge sets, the points whose
+    copies already nearly meet, the ends of its glued span and its end
+    corners. A piece counts as laced when both its ends are closed: a laced
+    merge set, a nearly-met point, a glued-span end (the span itself is
+    glued), or an end corner whose set is laced or whose copies coincide in
+    the layout. An unlaced set therefore opens both pieces beside it.
+    Lengths are 3D arc lengths along the chains times the scale.
 
     Parameters
     ----------
@@ -512,24 +513,30 @@ def seam_closure(ms: MergeSets, laced_sets: np.ndarray) -> tuple[float, float, f
         total_mm += float(arc[-1])
         if k < 1:
             continue
-        pts = [float(ms.set_param[s]) for s in range(ms.n_sets) if ms.set_boundary[s] == b and laced_sets[s]]
-        pts += [float(x) for bb, x in zip(ms.near_boundary, ms.near_param, strict=True) if bb == b]
+        # (parameter, closed?) for every merge or closure point of this boundary
+        marks = [(float(ms.set_param[s]), bool(laced_sets[s])) for s in range(ms.n_sets) if ms.set_boundary[s] == b]
+        marks += [(float(x), True) for bb, x in zip(ms.near_boundary, ms.near_param, strict=True) if bb == b]
+        glued = None
         if not np.isnan(ms.glued_lo[b]):
-            pts += [float(ms.glued_lo[b]), float(ms.glued_hi[b])]
+            glued = (float(ms.glued_lo[b]), float(ms.glued_hi[b]))
+            marks += [(glued[0], True), (glued[1], True)]
         if not ms.chain_loop[b]:
             for end, s in zip((0.0, float(k)), ms.end_set[b], strict=True):
-                if s < 0 or laced_sets[s]:
-                    pts.append(end)
-        pts = sorted(set(pts))
-        if len(pts) < 2:
+                marks.append((end, bool(s < 0 or laced_sets[s])))
+        marks.sort()
+        if len(marks) < 2:
             continue
-        at = np.interp(pts, np.arange(k + 1), arc)
-        gaps = list(np.diff(at))
+        at = np.interp([m[0] for m in marks], np.arange(k + 1), arc)
+        pairs = list(zip(range(len(marks) - 1), range(1, len(marks)), strict=True))
         if ms.chain_loop[b]:
-            gaps.append(float(arc[-1] - at[-1] + at[0]))
-        laced_mm += float(sum(gaps))
-        open_gaps = [g for g, x0, x1 in zip(gaps, pts, pts[1:] + pts[:1], strict=False) if (x0, x1) != (ms.glued_lo[b], ms.glued_hi[b])]
-        max_gap = max(max_gap, max(open_gaps, default=0.0))
+            pairs.append((len(marks) - 1, 0))
+        for i, j in pairs:
+            gap = float(at[j] - at[i]) if j > i else float(arc[-1] - at[i] + at[j])
+            if not (marks[i][1] and marks[j][1]):
+                continue
+            laced_mm += gap
+            if glued is None or (marks[i][0], marks[j][0]) != glued:
+                max_gap = max(max_gap, gap)
     return laced_mm, total_mm, max_gap
 
 

@@ -66,6 +66,11 @@ from .points import MergeSets, seam_closure
 from .progress import NEVER, CancelToken, Progress, no_progress
 from .results import freeze
 
+VERTEX_PASS_END = 0
+VERTEX_TUNNEL = 1
+VERTEX_SKIRT = 2
+VERTEX_DETOUR = 3
+
 
 @dataclass(frozen=True)
 class Route:
@@ -79,6 +84,11 @@ class Route:
         Which vertices are stitch points (first and last are).
     lacing_tunnel : (k,) int64
         Tunnel whose centre a vertex is (the string passes under it), else -1.
+    lacing_kind : (k,) int64
+        What each vertex is: ``VERTEX_PASS_END`` (stitch before or after a
+        tunnel), ``VERTEX_TUNNEL`` (the string under a tunnel, no stitch),
+        ``VERTEX_SKIRT`` (stitch routing around skirt boxes) or
+        ``VERTEX_DETOUR`` (stitch of a detour).
     tunnel_xy : (t, 2) float64
         Tunnel centres (on the boundary), mm.
     tunnel_across : (t, 2) float64
@@ -123,6 +133,7 @@ class Route:
     lacing_xy: np.ndarray
     lacing_stitch: np.ndarray
     lacing_tunnel: np.ndarray
+    lacing_kind: np.ndarray
     tunnel_xy: np.ndarray
     tunnel_across: np.ndarray
     tunnel_along: np.ndarray
@@ -249,11 +260,19 @@ def _crossings(xy: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
     return out
 
 
-def _shortest_around(p: np.ndarray, q: np.ndarray, foot: _Boxes, skirt: _Boxes, cancel: CancelToken) -> list[np.ndarray] | None:
-    """Waypoints of a shortest path p -> q that crosses no footprint (None if none found)."""
-    if not foot.hits(p, q).any():
+def _shortest_around(
+    p: np.ndarray, q: np.ndarray, foot: _Boxes, skirt: _Boxes, cancel: CancelToken, own: tuple[int, ...] = ()
+) -> list[np.ndarray] | None:
+    """Waypoints of a shortest path p -> q crossing no footprint but the ``own`` ones (None if none found)."""
+    free = np.zeros(len(foot.c), dtype=bool)
+    free[list(own)] = True
+
+    def blocked(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return foot.hits(a, b) & ~free
+
+    if not blocked(p, q).any():
         return []
-    involved: set[int] = set(np.flatnonzero(foot.hits(p, q)).tolist())
+    involved: set[int] = set(np.flatnonzero(blocked(p, q)).tolist())
     for _ in range(6):
         cancel.check()
         nodes = [p, q]
@@ -280,7 +299,7 @@ def _shortest_around(p: np.ndarray, q: np.ndarray, foot: _Boxes, skirt: _Boxes, 
                 nd = d + float(np.linalg.norm(pts[j] - pts[i]))
                 if nd >= dist[j]:
                     continue
-                h = foot.hits(pts[i], pts[j])
+                h = blocked(pts[i], pts[j])
                 if h.any():
                     blockers.update(np.flatnonzero(h).tolist())
                     continue
@@ -378,19 +397,20 @@ def route(
     for p, sgn, _ in visits:
         cancel.check()
         d = sgn * ms.point_tangent[p]
+        line = ms.point_xy[p] + ms.point_normal[p] * (tp.d_out_mm / 2)
         ends = []
         for s in (-1.0, 1.0):
             best = None
             for extra in np.arange(0.0, 4.01, 0.4):
-                q = ms.point_xy[p] + s * d * (reach + extra)
+                q = line + s * d * (reach + extra)
                 if not skirt.contains(q).any():
                     best = q
                     break
             if best is None:
-                best = ms.point_xy[p] + s * d * reach
+                best = line + s * d * reach
                 skirt_bad += 1
             ends.append(best)
-        passes.append((ends[0], ms.point_xy[p], ends[1]))
+        passes.append((ends[0], line, ends[1]))
 
     # connections, routed around the footprints
     pieces: list[list[np.ndarray]] = []  # waypoints between pass i and i+1
@@ -398,7 +418,7 @@ def route(
     for i in range(len(passes) - 1):
         cancel.check()
         a, b = passes[i][2], passes[i + 1][0]
-        way = _shortest_around(a, b, foot, skirt, cancel)
+        way = _shortest_around(a, b, foot, skirt, cancel, own=(visits[i][0], visits[i + 1][0]))
         if way is None:
             unrouted += 1
             way = []
@@ -407,10 +427,15 @@ def route(
 
     # detour inside-out within each area
     detours = 0
+    detoured: set[int] = set()
     reasons: dict[int, str] = {}
     off = tp.detour_offset_mm
     scanned_pts: dict[int, list[np.ndarray]] = {}
     scanned_segs: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+    apex = {}
+    for ai in range(areas.n_areas):
+        first = areas.visit_point[(areas.visit_area == ai) & (areas.visit_step == 0)]
+        apex[ai] = ms.point_xy[first].mean(axis=0) if len(first) else np.zeros(2)
     conn_area = [visits[i][2] if visits[i][2] == visits[i + 1][2] else -1 for i in range(len(passes) - 1)]
     order_conn = sorted(range(len(pieces)), key=lambda i: float(np.linalg.norm(passes[i + 1][1] - passes[i][1])))
     for i in order_conn:
@@ -422,7 +447,9 @@ def route(
         segs = scanned_segs.setdefault(area, [])
         pts_scanned = scanned_pts.setdefault(area, [])
         if segs and _path_crosses(path, segs):
-            new = _detour(path, np.array(pts_scanned), off, patch, patch_p, skirt, Point)
+            new = _detour(path, segs, off, apex[area], patch_p, skirt, Point)
+            if new is not None:
+                new = _around_all(new, foot, skirt, cancel, (visits[i][0], visits[i + 1][0]))
             if new is None:
                 reasons[i] = "the detour would put stitch points on the patch or in a skirt box"
             elif _path_crosses(new, segs):
@@ -431,6 +458,7 @@ def route(
                 pieces[i] = new[1:-1]
                 path = new
                 detours += 1
+                detoured.add(i)
         segs.extend(zip(path[:-1], path[1:], strict=True))
         segs.append((passes[i][0], passes[i][2]))
         segs.append((passes[i + 1][0], passes[i + 1][2]))
@@ -441,16 +469,22 @@ def route(
     xy: list[np.ndarray] = []
     stitch: list[bool] = []
     tun: list[int] = []
+    kind: list[int] = []
+    seg_own: list[set[int]] = []
     for i, (e, c, x) in enumerate(passes):
         p = visits[i][0]
         xy += [e, c, x]
         stitch += [True, False, True]
         tun += [-1, p, -1]
+        kind += [VERTEX_PASS_END, VERTEX_TUNNEL, VERTEX_PASS_END]
+        seg_own += [{p}, {p}]
         if i < len(pieces):
             for w in pieces[i]:
                 xy.append(w)
                 stitch.append(True)
                 tun.append(-1)
+                kind.append(VERTEX_DETOUR if i in detoured else VERTEX_SKIRT)
+            seg_own += [{p, visits[i + 1][0]}] * (len(pieces[i]) + 1)
     lac = np.array(xy, dtype=np.float64).reshape(-1, 2)
     mask = np.array(stitch, dtype=bool)
     tunnel_of = np.array(tun, dtype=np.int64)
@@ -461,8 +495,7 @@ def route(
     extra = 0
     for k in range(len(lac) - 1):
         h = foot.hits(lac[k], lac[k + 1])
-        own = {int(tunnel_of[k]), int(tunnel_of[k + 1])} - {-1}
-        extra += int(sum(1 for j in np.flatnonzero(h) if j not in own))
+        extra += int(sum(1 for j in np.flatnonzero(h) if j not in seg_own[k]))
     overlaps = _tunnel_overlaps(foot, ms)
     cx = _crossings(lac) if len(lac) >= 4 else []
     seg_conn = _segment_connection(len(passes), pieces)
@@ -497,6 +530,7 @@ def route(
         lacing_xy=freeze(lac),
         lacing_stitch=freeze(mask),
         lacing_tunnel=freeze(tunnel_of),
+        lacing_kind=freeze(np.array(kind, dtype=np.int64)),
         tunnel_xy=freeze(np.array(ms.point_xy)),
         tunnel_across=freeze(np.array(ms.point_normal)),
         tunnel_along=freeze(np.array(ms.point_tangent)),
@@ -541,40 +575,68 @@ def _path_crosses(path: list[np.ndarray], segs: list[tuple[np.ndarray, np.ndarra
     return any(_segments_cross(p, q, a, b).any() for p, q in zip(path[:-1], path[1:], strict=True))
 
 
-def _detour(path, scanned: np.ndarray, off: float, patch, patch_p, skirt: _Boxes, Point) -> list[np.ndarray] | None:
-    """The connection detoured beyond the scanned stitch points, away from the patch."""
+def _around_all(path: list[np.ndarray], foot: _Boxes, skirt: _Boxes, cancel: CancelToken, own: tuple[int, ...]) -> list[np.ndarray] | None:
+    """Route every leg of a path around the tunnel footprints (None if a leg cannot be)."""
+    out = [path[0]]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        way = _shortest_around(a, b, foot, skirt, cancel, own)
+        if way is None:
+            return None
+        out += [*way, b]
+    return out
+
+
+def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Point) -> list[np.ndarray] | None:
+    """The connection detoured beyond the scanned lacing it crosses, away from the patch.
+
+    "Away from the patch" is the side of the connection facing away from
+    its area's apex (where the two boundaries meet): the scanned lacing lies
+    between the connection and the apex. The stitch points of every scanned
+    segment crossing the connection that lie on the far side are projected
+    onto it; the detour's stitch points sit ``off`` beyond them along the
+    projection direction (the upper hull of them, so the detour is convex).
+    This repeats while the detour still crosses (at most a few rounds).
+    """
     p, q = path[0], path[-1]
     d = q - p
     length = float(np.linalg.norm(d))
-    if length < 1e-9 or not len(scanned):
+    if length < 1e-9 or not segs:
         return None
     u = d / length
     nrm = np.array([-u[1], u[0]])
-    mid = (p + q) / 2
-    probe = max(1.0, 0.1 * length)
-    away = nrm if patch.distance(Point(*(mid + probe * nrm))) >= patch.distance(Point(*(mid - probe * nrm))) else -nrm
-    rel = scanned - p
-    tau = rel @ u
-    h = rel @ away
-    sel = (tau > 0.02 * length) & (tau < 0.98 * length) & (h > -1e-9)
-    if not sel.any():
-        return None
-    pts = np.vstack([[0.0, 0.0], np.stack([tau[sel], h[sel]], axis=1), [length, 0.0]])
-    pts = pts[np.argsort(pts[:, 0], kind="stable")]
-    hull = _upper_hull(pts)
-    out = [p]
-    for k in hull[1:-1]:
-        tt, hh = pts[k]
-        w = p + tt * u + (hh + off) * away
-        for _ in range(6):
-            if not skirt.contains(w).any():
-                break
-            w = w + off * away
-        if patch_p.contains(Point(*w)) or skirt.contains(w).any():
+    away = -nrm if float((apex - p) @ nrm) > 0 else nrm
+    a = np.array([sg[0] for sg in segs])
+    b = np.array([sg[1] for sg in segs])
+    chosen = np.zeros((0, 2))
+    cur = list(path)
+    for _ in range(4):
+        hit = np.zeros(len(a), dtype=bool)
+        for x, y in zip(cur[:-1], cur[1:], strict=True):
+            hit |= _segments_cross(x, y, a, b)
+        if not hit.any():
+            return cur
+        chosen = np.vstack([chosen, a[hit], b[hit]])
+        rel = chosen - p
+        tau, h = rel @ u, rel @ away
+        sel = (tau > 0.0) & (tau < length) & (h > -1e-9)
+        if not sel.any():
             return None
-        out.append(w)
-    out.append(q)
-    return out
+        pts = np.vstack([[0.0, 0.0], np.stack([tau[sel], h[sel]], axis=1), [length, 0.0]])
+        pts = pts[np.argsort(pts[:, 0], kind="stable")]
+        out = [p]
+        for k in _upper_hull(pts)[1:-1]:
+            tt, hh = pts[k]
+            w = p + tt * u + (hh + off) * away
+            for _ in range(6):
+                if not skirt.contains(w).any():
+                    break
+                w = w + off * away
+            if patch_p.contains(Point(*w)) or skirt.contains(w).any():
+                return None
+            out.append(w)
+        out.append(q)
+        cur = out
+    return None
 
 
 def _tunnel_overlaps(foot: _Boxes, ms: MergeSets) -> int:

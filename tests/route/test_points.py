@@ -1,0 +1,130 @@
+"""Merge point sets: exact matching through shared 3D vertices, the selection rules, the presets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from embroform.params import CRITERIA, Params
+from embroform.points import KIND_CORNER, PointsError, merge_points, seam_closure, turning_angles
+from embroform.results import load_result, save_result
+from tests.route.layouts import cube_case, cylinder_case
+
+
+@pytest.fixture(scope="module")
+def cube():
+    return cube_case()
+
+
+@pytest.fixture(scope="module")
+def cyl():
+    return cylinder_case()
+
+
+def test_turning_angles_of_a_square_window_three() -> None:
+    # a square with 3 edges per side: only the windows across a corner turn (by 90 degrees)
+    side = np.linspace(0, 1, 4)[:-1]
+    sq = np.concatenate([np.c_[side, 0 * side], np.c_[1 + 0 * side, side], np.c_[1 - side, 1 + 0 * side], np.c_[0 * side, 1 - side]])
+    ang = turning_angles(sq, 3)
+    assert np.isclose(ang.max(), np.pi / 2)
+    assert np.count_nonzero(np.isclose(ang, np.pi / 2)) == 8  # two windows per corner
+    assert np.count_nonzero(np.isclose(ang, 0.0)) == 4
+
+
+@pytest.mark.parametrize("name", ["cube", "cyl"])
+def test_every_set_is_one_3d_point_on_two_or_more_patches(name, cube, cyl) -> None:
+    case = {"cube": cube, "cyl": cyl}[name]
+    ms = merge_points(case.layout, case.graph, case.mesh, Params())
+    assert ms.n_sets > 0
+    for s in range(ms.n_sets):
+        idx = ms.members(s)
+        assert len(idx) >= 2
+        # all copies are the same 3D point, on different patches
+        assert np.allclose(ms.point_xyz[idx], ms.point_xyz[idx[0]], atol=1e-9)
+        assert len(set(ms.point_patch[idx].tolist())) == len(idx)
+        # and distinct places on the fabric, at least min_gap apart
+        d = np.linalg.norm(ms.point_xy[idx][:, None] - ms.point_xy[idx][None], axis=2)
+        assert d[np.triu_indices(len(idx), 1)].min() >= ms.min_gap_mm - 1e-9
+    # every point lies on the contour edge it names
+    c = case.layout.contour_mm
+    a, b = c[ms.point_edge], c[(ms.point_edge + 1) % len(c)]
+    assert np.allclose(a + ms.point_t[:, None] * (b - a), ms.point_xy)
+    # points are numbered in contour order, sets by first appearance
+    assert np.all(np.diff(ms.point_arc) >= 0)
+    first = [int(np.flatnonzero(ms.point_set == s)[0]) for s in range(ms.n_sets)]
+    assert first == sorted(first)
+
+
+def test_points_follow_the_3d_map(cube) -> None:
+    """A seam point's 3D position maps back, through the patch's rigid motion, onto its 2D copy."""
+    ms = merge_points(cube.layout, cube.graph, cube.mesh, Params())
+    lay = cube.layout
+    for i in range(ms.n_points):
+        p = int(ms.point_patch[i])
+        fp = cube.flat.patches[p]
+        # barycentric along the contour edge: same t in uv
+        e = int(ms.point_edge[i])
+        va, vb = lay.contour_vertex[e], lay.contour_vertex[(e + 1) % len(lay.contour_vertex)]
+        la, lb = (int(np.flatnonzero(fp.vertices == v)[0]) for v in (va, vb))
+        uv = (1 - ms.point_t[i]) * fp.uv[la] + ms.point_t[i] * fp.uv[lb]
+        assert np.allclose(lay.place(p, uv[None])[0], ms.point_xy[i], atol=1e-6)
+        xyz = (1 - ms.point_t[i]) * cube.mesh.vertices[va] + ms.point_t[i] * cube.mesh.vertices[vb]
+        assert np.allclose(xyz, ms.point_xyz[i], atol=1e-9)
+
+
+def test_three_point_corners_are_always_kept(cyl) -> None:
+    # even with a huge crowding distance, corners with three distinct copies stay
+    params = Params().replace(points={"min_spacing_mm": 500.0, "max_spacing_mm": None})
+    ms = merge_points(cyl.layout, cyl.graph, cyl.mesh, params)
+    corner_sets = [s for s in range(ms.n_sets) if ms.set_kind[s] == KIND_CORNER and len(ms.members(s)) >= 3]
+    assert len(corner_sets) >= 2
+    assert ms.dropped_crowded > 0
+
+
+def test_spacing_closes_every_gap_to_20_mm(cyl, cube) -> None:
+    for case in (cyl, cube):
+        ms = merge_points(case.layout, case.graph, case.mesh, Params())
+        assert ms.long_gaps == 0
+        assert ms.max_gap_mm <= 20.0 + 1e-6
+        # independent check along each boundary copy: neighbours on the contour at most 20 mm apart
+        for b in np.unique(ms.point_boundary[ms.point_boundary >= 0]):
+            for p in np.unique(ms.point_patch[ms.point_boundary == b]):
+                sel = np.flatnonzero((ms.point_boundary == b) & (ms.point_patch == p))
+                sel = sel[np.argsort(ms.point_param[sel])]
+                total = float(np.linalg.norm(np.diff(case.layout.contour_mm, axis=0, append=case.layout.contour_mm[:1]), axis=1).sum())
+                lo, hi = ms.glued_lo[b], ms.glued_hi[b]
+                for i, j in zip(sel[:-1], sel[1:], strict=True):
+                    if not np.isnan(lo) and ms.point_param[i] <= lo and ms.point_param[j] >= hi:
+                        continue  # the glued span lies between them
+                    gap = abs(ms.point_arc[j] - ms.point_arc[i])
+                    assert min(gap, total - gap) <= 20.0 + 1e-6
+
+
+def test_presets_give_increasing_counts(cyl) -> None:
+    counts = [
+        merge_points(cyl.layout, cyl.graph, cyl.mesh, Params().replace(points=CRITERIA[k])).n_points
+        for k in ("top10", "top10-20mm", "top10-10mm")
+    ]
+    assert counts[0] < counts[1] < counts[2]
+
+
+def test_seam_closure_counts_unlaced_sets(cube) -> None:
+    ms = merge_points(cube.layout, cube.graph, cube.mesh, Params())
+    laced, total, _ = seam_closure(ms, np.ones(ms.n_sets, bool))
+    assert total == pytest.approx(sum(b.length for b in cube.graph.boundaries) * cube.layout.scale_mm_per_unit)
+    assert laced == pytest.approx(total)
+    some = np.ones(ms.n_sets, bool)
+    some[np.flatnonzero(ms.set_boundary >= 0)[0]] = False
+    assert seam_closure(ms, some)[0] < total - 1.0
+
+
+def test_round_trip(tmp_path, cyl) -> None:
+    ms = merge_points(cyl.layout, cyl.graph, cyl.mesh, Params())
+    save_result(ms, tmp_path, "merge_sets")
+    back = load_result(type(ms), tmp_path, "merge_sets")
+    assert np.array_equal(back.point_xy, ms.point_xy) and back.n_sets == ms.n_sets
+
+
+def test_mismatched_layout_is_refused(cube, cyl) -> None:
+    with pytest.raises(PointsError, match="not on any boundary"):
+        merge_points(cube.layout, cyl.graph, cube.mesh, Params())
