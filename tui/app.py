@@ -20,7 +20,7 @@ from textual.binding import Binding
 from textual.css.query import NoMatches
 from textual.message import Message
 from textual.screen import Screen
-from textual.widgets import Footer, Static, TabbedContent, TabPane
+from textual.widgets import Footer, TabbedContent, TabPane
 
 from embroform.errors import EmbroFormError
 
@@ -32,6 +32,7 @@ from .screens.log import LogPane
 from .screens.modals import AskScreen, ConfirmScreen, HelpScreen, SubmitRequest, SubmitScreen
 from .screens.queue import STATE_FILTERS, QueuePane
 from .widgets.checklist import Checklist
+from .widgets.line import Line
 
 TABS = ("queue", "job", "devices", "log")
 
@@ -109,12 +110,13 @@ class DashboardApp(App[None]):
         self._preview_key: tuple[Any, ...] | None = None
         self._preview: Preview | None = None
         self._last_error = ""
+        self._shown: dict[str, Any] = {}
         self.reports: list[tuple[bool, str]] = []
         """Everything told to the operator, in order: ``(ok, text)``."""
 
     # ------------------------------------------------------------------ layout
     def compose(self) -> ComposeResult:
-        yield Static("EmbroForm: starting…", markup=False, id="status")
+        yield Line("EmbroForm: starting…", id="status")
         with TabbedContent(initial="queue", id="tabs"):
             with TabPane("1 Queue", id="queue"):
                 yield QueuePane(id="queue-pane")
@@ -133,7 +135,7 @@ class DashboardApp(App[None]):
         self.job_pane = self.query_one(JobPane)
         self.devices_pane = self.query_one(DevicesPane)
         self.log_pane = self.query_one(LogPane)
-        self.status_bar = self.query_one("#status", Static)
+        self.status_bar = self.query_one("#status", Line)
         self.tabs = self.query_one(TabbedContent)
         self.run_worker(self._start, thread=True, group="start", exit_on_error=False)
         self.set_interval(self.poll_interval, self.poll)
@@ -186,7 +188,7 @@ class DashboardApp(App[None]):
 
     def _apply(self, snap: Snapshot) -> None:
         if snap.error:
-            self.status_bar.update(f"EmbroForm: cannot read the job system: {snap.error}")
+            self.status_bar.set(f"EmbroForm: cannot read the job system: {snap.error}")
             if snap.error != self._last_error:
                 self._last_error = snap.error
                 self._report(False, snap.error)
@@ -197,13 +199,22 @@ class DashboardApp(App[None]):
         self.jobs_seen, self.devices_seen = snap.jobs, snap.devices
         if snap.detail is not None and snap.detail.job.id == self.selected_job:
             self.detail = snap.detail
-        self.queue_pane.show(snap.jobs, self.state_filter, self.batch_filter)
-        self.job_pane.show(self.detail, snap.preview, snap.devices)
-        self.devices_pane.show(snap.devices)
+        # Only what changed is redrawn: a quiet poll costs no layout.
+        shown = (snap.jobs, self.state_filter, self.batch_filter)
+        if shown != self._shown.get("queue"):
+            self._shown["queue"] = shown
+            self.queue_pane.show(snap.jobs, self.state_filter, self.batch_filter)
+        shown_job = (self.detail, id(snap.preview), snap.devices)
+        if shown_job != self._shown.get("job"):
+            self._shown["job"] = shown_job
+            self.job_pane.show(self.detail, snap.preview, snap.devices)
+        if snap.devices != self._shown.get("devices"):
+            self._shown["devices"] = snap.devices
+            self.devices_pane.show(snap.devices)
         log = self.log_pane
         log.add(snap.events)
         self._last_event_id = max(self._last_event_id, log.last_id)
-        self.status_bar.update(self.status_text())
+        self.status_bar.set(self.status_text())
 
     def _warn_disconnects(self, devices: Sequence[DeviceInfo]) -> None:
         before = {d.name: d.connected for d in self.devices_seen}
@@ -223,7 +234,7 @@ class DashboardApp(App[None]):
         for dev in self.devices_seen:
             state = dev.state if dev.connected else "DISCONNECTED"
             pct = f" {dev.progress * 100:.0f}%" if dev.busy and dev.progress is not None else ""
-            parts.append(f"{dev.name}: {state}{pct}")
+            parts.append(f"{dev.name} {state}{pct}")
         return "EmbroForm | " + " | ".join(parts) + " | ? help"
 
     # ------------------------------------------------------------ backend calls

@@ -9,9 +9,10 @@ from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.message import Message
-from textual.widgets import Button, ProgressBar, RichLog, Static
+from textual.widgets import Button, ProgressBar, RichLog
 
 from ..backend import DeviceInfo
+from ..widgets.line import Line
 
 
 def format_eta(seconds: float | None) -> str:
@@ -66,9 +67,9 @@ class DevicePanel(Vertical):
         self._ready = False
 
     def compose(self) -> ComposeResult:
-        yield Static(device_text(self.device), markup=False, classes="device-status")
+        yield Line(device_text(self.device), classes="device-status")
         yield ProgressBar(total=100, show_eta=False, classes="device-progress")
-        yield Static("", markup=False, classes="device-message banner")
+        yield Line("", classes="device-message banner")
         with Horizontal(classes="buttons"):
             yield Button("Pause", id="pause", compact=True)
             yield Button("Resume", id="resume", compact=True)
@@ -83,11 +84,11 @@ class DevicePanel(Vertical):
         self.device = dev
         if not self._ready:
             return  # drawn by on_mount once the panel's widgets exist
-        self.query_one(".device-status", Static).update(device_text(dev))
+        self.query_one(".device-status", Line).set(device_text(dev))
         bar = self.query_one(ProgressBar)
         bar.update(progress=0 if dev.progress is None else round(dev.progress * 100, 1))
-        message = self.query_one(".device-message", Static)
-        message.update(dev.message)
+        message = self.query_one(".device-message", Line)
+        message.set(dev.message)
         message.display = bool(dev.message)
         self.set_class(not dev.connected, "-disconnected")
         self.set_class(dev.busy, "-busy")

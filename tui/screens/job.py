@@ -8,11 +8,12 @@ from typing import Any
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
-from textual.widgets import Button, Static
+from textual.widgets import Button
 
 from ..backend import DeviceInfo, JobDetail, StepInfo
 from ..preview_data import Preview
 from ..widgets.checklist import Checklist
+from ..widgets.line import Line, Tokens
 from ..widgets.preview import PatternPreview
 
 STEP_MARK = {"done": "[x]", "started": "[>]", "needs_attention": "[!]", "failed": "[!]",
@@ -23,9 +24,9 @@ FIGURE_KEYS = ("patches", "flatten_rms_edge_error", "merge_sets", "stitches", "r
                "stitch_time_s")
 
 
-def steps_line(detail: JobDetail) -> str:
-    """``[x] compute  [>] laser_cut  [ ] stabiliser ...``"""
-    return "  ".join(f"{STEP_MARK.get(s.state, '[?]')} {s.name}" for s in detail.steps)
+def step_marks(detail: JobDetail) -> list[str]:
+    """``["[x] compute", "[>] laser_cut", "[ ] stabiliser", ...]``"""
+    return [f"{STEP_MARK.get(s.state, '[?]')} {s.name}" for s in detail.steps]
 
 
 def settings_text(settings: dict[str, Any]) -> str:
@@ -91,13 +92,13 @@ class JobPane(Horizontal):
     def compose(self) -> ComposeResult:
         with Vertical(id="job-left"):
             yield PatternPreview(id="preview")
-            yield Static("", markup=False, id="job-figures")
+            yield Line("", id="job-figures")
         with VerticalScroll(id="job-guide"):
-            yield Static("No job selected: choose one in the queue (1) with enter.", markup=False, id="job-title")
-            yield Static("", markup=False, id="job-steps")
-            yield Static("", markup=False, id="job-attention", classes="banner")
-            yield Static("", markup=False, id="job-colour-stop", classes="banner")
-            yield Static("", markup=False, id="job-step-text")
+            yield Line("No job selected: choose one in the queue (1) with enter.", id="job-title")
+            yield Tokens(id="job-steps")
+            yield Line("", id="job-attention", classes="banner")
+            yield Line("", id="job-colour-stop", classes="banner")
+            yield Line("", id="job-step-text")
             yield Checklist(id="checklist")
             with Horizontal(id="job-buttons", classes="buttons"):
                 yield Button("Start (s)", id="start", variant="primary", compact=True)
@@ -113,8 +114,8 @@ class JobPane(Horizontal):
         self.query_one("#colour-continue").display = False
 
     def _show_banner(self, selector: str, text: str) -> None:
-        widget = self.query_one(selector, Static)
-        widget.update(text)
+        widget = self.query_one(selector, Line)
+        widget.set(text)
         widget.display = bool(text)
 
     def ticked(self) -> list[int]:
@@ -130,12 +131,12 @@ class JobPane(Horizontal):
             return
         job = detail.job
         step = detail.current
-        self.query_one("#job-title", Static).update(
+        self.query_one("#job-title", Line).set(
             f"Job {job.id}  {job.name}  material {job.material}  hoop {job.hoop}  state {job.state}"
         )
-        self.query_one("#job-steps", Static).update(steps_line(detail))
-        self.query_one("#job-figures", Static).update(figures_text(detail))
-        self.query_one("#job-step-text", Static).update(guide_text(detail, step))
+        self.query_one("#job-steps", Tokens).set(step_marks(detail))
+        self.query_one("#job-figures", Line).set(figures_text(detail))
+        self.query_one("#job-step-text", Line).set(guide_text(detail, step))
         physical = step is not None and step.kind != "compute" and job.state not in ("done", "cancelled")
         attention = ""
         if job.state == "needs_attention" or (step is not None and step.state == "needs_attention"):

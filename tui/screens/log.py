@@ -7,9 +7,10 @@ from datetime import datetime, timezone
 
 from textual.app import ComposeResult
 from textual.containers import Vertical
-from textual.widgets import RichLog, Static
+from textual.widgets import RichLog
 
 from ..backend import EventInfo
+from ..widgets.line import Line
 
 _SKIP_DETAIL = {"traceback"}
 
@@ -42,7 +43,7 @@ class LogPane(Vertical):
         self.last_id = 0
 
     def compose(self) -> ComposeResult:
-        yield Static("Events of the job database, newest last.", markup=False, id="log-title")
+        yield Line("Events of the job database, newest last.", id="log-title")
         yield RichLog(id="event-log", max_lines=2000, wrap=True)
 
     def add(self, events: Sequence[EventInfo]) -> None:

@@ -8,9 +8,10 @@ from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Vertical
 from textual.message import Message
-from textual.widgets import DataTable, Static
+from textual.widgets import DataTable
 
 from ..backend import JobSummary
+from ..widgets.line import Line
 
 STATE_FILTERS = (
     None, "queued", "computing", "ready", "laser_cut", "stabiliser", "engrave", "embroider", "wash",
@@ -56,7 +57,7 @@ class QueuePane(Vertical):
             self.job_id = job_id
 
     def compose(self) -> ComposeResult:
-        yield Static("", markup=False, id="queue-filter")
+        yield Line("", id="queue-filter")
         table: DataTable[str] = DataTable(id="queue-table", cursor_type="row", zebra_stripes=True)
         yield table
 
@@ -69,7 +70,7 @@ class QueuePane(Vertical):
     def show(self, jobs: Sequence[JobSummary], state: str | None, batch: str | None) -> None:
         """Show ``jobs``, keeping the cursor on the same job when the rows change."""
         counts = f"{len(jobs)} job(s)"
-        self.query_one("#queue-filter", Static).update(
+        self.query_one("#queue-filter", Line).set(
             f"Filter: state={state or 'all'} batch={batch or 'all'}   {counts}   "
             "f: state  b: batch  n: submit  enter: open"
         )

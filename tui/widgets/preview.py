@@ -37,7 +37,7 @@ class PatternPreview(Widget):
 
     def render(self) -> Text:
         size = self.content_size
-        cols, rows = max(1, size.width), max(1, size.height - 1)
+        cols, rows = max(1, size.width), max(1, size.height - 2)
         text = Text(no_wrap=True, overflow="crop")
         if not self.preview.shapes:
             text.append(self.preview.note)
@@ -49,6 +49,8 @@ class PatternPreview(Widget):
                 text.append(ch, LAYER_STYLES[layer % len(LAYER_STYLES)] if layer >= 0 else None)
             text.append("\n")
         used = sorted({s.layer for s in self.preview.shapes})
-        text.append(self.preview.note + "  " + ", ".join(LAYER_NAMES[i] for i in used if i < len(LAYER_NAMES)),
-                    Style(italic=True))
+        text.append(self.preview.note + "\n", Style(italic=True))
+        for n, i in enumerate(used):
+            if i < len(LAYER_NAMES):
+                text.append(("" if n == 0 else ", ") + LAYER_NAMES[i], LAYER_STYLES[i % len(LAYER_STYLES)])
         return text

@@ -1,0 +1,108 @@
+"""SVG snapshots of every screen at 80×24 (and one larger), over the fixed demo content.
+
+The demo backend has a fixed clock and does not compute, so each screen is the
+same on every run. Update after a deliberate change with
+``python -m pytest tests/tui/test_snapshots.py --snapshot-update`` and look at
+the SVGs before committing them.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC
+
+import pytest
+
+from tests.tui.conftest import wait_until
+from tui.app import DashboardApp
+from tui.demo import demo_backend
+from tui.fake import FakeBackend
+
+
+def running(fake: FakeBackend) -> FakeBackend:
+    """Freeze the machines mid-job: the laser cutting job 2, the embroidery machine at its colour stop."""
+    fake._dev("laser", state="Run", position=(112.5, 40.25, 0.0), buffer_fill=0.62, progress=0.42,
+              eta_s=125.0, job_id=2, step="laser_cut", laser_off=False,
+              log=("job 2 laser_cut: started", "streaming 1834 lines"))
+    fake._dev("embroidery", state="colour_stop", progress=0.5, eta_s=310.0, job_id=1, step="embroider",
+              message="Colour stop: change the top thread to the tunnel thread and the bobbin to a regular "
+                      "bobbin, then continue.", log=("job 1 embroider: started", "colour stop after block 1"))
+    return fake
+
+
+@pytest.fixture
+def demo(tmp_path):
+    backend = demo_backend(tmp_path, fixed_time=True, auto_compute=False)
+    yield backend
+    backend.close()
+
+
+def app_for(backend, *, job: int | None = None, tab: str = "queue") -> tuple[DashboardApp, object]:
+    app = DashboardApp(backend, poll_interval=0.05, tz=UTC)
+
+    async def ready(pilot) -> None:
+        await wait_until(pilot, lambda: app.started and app.snapshots > 0, what="first snapshot")
+        if job is not None:
+            app.open_job(job)
+            await wait_until(pilot, lambda: app.detail is not None and app.detail.job.id == job)
+        app.action_show_tab(tab)
+        n = app.snapshots
+        await wait_until(pilot, lambda: app.snapshots > n + 1, what="a quiet poll")
+        await pilot.pause()
+
+    return app, ready
+
+
+def test_queue(snap_compare, demo) -> None:
+    app, ready = app_for(demo)
+    assert snap_compare(app, run_before=ready)
+
+
+def test_job_step_guide_with_the_preview(snap_compare, demo) -> None:
+    app, ready = app_for(demo, job=2, tab="job")
+    assert snap_compare(app, run_before=ready)
+
+
+def test_job_needing_attention(snap_compare, demo) -> None:
+    app, ready = app_for(demo, job=3, tab="job")
+    assert snap_compare(app, run_before=ready)
+
+
+def test_job_at_the_colour_stop(snap_compare, demo) -> None:
+    app, ready = app_for(running(demo), job=1, tab="job")
+    assert snap_compare(app, run_before=ready)
+
+
+def test_devices_running(snap_compare, demo) -> None:
+    app, ready = app_for(running(demo), tab="devices")
+    assert snap_compare(app, run_before=ready)
+
+
+def test_devices_after_a_lost_link(snap_compare, demo) -> None:
+    demo.disconnect("laser")
+    app, ready = app_for(demo, tab="devices")
+    assert snap_compare(app, run_before=ready)
+
+
+def test_log(snap_compare, demo) -> None:
+    app, ready = app_for(demo, tab="log")
+    assert snap_compare(app, run_before=ready)
+
+
+def test_help(snap_compare, demo) -> None:
+    app, ready = app_for(demo)
+    assert snap_compare(app, press=["question_mark"], run_before=ready)
+
+
+def test_abort_asks_first(snap_compare, demo) -> None:
+    app, ready = app_for(running(demo), tab="devices")
+    assert snap_compare(app, press=["a"], run_before=ready)
+
+
+def test_quit_asks_first_while_a_machine_runs(snap_compare, demo) -> None:
+    app, ready = app_for(running(demo))
+    assert snap_compare(app, press=["q"], run_before=ready)
+
+
+def test_job_screen_scales_up(snap_compare, demo) -> None:
+    app, ready = app_for(demo, job=2, tab="job")
+    assert snap_compare(app, run_before=ready, terminal_size=(120, 36))
