@@ -7,6 +7,9 @@ that knows the device services' details.
 
 - :class:`LaserAdapter` runs a G-code file on a ``controller.laser.LaserService``.
 - :func:`mock_laser` builds one on controller's GRBL simulator (in-process pipe).
+- :class:`EmbroideryAdapter` delivers a design through controller's
+  ``EmbroideryService`` and answers its session; :func:`mock_embroidery` puts
+  it on controller's mock machine.
 - :func:`placeholder_program` / :func:`placeholder_design` write clearly named
   stand-in machine files for simulations whose pipeline run stopped before the
   ``export`` stage (so no laser or embroidery file exists yet).
@@ -146,47 +149,77 @@ def placeholder_design(folder: Path, size_mm: float = 30.0) -> Path:
     return out
 
 
-class StandInEmbroidery:
-    """STAND-IN for controller's mock embroidery machine (used while it is not available).
+class EmbroideryAdapter:
+    """An embroidery machine reached through controller's
+    :class:`~controller.embroidery.EmbroideryService` (verified delivery, then the session).
 
-    Delivers the design to a folder (write to a temporary name, read back and
-    compare, rename), then "stitches" it at ``stitches_per_s``, stopping at each
-    colour change for the operator (``on_colour_stop`` answers for the
-    simulator). Reads the design with pyembroidery.
+    The session waits for the operator at each stage (hoop and calibration,
+    start, every colour stop, completion). ``operator(stage, waiting_for)`` is
+    called at each wait and must return when the operator has done it; the
+    adapter then confirms that stage to the service. The simulator passes one
+    that answers at once and records a note.
+
+    Parameters
+    ----------
+    service : controller.embroidery.EmbroideryService
+    operator : callable
+        ``operator(stage, text)``; raise :class:`~embroform.errors.Cancelled` to abort.
+    name, model : str
+    poll_s : float
     """
 
     kind = "embroidery"
 
-    def __init__(self, volume: Path, *, name: str = "stand-in-embroidery", stitches_per_s: float = 2000.0,
-                 on_colour_stop: Any = None) -> None:
-        self.volume, self.name, self.model = Path(volume), name, "stand-in (jobs.devices)"
-        self.stitches_per_s = stitches_per_s
-        self.on_colour_stop = on_colour_stop or (lambda block: None)
+    def __init__(self, service: Any, operator: Any, *, name: str = "embroidery", model: str = "",
+                 poll_s: float = 0.02) -> None:
+        self.service, self.operator, self.name, self.model, self.poll_s = service, operator, name, model, poll_s
 
     def run(self, step: StepName, files: list[Path], settings: dict[str, Any], progress: Progress,
             cancel: CancelToken) -> str:
-        import pyembroidery
-
         design = _pick(files, DESIGN_SUFFIXES, step, "embroidery design")
-        self.volume.mkdir(parents=True, exist_ok=True)
-        data = design.read_bytes()
-        tmp = self.volume / f".{design.name}.part"
-        tmp.write_bytes(data)
-        if tmp.read_bytes() != data:
-            raise JobError(f"The design {design.name} read back differently from the machine's volume.",
-                           "Check the USB stick or the machine's memory.")
-        tmp.replace(self.volume / design.name)
-        pattern = pyembroidery.read(str(design))
-        stitches = [s for s in pattern.stitches]
-        blocks = 1 + sum(1 for s in stitches if (s[2] & pyembroidery.COMMAND_MASK) == pyembroidery.COLOR_CHANGE)
-        block = 0
-        for i, s in enumerate(stitches):
-            cancel.check()
-            if (s[2] & pyembroidery.COMMAND_MASK) == pyembroidery.COLOR_CHANGE:
-                block += 1
-                self.on_colour_stop(block)  # the operator changes thread and bobbin, then continues
-            if i % 50 == 0:
-                progress(str(step), i / max(1, len(stitches)), f"block {block + 1}/{blocks}")
-                time.sleep(50.0 / self.stitches_per_s)
-        return (f"{design.name}: delivered to {self.volume}, {len(stitches)} records in {blocks} colour block(s), "
-                f"{blocks - 1} colour stop(s) answered")
+        svc = self.service
+        svc.deliver(design, overwrite=True, cancel=cancel)
+        svc.wait()
+        actions = {"delivered": svc.confirm_hoop, "ready": svc.start,
+                   "colour_stop": svc.confirm_colour_change, "finished": svc.confirm_complete}
+        stops = 0
+        answered: set[tuple[str, int]] = set()
+        try:
+            while True:
+                cancel.check()
+                st = svc.status
+                if st.stage == "done":
+                    break
+                if st.stage in ("failed", "aborted"):
+                    raise JobError(f"The embroidery machine stopped ({st.stage}): {st.last_error or 'no reason given'}.",
+                                   "Check the machine and the work before confirming or redoing the step.")
+                key = (st.stage, st.block)
+                if st.stage in actions and key not in answered:
+                    self.operator(st.stage, st.waiting_for or st.stage)
+                    answered.add(key)
+                    stops += st.stage == "colour_stop"
+                    actions[st.stage]()
+                progress(str(step), float(st.fraction or 0.0), st.waiting_for or st.stage)
+                time.sleep(self.poll_s)
+        except Cancelled:
+            svc.abort("aborted: the step was cancelled")
+            raise
+        st = svc.status
+        receipt = svc.receipt
+        where = f" as {receipt.name}" if receipt is not None else ""
+        return (f"{design.name} delivered{where}; {st.stitches_total} stitches in {st.blocks} colour block(s), "
+                f"{stops} colour stop(s)")
+
+
+def mock_embroidery(volume: Path, operator: Any, *, time_scale: float = 200.0,
+                    name: str = "mock-embroidery") -> EmbroideryAdapter:
+    """An :class:`EmbroideryAdapter` on controller's mock machine reading the folder ``volume``."""
+    from controller.embroidery import EmbroideryService
+    from controller.mock.embroidery_machine import MockEmbroideryMachine
+
+    Path(volume).mkdir(parents=True, exist_ok=True)
+    machine = MockEmbroideryMachine(volume, time_scale=time_scale)
+    adapter = EmbroideryAdapter(EmbroideryService(volume, machine=machine), operator, name=name,
+                                model="mock embroidery machine (controller)")
+    adapter.machine = machine  # type: ignore[attr-defined]
+    return adapter

@@ -2,9 +2,10 @@
 
 The job is submitted and computed like any other (same database, same worker
 code), then walked through every physical step: machine steps go through the
-device adapters (:mod:`jobs.devices`) with :func:`jobs.machine.run_machine_step`,
-manual steps and colour stops are confirmed automatically and say so in the
-audit log. The timeline is the job's own event log.
+device adapters (:mod:`jobs.devices`: controller's GRBL simulator and mock
+embroidery machine) with :func:`jobs.machine.run_machine_step`; manual steps,
+the embroidery session's waits (hoop and calibration, start, colour stop,
+completion) are confirmed automatically and say so in the audit log. The timeline is the job's own event log.
 
 When the pipeline run stopped before the ``export`` stage there is no laser or
 embroidery file; the simulator then writes clearly named placeholder files in
@@ -50,6 +51,25 @@ class Simulation:
     placeholders: list[str] = field(default_factory=list)
 
 
+class AutoOperator:
+    """The simulator's operator: answers every wait of a machine session at once, with a note.
+
+    Pass it as the ``operator`` of :func:`jobs.devices.mock_embroidery`;
+    :func:`simulate` binds it to the job it runs.
+    """
+
+    def __init__(self) -> None:
+        self.db: JobDB | None = None
+        self.job_id: int | None = None
+        self.answered: list[tuple[str, str]] = []
+
+    def __call__(self, stage: str, text: str) -> None:
+        self.answered.append((stage, text))
+        if self.db is not None and self.job_id is not None:
+            steps.add_note(self.db, self.job_id, StepName.EMBROIDER, f"{text} (done by the simulator)",
+                           operator=OPERATOR)
+
+
 def timeline(db: JobDB, job_id: int) -> list[dict[str, Any]]:
     """The job's events with times relative to its first event."""
     events = db.events(job_id)
@@ -92,11 +112,17 @@ def simulate(
     hoop: str = "bernina-jumbo",
     roots: list[Path] | None = None,
     runner: Runner | None = None,
+    operator: AutoOperator | None = None,
     log: Callable[[str], None] | None = None,
 ) -> Simulation:
-    """Submit ``mesh``, compute it, and walk it through every physical step on the given machines."""
+    """Submit ``mesh``, compute it, and walk it through every physical step on the given machines.
+
+    ``operator`` (the embroidery adapter's) is bound to the job so its answers are noted on it.
+    """
     say = log or (lambda _m: None)
     job_id = queue.submit(db, [mesh], material=material, hoop=hoop, until=until, roots=roots).job_ids[0]
+    if operator is not None:
+        operator.db, operator.job_id = db, job_id
     say(f"job {job_id} submitted")
     work(db.data_dir, burst=True, job_id=job_id, runner=runner)
     placeholders: list[str] = []

@@ -27,6 +27,10 @@ def test_simulate_runs_a_job_to_done(data_dir, mesh_path, monkeypatch, capsys):
     assert len(out["placeholders"]) == 3  # no export stage ran: stand-in machine files, said so
     assert all((data_dir / p).is_file() for p in out["placeholders"])
     assert (data_dir / "machines" / "embroidery-volume" / "PLACEHOLDER-design.exp").is_file()
+    answered = [e["what"] for e in out["timeline"] if e["kind"] == "note" and e["step"] == "embroider"]
+    assert any("calibration" in a for a in answered) and any("thread" in a.lower() for a in answered)
+    finished = next(e["what"] for e in out["timeline"] if e["kind"] == "step_finished" and e["step"] == "embroider")
+    assert "1 colour stop" in finished
     assert [t["t_s"] for t in out["timeline"]] == sorted(t["t_s"] for t in out["timeline"])
 
 
@@ -47,3 +51,36 @@ def test_laser_alarm_leaves_step_for_the_operator(db, submitted, tmp_path):
     assert not laser.simulator.laser_on
     sent = [ln for ln in laser.simulator.received_lines if ln.startswith("G1")]
     assert 0 < len(sent) < 4  # stopped part-way, and nothing was sent again
+
+
+def test_cancelling_the_job_stops_the_embroidery_machine(db, submitted, data_dir, tmp_path):
+    import threading
+    import time
+
+    from jobs import queue, steps
+    from jobs.db import JobDB
+    from jobs.devices import mock_embroidery, placeholder_design
+
+    computed(db, submitted)
+    for step in ("laser_cut", "stabiliser", "engrave"):
+        steps.start_step(db, submitted, step)
+        steps.confirm(db, submitted, step)
+    design = placeholder_design(tmp_path / "design")
+    waits = []
+    machine = mock_embroidery(tmp_path / "volume", lambda stage, text: waits.append(stage), time_scale=0.05)
+    result = {}
+
+    def run():
+        with JobDB.in_folder(data_dir) as own:
+            result["end"] = run_machine_step(own, submitted, "embroider", machine, files=[design])
+
+    t = threading.Thread(target=run)
+    t.start()
+    while machine.machine.state != "stitching":
+        time.sleep(0.01)
+    queue.cancel(db, submitted, reason="thread broke")
+    t.join(timeout=10)
+    assert result["end"] == "cancelled"
+    assert machine.machine.state == "stopped" and machine.service.status.stage == "aborted"
+    assert waits == ["delivered", "ready"]
+    assert (tmp_path / "volume" / design.name).read_bytes() == design.read_bytes()

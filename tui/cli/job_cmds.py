@@ -213,16 +213,17 @@ def cmd_retry(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from jobs.devices import StandInEmbroidery, mock_laser
-    from jobs.simulate import simulate
+    from jobs.devices import mock_embroidery, mock_laser
+    from jobs.simulate import AutoOperator, simulate
 
     folder = data_dir(args)
+    operator = AutoOperator()
     laser = mock_laser(time_scale=args.speed)
-    embroidery = StandInEmbroidery(folder / "machines" / "embroidery-volume")
+    embroidery = mock_embroidery(folder / "machines" / "embroidery-volume", operator, time_scale=args.speed * 4)
     try:
         with JobDB.in_folder(folder) as db:
             sim = simulate(db, args.mesh, laser=laser, embroidery=embroidery, until=args.until,
-                           material=args.material, hoop=args.hoop,
+                           material=args.material, hoop=args.hoop, operator=operator,
                            log=None if (args.quiet or args.json) else lambda m: print(m, flush=True))
     finally:
         laser.close()
@@ -325,7 +326,8 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     p.add_argument("--until", choices=_STAGES, default=None, help="last pipeline stage (default: all available)")
     p.add_argument("--material", default=DEFAULT_MATERIAL, help=f"sheet material (default {DEFAULT_MATERIAL})")
     p.add_argument("--hoop", default=DEFAULT_HOOP, help=f"hoop (default {DEFAULT_HOOP})")
-    p.add_argument("--speed", type=float, default=50.0, help="simulated laser runs this many times faster (default 50)")
+    p.add_argument("--speed", type=float, default=50.0,
+                   help="the mock laser runs this many times faster than real time, the embroidery machine 4x that (default 50)")
     p.add_argument("--json", action="store_true", help="print the result and timeline as JSON")
     p.set_defaults(func=cmd_simulate)
 
