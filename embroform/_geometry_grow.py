@@ -39,6 +39,14 @@ class DualGraph:
         self.nb_list: list[list[int]] = nb.tolist()
         self.base_list: list[list[float]] = self.base.tolist()
         self.scale = float(np.median(dist))
+        from scipy.sparse import csr_matrix
+
+        m = topo.n_faces
+        inc = csr_matrix((np.repeat(topo.areas, 3), (np.repeat(np.arange(m), 3), topo.faces.reshape(-1))), shape=(m, len(topo.vertices)))
+        unit = inc.copy()
+        unit.data[:] = 1.0
+        self.vertex_faces = (unit @ inc.T).tocsr()
+        """(m, m) sparse: area of face j times the vertices it shares with face i."""
 
 
 def fit_cone(normals: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, float]:
@@ -308,3 +316,38 @@ def shortest_path(graph: DualGraph, allowed: np.ndarray, sources: list[int], tar
             if ok[g] and g not in parent:
                 heapq.heappush(heap, (d + row_b[k], g, f))
     return []
+
+
+def mode_filter(graph: DualGraph, labels: np.ndarray, mask: np.ndarray, a: int, b: int, passes: int = 2) -> np.ndarray:
+    """Smooth the boundary between labels ``a`` and ``b`` inside ``mask``.
+
+    Each face of ``mask`` takes the label, of ``a`` and ``b``, that holds
+    most area among the faces sharing a vertex with it (ties keep the
+    label): a small-scale mode filter that removes staircases and notches
+    one or two faces deep, like a curvature flow of the boundary.
+
+    Parameters
+    ----------
+    graph : DualGraph
+    labels : (m,) int64
+    mask : (m,) bool
+        Faces that may change; each is labelled ``a`` or ``b``.
+    a, b : int
+    passes : int
+
+    Returns
+    -------
+    (m,) int64
+    """
+    labels = labels.copy()
+    fids = np.flatnonzero(mask)
+    sub = graph.vertex_faces[fids][:, fids]
+    for _ in range(passes):
+        is_b = (labels[fids] == b).astype(np.float64)
+        vote_b = sub @ is_b
+        vote_a = sub @ (1.0 - is_b)
+        new_b = np.where(vote_b > vote_a * (1 + 1e-9), True, np.where(vote_a > vote_b * (1 + 1e-9), False, is_b > 0.5))
+        if np.array_equal(new_b, is_b > 0.5):
+            break
+        labels[fids] = np.where(new_b, b, a)
+    return labels

@@ -260,3 +260,73 @@ def local_mesh(topo: Topology, fids: np.ndarray) -> tuple[np.ndarray, np.ndarray
     f = topo.faces[fids]
     verts, inv = np.unique(f.reshape(-1), return_inverse=True)
     return verts.astype(np.int64), inv.reshape(-1, 3).astype(np.int64)
+
+
+def boundary_chains(topo: Topology, labels: np.ndarray) -> list[tuple[tuple[int, int], np.ndarray]]:
+    """Every maximal chain of edges shared by two labels.
+
+    Parameters
+    ----------
+    topo : Topology
+    labels : (m,) int64
+
+    Returns
+    -------
+    list of ((lo, hi), (K+1,) int64)
+        Label pair (smaller first) and the chain's vertices, running
+        counter-clockwise around ``lo``; closed chains repeat their first
+        vertex. Sorted by pair, then by first vertex.
+    """
+    f = topo.faces
+    own = np.repeat(labels[:, None], 3, axis=1)
+    other = labels[topo.neighbors]
+    sel = own < other
+    starts = f[sel]
+    ends = np.roll(f, -1, axis=1)[sel]
+    lo, hi = own[sel], other[sel]
+    order = np.lexsort((starts, hi, lo))
+    starts, ends, lo, hi = starts[order], ends[order], lo[order], hi[order]
+    pair_key = lo * (int(labels.max()) + 2) + hi
+    cuts = np.flatnonzero(np.diff(pair_key)) + 1
+    out: list[tuple[tuple[int, int], np.ndarray]] = []
+    for idx in np.split(np.arange(len(starts)), cuts):
+        if len(idx) == 0:
+            continue
+        pair = (int(lo[idx[0]]), int(hi[idx[0]]))
+        for chain in _chains(starts[idx].tolist(), ends[idx].tolist()):
+            out.append((pair, np.asarray(chain, dtype=np.int64)))
+    return out
+
+
+def _chains(starts: list[int], ends: list[int]) -> list[list[int]]:
+    """Split directed edges (each vertex at most one out and one in) into maximal chains.
+
+    Open chains start where no edge comes in; the rest are closed loops, which
+    repeat their first vertex at the end and start at their smallest vertex.
+    """
+    nxt = dict(zip(starts, ends, strict=True))
+    incoming = set(ends)
+    used: set[int] = set()
+    chains: list[list[int]] = []
+    for s in sorted(v for v in starts if v not in incoming):
+        chain = [s]
+        cur = s
+        while cur in nxt:
+            used.add(cur)
+            cur = nxt[cur]
+            chain.append(cur)
+        chains.append(chain)
+    for s in sorted(starts):
+        if s in used:
+            continue
+        chain = [s]
+        cur = s
+        used.add(s)
+        while True:
+            cur = nxt[cur]
+            chain.append(cur)
+            if cur == s:
+                break
+            used.add(cur)
+        chains.append(chain)
+    return chains

@@ -6,14 +6,16 @@ import numpy as np
 
 from ._geometry_grow import (
     DualGraph,
+    _reconnect,
     cone_factors,
     distances_from,
     farthest,
     grow,
+    mode_filter,
     shortest_path,
     smooth_boundaries,
 )
-from ._geometry_mesh import Topology, chart_shape, face_components
+from ._geometry_mesh import Topology, boundary_chains, chart_shape, face_components
 from .errors import SegmentationError
 from .flatten import FlatPatch, flatten_faces
 from .params import SegmentParams
@@ -66,6 +68,7 @@ class Segmenter:
         for r in self._live():
             self._flatten(r)
         target = self.params.max_rms_edge_error
+        faired = self.params.fair_rings <= 0
         while True:
             self.cancel.check()
             live = self._live()
@@ -80,6 +83,13 @@ class Segmenter:
             self.progress("segment", min(0.95, 0.15 + 0.8 * len(live) / max(self.params.max_patches, 1)), f"{len(live)} charts, RMS {rms:.4f}")
             if not self._split_best(worst):
                 self.stuck.add(worst)
+            if not invalid and len(self._live()) >= self.params.max_patches or self._pooled_rms() <= target:
+                if not faired:
+                    self.progress("segment", 0.95, "fairing boundaries")
+                    self._fair()
+                    faired = True
+        if not faired:
+            self._fair()
         self.progress("segment", 1.0, "done")
         return self._compact()
 
@@ -127,6 +137,111 @@ class Segmenter:
     def _pooled_rms(self) -> float:
         total = sum(f.area for f in self.flats.values())
         return float(np.sqrt(sum(f.area * f.rms_edge_error**2 for f in self.flats.values()) / total))
+
+    # ------------------------------------------------------------ fairing
+
+    def _fair(self) -> None:
+        """Straighten every open boundary chain between two charts.
+
+        Each chain is replaced by the shortest edge path between its two end
+        corners through the interior of the two charts, within
+        ``fair_rings`` face rings of the old chain; the two charts are then
+        re-cut along it. The new cut is kept only if both charts stay disks
+        with valid flattenings and their squared error grows by at most
+        ``fair_tolerance`` (relative).
+        """
+        topo = self.topo
+        nv = len(topo.vertices)
+        keys = topo.edges[:, 0] * nv + topo.edges[:, 1]
+        for pair, chain in boundary_chains(topo, self.labels):
+            self.cancel.check()
+            a, b = pair
+            if chain[0] == chain[-1] or len(chain) < 4:
+                continue
+            if not (np.any(self.labels == a) and np.any(self.labels == b)):
+                continue
+            new = self._fair_chain(a, b, chain, keys)
+            if new is None:
+                continue
+            pa, pb = new == a, new == b
+            if not (chart_shape(topo, pa).is_disk and chart_shape(topo, pb).is_disk):
+                continue
+            if min(pa.sum(), pb.sum()) < min(self.params.min_patch_faces, len(self.flats[a].faces), len(self.flats[b].faces)):
+                continue
+            fa = flatten_faces(topo, np.flatnonzero(pa), a, *self._iterations())
+            fb = flatten_faces(topo, np.flatnonzero(pb), b, *self._iterations())
+            if fa.flipped or fb.flipped or not (fa.boundary_simple and fb.boundary_simple):
+                continue
+            old = self._score(self.flats[a]) + self._score(self.flats[b])
+            if self._score(fa) + self._score(fb) > old * (1.0 + self.params.fair_tolerance):
+                continue
+            self.labels = new
+            self.flats[a], self.flats[b] = fa, fb
+
+    def _fair_chain(self, a: int, b: int, chain: np.ndarray, keys: np.ndarray, labels: np.ndarray | None = None) -> np.ndarray | None:
+        """Labels with the chain between charts ``a`` and ``b`` replaced by a shortest path."""
+        labels = self.labels if labels is None else labels
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components, dijkstra
+
+        topo = self.topo
+        nv = len(topo.vertices)
+        union = (labels == a) | (labels == b)
+        outside = np.zeros(nv, dtype=bool)
+        outside[topo.faces[~union].reshape(-1)] = True
+        # corridor: faces of the union within fair_rings rings of the chain
+        near = np.zeros(topo.n_faces, dtype=bool)
+        on_chain = np.zeros(nv, dtype=bool)
+        on_chain[chain] = True
+        near[union & on_chain[topo.faces].any(axis=1)] = True
+        for _ in range(self.params.fair_rings - 1):
+            near = near | (union & near[topo.neighbors].any(axis=1))
+        u, v = int(chain[0]), int(chain[-1])
+        ok_vertex = ~outside
+        ok_vertex[[u, v]] = True
+        fe = topo.face_edges[near].reshape(-1)
+        fe = np.unique(fe)
+        ends = topo.edges[fe]
+        inside = union[topo.edge_faces[fe]].all(axis=1) & ok_vertex[ends].all(axis=1)
+        fe, ends = fe[inside], ends[inside]
+        if len(fe) == 0:
+            return None
+        w = topo.edge_lengths[fe]
+        graph = coo_matrix((np.r_[w, w], (np.r_[ends[:, 0], ends[:, 1]], np.r_[ends[:, 1], ends[:, 0]])), shape=(nv, nv)).tocsr()
+        dist, pred = dijkstra(graph, indices=u, return_predecessors=True)
+        if not np.isfinite(dist[v]):
+            return None
+        path = [v]
+        while path[-1] != u:
+            path.append(int(pred[path[-1]]))
+        path = path[::-1]
+        old_len = float(np.linalg.norm(np.diff(topo.vertices[chain], axis=0), axis=1).sum())
+        if dist[v] >= old_len * (1 - 1e-9):
+            return None
+        pv = np.asarray(path, dtype=np.int64)
+        pk = np.minimum(pv[:-1], pv[1:]) * nv + np.maximum(pv[:-1], pv[1:])
+        cut = np.zeros(len(keys), dtype=bool)
+        cut[np.searchsorted(keys, pk)] = True
+        ef = topo.edge_faces
+        keep = union[ef[:, 0]] & union[ef[:, 1]] & ~cut
+        m = topo.n_faces
+        _, comp = connected_components(coo_matrix((np.ones(int(keep.sum())), (ef[keep, 0], ef[keep, 1])), shape=(m, m)), directed=False)
+        ids = np.unique(comp[union])
+        if len(ids) != 2:
+            return None
+        new = labels.copy()
+        areas = topo.areas
+        got = []
+        for cid in ids:
+            part = union & (comp == cid)
+            in_a = float(areas[part & (labels == a)].sum())
+            in_b = float(areas[part & (labels == b)].sum())
+            lab = a if in_a >= in_b else b
+            new[part] = lab
+            got.append(lab)
+        if got[0] == got[1]:
+            return None
+        return new
 
     # ------------------------------------------------------------ first charts
 
@@ -313,6 +428,9 @@ class Segmenter:
         owner = grow(self.graph, mask, [(a, r), (b, new_lab)], factors)
         labels = self.labels.copy()
         labels[owner >= 0] = owner[owner >= 0]
+        if self.params.smooth_passes > 0:
+            labels = mode_filter(self.graph, labels, mask, r, new_lab, self.params.smooth_passes)
+            labels = _reconnect(self.topo, labels, np.array([a, b]))
         return smooth_boundaries(self.topo, labels, mask)
 
     def _lloyd_split(self, r: int, mask: np.ndarray, a: int, b: int) -> np.ndarray:

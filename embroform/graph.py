@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._geometry_mesh import build_topology
+from ._geometry_mesh import boundary_chains, build_topology
 
 
 @dataclass(frozen=True)
@@ -77,61 +77,12 @@ def build_graph(mesh, seg) -> PatchGraph:
     topo = build_topology(mesh.vertices, mesh.faces)
     labels = np.asarray(seg.labels, dtype=np.int64)
     f = topo.faces
-    own = np.repeat(labels[:, None], 3, axis=1)
-    other = labels[topo.neighbors]
-    sel = own < other
-    starts = f[sel]
-    ends = np.roll(f, -1, axis=1)[sel]
-    lo, hi = own[sel], other[sel]
     boundaries: list[Boundary] = []
-    order = np.lexsort((starts, hi, lo))
-    starts, ends, lo, hi = starts[order], ends[order], lo[order], hi[order]
-    pair_key = lo * (seg.n_patches + 1) + hi
-    cuts = np.flatnonzero(np.diff(pair_key)) + 1
-    for idx in np.split(np.arange(len(starts)), cuts):
-        if len(idx) == 0:
-            continue
-        pair = (int(lo[idx[0]]), int(hi[idx[0]]))
-        for chain in _chains(starts[idx].tolist(), ends[idx].tolist()):
-            arr = np.asarray(chain, dtype=np.int64)
-            length = float(np.linalg.norm(np.diff(topo.vertices[arr], axis=0), axis=1).sum())
-            boundaries.append(Boundary(index=len(boundaries), patches=pair, vertices=arr, length=length))
+    for pair, arr in boundary_chains(topo, labels):
+        length = float(np.linalg.norm(np.diff(topo.vertices[arr], axis=0), axis=1).sum())
+        boundaries.append(Boundary(index=len(boundaries), patches=pair, vertices=arr, length=length))
     vf = np.repeat(labels, 3)
     pairs = np.unique(np.stack([f.reshape(-1), vf], axis=1), axis=0)
     count = np.bincount(pairs[:, 0], minlength=len(topo.vertices))
     corners = np.flatnonzero(count >= 3).astype(np.int64)
     return PatchGraph(n_patches=int(seg.n_patches), boundaries=tuple(boundaries), corners=corners)
-
-
-def _chains(starts: list[int], ends: list[int]) -> list[list[int]]:
-    """Split directed edges (each vertex at most one out and one in) into maximal chains.
-
-    Open chains start where no edge comes in; the rest are closed loops, which
-    repeat their first vertex at the end and start at their smallest vertex.
-    """
-    nxt = dict(zip(starts, ends, strict=True))
-    incoming = set(ends)
-    used: set[int] = set()
-    chains: list[list[int]] = []
-    for s in sorted(v for v in starts if v not in incoming):
-        chain = [s]
-        cur = s
-        while cur in nxt:
-            used.add(cur)
-            cur = nxt[cur]
-            chain.append(cur)
-        chains.append(chain)
-    for s in sorted(starts):
-        if s in used:
-            continue
-        chain = [s]
-        cur = s
-        used.add(s)
-        while True:
-            cur = nxt[cur]
-            chain.append(cur)
-            if cur == s:
-                break
-            used.add(cur)
-        chains.append(chain)
-    return chains

@@ -206,6 +206,14 @@ class SegmentParams:
         Edge-length polishing iterations when flattening candidate charts.
     split_points : int
         Points of largest distortion tried as cut points when splitting a chart.
+    fair_rings : int
+        Boundary fairing: each boundary may be straightened within this many
+        face rings of where it was (0 = no fairing).
+    fair_tolerance : float
+        Fairing keeps a straightened boundary only if the two charts' squared
+        edge error grows by at most this fraction.
+    smooth_passes : int
+        Passes of the mode filter that smooths each new boundary (0 = none).
     """
 
     max_rms_edge_error: float = 0.02
@@ -219,6 +227,9 @@ class SegmentParams:
     arap_iterations: int = 10
     polish_iterations: int = 5
     split_points: int = 2
+    fair_rings: int = 3
+    fair_tolerance: float = 0.05
+    smooth_passes: int = 2
 
 
 @dataclass(frozen=True)
