@@ -32,7 +32,7 @@ from .schema import SCHEMA_VERSION, migrations, schema_version
 DB_NAME = "jobs.db"
 
 _BUSY_S = 0.05
-"""SQLite's own wait for a lock outside write transactions (reads during a checkpoint)."""
+"""SQLite's own wait for a lock once the database is open and in WAL mode (reads during recovery)."""
 
 _JSON_COLUMNS = ("params", "instructions", "detail", "cut", "engrave", "settings", "value")
 
@@ -82,8 +82,7 @@ class JobDB:
         self.actor = actor or default_actor()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with self._errors("open"):
-            # A short driver timeout: write transactions wait in _begin_immediate.
-            self.conn = sqlite3.connect(str(self.path), timeout=min(timeout, _BUSY_S), isolation_level=None)
+            self.conn = sqlite3.connect(str(self.path), timeout=timeout, isolation_level=None)
         self.conn.row_factory = sqlite3.Row
         try:
             with self._errors("open"):
@@ -92,6 +91,9 @@ class JobDB:
                 # FULL: a step marked 'started' is on disk before a machine is told anything.
                 self.conn.execute("PRAGMA synchronous = FULL")
                 self._migrate()
+                # From here a short driver wait: write transactions wait in _begin_immediate,
+                # and in WAL mode readers are not blocked by writers.
+                self.conn.execute(f"PRAGMA busy_timeout = {int(min(timeout, _BUSY_S) * 1000)}")
         except BaseException:
             self.conn.close()
             raise

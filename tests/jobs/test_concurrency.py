@@ -47,3 +47,24 @@ def test_eight_processes_claim_two_thousand_jobs_once_each(data_dir, meshes, tmp
     with JobDB.in_folder(data_dir) as db:
         assert db.counts() == {"computing": N_JOBS}
         assert db.query("SELECT COUNT(*) AS n FROM events WHERE kind = 'claimed'")[0]["n"] == N_JOBS
+
+
+def _opener(data_dir: str, start) -> None:
+    start.wait()
+    JobDB.in_folder(data_dir).close()
+
+
+def test_processes_opening_a_fresh_folder_migrate_it_once(data_dir):
+    ctx = multiprocessing.get_context("fork")
+    start = ctx.Event()
+    procs = [ctx.Process(target=_opener, args=(str(data_dir), start)) for _ in range(6)]
+    for p in procs:
+        p.start()
+    start.set()
+    for p in procs:
+        p.join(timeout=60)
+    assert all(p.exitcode == 0 for p in procs)
+    with JobDB.in_folder(data_dir) as db:
+        names = [r["name"] for r in db.query("SELECT name FROM _sqlite_migrations")]
+        assert names == ["0001_initial", "0002_lease_index"]
+        assert len(db.materials()) == 5
