@@ -37,11 +37,42 @@ these shared 3D vertex ids.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field, replace
 
+import networkx as nx
 import numpy as np
+import shapely
 
-from .params import Hoop
+from .draw import TUNNEL, Canvas, colour
+from .errors import LayoutError
+from .flatten import FlatPatches
+from .graph import PatchGraph
+from .layout_anneal import (
+    Problem,
+    Schedule,
+    Tree,
+    TreeResult,
+    anneal_trees,
+    default_workers,
+    edge_motions,
+    rooted_tree,
+    states_per_second,
+)
+from .layout_geometry import (
+    Hinge,
+    boundary_samples,
+    build_hinges,
+    convex_hull,
+    distance_fields,
+    pair_distances,
+    pair_overlaps,
+    polygon_area,
+    rotation,
+)
+from .mesh import Mesh
+from .params import Hoop, Params, tolerances
+from .progress import NEVER, CancelToken, Progress, no_progress
 
 
 @dataclass(frozen=True)
@@ -73,6 +104,8 @@ class Layout:
         ``touch_edge`` whose two copies coincide in the layout (more than one
         edge only where both copies are straight, e.g. CAD creases). These
         edges are glued and do not appear on the contour.
+    touch_vertices : (n - 1, 2) int64
+        Global mesh vertex ids of each kept boundary's touching edge.
     contour_mm : (c, 2) float64
         The merged outer contour (the cut line), simple, counter-clockwise.
     contour_patch : (c,) int64
@@ -118,6 +151,9 @@ class Layout:
         Index of the winning spanning tree among those tried.
     splits : tuple of str
         What was split to make the shape packable (empty unless requested).
+    notes : tuple of str
+        Anything the result could not achieve (for example a clearance below
+        the one asked for); empty when all is well.
     """
 
     hoop: Hoop
@@ -126,8 +162,10 @@ class Layout:
     offsets_mm: np.ndarray
     parent: np.ndarray
     kept: np.ndarray
+    kept_patches: np.ndarray
     touch_edge: np.ndarray
     touch_span: np.ndarray
+    touch_vertices: np.ndarray
     contour_mm: np.ndarray
     contour_patch: np.ndarray
     contour_vertex: np.ndarray
@@ -148,6 +186,7 @@ class Layout:
     pruned: tuple[int, ...] = ()
     best_tree: int = 0
     splits: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
 
     @property
     def n_patches(self) -> int:
@@ -169,3 +208,550 @@ class Layout:
         """Map points of patch ``i`` from ``uv`` (p, 2) mesh units to (p, 2) mm."""
         m = self.matrix(i)
         return np.asarray(uv, float) @ m[:, :2].T + m[:, 2]
+
+
+# ------------------------------------------------------------------ stage
+
+FIT_ANGLES = 1440
+"""Rotations of the whole layout tried (over 180 degrees) when fitting the hoop."""
+
+GLUE_TOLERANCE = 1e-6
+"""Two copies of a chain vertex closer than this fraction of the mesh size coincide (glued)."""
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """The layout problem before annealing (reused by the benchmark).
+
+    Attributes
+    ----------
+    problem : Problem
+    hinges : list of Hinge
+    trees : list of Tree
+    seeds : list of int
+    pruned : tuple of int
+    allowance_mm, clearance_mm : float
+    usable_mm : (float, float)
+        Hoop field minus margins and allowances.
+    mesh_max_dim : float
+        Largest axis-aligned dimension of the mesh (mesh units).
+    fixed_scale : float
+        Requested scale (mm per unit) or 0.
+    area_tol : float
+        Overlap areas (mesh units squared) up to this are numerical noise
+        (``Tolerances.area_mm2`` at the largest possible scale).
+    notes : tuple of str
+    """
+
+    problem: Problem
+    hinges: list
+    trees: list
+    seeds: list
+    pruned: tuple[int, ...]
+    allowance_mm: float
+    clearance_mm: float
+    usable_mm: tuple[float, float]
+    mesh_max_dim: float
+    fixed_scale: float
+    area_tol: float
+    notes: tuple[str, ...] = field(default=())
+
+
+def layout(
+    flat: FlatPatches,
+    graph: PatchGraph,
+    mesh: Mesh,
+    params: Params,
+    progress: Progress = no_progress,
+    cancel: CancelToken = NEVER,
+) -> Layout:
+    """Pack the flattened patches into one connected layout fitted to the hoop.
+
+    Parameters
+    ----------
+    flat : FlatPatches
+    graph : PatchGraph
+    mesh : Mesh
+        Used for the object's size (its largest dimension).
+    params : Params
+        ``params.layout`` (trees, annealing schedule, margin, requested size),
+        ``params.hoop``, ``params.clearance_mm`` and the tunnel dimensions.
+    progress, cancel
+        Progress callback (stage ``"layout"``) and cancel token.
+
+    Returns
+    -------
+    Layout
+
+    Raises
+    ------
+    LayoutError
+        If the patches cannot be connected or packed without overlap (the
+        message names the colliding pair; see ``params.layout.split_unpackable``),
+        or if the requested object size does not fit the hoop.
+    """
+    prep = prepare(flat, graph, mesh, params, progress, cancel)
+    lp = params.layout
+    workers = lp.workers or default_workers()
+    schedule = Schedule(lp.anneal_t0, lp.anneal_cooling, lp.anneal_max_iter)
+    t0 = time.perf_counter()
+    results = anneal_trees(
+        prep.problem, prep.trees, prep.seeds, schedule, workers=workers, progress=progress, cancel=cancel
+    )
+    rate = states_per_second(results, time.perf_counter() - t0)
+    cancel.check()
+    out = finish(prep, results, flat, params, rate)
+    progress("layout", 1.0, f"{out.object_max_dim_mm:.0f} mm object in {params.hoop.name}")
+    return out
+
+
+# ------------------------------------------------------------------ preparation
+
+
+def prepare(
+    flat: FlatPatches,
+    graph: PatchGraph,
+    mesh: Mesh,
+    params: Params,
+    progress: Progress = no_progress,
+    cancel: CancelToken = NEVER,
+) -> Prepared:
+    """Hinges, pruning, candidate trees and the annealing problem (no annealing yet).
+
+    Raises
+    ------
+    LayoutError
+        See :func:`layout`.
+    """
+    lp, tun, hoop = params.layout, params.tunnel, params.hoop
+    n = len(flat.patches)
+    if n == 0:
+        raise LayoutError("There are no patches to lay out.", "Run the segmentation first.")
+    allowance = tun.d_out_mm + tun.skirt_margin_mm + tun.detour_offset_mm
+    usable = (hoop.width_mm - 2 * (lp.margin_mm + allowance), hoop.height_mm - 2 * (lp.margin_mm + allowance))
+    if min(usable) <= 0:
+        raise LayoutError(
+            f"The {hoop.name} hoop ({hoop.width_mm:g} x {hoop.height_mm:g} mm) leaves no room inside its "
+            f"{lp.margin_mm:g} mm margin and the {allowance:g} mm kept for tunnels and lacing.",
+            "Choose a larger hoop or a smaller margin.",
+        )
+    mesh_max_dim = float(np.ptp(mesh.vertices, axis=0).max())
+    polys = [p.uv[p.boundary] for p in flat.patches]
+    area = float(sum(abs(polygon_area(q)) for q in polys))
+    size_lb = float(np.sqrt(area / (usable[0] * usable[1])))
+    fixed = 0.0
+    if lp.size_mm is not None:
+        fixed = lp.size_mm / mesh_max_dim
+        if fixed * size_lb > 1.0:
+            raise LayoutError(
+                f"An object of {lp.size_mm:g} mm does not fit the {hoop.name} hoop: its patches alone would "
+                f"cover {area * fixed**2:.0f} mm2, more than the usable {usable[0] * usable[1]:.0f} mm2.",
+                "Ask for a smaller size, choose a larger hoop, or leave the size out to get the largest that fits.",
+            )
+    clearance = params.clearance_mm
+    scale_hi = fixed or 1.0 / size_lb
+    glue_tol = GLUE_TOLERANCE * mesh_max_dim
+    area_tol = tolerances().area_mm2 / scale_hi**2
+    hinges = build_hinges(flat, graph, len(mesh.vertices), glue_tol, area_tol)
+    pruned = tuple(h.boundary for h in hinges if h.overlap.all())
+    cancel.check()
+    progress("layout", 0.03, f"{len(hinges)} boundaries, {len(pruned)} pruned")
+    rng = np.random.default_rng(np.random.SeedSequence([params.seed, 3]))
+    kept_sets = draw_trees(n, hinges, graph, lp.spanning_trees, rng, pruned)
+    root = int(np.argmax([abs(polygon_area(q)) for q in polys]))
+    trees = [rooted_tree(n, root, ks) for ks in kept_sets]
+    seeds = [int(np.random.SeedSequence([params.seed, 5, i]).generate_state(1)[0]) for i in range(len(trees))]
+    cap = 3.0 * clearance * size_lb if not fixed else 1.5 * clearance / fixed
+    fields = distance_fields(flat, pad=cap)
+    samples = [boundary_samples(q, float(c)) for q, c in zip(polys, fields.cell, strict=True)]
+    counts = np.asarray([len(s) for s in samples], np.int64)
+    hulls = [convex_hull(q) for q in polys]
+    hmax = max(len(h) for h in hulls)
+    hull_arr = np.stack([np.vstack([h, np.repeat(h[:1], hmax - len(h), axis=0)]) for h in hulls])
+    problem = Problem(
+        samples=np.vstack(samples),
+        s_start=np.cumsum(counts) - counts,
+        s_count=counts,
+        s_spacing=fields.cell.copy(),
+        hulls=hull_arr,
+        fields=fields,
+        width_mm=usable[0],
+        height_mm=usable[1],
+        size_lb=size_lb,
+        area=area,
+        clearance_mm=clearance,
+        fixed_scale=fixed,
+        cap=cap,
+        penalty=lp.overlap_penalty,
+        motions=[h.motions for h in hinges],
+        allowed=[h.allowed for h in hinges],
+        ends=[h.ends for h in hinges],
+        pairs=[(h.a, h.b) for h in hinges],
+    )
+    progress("layout", 0.08, f"{len(trees)} spanning trees")
+    return Prepared(problem, hinges, trees, seeds, pruned, allowance, clearance, usable, mesh_max_dim, fixed, area_tol)
+
+
+def draw_trees(
+    n: int,
+    hinges: list[Hinge],
+    graph: PatchGraph,
+    count: int,
+    rng: np.random.Generator,
+    pruned: tuple[int, ...] = (),
+) -> list[list[tuple[int, int, int]]]:
+    """Distinct weighted random spanning trees of the pruned patch graph.
+
+    Parallel boundaries (two patches sharing several) are collapsed to one
+    graph edge weighted by their total length; each tree then keeps one of
+    them, drawn with probability proportional to its length. Trees are drawn
+    by ``networkx.random_spanning_tree`` with ``multiplicative=True``, so a
+    tree's probability is proportional to the product of its boundary lengths.
+
+    Returns
+    -------
+    list of list of (boundary, patch, patch)
+        At most ``count`` distinct trees (fewer if the graph has fewer).
+
+    Raises
+    ------
+    LayoutError
+        If the pruned graph is not connected (names the separated patches and
+        the pruned boundaries that cut them off).
+    """
+    lengths = {b.index: float(b.length) for b in graph.boundaries}
+    by_pair: dict[tuple[int, int], list[int]] = {}
+    for h in hinges:
+        if h.boundary not in pruned:
+            by_pair.setdefault((h.a, h.b), []).append(h.boundary)
+    g = nx.Graph()
+    g.add_nodes_from(range(n))
+    for (a, b), bs in by_pair.items():
+        g.add_edge(a, b, weight=sum(lengths[x] for x in bs))
+    if n > 1 and not nx.is_connected(g):
+        comps = sorted((sorted(c) for c in nx.connected_components(g)), key=len)
+        cut = [h for h in hinges if h.boundary in pruned and any(
+            (h.a in c) != (h.b in c) for c in map(set, comps[:-1]))]
+        pairs = ", ".join(f"{h.a}-{h.b} (boundary {h.boundary})" for h in cut) or "none"
+        raise LayoutError(
+            f"The patches cannot be joined into one piece: patch(es) {comps[0]} touch the rest only along "
+            f"boundaries where the two patches overlap wherever they touch: {pairs}.",
+            "Use the split option (--split-unpackable) to cut the offending patch, or segment the mesh again "
+            "with more patches.",
+        )
+    if n == 1:
+        return [[]]
+    total = nx.number_of_spanning_trees(g)
+    trees: list[frozenset] = []
+    if total <= count:
+        for t in nx.SpanningTreeIterator(g, weight="weight", minimum=False):
+            trees.append(frozenset(tuple(sorted(e)) for e in t.edges()))
+            if len(trees) >= count:
+                break
+    else:
+        seen: set[frozenset] = set()
+        attempts = 0
+        while len(trees) < count and attempts < 3 * count:
+            attempts += 1
+            t = nx.random_spanning_tree(g, weight="weight", multiplicative=True, seed=int(rng.integers(2**31)))
+            key = frozenset(tuple(sorted(e)) for e in t.edges())
+            if key not in seen:
+                seen.add(key)
+                trees.append(key)
+    out = []
+    for key in trees:
+        kept = []
+        for a, b in sorted(key):
+            bs = by_pair[(a, b)]
+            w = np.asarray([lengths[x] for x in bs])
+            pick = bs[int(rng.choice(len(bs), p=w / w.sum()))] if len(bs) > 1 else bs[0]
+            kept.append((pick, a, b))
+        out.append(kept)
+    return out
+
+
+# ------------------------------------------------------------------ finishing
+
+
+@dataclass(frozen=True)
+class Placed:
+    """One candidate layout in mesh units, with its exact checks (internal)."""
+
+    tree: Tree
+    choice: np.ndarray
+    transforms: np.ndarray
+    spans: np.ndarray
+    edges: np.ndarray
+    touching: np.ndarray
+    overlaps: dict
+    min_distance: float
+
+
+def place_tree(prep: Prepared, flat: FlatPatches, tree: Tree, choice: np.ndarray) -> Placed:
+    """Transforms (mesh units), glued runs and exact overlap/distance checks of a state."""
+    n = prep.problem.n
+    t = np.zeros((n, 3, 3))
+    t[tree.root] = np.eye(3)
+    spans, edges = [], []
+    for e, (b, u, v) in enumerate(tree.edges):
+        allowed, mot, _ends = edge_motions(prep.problem, b, u)
+        k = int(allowed[choice[e]])
+        t[v] = t[u] @ mot[choice[e]]
+        edges.append(k)
+        spans.append(prep.hinges[b].span[k])
+    polys = [p.uv[p.boundary] @ t[i, :2, :2].T + t[i, :2, 2] for i, p in enumerate(flat.patches)]
+    touching = _touching_pairs(prep, tree, np.asarray(spans, np.int64).reshape(-1, 2))
+    overlaps = {k: a for k, a in (pair_overlaps(polys) if n > 1 else {}).items() if a > prep.area_tol}
+    far = [(i, j) for i in range(n) for j in range(i + 1, n) if not touching[i, j]]
+    dist = pair_distances(polys, far)
+    return Placed(
+        tree, np.asarray(choice), t, np.asarray(spans, np.int64).reshape(-1, 2), np.asarray(edges, np.int64),
+        touching, overlaps, float(dist.min()) if len(dist) else float("inf"),
+    )
+
+
+def _touching_pairs(prep: Prepared, tree: Tree, spans: np.ndarray) -> np.ndarray:
+    """(n, n) bool: joined by a kept boundary, or meeting at a glued corner point."""
+    n = prep.problem.n
+    out = np.eye(n, dtype=bool)
+    at: dict[int, list[tuple[int, int]]] = {}
+    for (b, u, v), (lo, hi) in zip(tree.edges, spans, strict=True):
+        out[u, v] = out[v, u] = True
+        chain = prep.hinges[b]
+        for g in (chain.ends[lo][0], chain.ends[hi][1]):
+            at.setdefault(int(g), []).append((u, v))
+    for hinges in at.values():
+        g = nx.Graph()
+        g.add_edges_from(hinges)
+        for comp in nx.connected_components(g):
+            c = sorted(comp)
+            out[np.ix_(c, c)] = True
+    return out
+
+
+def fit_scale(points: np.ndarray, usable: tuple[float, float]) -> tuple[float, float, np.ndarray]:
+    """Largest scale (mm per unit) and best rotation fitting points into the usable field.
+
+    Parameters
+    ----------
+    points : (p, 2) float64
+        The layout in mesh units.
+    usable : (float, float)
+        Width and height of the usable field in mm.
+
+    Returns
+    -------
+    scale : float
+    angle : float
+        Rotation of the layout (radians) that allows that scale.
+    extent : (2,) float64
+        Width and height of the rotated layout in mesh units.
+    """
+    hull = convex_hull(points)
+
+    def scale_at(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c, s = np.cos(a), np.sin(a)
+        x = np.outer(c, hull[:, 0]) - np.outer(s, hull[:, 1])
+        y = np.outer(s, hull[:, 0]) + np.outer(c, hull[:, 1])
+        w, h = np.ptp(x, axis=1), np.ptp(y, axis=1)
+        return np.minimum(usable[0] / np.maximum(w, 1e-300), usable[1] / np.maximum(h, 1e-300)), w, h
+
+    angles = np.pi * np.arange(FIT_ANGLES) / FIT_ANGLES
+    sc, _, _ = scale_at(angles)
+    best = float(angles[int(np.argmax(sc))])
+    step = np.pi / FIT_ANGLES
+    fine = best + np.linspace(-step, step, 201)
+    sc, w, h = scale_at(fine)
+    i = int(np.argmax(sc))
+    return float(sc[i]), float(fine[i]), np.array([w[i], h[i]])
+
+
+def finish(prep: Prepared, results: list[TreeResult], flat: FlatPatches, params: Params, rate: float) -> Layout:
+    """Pick the best candidate that passes the exact checks and fit it to the hoop.
+
+    Raises
+    ------
+    LayoutError
+        If every candidate overlaps (names the colliding pair), or the
+        requested size does not fit.
+    """
+    order = sorted(results, key=lambda r: (r.penalty > 0, r.cost, r.tree))
+    placed = None
+    first_bad = None
+    for r in order:
+        cand = place_tree(prep, flat, r.final_tree or prep.trees[r.tree], r.choice)
+        if sum(cand.overlaps.values()) == 0:
+            placed = cand
+            break
+        first_bad = first_bad or cand
+    if placed is None:
+        assert first_bad is not None
+        (i, j), a = max(first_bad.overlaps.items(), key=lambda kv: kv[1])
+        raise LayoutError(
+            f"No candidate layout is free of overlap: in the best one patches {i} and {j} collide "
+            f"({a:.3g} mesh units squared), over {len(results)} spanning trees.",
+            "Use the split option (--split-unpackable) to cut the offending patch, or segment the mesh again "
+            "with more patches.",
+        )
+    return _to_layout(prep, flat, params, placed, results, rate, r.tree)
+
+
+def _to_layout(
+    prep: Prepared, flat: FlatPatches, params: Params, pl: Placed, results: list[TreeResult], rate: float, best_tree: int
+) -> Layout:
+    lp, hoop = params.layout, params.hoop
+    n = prep.problem.n
+    t = pl.transforms
+    pts = np.vstack([p.uv[p.boundary] @ t[i, :2, :2].T + t[i, :2, 2] for i, p in enumerate(flat.patches)])
+    s_max, theta, _ext = fit_scale(pts, prep.usable_mm)
+    max_dim = prep.mesh_max_dim * s_max
+    scale = s_max
+    if lp.size_mm is not None:
+        if lp.size_mm > max_dim * (1 + 1e-9):
+            raise LayoutError(
+                f"An object of {lp.size_mm:g} mm does not fit the {hoop.name} hoop "
+                f"({hoop.width_mm:g} x {hoop.height_mm:g} mm, {lp.margin_mm:g} mm margin): the largest this "
+                f"layout allows is {max_dim:.1f} mm.",
+                f"Ask for at most {np.floor(max_dim):.0f} mm, choose a larger hoop, or leave the size out.",
+            )
+        scale = lp.size_mm / prep.mesh_max_dim
+    rot = rotation(theta)
+    placed_pts = scale * pts @ rot.T
+    centre = 0.5 * (placed_pts.min(axis=0) + placed_pts.max(axis=0))
+    angles = np.array([theta + np.arctan2(t[i, 1, 0], t[i, 0, 0]) for i in range(n)])
+    offsets = scale * t[:, :2, 2] @ rot.T - centre
+    parent = np.full(n, -1, dtype=np.int64)
+    for _b, u, v in pl.tree.edges:
+        parent[v] = u
+    kept = np.asarray([b for b, _u, _v in pl.tree.edges], np.int64)
+    draft = Layout(
+        hoop=hoop, scale_mm_per_unit=float(scale), angles=angles, offsets_mm=offsets, parent=parent, kept=kept,
+        kept_patches=np.asarray([(u, v) for _b, u, v in pl.tree.edges], np.int64).reshape(-1, 2),
+        touch_edge=pl.edges, touch_span=pl.spans, touch_vertices=np.zeros((0, 2), np.int64),
+        contour_mm=np.zeros((0, 2)), contour_patch=np.zeros(0, np.int64), contour_vertex=np.zeros(0, np.int64),
+        contour_local=np.zeros(0, np.int64), hoop_rotation=float(theta), bbox_mm=np.zeros(4),
+        margin_mm=lp.margin_mm, allowance_mm=prep.allowance_mm, clearance_mm=prep.clearance_mm,
+        overlap_area_mm2=float(sum(pl.overlaps.values()) * scale**2),
+        min_clearance_mm=float(pl.min_distance * scale), object_max_dim_mm=float(prep.mesh_max_dim * scale),
+        max_object_dim_mm=float(max_dim), hoop_fill=0.0, spanning_trees=len(prep.trees),
+        anneal_states_per_s=float(rate), anneal_states=int(sum(r.states for r in results)),
+        pruned=prep.pruned, best_tree=best_tree,
+    )
+    c_patch, c_local = merged_contour(prep, flat, pl)
+    c_mm = np.vstack([draft.place(int(i), flat.patches[int(i)].uv[[int(k)]]) for i, k in zip(c_patch, c_local, strict=True)])
+    c_vertex = np.asarray([flat.patches[int(i)].vertices[int(k)] for i, k in zip(c_patch, c_local, strict=True)], np.int64)
+    ring = shapely.Polygon(c_mm)
+    notes = list(prep.notes)
+    if not ring.is_valid:
+        notes.append(f"The merged contour is not a simple polygon ({shapely.is_valid_reason(ring)}).")
+    if draft.min_clearance_mm < prep.clearance_mm * (1 - 1e-6):
+        notes.append(
+            f"Smallest clearance between non-touching patches is {draft.min_clearance_mm:.2f} mm, "
+            f"below the {prep.clearance_mm:g} mm asked for."
+        )
+    return replace(
+        draft,
+        touch_vertices=_touch_vertices(prep, pl),
+        contour_mm=c_mm,
+        contour_patch=np.asarray(c_patch, np.int64),
+        contour_vertex=c_vertex,
+        contour_local=np.asarray(c_local, np.int64),
+        bbox_mm=np.concatenate([c_mm.min(axis=0), c_mm.max(axis=0)]),
+        hoop_fill=float(abs(polygon_area(c_mm)) / hoop.area_mm2),
+        notes=tuple(notes),
+    )
+
+
+def _touch_vertices(prep: Prepared, pl: Placed) -> np.ndarray:
+    out = [prep.hinges[b].chain[[k, k + 1]] for (b, _u, _v), k in zip(pl.tree.edges, pl.edges, strict=True)]
+    return np.asarray(out, np.int64).reshape(-1, 2)
+
+
+def merged_contour(prep: Prepared, flat: FlatPatches, pl: Placed) -> tuple[list[int], list[int]]:
+    """Walk the merged outer contour: each glued run is replaced by the child's loop.
+
+    Starting on the root's boundary loop, every glued run of a kept boundary
+    is skipped in the parent's loop and replaced by the child's loop from the
+    run's entry vertex around to its exit vertex, recursively.
+
+    Returns
+    -------
+    patch, local : list of int
+        For each contour point, the patch owning the contour edge that starts
+        there and the point's local vertex index in that patch.
+    """
+    loops = [p.boundary for p in flat.patches]
+    pos = []
+    for p in flat.patches:
+        q = np.full(len(p.vertices), -1, dtype=np.int64)
+        q[p.boundary] = np.arange(len(p.boundary))
+        pos.append(q)
+    local = [{int(g): i for i, g in enumerate(p.vertices)} for p in flat.patches]
+    runs: dict[tuple[int, int], tuple[int, int, int, int]] = {}
+    for (b, u, v), (lo, hi) in zip(pl.tree.edges, pl.spans, strict=True):
+        chain = prep.hinges[b].chain
+        a0, a1 = pos[u][local[u][int(chain[lo])]], pos[u][local[u][int(chain[lo + 1])]]
+        forward = a1 == (a0 + 1) % len(loops[u])
+        entry, exit_ = (chain[lo], chain[hi + 1]) if forward else (chain[hi + 1], chain[lo])
+        start = int(pos[u][local[u][int(entry)]])
+        runs[(u, start)] = (v, hi - lo + 1, int(pos[v][local[v][int(entry)]]), int(pos[v][local[v][int(exit_)]]))
+    inside = {
+        (u, (s + d) % len(loops[u])) for (u, s), (_v, rl, _e, _x) in runs.items() for d in range(1, rl)
+    }
+    root = pl.tree.root
+    start = next((i for i in range(len(loops[root])) if (root, i) not in inside), None)
+    if start is None:
+        raise LayoutError("The root patch's whole boundary is glued; no contour remains.", "Report this mesh as a bug.")
+    out_patch: list[int] = []
+    out_local: list[int] = []
+
+    def walk(patch: int, begin: int, stop: int) -> None:
+        n_loop = len(loops[patch])
+        i, first = begin, True
+        while first or i != stop:
+            first = False
+            run = runs.get((patch, i))
+            if run is not None:
+                child, rl, c_entry, c_exit = run
+                walk(child, c_entry, c_exit)
+                i = (i + rl) % n_loop
+            else:
+                out_patch.append(patch)
+                out_local.append(int(loops[patch][i]))
+                i = (i + 1) % n_loop
+
+    walk(root, start, start)
+    return out_patch, out_local
+
+
+# ------------------------------------------------------------------ picture
+
+
+def draw_layout(lay: Layout, flat: FlatPatches) -> Canvas:
+    """The layout in mm in the hoop frame: hoop, margin, patches coloured, touching edges marked.
+
+    Patches are filled with their colour and numbered; each kept boundary's
+    touching edge is a thick red mark; the contour (cut line) is black; the
+    hoop field is dashed and the margin line dotted grey.
+    """
+    c = Canvas(
+        title=f"layout: {lay.n_patches} patches, {lay.object_max_dim_mm:.0f} mm object in {lay.hoop.name} "
+        f"({lay.hoop.width_mm:g} x {lay.hoop.height_mm:g} mm)"
+    )
+    hw, hh = lay.hoop.width_mm / 2, lay.hoop.height_mm / 2
+    c.polyline([(-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh), (-hw, -hh)], stroke="#555555", width=1.0, dash=True)
+    mw, mh = hw - lay.margin_mm, hh - lay.margin_mm
+    c.polyline([(-mw, -mh), (mw, -mh), (mw, mh), (-mw, mh), (-mw, -mh)], stroke="#aaaaaa", width=0.8, dash=True)
+    for i, p in enumerate(flat.patches):
+        poly = lay.place(i, p.uv[p.boundary])
+        c.polygon(poly, fill=colour(p.index), stroke="#666666", width=0.6)
+        c.label(poly.mean(axis=0), str(p.index), size_px=10)
+    if len(lay.contour_mm):
+        c.polygon(lay.contour_mm, fill=None, stroke="#000000", width=1.4)
+    for (g0, g1), child in zip(lay.touch_vertices, lay.kept_patches[:, 1], strict=True):
+        child = int(child)
+        p = flat.patches[child]
+        k0 = int(np.flatnonzero(p.vertices == g0)[0])
+        k1 = int(np.flatnonzero(p.vertices == g1)[0])
+        c.polyline(lay.place(child, p.uv[[k0, k1]]), stroke=TUNNEL, width=4.0)
+    return c

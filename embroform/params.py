@@ -274,6 +274,11 @@ class LayoutParams:
     size_mm : float or None
         Requested largest dimension of the finished object; ``None`` = as
         large as the hoop allows.
+    split_unpackable : bool
+        If no tree packs without overlap, split the offending patch along the
+        collision and pack again (the paper's remedy), reporting the split.
+    workers : int
+        Processes annealing the trees in parallel; 0 = the usable cores (at most 2).
     """
 
     spanning_trees: int = 20
@@ -284,6 +289,8 @@ class LayoutParams:
     clearance_mm: float | None = None
     margin_mm: float = 10.0
     size_mm: float | None = None
+    split_unpackable: bool = False
+    workers: int = 0
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,624 @@
+"""Simulated annealing of the touching edges for one spanning tree (the hot loop).
+
+The state of a tree is, for every kept boundary, which of its allowed chain
+edges the two patches touch at. A move changes one boundary's edge; only the
+subtree hanging below it moves (one rigid motion applied to its patches), so
+only its hull extents and its distance terms against the rest are recomputed.
+
+Cost of a state (``objective="bbox"``, the paper's)::
+
+    f = size / size_lb + penalty * (overlap / area + sum(clearance violation) / c)
+
+``size`` is the hoop-aspect bounding box of the layout in mesh units per mm
+of usable hoop (its inverse is the scale in mm per mesh unit), minimised over
+``ANGLES`` rotations of the whole layout; ``size_lb`` is the size the patch
+area alone would need. ``c`` is the clearance in mesh units at the state's
+own scale (``clearance_mm * size``), or at the requested scale. ``overlap``
+sums how deep boundary samples of a patch lie inside a non-adjacent patch
+(signed distance fields, tolerance 0.75 grid cells). Tree-adjacent pairs need
+no test: their relative placement is fixed by the chosen edge, and only
+edges at which they do not overlap (checked exactly) are allowed.
+``objective="overlap"`` drops the size term (the naive formulation; used
+for the benchmark comparison).
+
+Runs are independent per tree and seeded per tree, so a pool of processes
+gives the same answer as one process.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import Cancelled
+from .layout_geometry import DistanceFields, invert_rigid
+from .progress import CancelToken, Progress
+
+TOPOLOGY_MOVES = 0.3
+"""Fraction of moves that exchange a kept boundary (when the annealer may change the tree)."""
+
+ANGLES = 72
+"""Directions (over the full circle) used for the rotated bounding box in the loop."""
+
+BIG = 1e30
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Everything a tree's annealing needs, independent of the tree (picklable).
+
+    Attributes
+    ----------
+    samples : (N, 2) float64
+        Boundary samples of all patches in local ``uv``, patch after patch.
+    s_start, s_count : (n,) int64
+        Slice of ``samples`` of each patch.
+    s_spacing : (n,) float64
+        Largest gap between samples of each patch (weights the overlap depth).
+    hulls : (n, h, 2) float64
+        Convex hull vertices per patch (padded by repeating the first).
+    fields : DistanceFields
+    width_mm, height_mm : float
+        Usable hoop field (minus margins and allowances).
+    size_lb : float
+        ``sqrt(area / (width_mm * height_mm))``.
+    area : float
+        Total patch area in mesh units squared.
+    clearance_mm : float
+    fixed_scale : float
+        Requested scale in mm per mesh unit, or 0 (scale follows the state).
+    cap : float
+        Pairs whose boxes are farther apart than this (mesh units) are not tested.
+    penalty : float
+    motions, allowed, ends : list
+        Per boundary: hinge motions (K, 3, 3) taking patch ``b`` into patch
+        ``a``'s frame, the allowed edge indices (j,), the glued-run end vertex
+        ids (K, 2).
+    pairs : list of (int, int)
+        The two patches of each boundary.
+    """
+
+    samples: np.ndarray
+    s_start: np.ndarray
+    s_count: np.ndarray
+    s_spacing: np.ndarray
+    hulls: np.ndarray
+    fields: DistanceFields
+    width_mm: float
+    height_mm: float
+    size_lb: float
+    area: float
+    clearance_mm: float
+    fixed_scale: float
+    cap: float
+    penalty: float
+    motions: list
+    allowed: list
+    ends: list
+    pairs: list
+
+    @property
+    def n(self) -> int:
+        return int(len(self.s_start))
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Annealing schedule: initial temperature, geometric cooling, iterations."""
+
+    t0: float
+    cooling: float
+    iterations: int
+
+
+@dataclass(frozen=True)
+class TreeResult:
+    """Best state found for one tree.
+
+    Attributes
+    ----------
+    tree : int
+        Index of the tree among the candidates.
+    choice : (n - 1,) int64
+        Touching chain edge of each tree edge (same order as ``Tree.edges``).
+    cost, penalty, size : float
+        Objective, penalty part and box size of the best state.
+    states : int
+        States evaluated.
+    seconds : float
+    final_tree : Tree
+        The tree of the best state (differs from the start with topology moves).
+    """
+
+    tree: int
+    choice: np.ndarray
+    cost: float
+    penalty: float
+    size: float
+    states: int
+    seconds: float
+    final_tree: Tree | None = None
+
+
+@dataclass(frozen=True)
+class Tree:
+    """A rooted spanning tree: ``edges[e] = (boundary, parent, child)`` in BFS order."""
+
+    root: int
+    edges: tuple[tuple[int, int, int], ...]
+
+
+def rooted_tree(n: int, root: int, kept: list[tuple[int, int, int]]) -> Tree:
+    """Root a spanning tree given as ``(boundary, patch, patch)`` triples."""
+    adj: dict[int, list[tuple[int, int]]] = {i: [] for i in range(n)}
+    for b, u, v in kept:
+        adj[u].append((b, v))
+        adj[v].append((b, u))
+    order, seen, queue = [], {root}, [root]
+    while queue:
+        u = queue.pop(0)
+        for b, v in sorted(adj[u]):
+            if v not in seen:
+                seen.add(v)
+                order.append((b, u, v))
+                queue.append(v)
+    return Tree(root, tuple(order))
+
+
+def edge_motions(problem: Problem, boundary: int, parent: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Allowed edges of a tree edge, their child->parent motions and glued-run ends."""
+    allowed = problem.allowed[boundary]
+    m = problem.motions[boundary][allowed]
+    if problem.pairs[boundary][0] != parent:
+        m = invert_rigid(m)
+    return allowed, m, problem.ends[boundary][allowed]
+
+
+def junction_pairs(n: int, hinges: list[tuple[int, int, np.ndarray]]) -> np.ndarray:
+    """(n, n) bool of patches glued together at a common point by hinges ``(u, v, end_ids)``.
+
+    Two hinges that share a patch and an end vertex id glue their patches at
+    the same point; patches of such a group of three or more meet there.
+    """
+    at: dict[int, list[tuple[int, int]]] = {}
+    for u, v, ends in hinges:
+        for g in ends:
+            at.setdefault(int(g), []).append((u, v))
+    out = np.zeros((n, n), dtype=bool)
+    for pairs in at.values():
+        if len(pairs) < 2:
+            continue
+        comp: dict[int, int] = {}
+        for u, v in pairs:
+            comp[_find(comp, u)] = _find(comp, v)
+        groups: dict[int, list[int]] = {}
+        for x in list(comp):
+            groups.setdefault(_find(comp, x), []).append(x)
+        for members in groups.values():
+            if len(members) > 2:
+                m = np.asarray(members)
+                out[np.ix_(m, m)] = True
+    return out
+
+
+def _find(comp: dict[int, int], x: int) -> int:
+    """Union-find root of ``x`` (adds ``x`` as its own root if new)."""
+    while comp.setdefault(x, x) != x:
+        x = comp[x]
+    return x
+
+
+class Annealer:
+    """One tree's annealing state and moves (see the module docstring)."""
+
+    def __init__(self, problem: Problem, tree: Tree, objective: str = "bbox", topology: bool = True) -> None:
+        self.p = problem
+        self.objective = objective
+        self.topology = topology
+        n = problem.n
+        self.n = n
+        k = ANGLES
+        ang = 2 * np.pi * np.arange(k) / k
+        self.dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        half = np.arange(k // 2)
+        self.w_idx = (half, half + k // 2)
+        self.h_idx = ((half + k // 4) % k, (half + 3 * k // 4) % k)
+        self.triu = np.triu(np.ones((n, n), dtype=bool), 1)
+        f = problem.fields
+        tol = 0.75 * f.cell
+        self.field_par = np.stack(
+            [f.origin[:, 0], f.origin[:, 1], f.inv_cell, f.nx, f.ny, f.offset, tol], axis=1
+        )
+        self.gsafe = 0.75 * np.maximum(f.cell[:, None], f.cell[None, :])
+        usable = [b for b, al in enumerate(problem.allowed) if len(al)]
+        self.bnd = np.asarray(usable, dtype=np.int64)
+        self.bnd_a = np.asarray([problem.pairs[b][0] for b in usable], dtype=np.int64)
+        self.bnd_b = np.asarray([problem.pairs[b][1] for b in usable], dtype=np.int64)
+        self.states = 0
+        self._setup(tree)
+
+    def _setup(self, tree: Tree) -> None:
+        """Per-tree arrays: parents, motions, subtrees, adjacency, junction neighbours."""
+        n = self.n
+        self.tree = tree
+        self.parent = np.full(n, -1, dtype=np.int64)
+        self.allowed, self.mot, self.ends = [], [], []
+        self.sub: list[np.ndarray] = []
+        children: dict[int, list[int]] = {i: [] for i in range(n)}
+        for b, u, v in tree.edges:
+            self.parent[v] = u
+            children[u].append(v)
+            al, m, en = edge_motions(self.p, b, u)
+            self.allowed.append(al)
+            self.mot.append(m)
+            self.ends.append(en)
+        for _b, _u, v in tree.edges:
+            stack, members = [v], []
+            while stack:
+                x = stack.pop()
+                members.append(x)
+                stack.extend(children[x])
+            self.sub.append(np.asarray(sorted(members), dtype=np.int64))
+        self.adj = np.zeros((n, n), dtype=bool)
+        for _b, u, v in tree.edges:
+            self.adj[u, v] = self.adj[v, u] = True
+        np.fill_diagonal(self.adj, True)
+        self.rest_mask = []
+        for sub in self.sub:
+            rest = np.ones(n, dtype=bool)
+            rest[sub] = False
+            self.rest_mask.append(rest)
+        self.rest_idx = [np.flatnonzero(r) for r in self.rest_mask]
+        # tree edges sharing a patch with each tree edge (junctions can only form among them)
+        self.near_edges = []
+        for e, (_b, u, v) in enumerate(tree.edges):
+            self.near_edges.append([f for f, (_b2, u2, v2) in enumerate(tree.edges) if f != e and {u2, v2} & {u, v}])
+        self.movable = np.asarray([e for e, al in enumerate(self.allowed) if len(al) > 1], dtype=np.int64)
+        self.kept = np.zeros(len(self.p.allowed), dtype=bool)
+        self.kept[[b for b, _u, _v in tree.edges]] = True
+
+    # ---------------------------------------------------------------- state
+    def place(self, choice: np.ndarray) -> np.ndarray:
+        """Global transforms (n, 3, 3) of every patch for a choice of edges."""
+        t = np.zeros((self.n, 3, 3))
+        t[self.tree.root] = np.eye(3)
+        for e, (_b, u, v) in enumerate(self.tree.edges):
+            t[v] = t[u] @ self.mot[e][choice[e]]
+        return t
+
+    def extents(self, t: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Hull support values (len(idx), ANGLES) of patches ``idx`` under ``t``."""
+        h = self.p.hulls[idx]
+        g = np.einsum("sij,shj->shi", t[idx, :2, :2], h) + t[idx, None, :2, 2]
+        return (g @ self.dirs.T).max(axis=1)
+
+    def size_of(self, ext: np.ndarray) -> float:
+        """Hoop-aspect box size (mesh units per usable mm) from per-patch extents."""
+        e = ext.max(axis=0)
+        w = e[self.w_idx[0]] + e[self.w_idx[1]]
+        h = e[self.h_idx[0]] + e[self.h_idx[1]]
+        return float(np.min(np.maximum(w / self.p.width_mm, h / self.p.height_mm)))
+
+    def exempt(self, choice: np.ndarray, extra: tuple | None = None, drop: int = -1) -> np.ndarray:
+        """Pairs that meet at a glued corner point (n, n) bool: no clearance between them.
+
+        ``extra = (u, v, ends)`` adds a hinge and ``drop`` removes tree edge
+        ``drop`` (for evaluating a topology move).
+        """
+        hinges = [(u, v, self.ends[e][choice[e]]) for e, (_b, u, v) in enumerate(self.tree.edges) if e != drop]
+        if extra is not None:
+            hinges.append(extra)
+        return junction_pairs(self.n, hinges)
+
+    def junction_may_change(self, e: int, old: int, new: int, choice: np.ndarray) -> bool:
+        ends = set(self.ends[e][old].tolist()) | set(self.ends[e][new].tolist())
+        return any(set(self.ends[f][choice[f]].tolist()) & ends for f in self.near_edges[e])
+
+    def pair_terms(self, t: np.ndarray, q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Approximate distance and overlap of patch pairs ``(q[i], r[i])``.
+
+        Returns
+        -------
+        dmin : (m,) float64
+            Smallest signed distance between the two boundaries (negative:
+            one reaches inside the other).
+        overlap : (m,) float64
+            Summed penetration depth times sample spacing (about the area).
+        """
+        m = len(q)
+        if m == 0:
+            return np.zeros(0), np.zeros(0)
+        p = self.p
+        own = np.concatenate([q, r])
+        oth = np.concatenate([r, q])
+        rel = np.einsum("mij,mjk->mik", invert_rigid(t[own]), t[oth])
+        par = np.concatenate(
+            [rel[:, 0, :], rel[:, 1, :], self.field_par[own], p.s_spacing[oth, None]], axis=1
+        )
+        cnt = p.s_count[oth]
+        starts = np.cumsum(cnt) - cnt
+        pid = np.repeat(np.arange(2 * m), cnt)
+        idx = np.arange(int(cnt.sum())) + np.repeat(p.s_start[oth] - starts, cnt)
+        pts = p.samples[idx]
+        g = par[pid]
+        x = g[:, 0] * pts[:, 0] + g[:, 1] * pts[:, 1] + g[:, 2]
+        y = g[:, 3] * pts[:, 0] + g[:, 4] * pts[:, 1] + g[:, 5]
+        gx = np.rint((x - g[:, 6]) * g[:, 8])
+        gy = np.rint((y - g[:, 7]) * g[:, 8])
+        ok = (gx >= 0) & (gx < g[:, 9]) & (gy >= 0) & (gy < g[:, 10])
+        flat = np.where(ok, g[:, 11] + gy * g[:, 9] + gx, 0).astype(np.int64)
+        d = np.where(ok, p.fields.values[flat], BIG)
+        dmin = np.minimum.reduceat(d, starts)
+        pen = np.add.reduceat(np.maximum(0.0, -d - g[:, 12]) * g[:, 13], starts)
+        return np.minimum(dmin[:m], dmin[m:]), pen[:m] + pen[m:]
+
+    def candidates(
+        self, ext: np.ndarray, rows: np.ndarray, cols_mask: np.ndarray, adj: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Non-adjacent pairs (row in ``rows``, column in mask) whose boxes come within ``cap``."""
+        k = ANGLES
+        xmax, xmin = ext[:, 0], -ext[:, k // 2]
+        ymax, ymin = ext[:, k // 4], -ext[:, 3 * k // 4]
+        c = self.p.cap
+        near = (
+            (xmin[rows, None] <= xmax[None, :] + c)
+            & (xmin[None, :] <= xmax[rows, None] + c)
+            & (ymin[rows, None] <= ymax[None, :] + c)
+            & (ymin[None, :] <= ymax[rows, None] + c)
+            & cols_mask[None, :]
+            & ~(self.adj if adj is None else adj)[rows]
+        )
+        i, j = np.nonzero(near)
+        return rows[i], j
+
+    def cost(
+        self, size: float, dmin: np.ndarray, ov: np.ndarray, exempt: np.ndarray, adj: np.ndarray | None = None
+    ) -> tuple[float, float]:
+        """Size term and unweighted penalty of a state from its box size and pair matrices.
+
+        The objective is ``base + weight * penalty``; the weight grows during
+        the run (see :meth:`run`).
+        """
+        p = self.p
+        c_u = p.clearance_mm / p.fixed_scale if p.fixed_scale > 0 else p.clearance_mm * size
+        mask = self.triu & ~(self.adj if adj is None else adj) & ~exempt
+        viol = np.maximum(0.0, c_u + self.gsafe[mask] - dmin[mask]).sum() / c_u if c_u > 0 else 0.0
+        pen = float(ov[self.triu].sum()) / p.area + float(viol)
+        base = 0.0 if self.objective == "overlap" else size / p.size_lb
+        return base, pen
+
+    # ---------------------------------------------------------------- annealing
+    def initial(self) -> np.ndarray:
+        return np.asarray([len(al) // 2 for al in self.allowed], dtype=np.int64)
+
+    def evaluate(self, choice: np.ndarray):
+        """Full evaluation of a state: transforms, extents, pair matrices, cost."""
+        t = self.place(choice)
+        ext = self.extents(t, np.arange(self.n))
+        dmin = np.full((self.n, self.n), BIG)
+        ov = np.zeros((self.n, self.n))
+        i, j = self.candidates(ext, np.arange(self.n), np.ones(self.n, dtype=bool))
+        keep = i < j
+        i, j = i[keep], j[keep]
+        d, o = self.pair_terms(t, i, j)
+        dmin[i, j] = dmin[j, i] = d
+        ov[i, j] = ov[j, i] = o
+        ex = self.exempt(choice)
+        size = self.size_of(ext)
+        base, pen = self.cost(size, dmin, ov, ex)
+        return t, ext, dmin, ov, ex, size, base, pen
+
+    def run(self, schedule: Schedule, seed: int, tree_index: int = 0) -> TreeResult:
+        """Anneal from the middle edges; return the best state seen.
+
+        Two kinds of move: change one kept boundary's touching edge (the
+        paper's), or -- with ``topology`` -- exchange a kept boundary for
+        another unpruned boundary joining the same two parts of the tree
+        (the subtree below it is re-hinged elsewhere).
+        """
+        t_start = time.perf_counter()
+        rng = np.random.default_rng(seed)
+        choice = self.initial()
+        t, ext, dmin, ov, ex, size, base, pen = self.evaluate(choice)
+        heavy = self.p.penalty
+        best = (base + heavy * pen, pen, size, choice.copy(), self.tree)
+        self.states = 1
+        temp = schedule.t0
+        n_it = schedule.iterations
+        uni = rng.random((n_it, 4))
+        logu = np.log(rng.random(n_it) + 1e-300)
+        for it in range(n_it):
+            # penalty weight grows geometrically from 1 to the heavy weight, so
+            # early states may cross overlaps while the result ends free of them
+            weight = heavy ** min(1.0, 2.0 * it / max(1, n_it - 1))
+            threshold = base + weight * pen - temp * logu[it]
+            temp *= schedule.cooling
+            if not len(self.tree.edges):
+                break
+            move = self._propose(uni[it], choice, t)
+            if move is None:
+                continue
+            self.states += 1
+            e, s, delta, new_edge = move
+            t_n = t.copy()
+            t_n[s] = np.einsum("ij,sjk->sik", delta, t[s])
+            ext_n = ext.copy()
+            ext_n[s] = self.extents(t_n, s)
+            size_n = self.size_of(ext_n)
+            if self.objective == "bbox" and size_n / self.p.size_lb > threshold:
+                continue
+            _b, u, v = self.tree.edges[e]
+            if new_edge is None:
+                old = int(choice[e])
+                choice[e] = self._last_new
+                adj_n = self.adj
+                ex_n = self.exempt(choice) if self.junction_may_change(e, old, self._last_new, choice) else ex
+            else:
+                b2, y, x, k2 = new_edge
+                adj_n = self.adj.copy()
+                adj_n[u, v] = adj_n[v, u] = False
+                adj_n[x, y] = adj_n[y, x] = True
+                _al2, _m2, en2 = edge_motions(self.p, b2, y)
+                ex_n = self.exempt(choice, extra=(y, x, en2[k2]), drop=e)
+            i, j = self.candidates(ext_n, s, self.rest_mask[e], adj_n)
+            d, o = self.pair_terms(t_n, i, j)
+            block = np.ix_(s, self.rest_idx[e])
+            block_t = np.ix_(self.rest_idx[e], s)
+            dmin_n = dmin.copy()
+            ov_n = ov.copy()
+            dmin_n[block] = BIG
+            dmin_n[block_t] = BIG
+            ov_n[block] = 0.0
+            ov_n[block_t] = 0.0
+            dmin_n[i, j] = dmin_n[j, i] = d
+            ov_n[i, j] = ov_n[j, i] = o
+            base_n, pen_n = self.cost(size_n, dmin_n, ov_n, ex_n, adj_n)
+            if base_n + weight * pen_n <= threshold:
+                t, ext, dmin, ov, ex, size, base, pen = t_n, ext_n, dmin_n, ov_n, ex_n, size_n, base_n, pen_n
+                f = base + heavy * pen
+                if new_edge is not None:
+                    choice = self._rehinge(e, new_edge, choice)
+                if (f, size) < (best[0], best[2]):
+                    best = (f, pen, size, choice.copy(), self.tree)
+            elif new_edge is None:
+                choice[e] = old
+        return TreeResult(
+            tree_index, best[3], float(best[0]), float(best[1]), float(best[2]), self.states,
+            time.perf_counter() - t_start, best[4],
+        )
+
+    def _propose(self, r: np.ndarray, choice: np.ndarray, t: np.ndarray):
+        """A random move: ``(tree edge, moved patches, rigid delta, new edge or None)``."""
+        n_edges = len(self.tree.edges)
+        if self.topology and r[0] < TOPOLOGY_MOVES:
+            e = int(r[1] * n_edges)
+            _b, u, v = self.tree.edges[e]
+            ins = ~self.rest_mask[e]
+            cross = np.flatnonzero((ins[self.bnd_a] != ins[self.bnd_b]) & ~self.kept[self.bnd])
+            if len(cross):
+                c = int(cross[int(r[2] * len(cross))])
+                b2 = int(self.bnd[c])
+                a2, bb2 = int(self.bnd_a[c]), int(self.bnd_b[c])
+                y, x = (a2, bb2) if not ins[a2] else (bb2, a2)
+                al2, m2, _en2 = edge_motions(self.p, b2, y)
+                k2 = int(r[3] * len(al2))
+                delta = t[y] @ m2[k2] @ invert_rigid(t[x])
+                return e, self.sub[e], delta, (b2, y, x, k2)
+        if not len(self.movable):
+            return None
+        e = int(self.movable[int(r[1] * len(self.movable))])
+        al = self.allowed[e]
+        old = int(choice[e])
+        if r[2] < 0.5:
+            new = int(r[3] * (len(al) - 1))
+            new += new >= old
+        else:
+            step = 1 + int(r[3] * 3)
+            new = old + (step if r[2] < 0.75 else -step)
+            if not 0 <= new < len(al):
+                new = old - (new - old)
+            new = min(max(new, 0), len(al) - 1)
+            if new == old:
+                new = (old + 1) % len(al)
+        _b, u, v = self.tree.edges[e]
+        self._last_new = new
+        delta = t[u] @ self.mot[e][new] @ invert_rigid(t[v])
+        return e, self.sub[e], delta, None
+
+    def _rehinge(self, e: int, new_edge: tuple[int, int, int, int], choice: np.ndarray) -> np.ndarray:
+        """Replace tree edge ``e`` by ``new_edge`` and rebuild the tree; returns the new choice."""
+        b2, y, x, k2 = new_edge
+        by_boundary = {b: int(choice[i]) for i, (b, _u, _v) in enumerate(self.tree.edges) if i != e}
+        by_boundary[b2] = k2
+        kept = [(b, u, v) for i, (b, u, v) in enumerate(self.tree.edges) if i != e] + [(b2, y, x)]
+        tree = rooted_tree(self.n, self.tree.root, kept)
+        self._setup(tree)
+        # indices into a boundary's allowed edges do not depend on which side is the parent
+        return np.asarray([by_boundary[b] for b, _u, _v in tree.edges], dtype=np.int64)
+
+
+# ------------------------------------------------------------------ running trees
+
+_WORKER_PROBLEM: Problem | None = None
+
+
+def _init_worker(problem: Problem) -> None:
+    global _WORKER_PROBLEM
+    _WORKER_PROBLEM = problem
+
+
+def _anneal_job(job: tuple[int, Tree, int, Schedule, str]) -> TreeResult:
+    index, tree, seed, schedule, objective = job
+    assert _WORKER_PROBLEM is not None
+    return Annealer(_WORKER_PROBLEM, tree, objective).run(schedule, seed, index)
+
+
+def default_workers() -> int:
+    """Worker processes for the trees: the usable cores, at most 2 by default."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(2, cores))
+
+
+def anneal_trees(
+    problem: Problem,
+    trees: list[Tree],
+    seeds: list[int],
+    schedule: Schedule,
+    *,
+    objective: str = "bbox",
+    workers: int = 1,
+    progress: Progress,
+    cancel: CancelToken,
+) -> list[TreeResult]:
+    """Anneal every tree (in ``workers`` processes) and return results in tree order.
+
+    Raises
+    ------
+    Cancelled
+        If the token is set; worker processes are terminated.
+    """
+    jobs = [(i, tr, sd, schedule, objective) for i, (tr, sd) in enumerate(zip(trees, seeds, strict=True))]
+    results: list[TreeResult] = []
+    if workers <= 1 or len(jobs) <= 1:
+        for k, job in enumerate(jobs):
+            cancel.check()
+            index, tree, seed, sch, obj = job
+            results.append(Annealer(problem, tree, obj).run(sch, seed, index))
+            progress("layout", 0.1 + 0.8 * (k + 1) / len(jobs), f"tree {k + 1}/{len(jobs)} annealed")
+        return results
+    # fork: workers start at once and need no importable __main__ (scripts,
+    # notebooks); they only run numpy code, so the parent's threads do not matter.
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    ctx = multiprocessing.get_context(method)
+    pool = ctx.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(problem,))
+    try:
+        pending = [pool.apply_async(_anneal_job, (job,)) for job in jobs]
+        done = 0
+        while done < len(pending):
+            if cancel.cancelled:
+                pool.terminate()
+                raise Cancelled(cancel.reason or "Cancelled by request.")
+            pending[done].wait(0.05)
+            while done < len(pending) and pending[done].ready():
+                done += 1
+                progress("layout", 0.1 + 0.8 * done / len(pending), f"tree {done}/{len(pending)} annealed")
+        results = [r.get() for r in pending]
+        pool.close()
+    finally:
+        pool.terminate()
+        pool.join()
+    return results
+
+
+def states_per_second(results: list[TreeResult], wall_seconds: float) -> float:
+    """Throughput of all workers together (evaluated states per wall-clock second)."""
+    total = sum(r.states for r in results)
+    return total / wall_seconds if wall_seconds > 0 else math.inf
