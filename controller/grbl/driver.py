@@ -353,9 +353,9 @@ class GrblDriver:
     def connect(self) -> MachineInfo:
         """Open the link, wake GRBL, read its version and ``$$``.
 
-        The banner is awaited first (a board that resets on opening sends one);
-        if none comes, a status query wakes a running controller; if that gets
-        no answer either, a soft reset is sent and the banner awaited again.
+        Status queries are sent until GRBL answers with a report (or a board
+        that reset on opening sends its banner); if nothing answers within
+        ``banner_timeout``, a soft reset is sent and the banner awaited.
 
         Raises
         ------
@@ -373,19 +373,26 @@ class GrblDriver:
             raise
 
     def _handshake(self) -> MachineInfo:
-        got_banner = self._wait(lambda: self._banners > 0, self.banner_timeout)
-        if not got_banner:
-            try:
-                self.query_status(timeout=min(1.0, self.banner_timeout))
-            except DeviceStalled:
-                self.realtime(Realtime.RESET)
-                if not self._wait(lambda: self._banners > 0, self.banner_timeout):
-                    raise ProtocolError(
-                        f"Nothing on {self.transport.name} answered like GRBL (no banner, no status "
-                        "report, not even after a soft reset).",
-                        "Check the port ('embroform devices'), the baud rate (GRBL 1.1: 115200) and "
-                        "that the controller runs GRBL 1.1.",
-                    ) from None
+        # With DTR held low the controller is usually not reset by opening the port, so no
+        # banner comes: ask for a status report every quarter second until one (or a
+        # banner, from a board that did reset) arrives.
+        deadline = self.clock() + self.banner_timeout
+        alive = False
+        while self.clock() < deadline and not alive:
+            with self._cond:
+                seen = self._status_count
+            self.realtime(Realtime.STATUS)
+            alive = self._wait(lambda: self._status_count > seen or self._banners > 0,
+                               min(0.25, max(0.0, deadline - self.clock())))
+        if not alive:
+            self.realtime(Realtime.RESET)
+            if not self._wait(lambda: self._banners > 0, self.banner_timeout):
+                raise ProtocolError(
+                    f"Nothing on {self.transport.name} answered like GRBL (no status report, no "
+                    "banner, not even after a soft reset).",
+                    "Check the port ('embroform devices'), the baud rate (GRBL 1.1: 115200) and "
+                    "that the controller runs GRBL 1.1.",
+                ) from None
         self._drain_replies()
         if self._version is None:
             for line in self.command("$I"):
