@@ -23,7 +23,7 @@ from typing import Any
 from embroform.errors import EmbroFormError
 from embroform.mesh import load_mesh
 from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL, MATERIALS, parse_hoop
-from embroform.pipeline import STAGES
+from embroform.pipeline import STAGES, available_stages
 
 from . import states
 from .db import JobDB, now
@@ -200,6 +200,9 @@ def _check_options(db: JobDB, material: str, hoop: str, priority: int, until: st
         raise SubmitError(f"Priority must be an integer, not {priority!r}.")
     if until is not None and until not in STAGES:
         raise SubmitError(f"Unknown stage '{until}'.", f"Use one of: {', '.join(STAGES)}.")
+    if until is not None and until not in available_stages():
+        raise SubmitError(f"Stage '{until}' is not available in this version of the pipeline.",
+                          f"Available stages: {', '.join(available_stages())}.")
     return h.name if h.name != "custom" else f"{h.width_mm:g}x{h.height_mm:g}"
 
 
@@ -273,6 +276,9 @@ def enqueue(
                 target.parent.mkdir(parents=True, exist_ok=False)
                 made.append(db.data_dir / folder)
                 shutil.copyfile(m.path, target)
+                if sha256_file(target) != m.sha256:
+                    raise SubmitError(f"The mesh '{m.path}' changed while it was being submitted.",
+                                      "Submit it again once it is written completely.")
                 conn.execute("UPDATE jobs SET folder = ?, mesh_file = ? WHERE id = ?",
                              (folder.as_posix(), mesh_file.as_posix(), job_id))
                 for seq, step in enumerate(ALL_STEPS):

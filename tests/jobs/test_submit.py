@@ -128,3 +128,18 @@ def test_empty_folder_and_unmatched_glob(db, tmp_path):
     with pytest.raises(SubmitError, match="matches no file"):
         queue.submit(db, [str(tmp_path / "*.ply")], roots=[tmp_path])
     _nothing_queued(db)
+
+
+def test_mesh_changed_after_the_check_is_refused(db, meshes):
+    mesh = queue.check_mesh(meshes / "ball.obj", [meshes])
+    trimesh.creation.icosphere(subdivisions=2).export(meshes / "ball.obj")
+    with pytest.raises(SubmitError, match="changed while"):
+        queue.enqueue(db, [mesh])
+    _nothing_queued(db)
+
+
+def test_unavailable_stage_is_refused(db, meshes, monkeypatch):
+    monkeypatch.setattr(queue, "available_stages", lambda: ("mesh", "segment"))
+    with pytest.raises(SubmitError, match="not available"):
+        queue.submit(db, [meshes / "ball.obj"], roots=[meshes], until="export")
+    _nothing_queued(db)
