@@ -382,7 +382,7 @@ class GrblDriver:
             with self._cond:
                 seen = self._status_count
             self.realtime(Realtime.STATUS)
-            alive = self._wait(lambda: self._status_count > seen or self._banners > 0,
+            alive = self._wait(lambda seen=seen: self._status_count > seen or self._banners > 0,
                                min(0.25, max(0.0, deadline - self.clock())))
         if not alive:
             self.realtime(Realtime.RESET)
