@@ -256,15 +256,19 @@ class JobsBackend:
 
 
 def mock_machines(data_dir: Path, *, time_scale: float = 20.0, stitches_per_s: float = 200.0,
-                  stitches: int = 400) -> list[Any]:
-    """The mock laser (controller's GRBL simulator, in process) and a simulated embroidery machine."""
+                  stitches: int = 400, stand_in_gcode: str | None = None) -> list[Any]:
+    """The mock laser (controller's GRBL simulator, in process) and a simulated embroidery machine.
+
+    ``stand_in_gcode``: what the mock laser streams for a step without a G-code file.
+    """
     from controller.laser import LaserService
     from controller.mock.grbl_sim import GrblSimulator
 
-    from .machines import LaserMachine, StandInEmbroidery
+    from .machines import STAND_IN_GCODE, LaserMachine, StandInEmbroidery
 
     sim = GrblSimulator(time_scale=time_scale)
-    laser = LaserMachine("laser", LaserService(sim.attach_pipe()), model="GRBL simulator", stand_in=True)
+    laser = LaserMachine("laser", LaserService(sim.attach_pipe()), model="GRBL simulator", stand_in=True,
+                         stand_in_gcode=stand_in_gcode or STAND_IN_GCODE)
     laser.simulator = sim
     embroidery = StandInEmbroidery("embroidery", Path(data_dir) / "mock-embroidery-usb",
                                    stitches_per_s=stitches_per_s, stitches=stitches)

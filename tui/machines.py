@@ -67,14 +67,16 @@ class LaserMachine:
         stream :data:`STAND_IN_GCODE` instead of refusing. Only for mocks.
     poll_s : float
         How often :meth:`run` looks at the service's status.
+    stand_in_gcode : str
+        The stand-in job's G-code (benchmarks stream a long one).
     """
 
     kind = "laser"
 
     def __init__(self, name: str, service: LaserService, *, model: str = "GRBL 1.1",
-                 stand_in: bool = False, poll_s: float = 0.02) -> None:
+                 stand_in: bool = False, poll_s: float = 0.02, stand_in_gcode: str = STAND_IN_GCODE) -> None:
         self.name, self.service, self.model = name, service, model
-        self.stand_in, self.poll_s = stand_in, poll_s
+        self.stand_in, self.poll_s, self.stand_in_gcode = stand_in, poll_s, stand_in_gcode
         self.log: collections.deque[str] = collections.deque(maxlen=200)
         self.job_id: int | None = None
         self.step: str | None = None
@@ -115,7 +117,7 @@ class LaserMachine:
         if gcode:
             program: Any = gcode[0]
         elif self.stand_in:
-            program = prepare_text(STAND_IN_GCODE, name="stand-in square")
+            program = prepare_text(self.stand_in_gcode, name="stand-in job")
             self.log.append(_log_line("no G-code file from the pipeline: streaming the mock's stand-in square"))
         else:
             raise DeviceError(f"Step '{step}' has no G-code file to send to the laser.",
