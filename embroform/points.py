@@ -20,7 +20,9 @@ Selection, in order (all thresholds in :class:`embroform.params.PointsParams`):
    with the largest ``top_fraction`` of angles are candidates; the candidate
    point is the edge's midpoint, its set the midpoint plus its matching point.
 2. **Corners.** Every 3D corner with at least two distinct contour copies is
-   a set (copies that coincide, glued by the layout, count once).
+   a set. Copies closer than ``min_spacing_mm`` count once: they coincide
+   (glued by the layout) or nearly meet beside a touching edge, and two
+   tunnels there would crowd each other's skirt boxes.
 3. **Too close.** A set whose points lie closer than ``min_gap_mm`` to each
    other is dropped (its boundaries already nearly meet), unless it has three
    or more distinct points.
@@ -397,7 +399,7 @@ def merge_points(
     candidates = len(sets)
     corner_sets = []
     for v in np.asarray(graph.corners, dtype=np.int64):
-        copies = _distinct_corner_copies(cm, int(v), glue_tol)
+        copies = _distinct_corner_copies(cm, int(v), min_spacing)
         if len(copies) >= 2:
             corner_sets.append(_Set(KIND_CORNER, -1, float("nan"), int(v), float("inf"), copies))
 

@@ -179,28 +179,39 @@ def pack(mesh: Mesh, labels: np.ndarray, kept: dict[int, int] | None = None, sca
             for pp in (p, q):
                 glued.add((pp, u, w))
                 glued.add((pp, w, u))
-    out_edges: dict[tuple[int, tuple[float, float]], list[tuple[int, int, int]]] = {}
+    out_edges: dict[int, list[tuple[int, int, int]]] = {}
     for fp in flat.patches:
         loop = fp.vertices[fp.boundary]
         for k in range(len(loop)):
             u, w = int(loop[k]), int(loop[(k + 1) % len(loop)])
-            if (fp.index, u, w) in glued:
-                continue
-            key = (u, tuple(np.round(pos(fp.index, u), 6)))
-            out_edges.setdefault(key, []).append((fp.index, u, w))
-    start_key = next(iter(out_edges))
+            if (fp.index, u, w) not in glued:
+                out_edges.setdefault(u, []).append((fp.index, u, w))
+    total = sum(len(v) for v in out_edges.values())
+    # ARAP copies of a touching edge differ slightly in length: snap within a fraction of an edge
+    snap = 0.3 * float(np.median([np.linalg.norm(np.diff(fp.uv[fp.boundary], axis=0), axis=1).mean() for fp in flat.patches]))
+
+    def take(v: int, at: np.ndarray) -> tuple[int, int, int]:
+        cands = out_edges[v]
+        dist = [float(np.linalg.norm(pos(p, v) - at)) for p, _, _ in cands]
+        k = int(np.argmin(dist))
+        if dist[k] > snap:
+            raise AssertionError("the test packer lost the contour")
+        return cands.pop(k)
+
+    first = next(iter(out_edges))
+    p0 = out_edges[first][0][0]
+    start = (first, tuple(pos(p0, first)))
     pts, pat, ver = [], [], []
-    key = start_key
-    for _ in range(sum(len(v) for v in out_edges.values())):
-        p, u, w = out_edges[key][0]
-        if len(out_edges[key]) > 1:
-            raise AssertionError("the test packer met an ambiguous contour vertex")
+    cur = take(first, pos(p0, first))
+    for _ in range(total):
+        p, u, w = cur
         pts.append(pos(p, u))
         pat.append(p)
         ver.append(u)
-        key = (w, tuple(np.round(pos(p, w), 6)))
-        if key == start_key:
+        there = pos(p, w)
+        if w == start[0] and np.allclose(there, start[1], atol=1e-9):
             break
+        cur = take(w, there)
     contour = np.array(pts) * scale_mm
     local = [int(np.flatnonzero(flat.patches[p].vertices == v)[0]) for p, v in zip(pat, ver, strict=True)]
     shift = -(contour.max(axis=0) + contour.min(axis=0)) / 2
