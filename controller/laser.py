@@ -203,6 +203,7 @@ class LaserService:
         if self.running:
             raise DeviceError("A job is already running on this laser.", "Wait for it or abort it first.")
         self._stop.clear()
+        self.driver.clear_abort()
         self._paused = False
         with self._lock:
             self._result = None
@@ -228,12 +229,13 @@ class LaserService:
         program = self._load(job, info)
         self._set(job=JobState.CONNECTING, lines_total=len(program.lines), bytes_total=program.total_bytes,
                   eta_s=program.est_seconds)
+        if self._aborted_early(program, cancel):
+            return
         if home:
             self._set(job=JobState.HOMING)
             self.driver.home()
         self.driver.check_ready(program)
-        if self._stop.is_set() or cancel.cancelled:
-            self._end(StreamResult(Outcome.ABORTED, 0, 0, len(program.lines), 0.0, 0))
+        if self._aborted_early(program, cancel):
             return
         if check:
             self._set(job=JobState.CHECKING)
@@ -241,9 +243,19 @@ class LaserService:
             if result.outcome is not Outcome.DONE:
                 self._end(result)
                 return
+        if self._aborted_early(program, cancel):
+            return
         self._set(job=JobState.RUNNING)
         result = self.driver.stream(program, mode=self.mode, on_progress=self._on_progress, cancel=cancel)
         self._end(result)
+
+    def _aborted_early(self, program: Program, cancel: CancelToken) -> bool:
+        """An abort between phases: nothing of the job is on the machine, nothing to halt."""
+        if not (self._stop.is_set() or cancel.cancelled):
+            return False
+        self.driver.clear_abort()
+        self._end(StreamResult(Outcome.ABORTED, 0, 0, len(program.lines), 0.0, 0))
+        return True
 
     def _run_frame(self, job, feed: float, cancel: CancelToken) -> None:
         info = self.connect()

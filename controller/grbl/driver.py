@@ -364,6 +364,13 @@ class GrblDriver:
         ProtocolError
             Nothing that speaks GRBL answered.
         """
+        if self._reader is not None:
+            self.close()  # reconnecting after a lost link: start from a clean slate
+        with self._cond:
+            self._lost = None
+            self._banners = 0
+            self._version = None
+            self._replies.clear()
         self.transport.open()
         self._start_reader()
         try:
@@ -576,8 +583,11 @@ class GrblDriver:
             ``result.error``; it is not raised.
         """
         with self._busy:
-            self._abort.clear()
             return _Stream(self, program, mode, on_progress, cancel, wait_idle).run()
+
+    def clear_abort(self) -> None:
+        """Forget an abort requested while no stream was running."""
+        self._abort.clear()
 
     def check_pass(self, program: Program, *, mode: StreamMode = StreamMode.CHARACTER_COUNTING,
                    cancel: CancelToken = NEVER) -> StreamResult:
@@ -589,10 +599,15 @@ class GrblDriver:
         try:
             result = self.stream(program, mode=mode, cancel=cancel)
         finally:
-            with self._cond:
-                banners = self._banners
-            self.command("$C")
-            self._wait(lambda: self._banners > banners, self.banner_timeout)
+            # an abort's soft reset has already left check mode: toggling again would re-enter it
+            try:
+                if self.query_status().state == "Check":
+                    with self._cond:
+                        banners = self._banners
+                    self.command("$C")
+                    self._wait(lambda: self._banners > banners, self.banner_timeout)
+            except (ConnectionLost, DeviceStalled):
+                pass  # the stream's result already says what went wrong
         return result
 
     def halt(self) -> int | None:
@@ -840,6 +855,8 @@ class _Stream:
             alarm = self.d.halt()
         except (ConnectionLost, DeviceStalled) as exc:
             return self._finish(Outcome.INTERRUPTED, error or exc)
+        finally:
+            self.d._abort.clear()  # the abort (if any) is done
         return self._finish(outcome, error, alarm=alarm)
 
     def _finish(self, outcome: Outcome, error: DeviceError | None, alarm: int | None = None) -> StreamResult:

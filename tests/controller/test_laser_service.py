@@ -148,3 +148,19 @@ def test_status_is_an_immutable_snapshot(service):
     with pytest.raises(AttributeError):
         status.job = JobState.DONE  # type: ignore[misc]
     assert isinstance(status, tuple) and status.job is JobState.IDLE
+
+
+def test_abort_early_or_during_the_check_pass_runs_nothing(service):
+    svc, sim, _ = service(time_scale=2.0, baud=9600)
+    svc.start(job(300), check=True)
+    assert _wait_for(lambda: svc.status.job in (JobState.CHECKING, JobState.RUNNING), 5.0)
+    svc.abort()
+    final = svc.wait(10.0)
+    assert final.job is JobState.ABORTED
+    assert sim.state != "Check" and not sim.laser_on
+    if final.lines_acked == 0:
+        assert not sim.laser_ever_on
+    if sim.state == "Alarm":  # halted while moving: the operator unlocks
+        svc.unlock()
+    svc.start(job(5))  # the abort does not linger into the next job
+    assert svc.wait(10.0).job is JobState.DONE
