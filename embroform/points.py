@@ -20,7 +20,8 @@ Selection, in order (all thresholds in :class:`embroform.params.PointsParams`):
    with the largest ``top_fraction`` of angles are candidates; the candidate
    point is the edge's midpoint, its set the midpoint plus its matching point.
 2. **Corners.** Every 3D corner with at least two distinct contour copies is
-   a set. Copies closer than ``min_spacing_mm`` count once: they coincide
+   a set. Copies closer than ``min_spacing_mm`` (at most the tunnel-derived
+   7 mm) count once: they coincide
    (glued by the layout) or nearly meet beside a touching edge, and two
    tunnels there would crowd each other's skirt boxes.
 3. **Too close.** A set whose points lie closer than ``min_gap_mm`` to each
@@ -372,7 +373,8 @@ def merge_points(
         If the contour does not match the patch graph.
     """
     pp, tp = params.points, params.tunnel
-    min_spacing = pp.min_spacing_mm if pp.min_spacing_mm is not None else tp.length_mm + 2 * tp.skirt_margin_mm + tp.stitch_gap_mm
+    tunnel_spacing = tp.length_mm + 2 * tp.skirt_margin_mm + tp.stitch_gap_mm
+    min_spacing = pp.min_spacing_mm if pp.min_spacing_mm is not None else tunnel_spacing
     min_gap = pp.min_gap_mm if pp.min_gap_mm is not None else 2 * tp.d_out_mm
     glue_tol = 1e-6 * max(1.0, float(np.ptp(np.asarray(layout.contour_mm), axis=0).max()))
     cm = contour_map(layout, graph)
@@ -399,7 +401,7 @@ def merge_points(
     candidates = len(sets)
     corner_sets = []
     for v in np.asarray(graph.corners, dtype=np.int64):
-        copies = _distinct_corner_copies(cm, int(v), min_spacing)
+        copies = _distinct_corner_copies(cm, int(v), min(min_spacing, tunnel_spacing))
         if len(copies) >= 2:
             corner_sets.append(_Set(KIND_CORNER, -1, float("nan"), int(v), float("inf"), copies))
 
