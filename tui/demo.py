@@ -42,3 +42,54 @@ def demo_backend(data_dir: Path | str = ".", *, fixed_time: bool = False, machin
     fake.add_job("bunny", material="leather", state="queued", batch_id="b-0001")
     fake.add_job("teapot", material="paper", state="done")
     return fake
+
+
+def freeze_running(fake: FakeBackend) -> FakeBackend:
+    """Show the machines mid-job: the laser cutting job 2, the embroidery machine at its colour stop."""
+    fake._dev("laser", state="Run", position=(112.5, 40.25, 0.0), buffer_fill=0.62, progress=0.42,
+              eta_s=125.0, job_id=2, step="laser_cut", laser_off=False,
+              log=("job 2 laser_cut: started", "streaming 1834 lines"))
+    fake._dev("embroidery", state="colour_stop", progress=0.5, eta_s=310.0, job_id=1, step="embroider",
+              message="Colour stop: change the top thread to the tunnel thread and the bobbin to a regular "
+                      "bobbin, then continue.", log=("job 1 embroider: started", "colour stop after block 1"))
+    fake._set_step(1, "embroider", state="started", attempts=1, device="embroidery")
+    return fake
+
+
+def write_screenshot(path: Path | str, *, tab: str = "job", job: int | None = 1,
+                     size: tuple[int, int] = (100, 30)) -> Path:
+    """Save an SVG screenshot of the dashboard over the demo content (Textual's ``save_screenshot``).
+
+    ``python -c "from tui.demo import write_screenshot; write_screenshot('docs/dashboard.svg')"``
+    """
+    import asyncio
+    import tempfile
+    import time
+    from datetime import UTC
+
+    from .app import DashboardApp
+
+    path = Path(path).resolve()
+
+    async def shoot() -> None:
+        with tempfile.TemporaryDirectory() as tmp:
+            fake = freeze_running(demo_backend(tmp, fixed_time=True, auto_compute=False))
+            app = DashboardApp(fake, poll_interval=0.05, tz=UTC)
+            async with app.run_test(size=size) as pilot:
+                end = time.monotonic() + 20
+                while not (app.started and app.snapshots) and time.monotonic() < end:
+                    await pilot.pause(0.05)
+                if job is not None:
+                    app.open_job(job)
+                    while (app.detail is None or app.detail.job.id != job) and time.monotonic() < end:
+                        await pilot.pause(0.05)
+                app.action_show_tab(tab)
+                n = app.snapshots
+                while app.snapshots < n + 2 and time.monotonic() < end:
+                    await pilot.pause(0.05)
+                await pilot.pause()
+                app.save_screenshot(path.name, path=str(path.parent))
+            fake.close()
+
+    asyncio.run(shoot())
+    return path

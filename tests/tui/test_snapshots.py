@@ -15,18 +15,7 @@ import pytest
 from tests.tui.conftest import wait_until
 from tui.app import DashboardApp
 from tui.demo import demo_backend
-from tui.fake import FakeBackend
-
-
-def running(fake: FakeBackend) -> FakeBackend:
-    """Freeze the machines mid-job: the laser cutting job 2, the embroidery machine at its colour stop."""
-    fake._dev("laser", state="Run", position=(112.5, 40.25, 0.0), buffer_fill=0.62, progress=0.42,
-              eta_s=125.0, job_id=2, step="laser_cut", laser_off=False,
-              log=("job 2 laser_cut: started", "streaming 1834 lines"))
-    fake._dev("embroidery", state="colour_stop", progress=0.5, eta_s=310.0, job_id=1, step="embroider",
-              message="Colour stop: change the top thread to the tunnel thread and the bobbin to a regular "
-                      "bobbin, then continue.", log=("job 1 embroider: started", "colour stop after block 1"))
-    return fake
+from tui.demo import freeze_running as running
 
 
 @pytest.fixture
