@@ -21,6 +21,7 @@ from .errors import DeviceError, LaserNotReady
 from .grbl.codes import Realtime
 from .grbl.driver import GrblDriver, MachineInfo, Outcome, StreamMode, StreamProgress, StreamResult
 from .grbl.program import Program, load, prepare
+from .grbl.protocol import StatusReport
 from .status import JobState, LaserStatus
 from .transports import ByteTransport
 
@@ -92,6 +93,14 @@ class LaserService:
         if self.on_status is not None:
             self.on_status(status)
 
+    def _report_fields(self, report: StatusReport) -> dict:
+        """The status fields a GRBL status report sets."""
+        return dict(
+            machine=report.state + (f":{report.substate}" if report.substate is not None else ""),
+            position=self.driver.work_position(), planner_free=report.planner_free,
+            rx_free=report.rx_free, feed=report.feed, power=report.spindle, overrides=report.overrides,
+        )
+
     def _on_progress(self, p: StreamProgress) -> None:
         report = p.report
         changes = dict(
@@ -99,12 +108,7 @@ class LaserService:
             bytes_total=p.bytes_total, fraction=p.fraction, eta_s=p.eta_s,
         )
         if report is not None:
-            changes.update(
-                machine=report.state + (f":{report.substate}" if report.substate is not None else ""),
-                position=self.driver.work_position(), planner_free=report.planner_free,
-                rx_free=report.rx_free, feed=report.feed, power=report.spindle,
-                overrides=report.overrides,
-            )
+            changes.update(self._report_fields(report))
             if report.state == "Hold" and self.status.job is JobState.RUNNING:
                 changes["job"] = JobState.PAUSED
             elif report.state == "Run" and self.status.job is JobState.PAUSED and not self._paused:
@@ -153,12 +157,7 @@ class LaserService:
     def refresh(self) -> LaserStatus:
         """Query the machine once and return the updated status."""
         self.connect()
-        report = self.driver.query_status()
-        self._set(
-            machine=report.state + (f":{report.substate}" if report.substate is not None else ""),
-            position=self.driver.work_position(), planner_free=report.planner_free,
-            rx_free=report.rx_free, feed=report.feed, power=report.spindle, overrides=report.overrides,
-        )
+        self._set(**self._report_fields(self.driver.query_status()))
         return self.status
 
     # ----------------------------------------------------------------- jobs

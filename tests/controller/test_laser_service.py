@@ -65,13 +65,13 @@ def test_pause_resume_abort_from_another_thread(service):
     assert _wait_for(lambda: svc.status.lines_acked > 10 and sim.laser_on)
     threading.Thread(target=svc.pause).start()
     assert _wait_for(lambda: sim.state == "Hold:0")
-    assert svc.status.job is JobState.PAUSED and not sim.laser_on
+    assert _wait_for(lambda: svc.status.job is JobState.PAUSED) and not sim.laser_on
     held_at = sim.position
     time.sleep(0.1)
     assert sim.position == held_at
     svc.resume()
     assert _wait_for(lambda: sim.state == "Run" and sim.laser_on)
-    assert svc.status.job is JobState.RUNNING
+    assert _wait_for(lambda: svc.status.job is JobState.RUNNING)
     svc.abort()
     final = svc.wait(5.0)
     assert final.job is JobState.ABORTED
