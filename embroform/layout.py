@@ -70,9 +70,11 @@ from .layout_geometry import (
     polygon_area,
     rotation,
 )
+from .layout_split import Collision, hinge_collision, split_patch
 from .mesh import Mesh
 from .params import Hoop, Params, tolerances
 from .progress import NEVER, CancelToken, Progress, no_progress
+from .segment import Segmentation
 
 
 @dataclass(frozen=True)
@@ -257,6 +259,41 @@ class Prepared:
     notes: tuple[str, ...] = field(default=())
 
 
+class UnpackableError(LayoutError):
+    """The patches cannot be packed without overlap.
+
+    Attributes
+    ----------
+    hinge : Hinge or None
+        The pruned boundary that would have joined the separated patches
+        (when pruning disconnected the graph).
+    collisions : tuple of Collision
+        Where the best candidate overlaps, seen from each of the two patches
+        (when every candidate overlaps).
+    part : frozenset of int
+        The patches cut off from the rest (when pruning disconnected the graph).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        hint: str = "",
+        hinge: Hinge | None = None,
+        collisions: tuple[Collision, ...] = (),
+        part: frozenset[int] = frozenset(),
+    ) -> None:
+        super().__init__(message, hint)
+        self.hinge = hinge
+        self.collisions = collisions
+        self.part = part
+
+
+SPLIT_HINT = (
+    "Use the split option (--split-unpackable) to cut the offending patch, or segment the mesh again "
+    "with more patches."
+)
+
+
 def layout(
     flat: FlatPatches,
     graph: PatchGraph,
@@ -430,14 +467,18 @@ def draw_trees(
         g.add_edge(a, b, weight=sum(lengths[x] for x in bs))
     if n > 1 and not nx.is_connected(g):
         comps = sorted((sorted(c) for c in nx.connected_components(g)), key=len)
-        cut = [h for h in hinges if h.boundary in pruned and any(
-            (h.a in c) != (h.b in c) for c in map(set, comps[:-1]))]
+        part = set(comps[0])
+        cut = sorted(
+            (h for h in hinges if h.boundary in pruned and (h.a in part) != (h.b in part)),
+            key=lambda h: -lengths[h.boundary],
+        )
         pairs = ", ".join(f"{h.a}-{h.b} (boundary {h.boundary})" for h in cut) or "none"
-        raise LayoutError(
+        raise UnpackableError(
             f"The patches cannot be joined into one piece: patch(es) {comps[0]} touch the rest only along "
             f"boundaries where the two patches overlap wherever they touch: {pairs}.",
-            "Use the split option (--split-unpackable) to cut the offending patch, or segment the mesh again "
-            "with more patches.",
+            SPLIT_HINT,
+            hinge=cut[0] if cut else None,
+            part=frozenset(part),
         )
     if n == 1:
         return [[]]
@@ -587,13 +628,97 @@ def finish(prep: Prepared, results: list[TreeResult], flat: FlatPatches, params:
     if placed is None:
         assert first_bad is not None
         (i, j), a = max(first_bad.overlaps.items(), key=lambda kv: kv[1])
-        raise LayoutError(
+        raise UnpackableError(
             f"No candidate layout is free of overlap: in the best one patches {i} and {j} collide "
             f"({a:.3g} mesh units squared), over {len(results)} spanning trees.",
-            "Use the split option (--split-unpackable) to cut the offending patch, or segment the mesh again "
-            "with more patches.",
+            SPLIT_HINT,
+            collisions=_collisions(prep, flat, first_bad, i, j),
         )
     return _to_layout(prep, flat, params, placed, results, rate, r.tree)
+
+
+def _collisions(prep: Prepared, flat: FlatPatches, pl: Placed, i: int, j: int) -> tuple[Collision, Collision]:
+    """The overlap of patches ``i`` and ``j`` seen from each of them, the smaller first."""
+    polys = [p.uv[p.boundary] @ pl.transforms[k, :2, :2].T + pl.transforms[k, :2, 2] for k, p in enumerate(flat.patches)]
+    inter = shapely.intersection(shapely.Polygon(polys[i]), shapely.Polygon(polys[j]))
+    centre_g = np.asarray(inter.centroid.coords[0])
+    out = []
+    for me, other in ((i, j), (j, i)):
+        inv = np.linalg.inv(pl.transforms[me])
+        fp = flat.patches[me]
+        touch = fp.uv[fp.boundary].mean(axis=0)
+        for (b, u, v), k in zip(pl.tree.edges, pl.edges, strict=True):
+            if me in (u, v):
+                loc = {int(g): q for q, g in enumerate(fp.vertices)}
+                chain = prep.hinges[b].chain
+                touch = fp.uv[[loc[int(chain[k])], loc[int(chain[k + 1])]]].mean(axis=0)
+                break
+        out.append(Collision(me, other, -1, touch, inv[:2, :2] @ centre_g + inv[:2, 2]))
+    out.sort(key=lambda c: abs(polygon_area(polys[c.patch])))
+    return out[0], out[1]
+
+
+def layout_with_splits(
+    flat: FlatPatches,
+    graph: PatchGraph,
+    mesh: Mesh,
+    params: Params,
+    progress: Progress = no_progress,
+    cancel: CancelToken = NEVER,
+    max_splits: int = 8,
+) -> tuple[Layout, FlatPatches, PatchGraph, Segmentation | None]:
+    """:func:`layout`, splitting offending patches until the shape packs (the paper's remedy).
+
+    Each time the patches cannot be packed, the patch named in the error is
+    cut across its collision (:func:`embroform.layout_split.split_patch`) and
+    the layout is tried again, at most ``max_splits`` times.
+
+    Returns
+    -------
+    layout : Layout
+        With ``splits`` saying what was split.
+    flat, graph : FlatPatches, PatchGraph
+        The patches and graph the layout refers to (new ones if anything was split).
+    segmentation : Segmentation or None
+        The new labels, or ``None`` if nothing was split.
+
+    Raises
+    ------
+    LayoutError
+        If the shape still does not pack after ``max_splits`` splits, or a
+        split is impossible.
+    """
+    splits: list[str] = []
+    seg = None
+    for _round in range(max_splits + 1):
+        try:
+            lay = layout(flat, graph, mesh, params, progress, cancel)
+            return replace(lay, splits=tuple(splits)), flat, graph, seg
+        except UnpackableError as err:
+            if len(splits) == max_splits:
+                raise UnpackableError(
+                    f"{err.message} (after {len(splits)} splits: {'; '.join(splits)})", err.hint
+                ) from err
+            if err.collisions:
+                tries = list(err.collisions)
+            elif err.hinge is not None:
+                h = err.hinge
+                first = h.a if h.a in err.part else h.b
+                tries = [hinge_collision(flat, h, first), hinge_collision(flat, h, h.a + h.b - first)]
+            else:
+                raise
+            report = ""
+            for col in tries:
+                try:
+                    flat, graph, seg, report = split_patch(mesh, flat, col)
+                    break
+                except LayoutError:
+                    continue
+            if not report:
+                raise
+            splits.append(report)
+            progress("layout", 0.0, report)
+    raise AssertionError("unreachable")
 
 
 def _to_layout(
