@@ -215,10 +215,6 @@ def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterati
     inv_x, areas = local_frames(points, tris)
     area3d = float(areas.sum())
     uv = _lscm(points, tris, loop)
-    if uv is not None:
-        uv = _normalise(uv, tris, area3d)
-    if uv is None or np.any(signed_areas(uv, tris) <= _AREA_EPS * area3d):
-        uv = _normalise(_tutte(points, tris, loop), tris, area3d)
     n = len(points)
     g = _gradient_operator(inv_x, tris, n)
     w = np.repeat(areas, 2)
@@ -227,19 +223,39 @@ def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterati
     free = np.arange(1, n)
     solver = splu(lap[free][:, free].tocsc())
     lap_f0 = lap[free][:, [0]]
-    prev = np.inf
-    for _ in range(iterations):
-        jac = (g @ uv).reshape(-1, 2, 2).transpose(0, 2, 1)
-        rot = _closest_rotations(jac)
-        energy = float(np.sum(areas * np.sum((jac - rot) ** 2, axis=(1, 2))))
-        if (np.isfinite(prev) and prev - energy <= tol * prev) or energy <= 1e-24 * area3d:
-            break
-        prev = energy
-        rhs = gw @ rot.transpose(0, 2, 1).reshape(-1, 2)
-        target = uv.copy()
-        target[free] = solver.solve(rhs[free] - lap_f0 @ uv[[0]])
-        step = target - uv
-        uv = uv + _max_safe_step(uv, step, tris) * step
+
+    def flip_free(u: np.ndarray) -> bool:
+        return bool(np.all(signed_areas(u, tris) > _AREA_EPS * area3d))
+
+    def run(u: np.ndarray, count: int, safe: bool) -> np.ndarray:
+        prev = np.inf
+        for _ in range(count):
+            jac = (g @ u).reshape(-1, 2, 2).transpose(0, 2, 1)
+            rot = _closest_rotations(jac)
+            energy = float(np.sum(areas * np.sum((jac - rot) ** 2, axis=(1, 2))))
+            if (np.isfinite(prev) and prev - energy <= tol * prev) or energy <= 1e-24 * area3d:
+                break
+            prev = energy
+            rhs = gw @ rot.transpose(0, 2, 1).reshape(-1, 2)
+            target = u.copy()
+            target[free] = solver.solve(rhs[free] - lap_f0 @ u[[0]])
+            step = target - u
+            u = u + (_max_safe_step(u, step, tris) if safe else 1.0) * step
+            if not safe and flip_free(u):
+                break
+        return u
+
+    if uv is not None:
+        uv = _normalise(uv, tris, area3d)
+        if not flip_free(uv):
+            # plain ARAP from LSCM usually unfolds the few inverted triangles
+            uv = run(uv, max(iterations, 10), safe=False)
+            uv = uv if flip_free(uv) else None
+    count = iterations
+    if uv is None:
+        uv = _normalise(_tutte(points, tris, loop), tris, area3d)
+        count = 3 * iterations  # Tutte's start is far from isometric
+    uv = run(uv, count, safe=True)
     if polish > 0:
         uv = polish_edge_lengths(points, tris, uv, polish)
     return uv

@@ -118,8 +118,10 @@ class Segmenter:
         self.flats[r] = flat
         return flat
 
-    def _iterations(self) -> tuple[int, int]:
-        return self.params.arap_iterations, self.params.polish_iterations
+    def _iterations(self) -> tuple[int, int, bool]:
+        # no fall-backs: a chart whose boundary crosses itself is split, not
+        # flattened worse
+        return self.params.arap_iterations, self.params.polish_iterations, False
 
     def _badness(self, r: int) -> float:
         flat = self.flats[r]
@@ -372,8 +374,10 @@ class Segmenter:
     def _candidates(self, r: int, with_cuts: bool):
         """Yield label arrays with chart ``r`` split into ``r`` and ``next_label``."""
         mask = self.labels == r
-        for labels in self._raw_candidates(r, with_cuts):
-            yield self._open_enclosed(r, mask, labels)
+        for labels, pinned in self._raw_candidates(r, with_cuts):
+            movable = mask.copy()
+            movable[pinned] = False
+            yield self._smoothed(r, movable, self._open_enclosed(r, mask, labels))
 
     def _open_enclosed(self, r: int, mask: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """If one part encloses the other, give the inner part a corridor to the chart's rim.
@@ -410,7 +414,7 @@ class Segmenter:
         b = farthest(distances_from(self.graph, mask, [a]))
         if a == b:
             return
-        yield self._lloyd_split(r, mask, a, b)
+        yield self._lloyd_split(r, mask, a, b), []
         if with_cuts and r in self.flats:
             for p in self._worst_points(r, self.params.split_points):
                 ring = self._ring(p, mask)
@@ -418,20 +422,35 @@ class Segmenter:
                     continue
                 k = len(ring)
                 for i, j in ((0, k // 2), (k // 4, (3 * k) // 4)):
-                    yield self._grow_split(r, mask, ring[i], ring[j], None)
+                    yield self._grow_split(r, mask, ring[i], ring[j], None), ring
                 far = farthest(distances_from(self.graph, mask, [ring[0]]))
                 if far != ring[0]:
-                    yield self._lloyd_split(r, mask, ring[0], far)
+                    yield self._lloyd_split(r, mask, ring[0], far), ring
 
     def _grow_split(self, r: int, mask: np.ndarray, a: int, b: int, factors) -> np.ndarray:
         new_lab = self.next_label
         owner = grow(self.graph, mask, [(a, r), (b, new_lab)], factors)
         labels = self.labels.copy()
         labels[owner >= 0] = owner[owner >= 0]
-        if self.params.smooth_passes > 0:
-            labels = mode_filter(self.graph, labels, mask, r, new_lab, self.params.smooth_passes)
-            labels = _reconnect(self.topo, labels, np.array([a, b]))
         return smooth_boundaries(self.topo, labels, mask)
+
+    def _smoothed(self, r: int, mask: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """Mode-filter the new boundary of a split, unless that breaks a part's disk shape.
+
+        Only faces in ``mask`` move: a cut through a cone point keeps the
+        point's faces fixed so that the seam still runs through it.
+        """
+        if self.params.smooth_passes <= 0:
+            return labels
+        new_lab = self.next_label
+        seeds = np.array([int(np.flatnonzero(labels == lab)[0]) for lab in (r, new_lab) if np.any(labels == lab)])
+        out = mode_filter(self.graph, labels, mask, r, new_lab, self.params.smooth_passes)
+        out = smooth_boundaries(self.topo, _reconnect(self.topo, out, seeds), mask)
+        for lab in (r, new_lab):
+            part = out == lab
+            if not part.any() or not chart_shape(self.topo, part).is_disk:
+                return labels
+        return out
 
     def _lloyd_split(self, r: int, mask: np.ndarray, a: int, b: int) -> np.ndarray:
         new_lab = self.next_label

@@ -139,7 +139,7 @@ def best_scale(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.n
     return float(np.sum(w * ratio)) / den if den > 0 else 1.0
 
 
-def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int, polish: int = 0) -> FlatPatch:
+def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int, polish: int = 0, fallbacks: bool = True) -> FlatPatch:
     """Flatten the patch made of faces ``fids`` (a topological disk).
 
     Parameters
@@ -153,6 +153,9 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
         ARAP iterations.
     polish : int
         Edge-length polishing iterations after ARAP.
+    fallbacks : bool
+        If the boundary crosses itself, retry with fewer iterations (down to
+        LSCM alone) and keep the first map whose boundary is simple.
 
     Returns
     -------
@@ -178,7 +181,7 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
     # Fewer iterations can keep a concave notch from being pulled across
     # itself; the segmentation checks its charts with SegmentParams' counts,
     # which are among these fall-backs.
-    tries = [(iterations, polish), (iterations, 0), (10, 5), (10, 0), (0, 0)]
+    tries = [(iterations, polish), (iterations, 0), (10, 5), (10, 0), (0, 0)] if fallbacks else [(iterations, polish)]
     for it, po in dict.fromkeys(tries):
         uv = flatten_disk(points, tris, loop, it, po)
         uv = uv * best_scale(points, uv, tris, areas)
