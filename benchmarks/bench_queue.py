@@ -98,13 +98,13 @@ def bench_batch(until: str | None, workers: int, base: Path) -> None:
                         "-j", str(workers), "--burst"], check=True, cwd=REPO)
         wall = time.time() - t0
         with JobDB.in_folder(data) as db:
-            print(f"{'job':>4} {'mesh':<22} {'state':<8} {'submit→ready s':>15}  stages")
+            print(f"{'job':>4} {'mesh':<22} {'state':<8} {'submit→settled s':>17}  stages")
             for job in db.jobs():
                 done = [e for e in db.events(job["id"]) if e["kind"] in ("computed", "failed")]
                 took = f"{done[-1]['at'] - job['created_at']:.1f}" if done else "-"
                 stages = [e["detail"]["stage"] for e in db.events(job["id"]) if e["kind"] == "stage_done"]
                 note = job["error_message"][:60] if job["error_message"] else ",".join(s for s in stages if s != "metrics")
-                print(f"{job['id']:>4} {job['name']:<22} {job['state']:<8} {took:>15}  {note}")
+                print(f"{job['id']:>4} {job['name']:<22} {job['state']:<8} {took:>17}  {note}")
             print(f"batch: all {len(ok)} jobs settled {wall:.1f} s after the workers started "
                   f"({time.time() - t_submit:.1f} s after the first submit), -j {workers}")
 
