@@ -255,23 +255,32 @@ class JobsBackend:
             self._dbs.clear()
 
 
-def mock_machines(data_dir: Path, *, time_scale: float = 20.0, stitches_per_s: float = 200.0,
-                  stitches: int = 400, stand_in_gcode: str | None = None) -> list[Any]:
-    """The mock laser (controller's GRBL simulator, in process) and a simulated embroidery machine.
+def mock_machines(data_dir: Path, *, time_scale: float = 20.0, embroidery_time_scale: float = 400.0,
+                  stand_in_gcode: str | None = None) -> list[Any]:
+    """controller's mock machines: the GRBL simulator (in process, behind the real
+    LaserService) and the mock embroidery machine on a folder (behind the real
+    EmbroideryService and ``jobs``' embroidery adapter).
 
     ``stand_in_gcode``: what the mock laser streams for a step without a G-code file.
     """
+    from controller.embroidery import EmbroideryService
     from controller.laser import LaserService
+    from controller.mock.embroidery_machine import MockEmbroideryMachine
     from controller.mock.grbl_sim import GrblSimulator
 
-    from .machines import STAND_IN_GCODE, LaserMachine, StandInEmbroidery
+    from .machines import STAND_IN_GCODE, EmbroideryMachine, LaserMachine
 
     sim = GrblSimulator(time_scale=time_scale)
     laser = LaserMachine("laser", LaserService(sim.attach_pipe()), model="GRBL simulator", stand_in=True,
                          stand_in_gcode=stand_in_gcode or STAND_IN_GCODE)
     laser.simulator = sim
-    embroidery = StandInEmbroidery("embroidery", Path(data_dir) / "mock-embroidery-usb",
-                                   stitches_per_s=stitches_per_s, stitches=stitches)
+    volume = Path(data_dir) / "mock-embroidery-usb"
+    volume.mkdir(parents=True, exist_ok=True)
+    mock = MockEmbroideryMachine(volume, time_scale=embroidery_time_scale)
+    embroidery = EmbroideryMachine("embroidery", EmbroideryService(volume, machine=mock),
+                                   model="mock embroidery machine (controller)",
+                                   placeholder_dir=Path(data_dir) / "mock-placeholders")
+    embroidery.mock = mock
     return [laser, embroidery]
 
 

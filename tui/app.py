@@ -435,7 +435,7 @@ class DashboardApp(App[None]):
             self._abort(dev)
 
     def action_colour_continue(self) -> None:
-        dev = self._device(lambda d: d.state == "colour_stop")
+        dev = self._device(lambda d: d.waiting_for is not None)
         if dev:
             self._colour_continue(dev)
 
@@ -462,11 +462,14 @@ class DashboardApp(App[None]):
             "abort", self.backend.abort, dev.name, done=said, group="abort")
 
     def _colour_continue(self, dev: DeviceInfo) -> None:
+        if dev.waiting_for is None:
+            self._report(False, f"The {dev.name} machine is not waiting for you.")
+            return
+        what = "Colour stop: have you" if dev.state == "colour_stop" else "Have you done this:"
         self.ask_then_call(
-            "Colour stop: have you changed the top thread to the tunnel thread and the bobbin to a "
-            "regular bobbin thread?", "Changed, continue", "Not yet", "colour stop",
+            f"{what} {dev.waiting_for}?", "Done, continue", "Not yet", f"{dev.name} {dev.state}",
             self.backend.continue_colour_stop, dev.name,
-            done=lambda _: f"{dev.name}: stitching block 2 (tunnels).", danger=False)
+            done=lambda _: f"{dev.name}: {dev.state.replace('_', ' ')} confirmed, going on.", danger=False)
 
     def action_request_quit(self) -> None:
         if not any_busy(self.devices_seen):
@@ -508,7 +511,8 @@ class DashboardApp(App[None]):
             ("Pause machine", "Feed hold / stop stitching (p)", self.action_pause),
             ("Resume machine", "Continue after a pause (u)", self.action_resume),
             ("Abort machine", "Stop the running job, laser off (a)", self.action_abort),
-            ("Colour stop done", "Thread and bobbin changed: continue (k)", self.action_colour_continue),
+            ("Continue machine", "Done what the machine waits for: hoop, start, colour stop, "
+                                 "completion (k)", self.action_colour_continue),
             ("Dashboard help", "Keys and the step order (?)", self.action_help),
         ]
         for title, help_text, callback in commands:

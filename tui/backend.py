@@ -24,8 +24,9 @@ from typing import Any, Protocol
 
 from .preview_data import Preview
 
-ACTIVE_DEVICE_STATES = frozenset({"run", "hold", "jog", "home", "stitching", "paused", "colour_stop", "delivering"})
-"""Device states (lower case) in which a machine is busy with a job."""
+ACTIVE_DEVICE_STATES = frozenset({"run", "hold", "jog", "home", "stitching", "paused", "colour_stop", "delivering",
+                                  "delivered", "ready", "finished"})
+"""Device states (lower case) in which a machine is busy with a job (or waits for the operator in one)."""
 
 
 @dataclass(frozen=True)
@@ -185,6 +186,10 @@ class DeviceInfo:
         a lost connection, "change the thread and the bobbin").
     log : tuple of str
         The newest lines of the device's own log, oldest first.
+    waiting_for : str or None
+        What the machine waits for the operator to do before it goes on (hoop
+        and calibrate, start, change thread and bobbin at the colour stop,
+        take the work out), in words; ``None`` while it works by itself.
     """
 
     name: str
@@ -200,6 +205,7 @@ class DeviceInfo:
     laser_off: bool | None = None
     message: str = ""
     log: tuple[str, ...] = ()
+    waiting_for: str | None = None
 
     @property
     def busy(self) -> bool:
@@ -264,7 +270,9 @@ class Backend(Protocol):
         """Stop the job on ``device`` for good; returns the state after (``laser_off``)."""
 
     def continue_colour_stop(self, device: str) -> None:
-        """The operator has changed the thread and the bobbin: stitch the next block."""
+        """The operator has done what ``device`` waits for (``DeviceInfo.waiting_for``):
+        hooped and calibrated, started, changed thread and bobbin at the colour stop,
+        or taken the finished work out."""
 
     # --------------------------------------------------------------- lifetime
     def start(self) -> None:

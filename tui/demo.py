@@ -50,6 +50,7 @@ def freeze_running(fake: FakeBackend) -> FakeBackend:
               eta_s=125.0, job_id=2, step="laser_cut", laser_off=False,
               log=("job 2 laser_cut: started", "streaming 1834 lines"))
     fake._dev("embroidery", state="colour_stop", progress=0.5, eta_s=310.0, job_id=1, step="embroider",
+              waiting_for="change the top thread to the tunnel thread and the bobbin to a regular bobbin",
               message="Colour stop: change the top thread to the tunnel thread and the bobbin to a regular "
                       "bobbin, then continue.", log=("job 1 embroider: started", "colour stop after block 1"))
     fake._set_step(1, "embroider", state="started", attempts=1, device="embroidery")

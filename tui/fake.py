@@ -286,7 +286,8 @@ class FakeBackend:
                     continue
                 if name == "embroidery" and done >= 0.5 and flag != "colour_ok":
                     if dev.state != "colour_stop":
-                        self._dev(name, state="colour_stop",
+                        self._dev(name, state="colour_stop", waiting_for="change the top thread to the tunnel "
+                                  "thread and the bobbin to a regular bobbin, then confirm",
                                   message="Colour stop: change the top thread to the tunnel thread and the "
                                           "bobbin to a regular bobbin, then continue.",
                                   log=(*dev.log, "colour stop after block 1"))
@@ -365,7 +366,7 @@ class FakeBackend:
             if self._devices[device].state != "colour_stop":
                 raise FakeError(f"The {device} machine is not at a colour stop.", "Nothing to continue.")
             self._flags[device] = "colour_ok"
-            self._dev(device, state="stitching", message="")
+            self._dev(device, state="stitching", message="", waiting_for=None)
 
     def disconnect(self, device: str) -> None:
         """Fault injection: the machine's link drops (mid-job if one runs)."""

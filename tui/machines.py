@@ -7,10 +7,11 @@ started; pause, resume and abort go straight to the service (realtime bytes,
 any thread). :meth:`info` turns the service's status into the dashboard's
 :class:`~tui.backend.DeviceInfo`.
 
-:class:`StandInEmbroidery` is a small embroidery machine simulation used by
-``--mock`` until ``controller``'s embroidery machine mock is available: it
-"stitches" two colour blocks at a set speed and stops at the colour change
-until the operator confirms the thread and bobbin change.
+:class:`EmbroideryMachine` runs ``jobs``' :class:`~jobs.devices.EmbroideryAdapter`
+(verified delivery through controller's ``EmbroideryService``, then the
+machine session) with the dashboard as its operator: each wait of the session
+(hoop and calibration, start, the colour stop's thread and bobbin change,
+completion) is shown as ``waiting_for`` until the operator continues.
 
 Nothing here decides whether a step may run; ``jobs`` does that.
 """
@@ -18,7 +19,6 @@ Nothing here decides whether a step may run; ``jobs`` does that.
 from __future__ import annotations
 
 import collections
-import shutil
 import threading
 import time
 from pathlib import Path
@@ -28,8 +28,9 @@ from controller.errors import ConnectionLost, DeviceError
 from controller.laser import LaserService, prepare_text
 from controller.status import JobState as MachineJob
 from controller.status import LaserStatus
-from embroform.errors import Cancelled
+from embroform.errors import Cancelled, EmbroFormError
 from embroform.progress import CancelToken, Progress
+from jobs.devices import DESIGN_SUFFIXES, GCODE_SUFFIXES, EmbroideryAdapter, placeholder_design
 
 from .backend import DeviceInfo
 
@@ -47,6 +48,26 @@ G1 X0 Y40
 G1 X0 Y0
 M5 S0
 """
+
+
+class ThreadToken(CancelToken):
+    """A cancel token for a device's own threads that follows the step machine's token.
+
+    ``jobs``' token may ask the job database, whose connection belongs to the
+    thread running the step; it is asked only from that thread, and its answer
+    is kept here for every other thread.
+    """
+
+    def __init__(self, inner: CancelToken) -> None:
+        super().__init__()
+        self.inner = inner
+        self.owner = threading.get_ident()
+
+    @property
+    def cancelled(self) -> bool:
+        if threading.get_ident() == self.owner and not self._event.is_set() and self.inner.cancelled:
+            self.cancel(self.inner.reason or "the job was cancelled")
+        return self._event.is_set()
 
 
 def _log_line(text: str) -> str:
@@ -113,25 +134,22 @@ class LaserMachine:
     def run(self, step: Any, files: list[Path], settings: dict[str, Any], progress: Progress,
             cancel: CancelToken) -> str:
         """Stream the step's G-code and wait for the end (see ``jobs.machine.MachineAdapter``)."""
-        gcode = [f for f in files if f.suffix.lower() in (".gcode", ".nc", ".gc")]
+        gcode = [f for f in files if f.suffix.lower() in GCODE_SUFFIXES and f.is_file()]
         if gcode:
             program: Any = gcode[0]
         elif self.stand_in:
-            program = prepare_text(self.stand_in_gcode, name="stand-in job")
-            self.log.append(_log_line("no G-code file from the pipeline: streaming the mock's stand-in square"))
+            program = prepare_text(self.stand_in_gcode, name="PLACEHOLDER stand-in job")
+            self.log.append(_log_line("no G-code file from the pipeline: streaming the mock's stand-in job"))
         else:
             raise DeviceError(f"Step '{step}' has no G-code file to send to the laser.",
                               "Recompute the job with the export stage.")
         self.message = ""
-        # The step machine's token may ask the database (one connection per thread),
-        # so it is polled here, in the caller's thread; the service's thread gets its own.
-        own = CancelToken()
+        own = ThreadToken(cancel)  # the service's thread must not touch the step's database connection
         self.service.start(program, cancel=own)
         self.connected = True
         try:
             while self.service.running:
-                if cancel.cancelled and not own.cancelled:
-                    own.cancel(cancel.reason or "the job was cancelled")
+                if own.cancelled:
                     self.log.append(_log_line("job cancelled: aborting (laser off)"))
                 status = self.service.status
                 progress(str(step), status.fraction, status.machine)
@@ -195,131 +213,112 @@ class LaserMachine:
                           message=message, log=tuple(self.log)[-40:])
 
 
-class StandInEmbroidery:
-    """A simulated embroidery machine: takes the design file, stitches, stops at the colour change.
+class EmbroideryMachine:
+    """An embroidery machine for the step machine and the dashboard.
 
     Parameters
     ----------
     name : str
-    volume : Path
-        The folder that plays the machine's USB storage.
-    stitches_per_s : float
-        Stitching speed.
-    stitches : int
-        Stitches of a design when the file does not say (both blocks together).
+    service : controller.embroidery.EmbroideryService
+    model : str
+    placeholder_dir : Path, optional
+        For mocks: when the step has no design file (a pipeline without the
+        export stage), deliver ``jobs``' clearly named placeholder design from here.
     """
 
     kind = "embroidery"
 
-    def __init__(self, name: str, volume: Path, *, stitches_per_s: float = 400.0, stitches: int = 400,
-                 model: str = "stand-in embroidery machine (mock)") -> None:
-        self.name, self.volume, self.model = name, Path(volume), model
-        self.stitches_per_s, self.stitches = stitches_per_s, stitches
+    def __init__(self, name: str, service: Any, *, model: str = "", placeholder_dir: Path | None = None) -> None:
+        self.name, self.service, self.model = name, service, model
+        self.placeholder_dir = placeholder_dir
+        self.adapter = EmbroideryAdapter(service, self._operator, name=name, model=model)
         self.log: collections.deque[str] = collections.deque(maxlen=200)
-        self.connected = True
-        self.state = "idle"
-        self.message = ""
-        self.done = 0
         self.job_id: int | None = None
         self.step: str | None = None
-        self._lock = threading.Lock()
-        self._paused = threading.Event()
-        self._aborted = threading.Event()
-        self._colour_ok = threading.Event()
-        self._lost = threading.Event()
+        self.connected = True
+        self.message = ""
+        self._running = threading.Event()
+        self._go = threading.Event()
+        self._abort = threading.Event()
+        self._waiting: str | None = None
 
     def connect(self) -> None:
-        self.volume.mkdir(parents=True, exist_ok=True)
+        """The volume must be reachable (it is checked again at delivery)."""
 
     def close(self) -> None:
-        self._aborted.set()
+        if self._running.is_set():
+            self.abort()
 
-    def disconnect(self) -> None:
-        """Fault injection: the machine's link drops."""
-        self._lost.set()
+    def _operator(self, stage: str, text: str) -> None:
+        """Called by the adapter at each wait of the session: block until the operator continues."""
+        self._waiting = text
+        self.log.append(_log_line(f"{stage}: waiting for the operator: {text}"))
+        try:
+            while not self._go.wait(0.02):
+                if self._abort.is_set():
+                    raise Cancelled(f"aborted on {self.name} while it waited at '{stage}'")
+        finally:
+            self._waiting = None
+            self._go.clear()
+        self.log.append(_log_line(f"{stage}: confirmed by the operator"))
 
     def run(self, step: Any, files: list[Path], settings: dict[str, Any], progress: Progress,
             cancel: CancelToken) -> str:
-        if not self.connected or self._lost.is_set():
-            self.connected = False
-            raise ConnectionLost(f"{self.name} is not connected.", "Check its USB link.")
-        for flag in (self._paused, self._aborted, self._colour_ok):
-            flag.clear()
-        self.volume.mkdir(parents=True, exist_ok=True)
-        design = next((f for f in files if f.is_file()), None)
-        self.state, self.done, self.message = "delivering", 0, ""
-        if design is not None:
-            shutil.copyfile(design, self.volume / design.name)
-            self.log.append(_log_line(f"delivered {design.name}"))
-        else:
-            self.log.append(_log_line("no design file from the pipeline: stitching the mock's stand-in design"))
-        half = self.stitches // 2
-        self.state = "stitching"
-        self._stitch(0, half, progress, cancel, str(step))
-        self.state = "colour_stop"
-        self.message = ("Colour stop: change the top thread to the tunnel thread and the bobbin to a "
-                        "regular bobbin, then continue.")
-        self.log.append(_log_line("colour stop after block 1 (lacing)"))
-        while not self._colour_ok.wait(0.02):
-            self._check(cancel)
-        self.state, self.message = "stitching", ""
-        self.log.append(_log_line("block 2 (tunnels)"))
-        self._stitch(half, self.stitches, progress, cancel, str(step))
-        self.state = "finished"
-        self.log.append(_log_line(f"finished {self.stitches} stitches"))
-        return f"stitched {self.stitches} stitches in 2 colour blocks on {self.name}"
-
-    def _check(self, cancel: CancelToken) -> None:
-        if self._lost.is_set():
-            self.connected, self.state = False, "disconnected"
-            self.message = "Connection to the embroidery machine lost; it stopped. Nothing is resent."
-            self.log.append(_log_line("connection lost"))
-            raise ConnectionLost(f"The link to {self.name} was lost mid-design.", "Check it, then confirm or redo.")
-        if self._aborted.is_set() or cancel.cancelled:
-            self.state, self.message = "idle", "Aborted by the operator; the machine stopped."
-            self.log.append(_log_line("aborted"))
-            raise Cancelled(f"aborted on {self.name}", "Confirm or redo the step.")
-
-    def _stitch(self, start: int, end: int, progress: Progress, cancel: CancelToken, step: str) -> None:
-        self.done = start
-        t = time.monotonic()
-        while self.done < end:
-            time.sleep(0.01)
-            self._check(cancel)
-            now = time.monotonic()
-            if not self._paused.is_set():
-                self.done = min(end, self.done + max(1, int((now - t) * self.stitches_per_s)))
-            t = now
-            progress(step, self.done / self.stitches, self.state)
+        if not any(f.suffix.lower() in DESIGN_SUFFIXES and f.is_file() for f in files):
+            if self.placeholder_dir is None:
+                raise DeviceError(f"Step '{step}' has no embroidery design to deliver.",
+                                  "Recompute the job with the export stage.")
+            files = [placeholder_design(self.placeholder_dir)]
+            self.log.append(_log_line("no design from the pipeline: delivering the mock's PLACEHOLDER design"))
+        self._abort.clear()
+        self._go.clear()
+        self._running.set()
+        self.message = ""
+        try:
+            message = self.adapter.run(step, files, settings, progress, ThreadToken(cancel))
+        except Cancelled:
+            self.message = "Aborted: the machine was stopped."
+            raise
+        except EmbroFormError as exc:
+            self.message = str(exc)
+            raise
+        finally:
+            self._running.clear()
+        self.log.append(_log_line(message))
+        return message
 
     def pause(self) -> None:
-        if self.state != "stitching":
-            raise DeviceError(f"{self.name} is not stitching.", "Nothing to pause.")
-        self._paused.set()
-        self.state = "paused"
+        raise DeviceError("The dashboard cannot pause the embroidery machine.",
+                          "Use the machine's own start/stop key; abort (a) stops the job here.")
 
-    def resume(self) -> None:
-        if not self._paused.is_set():
-            raise DeviceError(f"{self.name} is not paused.", "Nothing to resume.")
-        self._paused.clear()
-        self.state = "stitching"
+    resume = pause
 
     def abort(self) -> DeviceInfo:
-        self._aborted.set()
-        end = time.monotonic() + 2.0
-        while self.state in ("stitching", "paused", "colour_stop", "delivering") and time.monotonic() < end:
+        self._abort.set()
+        self.service.abort("aborted by the operator from the dashboard")
+        self.log.append(_log_line("abort: machine stopped"))
+        end = time.monotonic() + 5.0
+        while self._running.is_set() and time.monotonic() < end:
             time.sleep(0.01)
         return self.info()
 
     def continue_colour_stop(self) -> None:
-        if self.state != "colour_stop":
-            raise DeviceError(f"{self.name} is not at a colour stop.", "Nothing to continue.")
-        self._colour_ok.set()
+        if self._waiting is None:
+            raise DeviceError(f"{self.name} is not waiting for the operator.", "Nothing to continue.")
+        self._go.set()
 
     def info(self) -> DeviceInfo:
-        busy = self.state in ("stitching", "paused", "colour_stop", "delivering")
-        left = (self.stitches - self.done) / self.stitches_per_s if busy else None
-        return DeviceInfo(self.name, "embroidery", self.connected and not self._lost.is_set(),
-                          self.state, progress=self.done / self.stitches if self.stitches else None,
-                          eta_s=left, job_id=self.job_id if busy else None, step=self.step if busy else None,
-                          message=self.message, log=tuple(self.log)[-40:])
+        st = self.service.status
+        running = self._running.is_set()
+        state = st.stage if running or st.stage not in ("done",) else "idle"
+        if running and state in ("new", "done"):
+            state = "delivering"
+        waiting = self._waiting if running else None
+        if waiting and state == "colour_stop":
+            waiting = waiting.rstrip(". ")
+        message = self.message or (st.last_error or "")
+        return DeviceInfo(self.name, "embroidery", self.connected, state,
+                          progress=st.fraction if st.stitches_total else None,
+                          eta_s=st.eta_s if running else None, job_id=self.job_id if running else None,
+                          step=self.step if running else None, message=message, log=tuple(self.log)[-40:],
+                          waiting_for=waiting)

@@ -73,10 +73,9 @@ def make_real(tmp_path):
 
     made = []
 
-    def make(*, time_scale: float = 40.0, workers: int = 1, stitches_per_s: float = 400.0,
-             step_lease_s: float = 15.0):
+    def make(*, time_scale: float = 40.0, workers: int = 1, step_lease_s: float = 15.0):
         data = tmp_path / "data"
-        machines = mock_machines(data, time_scale=time_scale, stitches_per_s=stitches_per_s)
+        machines = mock_machines(data, time_scale=time_scale)
         backend = JobsBackend(data, machines, workers=workers, until="mesh", mesh_roots=[tmp_path],
                               worker_poll_s=0.1, step_lease_s=step_lease_s)
         made.append(backend)

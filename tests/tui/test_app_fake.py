@@ -88,7 +88,7 @@ async def test_help_and_command_palette(still_demo, make_app) -> None:
         await pilot.press("escape")
         await wait_until(pilot, lambda: not isinstance(app.screen, HelpScreen))
         titles = [c.title for c in app.get_system_commands(app.screen)]
-        for title in ("Submit meshes", "Abort machine", "Colour stop done", "Confirm step", "Log"):
+        for title in ("Submit meshes", "Abort machine", "Continue machine", "Confirm step", "Log"):
             assert title in titles
         await pilot.press("ctrl+p")
         await pilot.pause(0.2)

@@ -65,12 +65,25 @@ async def test_whole_job_submit_to_done_with_the_colour_stop(make_real, make_app
                 await pilot.press("s")
                 await answer_yes(pilot, app)
                 if step == "embroider":
-                    await wait_until(pilot, lambda: any(d.state == "colour_stop" for d in app.devices_seen),
-                                     what="colour stop")
-                    banner = app.job_pane.query_one("#job-colour-stop")
-                    assert banner.display and "bobbin" in str(banner.render())
-                    await pilot.press("k")
-                    await answer_yes(pilot, app)
+                    # The session waits for the operator: hoop and calibration, start, the colour
+                    # stop (thread and bobbin), completion; each is shown and continued with k.
+                    seen = []
+                    while app.detail.step("embroider").state != "done":
+                        await wait_until(pilot, lambda: app.detail.step("embroider").state == "done"
+                                         or any(d.waiting_for for d in app.devices_seen), timeout=20,
+                                         what="the embroidery machine to wait or finish")
+                        dev = next((d for d in app.devices_seen if d.waiting_for), None)
+                        if dev is None:
+                            break
+                        seen.append(dev.state)
+                        banner = str(app.job_pane.query_one("#job-colour-stop").render())
+                        if dev.state == "colour_stop":
+                            assert "COLOUR STOP" in banner and "bobbin" in banner
+                        await pilot.press("k")
+                        await answer_yes(pilot, app)
+                        await wait_until(pilot, lambda s=dev.state: not any(
+                            d.waiting_for and d.state == s for d in app.devices_seen), what="went on")
+                    assert seen == ["delivered", "ready", "colour_stop", "finished"]
             else:
                 await pilot.press("y")
             await wait_until(pilot, lambda s=step: app.detail.step(s).state == "done", timeout=20,
@@ -79,6 +92,8 @@ async def test_whole_job_submit_to_done_with_the_colour_stop(make_real, make_app
     with JobDB.in_folder(backend.data_dir) as db:
         kinds = [(e["kind"], e["step"]) for e in db.events(job_id)]
         assert ("step_finished", "laser_cut") in kinds and ("step_finished", "embroider") in kinds
+        embroidered = next(e for e in db.events(job_id) if e["kind"] == "step_finished" and e["step"] == "embroider")
+        assert "1 colour stop" in embroidered["detail"]["message"]
         assert ("step_confirmed", "wash") in kinds
         confirmed = [e for e in db.events(job_id) if e["kind"] == "step_confirmed" and e["step"] == "wash"]
         assert confirmed[0]["detail"]["ticked"] == [0, 1, 2]

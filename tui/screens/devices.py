@@ -88,11 +88,14 @@ class DevicePanel(Vertical):
         bar = self.query_one(ProgressBar)
         bar.update(progress=0 if dev.progress is None else round(dev.progress * 100, 1))
         message = self.query_one(".device-message", Line)
-        message.set(dev.message)
-        message.display = bool(dev.message)
+        text = dev.message
+        if dev.waiting_for and dev.waiting_for not in text:
+            text = (text + "\n" if text else "") + f"Waiting for you: {dev.waiting_for}."
+        message.set(text)
+        message.display = bool(text)
         self.set_class(not dev.connected, "-disconnected")
         self.set_class(dev.busy, "-busy")
-        self.query_one("#continue").display = dev.state == "colour_stop"
+        self.query_one("#continue").display = dev.waiting_for is not None
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         event.stop()
@@ -107,7 +110,7 @@ class DevicesPane(Vertical):
         Binding("p", "app.pause", "Pause"),
         Binding("u", "app.resume", "Resume"),
         Binding("a", "app.abort", "Abort"),
-        Binding("k", "app.colour_continue", "Colour stop done"),
+        Binding("k", "app.colour_continue", "Continue"),
     ]
 
     def compose(self) -> ComposeResult:

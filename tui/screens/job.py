@@ -53,6 +53,12 @@ def figures_text(detail: JobDetail) -> str:
     return text
 
 
+def waiting_text(dev: DeviceInfo) -> str:
+    """The banner for a machine that waits for the operator (the colour stop in capitals)."""
+    head = "COLOUR STOP" if dev.state == "colour_stop" else f"THE {dev.name.upper()} MACHINE WAITS FOR YOU"
+    return f"{head}: {dev.waiting_for}. Then press Continue (k)."
+
+
 def guide_text(detail: JobDetail, step: StepInfo | None) -> str:
     """What to do now, for the step the job is at."""
     job = detail.job
@@ -86,7 +92,7 @@ class JobPane(Horizontal):
         Binding("s", "app.start_step", "Start on machine"),
         Binding("y", "app.confirm_step", "Confirm"),
         Binding("r", "app.redo_step", "Redo"),
-        Binding("k", "app.colour_continue", "Colour stop done", show=False),
+        Binding("k", "app.colour_continue", "Continue machine", show=False),
     ]
 
     def compose(self) -> ComposeResult:
@@ -144,11 +150,9 @@ class JobPane(Horizontal):
                          f"{': ' + step.message if step and step.message else ''}. It is never resent by "
                          "itself. Confirm (y) if it finished, or redo (r) to run it again.")
         self._show_banner("#job-attention", attention)
-        stop = next((d for d in devices if d.job_id == job.id and d.state == "colour_stop"), None)
-        self._show_banner("#job-colour-stop", (
-            "COLOUR STOP: change the top thread to the tunnel thread and the bobbin to a regular "
-            "bobbin, then press Continue (k)." if stop else ""))
-        self.query_one("#colour-continue").display = stop is not None
+        waits = next((d for d in devices if d.job_id == job.id and d.waiting_for), None)
+        self._show_banner("#job-colour-stop", waiting_text(waits) if waits else "")
+        self.query_one("#colour-continue").display = waits is not None
         self.query_one("#start").display = physical and step is not None and step.kind == "machine"
         self.query_one("#confirm").display = physical
         self.query_one("#redo").display = job.state not in ("queued", "computing", "done", "cancelled")

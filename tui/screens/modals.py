@@ -59,9 +59,10 @@ Queue          enter open the job   n submit meshes   c cancel the job
                + / - priority   f cycle the state filter   b batch filter
 Job            s start the step on its machine   space tick a checklist item
                y confirm the step is done   r redo the step
-               k continue after the colour stop (thread and bobbin changed)
+               k continue a machine that waits for you (hoop and calibration,
+                 start, the colour stop: thread and bobbin, completion)
 Devices        p pause   u resume   a abort (asks first; says when the laser is off)
-               k continue after the colour stop
+               k continue a machine that waits for you
 
 A job goes: queued → computing → ready → laser_cut → stabiliser → engrave →
 embroider → wash → done. Machine steps are recorded as started before anything
