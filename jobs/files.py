@@ -19,8 +19,6 @@ import os
 import shutil
 from pathlib import Path
 
-from embroform.mesh import FORMATS
-
 from .errors import SubmitError
 
 CHUNK = 1 << 20
@@ -56,6 +54,8 @@ def job_folder_name(job_id: int, mesh_sha256: str) -> str:
 
 def mesh_extension(path: Path) -> str:
     """The mesh file's extension if it is one the loader reads; raises :class:`SubmitError`."""
+    from embroform.mesh import FORMATS  # late: embroform.mesh imports trimesh
+
     ext = path.suffix.lower()
     if ext not in FORMATS:
         raise SubmitError(

@@ -21,9 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from embroform.errors import EmbroFormError
-from embroform.mesh import load_mesh
 from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL, MATERIALS, parse_hoop
-from embroform.pipeline import STAGES, available_stages
 
 from . import states
 from .db import JobDB, now
@@ -111,6 +109,20 @@ class Lease:
 # ------------------------------------------------------------------- submitting
 
 
+def available_stages() -> tuple[str, ...]:
+    """Stages this pipeline build implements (imported late: the pipeline is heavy to import)."""
+    from embroform.pipeline import available_stages as stages
+
+    return stages()
+
+
+def all_stages() -> tuple[str, ...]:
+    """Every stage name of the pipeline, in order."""
+    from embroform.pipeline import STAGES
+
+    return STAGES
+
+
 def mesh_roots(db: JobDB) -> list[Path]:
     """Folders meshes may be submitted from.
 
@@ -178,6 +190,8 @@ def check_mesh(path: Path, roots: list[Path], *, repair: bool = False) -> MeshIn
     if size > MAX_MESH_BYTES:
         raise SubmitError(f"The mesh file '{path}' is {size / 2**20:.0f} MiB, larger than the "
                           f"{MAX_MESH_BYTES / 2**20:.0f} MiB allowed.", "Decimate the mesh first.")
+    from embroform.mesh import load_mesh
+
     try:
         load_mesh(real, repair=repair)
     except EmbroFormError as exc:
@@ -198,8 +212,8 @@ def _check_options(db: JobDB, material: str, hoop: str, priority: int, until: st
         raise SubmitError(exc.message, exc.hint) from exc
     if not isinstance(priority, int):
         raise SubmitError(f"Priority must be an integer, not {priority!r}.")
-    if until is not None and until not in STAGES:
-        raise SubmitError(f"Unknown stage '{until}'.", f"Use one of: {', '.join(STAGES)}.")
+    if until is not None and until not in all_stages():
+        raise SubmitError(f"Unknown stage '{until}'.", f"Use one of: {', '.join(all_stages())}.")
     if until is not None and until not in available_stages():
         raise SubmitError(f"Stage '{until}' is not available in this version of the pipeline.",
                           f"Available stages: {', '.join(available_stages())}.")
