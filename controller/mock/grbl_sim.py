@@ -17,8 +17,9 @@ It behaves like the firmware where a sender can tell the difference:
 * the link is paced at ``baud`` (10 bits per byte) in both directions, because
   a pseudo-terminal has no baud rate of its own: bytes are taken from the
   pseudo-terminal no faster than the wire would deliver them, and a byte the
-  host writes after a pause starts its transmission no earlier than the last
-  moment the simulator saw the line empty (it looks every half millisecond).
+  host writes after a pause starts its transmission no earlier than the
+  moment the simulator saw it arrive (it waits on the pseudo-terminal with
+  ``select``, which wakes as soon as a byte is there).
 
 The simulator records whether the laser is emitting at every moment
 (:attr:`GrblSimulator.laser_on`, :attr:`laser_events`): in laser mode only
@@ -141,6 +142,7 @@ class GrblSimulator:
         self._wfd: int | None = None
         self._pty: PseudoTerminal | None = None
         self._in = _Pacer(baud)
+        self._in_empty = True
         self._out_pacer = _Pacer(baud)
         # firmware state
         self._rx = bytearray()
@@ -307,13 +309,21 @@ class GrblSimulator:
 
     def _wait(self, timeout: float) -> None:
         fd = self._rfd
-        if fd is None or self._in.wait(time.monotonic()) > 0:
-            time.sleep(max(timeout, 0.0002))
+        if fd is None:
+            time.sleep(timeout)
+            return
+        paced = self._in.wait(time.monotonic())
+        if paced > 0:
+            time.sleep(min(timeout, max(paced, 0.0002)))
             return
         try:
-            select.select([fd], [], [], timeout)
+            ready, _, _ = select.select([fd], [], [], timeout)
         except (OSError, ValueError):
             time.sleep(timeout)
+            return
+        if ready and self._in_empty:
+            # the host wrote while the line was idle: its bytes start crossing the wire now
+            self._in.mark_idle(time.monotonic())
 
     def _pump_input(self, now: float) -> None:
         fd = self._rfd
@@ -326,6 +336,7 @@ class GrblSimulator:
             data = os.read(fd, allowed)
         except BlockingIOError:
             self._in.mark_idle(now)
+            self._in_empty = True
             return
         except OSError:
             self._close_link()
@@ -335,7 +346,8 @@ class GrblSimulator:
                 self._close_link()  # the host closed its end of the pipe
             return
         self._in.used(now, len(data))
-        if len(data) < allowed:
+        self._in_empty = len(data) < allowed
+        if self._in_empty:
             self._in.mark_idle(now)  # the host's bytes so far are all in: later ones start from now
         self.bytes_in += len(data)
         for byte in data:
