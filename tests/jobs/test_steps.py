@@ -196,3 +196,20 @@ def test_confirm_records_ticked_items(db, submitted):
     steps.confirm(db, submitted, "laser_cut", operator="ana", ticked=[0, 2])
     ev = db.events(submitted)[-1]
     assert ev["kind"] == "step_confirmed" and ev["detail"]["ticked"] == [0, 2] and ev["detail"]["was"] == "started"
+
+
+def test_step_is_on_disk_as_started_before_the_machine_gets_anything(db, submitted, data_dir, tmp_path):
+    from jobs.db import JobDB
+
+    computed(db, submitted)
+    seen = {}
+
+    class Watching(FakeMachine):
+        def run(self, step, files, settings, progress, cancel):
+            with JobDB.in_folder(data_dir) as other:  # another connection sees only committed data
+                row = other.step(submitted, step)
+                seen["state"], seen["attempts"] = row["state"], row["attempts"]
+            return super().run(step, files, settings, progress, cancel)
+
+    assert run_machine_step(db, submitted, "laser_cut", Watching("laser", tmp_path / "l.log")) == "done"
+    assert seen == {"state": "started", "attempts": 1}
