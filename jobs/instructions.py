@@ -51,9 +51,14 @@ def step_instructions(step: StepName, material: dict[str, Any], hoop: Hoop,
     files : list of dict, optional
         The job's current ``artifacts`` rows.
     """
-    step = StepName(step)
+    out = _step_instructions(StepName(step), material, hoop, pick_files(files or [], StepName(step)))
+    out["settings"]["material"] = {k: material[k] for k in (
+        "key", "name", "thickness_mm", "weight_g_m2", "bending_rigidity_mN_m", "cut", "engrave")}
+    return out
+
+
+def _step_instructions(step: StepName, material: dict[str, Any], hoop: Hoop, chosen: list[str]) -> dict[str, Any]:
     mat = f"{material['name']} ({material['thickness_mm']:g} mm, {material['weight_g_m2']:g} g/m²)"
-    chosen = pick_files(files or [], step)
     if step == StepName.LASER_CUT:
         return {
             "title": "Laser-cut the layout",
@@ -64,7 +69,7 @@ def step_instructions(step: StepName, material: dict[str, Any], hoop: Hoop,
                 "Do not move or take out the sheet after cutting: the stabiliser and the "
                 "calibration grid go on in place.",
             ],
-            "settings": {"cut": material["cut"], "material": material["key"]},
+            "settings": {"cut": material["cut"]},
             "files": chosen,
         }
     if step == StepName.STABILISER:

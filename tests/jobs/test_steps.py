@@ -62,6 +62,9 @@ def test_instructions_carry_material_settings(db, submitted):
     text = " ".join(by["embroider"]["checklist"]).lower()
     assert "engraved cross" in text and "colour stop" in text and "bobbin" in text
     assert "bobbin" in " ".join(by["wash"]["checklist"]) and "stabiliser" in by["wash"]["summary"]
+    for step in ("laser_cut", "stabiliser", "engrave", "embroider", "wash"):
+        assert by[step]["settings"]["material"]["key"] == "felt"
+        assert by[step]["settings"]["material"]["bending_rigidity_mN_m"] == felt["bending_rigidity_mN_m"]
 
 
 def test_material_edit_reaches_instructions_of_later_jobs(db, meshes):
