@@ -125,12 +125,21 @@ def _run_graph(ctx: RunContext) -> list[Path]:
 
 
 def _run_layout(ctx: RunContext) -> list[Path]:
-    from .layout import draw_layout, layout
+    from .layout import draw_layout, layout, layout_with_splits
 
-    lay = layout(
-        ctx.results["flatten"], ctx.results["graph"], ctx.results["mesh"], ctx.params,
-        progress=ctx.sub_progress("layout"), cancel=ctx.cancel,
-    )
+    files: list[Path] = []
+    args = (ctx.results["flatten"], ctx.results["graph"], ctx.results["mesh"], ctx.params)
+    if ctx.params.layout.split_unpackable:
+        lay, flat, graph, seg = layout_with_splits(*args, progress=ctx.sub_progress("layout"), cancel=ctx.cancel)
+        if seg is not None:
+            # later stages work on the split patches: replace and re-save the earlier results
+            ctx.results.update({"segment": seg, "flatten": flat, "graph": graph})
+            ctx.metrics["patches"] = int(seg.n_patches)
+            files += save_result(seg, ctx.out_dir, "segmentation")
+            files += save_result(flat, ctx.out_dir, "flat_patches")
+            files += save_result(graph, ctx.out_dir, "patch_graph")
+    else:
+        lay = layout(*args, progress=ctx.sub_progress("layout"), cancel=ctx.cancel)
     ctx.results["layout"] = lay
     w, h = lay.bbox_mm[2] - lay.bbox_mm[0], lay.bbox_mm[3] - lay.bbox_mm[1]
     ctx.metrics.update(
@@ -149,7 +158,7 @@ def _run_layout(ctx: RunContext) -> list[Path]:
             "layout_splits": list(lay.splits),
         }
     )
-    files = save_result(lay, ctx.out_dir, "layout")
+    files += save_result(lay, ctx.out_dir, "layout")
     files += write_picture(ctx, draw_layout(lay, ctx.results["flatten"]), "layout")
     return files
 

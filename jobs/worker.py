@@ -151,7 +151,10 @@ def run_job(db: JobDB, lease: Lease, *, runner: Runner | None = None, lease_s: f
         return "lost"
     except Cancelled as exc:
         if shutdown is not None and shutdown.is_set() and queue.still_held(db, lease):
-            queue.release(db, lease, "worker stopped")
+            try:
+                queue.release(db, lease, "worker stopped")
+            except LeaseLost:
+                return "lost"
             return "released"
         if queue.still_held(db, lease):  # cancelled by its own token for another reason
             return _fail(db, lease, current["stage"], exc)
@@ -213,7 +216,12 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
                 shutdown.wait(poll_s)
                 continue
             t0 = time.perf_counter()
-            outcome = run_job(db, lease, runner=runner, lease_s=lease_s, shutdown=shutdown)
+            try:
+                outcome = run_job(db, lease, runner=runner, lease_s=lease_s, shutdown=shutdown)
+            except JobError as exc:
+                # The outcome could not be written (say the database stayed locked): the job
+                # keeps its expired lease and is reclaimed and recomputed, which is safe.
+                outcome = f"not recorded ({exc.message})"
             done += 1
             if log:
                 log(f"{owner}: job {lease.job_id} {outcome} in {time.perf_counter() - t0:.1f} s")
