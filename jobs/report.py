@@ -37,7 +37,8 @@ def job_report(db: JobDB, job_id: int) -> dict[str, Any]:
     nxt = next_step(db, job_id)
     out = _times(dict(job))
     out["next_step"] = nxt.value if nxt else None
-    out["steps"] = [_times(s) for s in db.steps(job_id)]
+    names = {d["id"]: d["name"] for d in db.devices()}
+    out["steps"] = [{**_times(s), "device": names.get(s["device_id"])} for s in db.steps(job_id)]
     out["events"] = [_times(e) for e in db.events(job_id)]
     out["files"] = [_times(a) for a in current_artifacts(db, job_id)]
     return out

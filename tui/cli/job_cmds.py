@@ -107,7 +107,7 @@ def cmd_job(args: argparse.Namespace) -> int:
         extra = " ".join(x for x in (
             f"attempts {s['attempts']}" if s["attempts"] else "",
             f"by {s['operator']}" if s["operator"] else "",
-            f"device {s['device_id']}" if s["device_id"] else "",
+            f"on {s['device']}" if s["device"] else "",
             s["started_at"] or "", f"- {s['message']}" if s["message"] else "") if x)
         print(f"  {s['name']:<11} {s['state']:<16} {extra}")
         if s["note"]:
