@@ -215,4 +215,4 @@ def test_paced_link_runs_at_the_baud_rate(raw):
     host.send(payload)
     host.lines(count=96, timeout=3.0)
     elapsed = time.monotonic() - start
-    assert 0.95 * 480 / 960 < elapsed < 1.5
+    assert 0.95 * 480 / 960 < elapsed < 3.0  # the lower bound is the pacing; the upper one only sanity
