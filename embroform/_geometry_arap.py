@@ -134,6 +134,17 @@ def _max_safe_step(uv: np.ndarray, step: np.ndarray, tris: np.ndarray) -> float:
     return float(min(1.0, 0.8 * roots.min()))
 
 
+def _pinned_solver(lap: sp.csc_matrix):
+    """Factor ``lap`` with vertex 0 pinned (it fixes the translation).
+
+    Returns the factorisation of ``lap[1:, 1:]`` and column 0 below the
+    diagonal, shape (n - 1, 1), for moving the pinned vertex to the right side.
+    """
+    lap = lap.tocsc()
+    col0 = lap[1:, 0].toarray()
+    return splu(lap[1:, 1:].tocsc()), col0
+
+
 def _two_far_vertices(points: np.ndarray, loop: np.ndarray) -> tuple[int, int]:
     p = points[loop]
     a = int(loop[np.argmax(np.linalg.norm(p - p[0], axis=1))])
@@ -220,9 +231,7 @@ def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterati
     w = np.repeat(areas, 2)
     gw = g.T.multiply(w).tocsr()
     lap = (gw @ g).tocsc()
-    free = np.arange(1, n)
-    solver = splu(lap[free][:, free].tocsc())
-    lap_f0 = lap[free][:, [0]]
+    solver, lap_f0 = _pinned_solver(lap)
 
     def flip_free(u: np.ndarray) -> bool:
         return bool(np.all(signed_areas(u, tris) > _AREA_EPS * area3d))
@@ -238,7 +247,7 @@ def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterati
             prev = energy
             rhs = gw @ rot.transpose(0, 2, 1).reshape(-1, 2)
             target = u.copy()
-            target[free] = solver.solve(rhs[free] - lap_f0 @ u[[0]])
+            target[1:] = solver.solve(rhs[1:] - lap_f0 * u[0])
             step = target - u
             u = u + (_max_safe_step(u, step, tris) if safe else 1.0) * step
             if not safe and flip_free(u):
@@ -289,16 +298,15 @@ def polish_edge_lengths(points: np.ndarray, tris: np.ndarray, uv: np.ndarray, it
     _, areas = local_frames(points, tris)
     half = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
     hw = np.tile(areas / 3.0, 3)
-    key = np.sort(half, axis=1)
-    edges, inv = np.unique(key, axis=0, return_inverse=True)
+    lo, hi = half.min(axis=1), half.max(axis=1)
+    ukey, inv = np.unique(lo * n + hi, return_inverse=True)
+    edges = np.stack([ukey // n, ukey % n], axis=1)
     w = np.bincount(inv.reshape(-1), weights=hw, minlength=len(edges))
     length = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1)
     k = w / np.maximum(length, 1e-300) ** 2
     i, j = edges[:, 0], edges[:, 1]
     lap = sp.coo_matrix((np.r_[k, k, -k, -k], (np.r_[i, j, i, j], np.r_[i, j, j, i])), shape=(n, n)).tocsc()
-    free = np.arange(1, n)
-    solver = splu(lap[free][:, free].tocsc())
-    lap_f0 = lap[free][:, [0]]
+    solver, lap_f0 = _pinned_solver(lap)
     inc = sp.coo_matrix((np.r_[np.ones(len(i)), -np.ones(len(j))], (np.r_[i, j], np.r_[np.arange(len(i)), np.arange(len(j))])), shape=(n, len(edges))).tocsr()
     prev = np.inf
     for _ in range(iterations):
@@ -311,7 +319,7 @@ def polish_edge_lengths(points: np.ndarray, tris: np.ndarray, uv: np.ndarray, it
         target_vec = vec * (length / np.maximum(cur, 1e-300))[:, None]
         rhs = inc @ (target_vec * k[:, None])
         target = uv.copy()
-        target[free] = solver.solve(rhs[free] - lap_f0 @ uv[[0]])
+        target[1:] = solver.solve(rhs[1:] - lap_f0 * uv[0])
         step = target - uv
         uv = uv + _max_safe_step(uv, step, tris) * step
     return uv

@@ -180,15 +180,16 @@ def grow(graph: DualGraph, allowed: np.ndarray, seeds: list[tuple[int, int]], fa
 
 
 def _reconnect(topo: Topology, labels: np.ndarray, seeds: np.ndarray) -> np.ndarray:
-    """Give region pieces without a seed to the neighbouring region they touch most."""
+    """Give pieces of the seeds' regions that hold no seed to the neighbouring region they touch most."""
     from ._geometry_mesh import face_components
 
     labels = labels.copy()
     seed_set = set(seeds.tolist())
+    regions = sorted(set(labels[seeds].tolist()) - {-1})
     nb = topo.neighbors
     for _ in range(4):
         changed = False
-        for r in sorted(set(labels[labels >= 0].tolist())):
+        for r in regions:
             comp = face_components(topo, labels == r)
             n = int(comp.max()) + 1
             if n <= 1:

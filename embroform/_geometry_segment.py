@@ -24,6 +24,7 @@ from .progress import CancelToken, Progress
 _INVALID = 1e30
 _INVALID_RMS = 0.1
 _COARSE_REGION = 0.04
+_FAIR_GAIN = 0.03
 
 
 class Segmenter:
@@ -218,8 +219,8 @@ class Segmenter:
             path.append(int(pred[path[-1]]))
         path = path[::-1]
         old_len = float(np.linalg.norm(np.diff(topo.vertices[chain], axis=0), axis=1).sum())
-        if dist[v] >= old_len * (1 - 1e-9):
-            return None
+        if dist[v] >= old_len * (1.0 - _FAIR_GAIN):
+            return None  # already nearly straight: not worth a re-cut
         pv = np.asarray(path, dtype=np.int64)
         pk = np.minimum(pv[:-1], pv[1:]) * nv + np.maximum(pv[:-1], pv[1:])
         cut = np.zeros(len(keys), dtype=bool)
