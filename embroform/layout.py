@@ -217,6 +217,9 @@ class Layout:
 FIT_ANGLES = 1440
 """Rotations of the whole layout tried (over 180 degrees) when fitting the hoop."""
 
+SAMPLES_PER_PATCH = 64
+"""Boundary samples per patch in the annealing (at least one per distance-field cell)."""
+
 GLUE_TOLERANCE = 1e-6
 """Two copies of a chain vertex closer than this fraction of the mesh size coincide (glued)."""
 
@@ -400,7 +403,9 @@ def prepare(
     seeds = [int(np.random.SeedSequence([params.seed, 5, i]).generate_state(1)[0]) for i in range(len(trees))]
     cap = 3.0 * clearance * size_lb if not fixed else 1.5 * clearance / fixed
     fields = distance_fields(flat, pad=cap)
-    samples = [boundary_samples(q, float(c)) for q, c in zip(polys, fields.cell, strict=True)]
+    perimeter = np.asarray([np.linalg.norm(np.roll(q, -1, 0) - q, axis=1).sum() for q in polys])
+    spacing = np.maximum(fields.cell, perimeter / SAMPLES_PER_PATCH)
+    samples = [boundary_samples(q, float(c)) for q, c in zip(polys, spacing, strict=True)]
     counts = np.asarray([len(s) for s in samples], np.int64)
     hulls = [convex_hull(q) for q in polys]
     hmax = max(len(h) for h in hulls)
@@ -409,7 +414,7 @@ def prepare(
         samples=np.vstack(samples),
         s_start=np.cumsum(counts) - counts,
         s_count=counts,
-        s_spacing=fields.cell.copy(),
+        s_spacing=spacing,
         hulls=hull_arr,
         fields=fields,
         width_mm=usable[0],
@@ -665,7 +670,7 @@ def layout_with_splits(
     params: Params,
     progress: Progress = no_progress,
     cancel: CancelToken = NEVER,
-    max_splits: int = 8,
+    max_splits: int = 12,
 ) -> tuple[Layout, FlatPatches, PatchGraph, Segmentation | None]:
     """:func:`layout`, splitting offending patches until the shape packs (the paper's remedy).
 
@@ -690,8 +695,15 @@ def layout_with_splits(
     """
     splits: list[str] = []
     seg = None
+    lp = params.layout
+    # while splitting, collisions are found with a short schedule; the result gets the full one
+    quick = params.replace(
+        layout={"anneal_max_iter": max(200, lp.anneal_max_iter // 4), "spanning_trees": min(lp.spanning_trees, 8)}
+    )
     for _round in range(max_splits + 1):
         try:
+            if splits:
+                layout(flat, graph, mesh, quick, progress, cancel)
             lay = layout(flat, graph, mesh, params, progress, cancel)
             return replace(lay, splits=tuple(splits)), flat, graph, seg
         except UnpackableError as err:

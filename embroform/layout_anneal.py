@@ -7,7 +7,7 @@ only its hull extents and its distance terms against the rest are recomputed.
 
 Cost of a state (``objective="bbox"``, the paper's)::
 
-    f = size / size_lb + penalty * (overlap / area + sum(clearance violation) / c)
+    f = size / size_lb + w * (overlap / area + sum(clearance violation) / c)
 
 ``size`` is the hoop-aspect bounding box of the layout in mesh units per mm
 of usable hoop (its inverse is the scale in mm per mesh unit), minimised over
@@ -15,11 +15,12 @@ of usable hoop (its inverse is the scale in mm per mesh unit), minimised over
 area alone would need. ``c`` is the clearance in mesh units at the state's
 own scale (``clearance_mm * size``), or at the requested scale. ``overlap``
 sums how deep boundary samples of a patch lie inside a non-adjacent patch
-(signed distance fields, tolerance 0.75 grid cells). Tree-adjacent pairs need
-no test: their relative placement is fixed by the chosen edge, and only
-edges at which they do not overlap (checked exactly) are allowed.
-``objective="overlap"`` drops the size term (the naive formulation; used
-for the benchmark comparison).
+(signed distance fields, tolerance 0.75 grid cells). The penalty weight ``w``
+grows from 1 to ``Problem.penalty`` over the first half of the run. Tree-
+adjacent pairs need no test: their relative placement is fixed by the chosen
+edge, and only edges at which they do not overlap (checked exactly) are
+allowed. ``objective="overlap"`` drops the size term (the naive formulation;
+used for the benchmark comparison).
 
 Runs are independent per tree and seeded per tree, so a pool of processes
 gives the same answer as one process.
@@ -190,6 +191,8 @@ def junction_pairs(n: int, hinges: list[tuple[int, int, np.ndarray]]) -> np.ndar
         for g in ends:
             at.setdefault(int(g), []).append((u, v))
     out = np.zeros((n, n), dtype=bool)
+    rows: list[int] = []
+    cols: list[int] = []
     for pairs in at.values():
         if len(pairs) < 2:
             continue
@@ -201,8 +204,21 @@ def junction_pairs(n: int, hinges: list[tuple[int, int, np.ndarray]]) -> np.ndar
             groups.setdefault(_find(comp, x), []).append(x)
         for members in groups.values():
             if len(members) > 2:
-                m = np.asarray(members)
-                out[np.ix_(m, m)] = True
+                for x in members:
+                    rows.extend([x] * len(members))
+                    cols.extend(members)
+    if rows:
+        out[rows, cols] = True
+    return out
+
+
+def _inv(m: np.ndarray) -> np.ndarray:
+    """Inverse of one (3, 3) rigid motion."""
+    out = np.empty((3, 3))
+    rt = m[:2, :2].T
+    out[:2, :2] = rt
+    out[:2, 2] = -rt @ m[:2, 2]
+    out[2] = (0.0, 0.0, 1.0)
     return out
 
 
@@ -234,7 +250,9 @@ class Annealer:
         self.field_par = np.stack(
             [f.origin[:, 0], f.origin[:, 1], f.inv_cell, f.nx, f.ny, f.offset, tol], axis=1
         )
-        self.gsafe = 0.75 * np.maximum(f.cell[:, None], f.cell[None, :])
+        # distance-field error plus half a sample gap: the annealing keeps this much extra clearance
+        err = 0.75 * f.cell + 0.5 * problem.s_spacing
+        self.gsafe = np.maximum(err[:, None], err[None, :])
         usable = [b for b, al in enumerate(problem.allowed) if len(al)]
         self.bnd = np.asarray(usable, dtype=np.int64)
         self.bnd_a = np.asarray([problem.pairs[b][0] for b in usable], dtype=np.int64)
@@ -274,6 +292,11 @@ class Annealer:
             rest[sub] = False
             self.rest_mask.append(rest)
         self.rest_idx = [np.flatnonzero(r) for r in self.rest_mask]
+        # flat indices of the (subtree x rest) block and its transpose in an (n, n) matrix
+        self.block = [
+            np.concatenate([(s[:, None] * n + r[None, :]).ravel(), (r[:, None] * n + s[None, :]).ravel()])
+            for s, r in zip(self.sub, self.rest_idx, strict=True)
+        ]
         # tree edges sharing a patch with each tree edge (junctions can only form among them)
         self.near_edges = []
         for e, (_b, u, v) in enumerate(tree.edges):
@@ -467,14 +490,11 @@ class Annealer:
                 ex_n = self.exempt(choice, extra=(y, x, en2[k2]), drop=e)
             i, j = self.candidates(ext_n, s, self.rest_mask[e], adj_n)
             d, o = self.pair_terms(t_n, i, j)
-            block = np.ix_(s, self.rest_idx[e])
-            block_t = np.ix_(self.rest_idx[e], s)
+            block = self.block[e]
             dmin_n = dmin.copy()
             ov_n = ov.copy()
-            dmin_n[block] = BIG
-            dmin_n[block_t] = BIG
-            ov_n[block] = 0.0
-            ov_n[block_t] = 0.0
+            dmin_n.ravel()[block] = BIG
+            ov_n.ravel()[block] = 0.0
             dmin_n[i, j] = dmin_n[j, i] = d
             ov_n[i, j] = ov_n[j, i] = o
             base_n, pen_n = self.cost(size_n, dmin_n, ov_n, ex_n, adj_n)
@@ -507,7 +527,7 @@ class Annealer:
                 y, x = (a2, bb2) if not ins[a2] else (bb2, a2)
                 al2, m2, _en2 = edge_motions(self.p, b2, y)
                 k2 = int(r[3] * len(al2))
-                delta = t[y] @ m2[k2] @ invert_rigid(t[x])
+                delta = t[y] @ m2[k2] @ _inv(t[x])
                 return e, self.sub[e], delta, (b2, y, x, k2)
         if not len(self.movable):
             return None
@@ -527,7 +547,7 @@ class Annealer:
                 new = (old + 1) % len(al)
         _b, u, v = self.tree.edges[e]
         self._last_new = new
-        delta = t[u] @ self.mot[e][new] @ invert_rigid(t[v])
+        delta = t[u] @ self.mot[e][new] @ _inv(t[v])
         return e, self.sub[e], delta, None
 
     def _rehinge(self, e: int, new_edge: tuple[int, int, int, int], choice: np.ndarray) -> np.ndarray:

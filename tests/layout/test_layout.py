@@ -278,3 +278,34 @@ def test_runner_writes_layout_files_and_metrics(box_case, tmp_path):
     assert 0 < m["hoop_fill"] < 1 and m["spanning_trees"] == 3 and m["anneal_states_per_s"] > 0
     assert m["object_max_dim_mm"] == pytest.approx(2.0 * m["layout_scale_mm_per_unit"], rel=1e-3)
     json.dumps(m)
+
+
+# ------------------------------------------------------------------ splitting
+
+
+def test_split_patch_cuts_a_patch_into_flat_disks_and_rebuilds_the_graph():
+    from embroform.layout_split import Collision, split_patch
+
+    mesh, _labels, flat, graph = box((1.0, 1.0, 1.0), cells=4)
+    p = flat.patches[0]
+    lo, hi = p.uv.min(axis=0), p.uv.max(axis=0)
+    col = Collision(0, 2, -1, np.array([lo[0], (lo[1] + hi[1]) / 2]), np.array([hi[0], (lo[1] + hi[1]) / 2]))
+    flat2, graph2, seg, report = split_patch(mesh, flat, col)
+    assert len(flat2.patches) == 7 and seg.n_patches == 7
+    new = flat2.patches[6]
+    assert new.index == 6 and "patch 0 split into patches 0, 6" in report
+    assert sorted(np.concatenate([flat2.patches[0].faces, new.faces]).tolist()) == sorted(p.faces.tolist())
+    for q in (flat2.patches[0], new):
+        assert polygon_area(q.uv[q.boundary]) > 0  # a counter-clockwise disk, uv kept
+        assert np.allclose(q.uv, p.uv[[int(np.flatnonzero(p.vertices == g)[0]) for g in q.vertices]])
+    assert any(set(b.patches) == {0, 6} for b in graph2.boundaries)
+    lay = layout(flat2, graph2, mesh, fast_params())
+    assert lay.overlap_area_mm2 == 0 and lay.n_patches == 7
+
+
+def test_split_refuses_a_cut_that_leaves_nothing():
+    from embroform.layout_split import Collision, split_patch
+
+    mesh, _labels, flat, _graph = box((1.0, 1.0, 1.0), cells=1)  # two triangles per side: too small to cut
+    with pytest.raises(LayoutError):
+        split_patch(mesh, flat, Collision(0, 2, -1, np.zeros(2), np.ones(2)))

@@ -1,0 +1,126 @@
+"""Benchmark of the layout stage (paper section 4.1): speed, object size, objective comparison.
+
+For each mesh: segment, flatten and build the graph (not timed), then
+
+1. the whole layout stage with the paper's schedule (20 trees x 5000
+   iterations, both cores): wall time, annealing states per second, the
+   object size reached in the hoop, overlap and clearance (with
+   ``--split``, offending patches are split until the shape packs);
+2. the same trees annealed twice, once with the bounding-box objective and
+   once with overlap alone (the naive formulation), side by side: the object
+   size each reaches (from its best box, and after the exact checks).
+
+Run from the repository root::
+
+    python benchmarks/bench_layout.py                 # spot, fandisk, knight
+    python benchmarks/bench_layout.py --split         # split unpackable shapes
+    python benchmarks/bench_layout.py --meshes spot.obj --iterations 1000
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from embroform.errors import EmbroFormError
+from embroform.flatten import flatten
+from embroform.graph import build_graph
+from embroform.layout import finish, layout, layout_with_splits, prepare
+from embroform.layout_anneal import Schedule, anneal_trees, default_workers, states_per_second
+from embroform.mesh import load_mesh
+from embroform.params import Params, parse_hoop
+from embroform.progress import NEVER, no_progress
+from embroform.segment import segment
+
+MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--meshes", nargs="*", default=["spot.obj", "fandisk.obj", "decimated-knight.off"])
+    ap.add_argument("--mesh-dir", type=Path, default=MESHES)
+    ap.add_argument("--hoop", default="bernina-jumbo")
+    ap.add_argument("--iterations", type=int, default=5000)
+    ap.add_argument("--trees", type=int, default=20)
+    ap.add_argument("--workers", type=int, default=0)
+    ap.add_argument("--split", action="store_true", help="split unpackable shapes (--split-unpackable)")
+    ap.add_argument("--no-compare", action="store_true", help="skip the objective comparison")
+    args = ap.parse_args(argv)
+    params = Params().replace(
+        hoop=parse_hoop(args.hoop),
+        layout={"anneal_max_iter": args.iterations, "spanning_trees": args.trees, "workers": args.workers},
+    )
+    workers = args.workers or default_workers()
+    print(f"hoop {params.hoop.name} {params.hoop.width_mm:g} x {params.hoop.height_mm:g} mm, "
+          f"{args.trees} trees x {args.iterations} iterations, {workers} worker(s)")
+    rows = []
+    for name in args.meshes:
+        path = args.mesh_dir / name
+        if not path.exists():
+            print(f"{name}: not found in {args.mesh_dir}", file=sys.stderr)
+            continue
+        mesh = load_mesh(path)
+        seg = segment(mesh, params.segment, seed=params.seed)
+        flat = flatten(mesh, seg, params.flatten)
+        graph = build_graph(mesh, seg)
+        print(f"\n== {name}: {seg.n_patches} patches, {len(graph.boundaries)} boundaries")
+        t0 = time.perf_counter()
+        try:
+            if args.split:
+                lay, flat2, _g, _s = layout_with_splits(flat, graph, mesh, params)
+            else:
+                lay, flat2 = layout(flat, graph, mesh, params), flat
+            wall = time.perf_counter() - t0
+            rows.append((name, f"{lay.object_max_dim_mm:.1f}", f"{wall:.1f}", f"{lay.anneal_states_per_s:.0f}",
+                         f"{lay.overlap_area_mm2:.3g}", f"{lay.min_clearance_mm:.2f}", f"{lay.hoop_fill:.3f}",
+                         str(len(flat2.patches)), str(len(lay.splits))))
+            print(f"layout stage {wall:.1f} s, {lay.anneal_states_per_s:.0f} states/s, "
+                  f"object {lay.object_max_dim_mm:.1f} mm (pruned {len(lay.pruned)} boundaries)")
+            for s in lay.splits:
+                print(f"  split: {s}")
+            for n in lay.notes:
+                print(f"  note: {n}")
+        except EmbroFormError as err:
+            wall = time.perf_counter() - t0
+            rows.append((name, "unpackable", f"{wall:.1f}", "-", "-", "-", "-", str(seg.n_patches), "-"))
+            print(f"layout stage {wall:.1f} s: {err.message}")
+        if not args.no_compare:
+            compare(flat, graph, mesh, params, workers)
+    print("\nobject size reached in the hoop")
+    head = ("mesh", "object mm", "time s", "states/s", "overlap mm2", "clearance mm", "fill", "patches", "splits")
+    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(head)]
+    print("  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)))
+    for r in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+    return 0
+
+
+def compare(flat, graph, mesh, params: Params, workers: int) -> None:
+    """The same trees with the bounding-box objective and with overlap alone."""
+    try:
+        prep = prepare(flat, graph, mesh, params)
+    except EmbroFormError as err:
+        print(f"objective comparison skipped: {err.message}")
+        return
+    lp = params.layout
+    schedule = Schedule(lp.anneal_t0, lp.anneal_cooling, lp.anneal_max_iter)
+    print(f"objective comparison on the same {len(prep.trees)} trees:")
+    print(f"  {'objective':<10} {'box-implied object mm':>22} {'penalty':>9} {'after exact checks':>20} {'states/s':>9}")
+    for objective in ("bbox", "overlap"):
+        t0 = time.perf_counter()
+        results = anneal_trees(prep.problem, prep.trees, prep.seeds, schedule, objective=objective, workers=workers,
+                               progress=no_progress, cancel=NEVER)
+        rate = states_per_second(results, time.perf_counter() - t0)
+        best = min(results, key=lambda r: (r.penalty > 0, r.penalty if objective == "overlap" else r.cost))
+        implied = prep.mesh_max_dim / best.size
+        try:
+            final = f"{finish(prep, results, flat, params, rate).object_max_dim_mm:.1f} mm"
+        except EmbroFormError:
+            final = "overlaps"
+        print(f"  {objective:<10} {implied:>22.1f} {best.penalty:>9.3g} {final:>20} {rate:>9.0f}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
