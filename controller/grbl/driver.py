@@ -33,25 +33,21 @@ import re
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from enum import StrEnum
+from dataclasses import dataclass
 from types import MappingProxyType
-from typing import NamedTuple
 
 from embroform.progress import NEVER, CancelToken
 
 from ..errors import (
     ConnectionLost,
-    DeviceError,
     DeviceStalled,
-    GrblAlarm,
     GrblError,
     LaserNotReady,
     ProtocolError,
 )
 from ..transports import ByteTransport
-from .codes import PLANNER_BLOCKS, RX_BUFFER_SIZE, Realtime, alarm_meaning, error_meaning
-from .program import Program, ProgramLine, prepare
+from .codes import RX_BUFFER_SIZE, Realtime
+from .program import Program, prepare
 from .protocol import (
     AlarmReply,
     Banner,
@@ -64,6 +60,17 @@ from .protocol import (
     Unknown,
     parse_line,
 )
+from .streaming import Outcome, StreamMode, StreamProgress, StreamResult, _Stream
+
+__all__ = [
+    "OVERRIDES",
+    "GrblDriver",
+    "MachineInfo",
+    "Outcome",
+    "StreamMode",
+    "StreamProgress",
+    "StreamResult",
+]
 
 _VERSION = re.compile(r"\[VER:(\d+\.\d+[a-z]?)")
 
@@ -71,24 +78,6 @@ OVERRIDES = frozenset(
     {r for r in Realtime if r >= Realtime.FEED_100} | {Realtime.JOG_CANCEL, Realtime.SPINDLE_STOP}
 )
 """Realtime bytes accepted by :meth:`GrblDriver.override`."""
-
-
-class StreamMode(StrEnum):
-    """How lines are paced to GRBL."""
-
-    CHARACTER_COUNTING = "count"
-    """Fill the 128-byte receive buffer; the fast, standard way."""
-    SEND_RESPONSE = "response"
-    """One line at a time, each after the previous ``ok``."""
-
-
-class Outcome(StrEnum):
-    """How a stream ended."""
-
-    DONE = "done"
-    FAILED = "failed"
-    ABORTED = "aborted"
-    INTERRUPTED = "interrupted"
 
 
 @dataclass(frozen=True)
@@ -119,39 +108,6 @@ class MachineInfo:
     def rapid(self) -> tuple[float, float, float]:
         s = self.settings
         return (float(s.get(110, 6000)), float(s.get(111, 6000)), float(s.get(112, 600)))
-
-
-class StreamProgress(NamedTuple):
-    """Progress of a stream, reported to the ``on_progress`` callback."""
-
-    lines_acked: int
-    lines_total: int
-    bytes_acked: int
-    bytes_total: int
-    fraction: float
-    """0..1 by estimated machine time (bytes when the job has no timed moves)."""
-    eta_s: float | None
-    in_flight: int
-    """Bytes sent and not yet acknowledged (never over the receive buffer)."""
-    report: StatusReport | None
-    """The last status report."""
-
-
-@dataclass(frozen=True)
-class StreamResult:
-    """How a stream ended and how far it got."""
-
-    outcome: Outcome
-    lines_acked: int
-    bytes_acked: int
-    lines_total: int
-    elapsed_s: float
-    peak_in_flight: int
-    """Most bytes in flight at once (at most ``rx_buffer``)."""
-    error: DeviceError | None = None
-    alarm: int | None = None
-    """``ALARM:N`` seen while halting (3 after a reset during motion)."""
-    messages: tuple[str, ...] = field(default=())
 
 
 class GrblDriver:
@@ -679,195 +635,3 @@ def _command_hint(code: int, line: str) -> str:
     if code == 8:
         return "Wait until the machine is idle."
     return f"Check the command {line!r}."
-
-
-class _Stream:
-    """One run of :meth:`GrblDriver.stream` (state kept off the driver)."""
-
-    def __init__(self, driver, program, mode, on_progress, cancel, wait_idle) -> None:
-        self.d: GrblDriver = driver
-        self.program: Program = program
-        self.mode = mode
-        self.on_progress = on_progress
-        self.cancel = cancel
-        self.wait_idle = wait_idle
-        self.cum = program.cumulative_seconds()
-        self.total_bytes = program.total_bytes
-        self.pending: collections.deque[tuple[ProgramLine, int]] = collections.deque()
-        self.in_flight = 0
-        self.peak = 0
-        self.sent = 0
-        self.acked = 0
-        self.bytes_acked = 0
-        self.report_seen = 0
-        self.start = driver.clock()
-        self.last_ack_time = self.start
-        self.status_at_ack = driver._status_count
-
-    # The loop: acknowledge, feed, poll, watch for faults, report.
-    def run(self) -> StreamResult:
-        d = self.d
-        lines = self.program.lines
-        with d._cond:
-            d._replies.clear()
-            d._last_rx = d.clock()
-            alarms_before = len(d._alarms)
-            self.report_seen = d._status_count
-        next_poll = d.clock()
-        status_at_done = None
-        try:
-            while True:
-                if d._abort.is_set() or self.cancel.cancelled:
-                    return self._halted(Outcome.ABORTED, None)
-                with d._cond:
-                    if d._lost is not None:
-                        raise d._lost
-                    replies = list(d._replies)
-                    d._replies.clear()
-                    new_alarms = d._alarms[alarms_before:]
-                    count = d._status_count
-                    last_rx = d._last_rx
-                error = self._acknowledge(replies)
-                if error is not None:
-                    if self.program.lines and self._in_check_mode():
-                        return self._finish(Outcome.FAILED, error)
-                    return self._halted(Outcome.FAILED, error)
-                if new_alarms:
-                    code = new_alarms[-1]
-                    return self._finish(Outcome.FAILED, GrblAlarm(code, alarm_meaning(code)), alarm=code)
-                self._feed(lines)
-                now = d.clock()
-                if count != self.report_seen:
-                    self.report_seen = count
-                    self._report()
-                if now >= next_poll:
-                    d.realtime(Realtime.STATUS)
-                    next_poll = now + d.poll_interval
-                if now - last_rx > d.stall_timeout:
-                    raise DeviceStalled(
-                        f"GRBL on {d.transport.name} stopped answering for {d.stall_timeout:g} s "
-                        f"(no 'ok', no status report) after {self.acked} of {len(lines)} lines.",
-                        "The job was halted (feed hold and reset sent). Check the machine and the "
-                        "cable; the job was not resumed and nothing was resent.",
-                    )
-                if self.sent == len(lines) and not self.pending:
-                    if not self.wait_idle:
-                        return self._finish(Outcome.DONE, None)
-                    if status_at_done is None:
-                        status_at_done = count
-                    report = d._status
-                    if count > status_at_done and report is not None and report.state in ("Idle", "Check"):
-                        self._report(done=True)
-                        return self._finish(Outcome.DONE, None)
-                with d._cond:
-                    if not d._replies and d._lost is None and not d._abort.is_set():
-                        d._cond.wait(min(0.02, max(0.0, next_poll - d.clock())))
-        except ConnectionLost as exc:
-            lost = ConnectionLost(
-                f"Lost the connection to {d.transport.name} after {self.acked} of {len(lines)} "
-                f"lines ({exc.message}); the job is interrupted.",
-                "Nothing was resent. The controller finishes the moves it had buffered, then stops; "
-                "check the machine, reconnect, and re-establish its position before a new run.",
-            )
-            lost.__cause__ = exc
-            return self._finish(Outcome.INTERRUPTED, lost)
-        except DeviceStalled as exc:
-            try:
-                d.feed_hold()
-                d.realtime(Realtime.RESET)
-            except ConnectionLost:
-                pass  # nothing more can be sent; the stall is what gets reported
-            return self._finish(Outcome.INTERRUPTED, exc)
-
-    def _idle_since_ack(self) -> bool:
-        report = self.d._status
-        return (
-            self.d._status_count > self.status_at_ack
-            and report is not None
-            and report.state in ("Idle", "Check")
-        )
-
-    def _in_check_mode(self) -> bool:
-        report = self.d._status
-        return report is not None and report.state == "Check"
-
-    def _acknowledge(self, replies) -> GrblError | None:
-        for reply in replies:
-            if not self.pending:
-                self.d.messages.append(f"unexpected {reply!r} with nothing in flight")
-                continue
-            line, size = self.pending.popleft()
-            self.in_flight -= size
-            self.acked += 1
-            self.bytes_acked += size
-            self.last_ack_time = self.d.clock()
-            self.status_at_ack = self.d._status_count
-            if isinstance(reply, ErrorReply):
-                return GrblError(reply.code, line.source_line, line.text, error_meaning(reply.code))
-        return None
-
-    def _feed(self, lines) -> None:
-        d = self.d
-        while self.sent < len(lines):
-            line = lines[self.sent]
-            size = len(line.text) + 1
-            if line.is_system and (self.pending or not self._idle_since_ack()):
-                return  # '$' commands need an idle machine (error:8 otherwise)
-            if self.mode is StreamMode.SEND_RESPONSE and self.pending:
-                return
-            elif self.pending and self.pending[-1][0].is_system:
-                return
-            if self.in_flight + size > d.rx_buffer:
-                return
-            d.transport.write(line.text.encode("ascii") + b"\n")
-            self.pending.append((line, size))
-            self.in_flight += size
-            self.peak = max(self.peak, self.in_flight)
-            self.sent += 1
-
-    def progress(self, done: bool = False) -> StreamProgress:
-        report = self.d._status
-        total_time = self.cum[-1]
-        n = len(self.program.lines)
-        if done:
-            fraction, eta = 1.0, 0.0
-        elif total_time > 0:
-            queued = 0
-            if report is not None and report.planner_free is not None:
-                queued = max(0, PLANNER_BLOCKS - report.planner_free)
-            executed = max(0, self.acked - queued)
-            left = total_time - self.cum[min(executed, n)]
-            fraction = 1.0 - left / total_time
-            eta = left
-        else:
-            fraction = self.bytes_acked / self.total_bytes if self.total_bytes else 1.0
-            eta = None
-        return StreamProgress(
-            self.acked, n, self.bytes_acked, self.total_bytes, fraction, eta, self.in_flight, report
-        )
-
-    def _report(self, done: bool = False) -> None:
-        if self.on_progress is not None:
-            self.on_progress(self.progress(done))
-
-    def _halted(self, outcome: Outcome, error: DeviceError | None) -> StreamResult:
-        try:
-            alarm = self.d.halt()
-        except (ConnectionLost, DeviceStalled) as exc:
-            return self._finish(Outcome.INTERRUPTED, error or exc)
-        finally:
-            self.d._abort.clear()  # the abort (if any) is done
-        return self._finish(outcome, error, alarm=alarm)
-
-    def _finish(self, outcome: Outcome, error: DeviceError | None, alarm: int | None = None) -> StreamResult:
-        return StreamResult(
-            outcome=outcome,
-            lines_acked=self.acked,
-            bytes_acked=self.bytes_acked,
-            lines_total=len(self.program.lines),
-            elapsed_s=self.d.clock() - self.start,
-            peak_in_flight=self.peak,
-            error=error,
-            alarm=alarm,
-            messages=tuple(self.d.messages),
-        )
