@@ -41,7 +41,7 @@ def still_demo(tmp_path) -> FakeBackend:
 @pytest.fixture
 def make_app() -> Callable[..., DashboardApp]:
     def make(backend, **kwargs) -> DashboardApp:
-        kwargs.setdefault("poll_interval", 0.05)
+        kwargs.setdefault("poll_interval", 0.1)
         kwargs.setdefault("tz", UTC)
         return DashboardApp(backend, **kwargs)
 

@@ -7,6 +7,8 @@ the laser is controller's GRBL simulator behind the real ``LaserService``.
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from jobs import steps
@@ -50,6 +52,22 @@ async def submit_and_open(pilot, app, backend, mesh) -> int:
     await pilot.press("enter")
     await wait_until(pilot, lambda: app.detail is not None and app.detail.job.state == "ready")
     return job_id
+
+
+def ready_job(backend, mesh) -> int:
+    """Submit ``mesh`` and compute it right here (jobs' own worker loop, in process, one job)."""
+    from jobs.worker import work
+
+    (job_id,) = backend.submit([mesh], "cotton", "bernina-jumbo")
+    work(backend.data_dir, burst=True, max_jobs=1)
+    assert backend.job(job_id).job.state == "ready"
+    return job_id
+
+
+async def open_ready(pilot, app, job_id: int) -> None:
+    await wait_until(pilot, lambda: app.started and app.jobs_seen, what="jobs shown")
+    app.open_job(job_id)
+    await wait_until(pilot, lambda: app.detail is not None and app.detail.job.state == "ready")
 
 
 async def test_whole_job_submit_to_done_with_the_colour_stop(make_real, make_app, mesh_file, tmp_path) -> None:
@@ -104,10 +122,11 @@ async def test_whole_job_submit_to_done_with_the_colour_stop(make_real, make_app
 
 async def test_abort_asks_says_the_laser_is_off_and_the_step_waits_for_redo(make_real, make_app, mesh_file,
                                                                             tmp_path) -> None:
-    backend = make_real(time_scale=0.5)  # the stand-in square takes ~16 s: time to abort
+    backend = make_real(time_scale=0.5, workers=0)  # the stand-in square takes ~16 s: time to abort
+    job_id = ready_job(backend, mesh_file)
     app = make_app(backend, start_dir=tmp_path)
     async with app.run_test(size=(80, 24)) as pilot:
-        job_id = await submit_and_open(pilot, app, backend, mesh_file)
+        await open_ready(pilot, app, job_id)
         await pilot.press("s")
         await answer_yes(pilot, app)
         sim = laser_of(backend).simulator
@@ -136,10 +155,11 @@ async def test_abort_asks_says_the_laser_is_off_and_the_step_waits_for_redo(make
 
 async def test_a_lost_laser_link_is_shown_and_the_step_is_not_resent(make_real, make_app, mesh_file,
                                                                      tmp_path) -> None:
-    backend = make_real(time_scale=0.5)
+    backend = make_real(time_scale=0.5, workers=0)
+    job_id = ready_job(backend, mesh_file)
     app = make_app(backend, start_dir=tmp_path)
     async with app.run_test(size=(80, 24)) as pilot:
-        job_id = await submit_and_open(pilot, app, backend, mesh_file)
+        await open_ready(pilot, app, job_id)
         await pilot.press("s")
         await answer_yes(pilot, app)
         sim = laser_of(backend).simulator
@@ -162,19 +182,12 @@ async def test_a_lost_laser_link_is_shown_and_the_step_is_not_resent(make_real, 
 
 async def test_restart_shows_a_step_the_dead_dashboard_left_started_as_needs_attention(
         make_real, make_app, mesh_file, tmp_path) -> None:
-    first = make_real()
-    first.start()
-    (job_id,) = first.submit([mesh_file], "cotton", "bernina-jumbo")
-    import time
-
-    end = time.monotonic() + 30
-    while first.job(job_id).job.state != "ready":
-        assert time.monotonic() < end, "compute did not finish"
-        time.sleep(0.1)
+    first = make_real(workers=0)
+    job_id = ready_job(first, mesh_file)
     # The dashboard that drove the laser dies right after recording the step as started.
     steps.start_step(first.db, job_id, "laser_cut", operator="dashboard", lease_s=0.05)
     first.close()
-    time.sleep(0.1)
+    time.sleep(0.1)  # the dead dashboard's 50 ms lease has expired
     second = make_real(workers=0)
     app = make_app(second, start_dir=tmp_path)
     async with app.run_test(size=(80, 24)) as pilot:
