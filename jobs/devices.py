@@ -59,8 +59,6 @@ class LaserAdapter:
 
     def run(self, step: StepName, files: list[Path], settings: dict[str, Any], progress: Progress,
             cancel: CancelToken) -> str:
-        from controller.grbl.driver import Outcome
-
         program = _pick(files, GCODE_SUFFIXES, step, "G-code file")
         self.service.start(program, check=False, cancel=cancel)
         while self.service.running:
@@ -71,14 +69,15 @@ class LaserAdapter:
         result = self.service.result
         if result is None:
             raise JobError(f"The laser ended step '{step}' without a result.", "Check the laser and its log.")
-        if result.outcome is Outcome.DONE:
+        outcome = str(result.outcome)  # controller's Outcome is a StrEnum: done/failed/aborted/interrupted
+        if outcome == "done":
             return f"{program.name}: {result.lines_acked} lines in {result.elapsed_s:.1f} s"
-        if result.outcome is Outcome.ABORTED:
+        if outcome == "aborted":
             raise Cancelled(f"The laser job {program.name} was aborted after {result.lines_acked} of "
                             f"{result.lines_total} lines.")
         if result.error is not None:
             raise result.error
-        raise JobError(f"The laser job {program.name} ended '{result.outcome}' after {result.lines_acked} of "
+        raise JobError(f"The laser job {program.name} ended '{outcome}' after {result.lines_acked} of "
                        f"{result.lines_total} lines.", "Check the machine before confirming or redoing the step.")
 
     def close(self) -> None:
