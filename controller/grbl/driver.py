@@ -493,7 +493,12 @@ class GrblDriver:
                 f"The laser on {self.transport.name} is in alarm.",
                 "Check the machine, then home it ('--home') or unlock it ('embroform laser unlock').",
             )
-        if state not in ("Idle", "Check"):
+        if state == "Check":
+            raise LaserNotReady(
+                f"GRBL on {self.transport.name} is in check mode ($C): a job would move nothing.",
+                "Leave check mode by sending '$C' (GRBL then resets), or reconnect.",
+            )
+        if state != "Idle":
             raise LaserNotReady(f"The laser is busy ({state}).", "Wait for it to finish or abort the running job.")
 
     # ------------------------------------------------------------ streaming

@@ -150,7 +150,10 @@ class _Stream:
                     if status_at_done is None:
                         status_at_done = count
                     report = d._status
-                    if count > status_at_done and report is not None and report.state in ("Idle", "Check"):
+                    # a report that arrived after the last 'ok' was made after it: idle with an
+                    # empty planner means the last move has run
+                    if (count > status_at_done and report is not None and report.state in ("Idle", "Check")
+                            and report.planner_free in (None, PLANNER_BLOCKS)):
                         self._report(done=True)
                         return self._finish(Outcome.DONE, None)
                 with d._cond:

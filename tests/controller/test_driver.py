@@ -203,3 +203,18 @@ def test_frame_traces_bounds_with_the_laser_off(make_driver):
     frame_lines = sim.received_lines[-8:]
     assert frame_lines[0] == "M5" and "G1X25.000Y15.000S0" in frame_lines
     assert sim.position == (5.0, 5.0, 0.0)
+
+
+def test_check_mode_left_on_is_refused(make_driver):
+    driver, sim = make_driver()
+    driver.command("$C")
+    with pytest.raises(LaserNotReady, match="check mode"):
+        driver.check_ready(job(5))
+
+
+def test_done_only_after_the_last_move_ran(make_sim, make_driver):
+    sim = make_sim(time_scale=5.0)
+    driver, _ = make_driver(sim)
+    result = driver.stream(prepare("M4S300\nG1X10F3000\nG1X20\nM5\n"))
+    assert result.outcome is Outcome.DONE
+    assert sim.position == (20.0, 0.0, 0.0) and sim.planner_blocks == 0 and not sim.laser_on
