@@ -6,6 +6,8 @@ import threading
 import time
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from controller.errors import GrblError, LaserNotReady, ProtocolError
 from controller.grbl.codes import Realtime
@@ -218,3 +220,33 @@ def test_done_only_after_the_last_move_ran(make_sim, make_driver):
     result = driver.stream(prepare("M4S300\nG1X10F3000\nG1X20\nM5\n"))
     assert result.outcome is Outcome.DONE
     assert sim.position == (20.0, 0.0, 0.0) and sim.planner_blocks == 0 and not sim.laser_on
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(lengths=st.lists(st.integers(min_value=4, max_value=79), min_size=1, max_size=120),
+       response=st.booleans())
+def test_property_count_never_exceeds_the_buffer_and_each_line_goes_once(make_sim, make_driver, lengths, response):
+    # dwell lines of the given lengths: "G4P0.000..." padded with zeros
+    text = "\n".join("G4P0." + "0" * (n - 5) if n > 5 else "G4P0" for n in lengths)
+    program = prepare(text)
+    sim = make_sim(time_scale=1000.0)
+    driver, _ = make_driver(sim)
+    mode = StreamMode.SEND_RESPONSE if response else StreamMode.CHARACTER_COUNTING
+    result = driver.stream(program, mode=mode)
+    assert result.outcome is Outcome.DONE
+    assert result.peak_in_flight <= 128 and sim.rx_peak <= 128 and sim.rx_dropped == 0
+    assert sim.received_lines[-len(program.lines):] == [line.text for line in program.lines]
+    assert len(sim.received_lines) == len(program.lines) + 1  # plus the handshake's '$$'
+
+
+def test_soft_reset_while_moving_reports_alarm_3_and_the_laser_goes_off(make_sim, make_driver):
+    sim = make_sim(time_scale=1.0)
+    driver, _ = make_driver(sim)
+    driver.stream(prepare("M4S400\nG1X200F600\n"), wait_idle=False)
+    deadline = time.monotonic() + 2.0
+    while not sim.laser_on and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert sim.laser_on
+    assert driver.soft_reset() == 3
+    assert not sim.laser_on and driver.query_status().state == "Alarm"
+    assert Realtime.RESET in sim.realtime_received and "ALARM:3" in driver.messages[-2]
