@@ -17,6 +17,7 @@ the backend gets its own :class:`jobs.db.JobDB`.
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 import signal
@@ -226,12 +227,26 @@ class JobsBackend:
         if self.workers > 0 and not self._procs:
             cmd = [sys.executable, "-m", "tui", "--data-dir", str(self.data_dir), "-q", "worker",
                    "-j", str(self.workers), "--poll", str(self.worker_poll_s)]
+            # Own session: the terminal's keys reach the dashboard, not the workers. If the
+            # dashboard exits without close(), atexit still stops them (they hand their job back).
             self._procs.append(subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                                 stderr=subprocess.DEVNULL, start_new_session=True))
+            atexit.register(self._stop_workers)
 
     def recover(self) -> list[tuple[int, str]]:
         """Flag machine steps whose driving process died (``jobs.steps.recover``)."""
         return steps.recover(self.db)
+
+    def _stop_workers(self, wait: bool = True) -> None:
+        for p in self._procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in self._procs if wait else ():
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)  # the worker and its children
+        self._procs.clear()
 
     def close(self) -> None:
         """Stop the workers (they hand their jobs back), leave the machines safe, close the database."""
@@ -240,12 +255,7 @@ class JobsBackend:
                 p.send_signal(signal.SIGTERM)
         for m in self.machines.values():
             m.close()
-        for p in self._procs:
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        self._procs.clear()
+        self._stop_workers()
         with self._dbs_lock:
             for db in self._dbs:
                 try:

@@ -91,22 +91,30 @@ def flat_patch_shapes(flat: Any, gap: float = 0.1) -> list[Shape]:
     return shapes
 
 
+def _first(obj: Any, *names: str) -> list[np.ndarray]:
+    for name in names:
+        found = _arrays(getattr(obj, name, None))
+        if found:
+            return found
+    return []
+
+
 def layout_shapes(layout: Any, merge: Any = None, route: Any = None) -> list[Shape]:
     """Contour, merge points and route of the later stages, as far as they exist.
 
-    Reads ``layout.contour`` ((n, 2) float mm, or a list of them),
-    ``merge.points`` / ``merge.sets`` and ``route.polyline`` / ``route.points``
-    when the stage types have them.
+    Reads ``Layout.contour_mm`` ((c, 2) float, mm), ``MergeSets.point_xy``
+    ((p, 2) float) and ``Route.lacing_xy`` ((k, 2) float, the lacing polyline),
+    with ``contour`` / ``points`` / ``polyline`` accepted for other result shapes.
     """
     shapes: list[Shape] = []
-    for arr in _arrays(getattr(layout, "contour", None)):
+    for arr in _first(layout, "contour_mm", "contour"):
         shapes.append(Shape(arr, closed=True, layer=CONTOUR))
     if merge is not None:
-        pts = _arrays(getattr(merge, "points", None)) or _arrays(getattr(merge, "sets", None))
+        pts = _first(merge, "point_xy", "points")
         if pts:
             shapes.append(Shape(np.concatenate(pts), kind="points", layer=MERGE_POINTS))
     if route is not None:
-        for arr in _arrays(getattr(route, "polyline", None)) or _arrays(getattr(route, "points", None)):
+        for arr in _first(route, "lacing_xy", "polyline"):
             shapes.append(Shape(arr, layer=ROUTE))
     return shapes
 

@@ -33,9 +33,10 @@ def test_flat_patches_are_laid_side_by_side_without_overlap() -> None:
 
 
 def test_layout_contour_merge_points_and_route() -> None:
-    layout = SimpleNamespace(contour=[square(10.0)])
-    merge = SimpleNamespace(points=np.array([[0.0, 0.0], [10.0, 10.0]]))
-    route = SimpleNamespace(polyline=np.array([[1.0, 1.0], [9.0, 9.0]]))
+    # the field names of embroform's Layout, MergeSets and Route
+    layout = SimpleNamespace(contour_mm=square(10.0))
+    merge = SimpleNamespace(point_xy=np.array([[0.0, 0.0], [10.0, 10.0]]))
+    route = SimpleNamespace(lacing_xy=np.array([[1.0, 1.0], [9.0, 9.0]]))
     shapes = layout_shapes(layout, merge, route)
     assert [s.layer for s in shapes] == [CONTOUR, MERGE_POINTS, ROUTE]
     img = rasterise(shapes, 20, 10)

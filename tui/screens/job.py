@@ -20,8 +20,9 @@ STEP_MARK = {"done": "[x]", "started": "[>]", "needs_attention": "[!]", "failed"
              "cancelled": "[-]", "pending": "[ ]"}
 """Step states as text marks (readable without colour)."""
 
-FIGURE_KEYS = ("patches", "flatten_rms_edge_error", "merge_sets", "stitches", "route_length_mm",
-               "stitch_time_s")
+FIGURE_KEYS = ("patches", "flatten_rms_edge_error", "hoop_fill", "object_max_dim_mm", "merge_sets",
+               "tunnels", "lacing_length_mm", "stitches", "stitch_time_s")
+"""Figures of ``metrics.json`` (docs/metrics.md) shown under the preview, when present."""
 
 
 def step_marks(detail: JobDetail) -> list[str]:
