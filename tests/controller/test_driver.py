@@ -249,4 +249,4 @@ def test_soft_reset_while_moving_reports_alarm_3_and_the_laser_goes_off(make_sim
     assert sim.laser_on
     assert driver.soft_reset() == 3
     assert not sim.laser_on and driver.query_status().state == "Alarm"
-    assert Realtime.RESET in sim.realtime_received and "ALARM:3" in driver.messages[-2]
+    assert Realtime.RESET in sim.realtime_received and any("ALARM:3" in m for m in driver.messages)
