@@ -255,22 +255,33 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
         0 if every worker exited cleanly, else 1.
     """
     JobDB.in_folder(data_dir).close()  # create and migrate once, before the children race
-    import embroform.pipeline  # noqa: F401 - import once so forked workers start warm
-
     ctx = multiprocessing.get_context("fork" if hasattr(os, "fork") else "spawn")
-    procs = [ctx.Process(target=_child, args=(str(data_dir), i, burst, lease_s, poll_s, quiet),
-                         name=f"embroform-worker-{i}") for i in range(max(1, n))]
-    for p in procs:
-        p.start()
+    procs: list[Any] = []
+    stopping = threading.Event()
+
+    parent = os.getpid()
 
     def forward(signum: int, frame: object) -> None:
+        if os.getpid() != parent:  # a child hit before installing its own handlers: nothing claimed yet
+            raise SystemExit(0)
+        stopping.set()
         for p in procs:
             if p.is_alive() and p.pid:
                 os.kill(p.pid, signal.SIGTERM)
 
+    # Handlers first: a signal that arrives while the workers start still reaches all of them.
     old_int = signal.signal(signal.SIGINT, forward)
     old_term = signal.signal(signal.SIGTERM, forward)
     try:
+        import embroform.pipeline  # noqa: F401 - import once so forked workers start warm
+
+        for i in range(max(1, n)):
+            if stopping.is_set():
+                break
+            p = ctx.Process(target=_child, args=(str(data_dir), i, burst, lease_s, poll_s, quiet),
+                            name=f"embroform-worker-{i}")
+            p.start()
+            procs.append(p)
         for p in procs:
             p.join()
     finally:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -79,3 +80,33 @@ def test_materials_list_and_edit(cli):
     assert code == 2 and "percentage" in err
     code, _, err = cli("materials", "--set", "felt", "colour=red")
     assert code == 2 and "no field 'colour'" in err
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+def test_worker_processes_stop_on_sigterm(data_dir):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "tui", "--data-dir", str(data_dir), "-q", "worker", "-j", "2",
+                             "--poll", "0.1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while len(_children(proc.pid)) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    kids = _children(proc.pid)
+    if not kids and not Path("/proc").is_dir():
+        pytest.skip("no /proc to watch the worker processes")
+    assert len(kids) == 2
+    proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    assert proc.returncode == 0, err.decode()
+    assert not any(Path(f"/proc/{k}").exists() for k in kids)
