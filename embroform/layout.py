@@ -217,6 +217,9 @@ class Layout:
 FIT_ANGLES = 1440
 """Rotations of the whole layout tried (over 180 degrees) when fitting the hoop."""
 
+REPAIR_CANDIDATES = 3
+"""Best candidates given an exact repair of their overlaps before the next is tried."""
+
 SAMPLES_PER_PATCH = 64
 """Boundary samples per patch in the annealing (at least one per distance-field cell)."""
 
@@ -245,6 +248,8 @@ class Prepared:
     area_tol : float
         Overlap areas (mesh units squared) up to this are numerical noise
         (``Tolerances.area_mm2`` at the largest possible scale).
+    hull_list : list of (h, 2) float64
+        Convex hull of each patch in its ``uv``.
     notes : tuple of str
     """
 
@@ -259,6 +264,7 @@ class Prepared:
     mesh_max_dim: float
     fixed_scale: float
     area_tol: float
+    hull_list: list = field(default_factory=list)
     notes: tuple[str, ...] = field(default=())
 
 
@@ -431,7 +437,9 @@ def prepare(
         pairs=[(h.a, h.b) for h in hinges],
     )
     progress("layout", 0.08, f"{len(trees)} spanning trees")
-    return Prepared(problem, hinges, trees, seeds, pruned, allowance, clearance, usable, mesh_max_dim, fixed, area_tol)
+    return Prepared(
+        problem, hinges, trees, seeds, pruned, allowance, clearance, usable, mesh_max_dim, fixed, area_tol, hulls
+    )
 
 
 def draw_trees(
@@ -624,8 +632,10 @@ def finish(prep: Prepared, results: list[TreeResult], flat: FlatPatches, params:
     order = sorted(results, key=lambda r: (r.penalty > 0, r.cost, r.tree))
     placed = None
     first_bad = None
-    for r in order:
+    for rank, r in enumerate(order):
         cand = place_tree(prep, flat, r.final_tree or prep.trees[r.tree], r.choice)
+        if cand.overlaps and rank < REPAIR_CANDIDATES:
+            cand = repair(prep, flat, cand)
         if sum(cand.overlaps.values()) == 0:
             placed = cand
             break
@@ -640,6 +650,63 @@ def finish(prep: Prepared, results: list[TreeResult], flat: FlatPatches, params:
             collisions=_collisions(prep, flat, first_bad, i, j),
         )
     return _to_layout(prep, flat, params, placed, results, rate, r.tree)
+
+
+def _badness(prep: Prepared, pl: Placed) -> tuple[float, float, float]:
+    """(overlap, clearance shortfall in mm, 1 / scale) of a placed candidate, to compare repairs."""
+    pts = np.vstack([h @ pl.transforms[i, :2, :2].T + pl.transforms[i, :2, 2] for i, h in enumerate(prep.hull_list)])
+    scale = prep.fixed_scale or fit_scale(pts, prep.usable_mm)[0]
+    short = max(0.0, prep.clearance_mm - pl.min_distance * scale)
+    return float(sum(pl.overlaps.values())), short, 1.0 / scale
+
+
+def repair(prep: Prepared, flat: FlatPatches, pl: Placed, budget: int = 300) -> Placed:
+    """Greedy exact repair of a candidate's overlaps (small ones the annealing's fields missed).
+
+    For each colliding pair, every allowed touching edge of every kept
+    boundary that separates the pair is tried, checked exactly; the change
+    that most reduces (overlap, clearance shortfall, box size) is kept, until
+    no overlap is left, nothing helps, or ``budget`` candidates were checked.
+    """
+    best, best_key = pl, _badness(prep, pl)
+    tried = 0
+    while best.overlaps and tried < budget:
+        improved = None
+        (i, j) = max(best.overlaps, key=best.overlaps.get)
+        sub = _subtrees(best.tree)
+        for e, (b, _u, _v) in enumerate(best.tree.edges):
+            if (i in sub[e]) == (j in sub[e]):
+                continue
+            for k in range(len(prep.problem.allowed[b])):
+                if k == best.choice[e] or tried >= budget:
+                    continue
+                tried += 1
+                choice = best.choice.copy()
+                choice[e] = k
+                cand = place_tree(prep, flat, best.tree, choice)
+                key = _badness(prep, cand)
+                if key < best_key and (improved is None or key < improved[1]):
+                    improved = (cand, key)
+        if improved is None:
+            break
+        best, best_key = improved
+    return best
+
+
+def _subtrees(tree: Tree) -> list[set[int]]:
+    """Patches below each tree edge."""
+    children: dict[int, list[int]] = {}
+    for _b, u, v in tree.edges:
+        children.setdefault(u, []).append(v)
+    out = []
+    for _b, _u, v in tree.edges:
+        stack, seen = [v], set()
+        while stack:
+            x = stack.pop()
+            seen.add(x)
+            stack.extend(children.get(x, []))
+        out.append(seen)
+    return out
 
 
 def _collisions(prep: Prepared, flat: FlatPatches, pl: Placed, i: int, j: int) -> tuple[Collision, Collision]:

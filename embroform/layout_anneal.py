@@ -15,7 +15,7 @@ of usable hoop (its inverse is the scale in mm per mesh unit), minimised over
 area alone would need. ``c`` is the clearance in mesh units at the state's
 own scale (``clearance_mm * size``), or at the requested scale. ``overlap``
 sums how deep boundary samples of a patch lie inside a non-adjacent patch
-(signed distance fields, tolerance 0.75 grid cells). The penalty weight ``w``
+(bilinear signed distance fields, tolerance ``OVERLAP_TOL`` cells). The penalty weight ``w``
 grows from 1 to ``Problem.penalty`` over the first half of the run. Tree-
 adjacent pairs need no test: their relative placement is fixed by the chosen
 edge, and only edges at which they do not overlap (checked exactly) are
@@ -42,6 +42,12 @@ from .progress import CancelToken, Progress
 
 TOPOLOGY_MOVES = 0.3
 """Fraction of moves that exchange a kept boundary (when the annealer may change the tree)."""
+
+OVERLAP_TOL = 0.1
+"""Penetration (in distance-field cells) below which a sample does not count as inside."""
+
+FIELD_ERROR = 0.25
+"""Assumed error of the bilinear distance fields (cells), kept as extra clearance."""
 
 ANGLES = 72
 """Directions (over the full circle) used for the rotated bounding box in the loop."""
@@ -246,12 +252,12 @@ class Annealer:
         self.h_idx = ((half + k // 4) % k, (half + 3 * k // 4) % k)
         self.triu = np.triu(np.ones((n, n), dtype=bool), 1)
         f = problem.fields
-        tol = 0.75 * f.cell
+        tol = OVERLAP_TOL * f.cell
         self.field_par = np.stack(
             [f.origin[:, 0], f.origin[:, 1], f.inv_cell, f.nx, f.ny, f.offset, tol], axis=1
         )
         # distance-field error plus half a sample gap: the annealing keeps this much extra clearance
-        err = 0.75 * f.cell + 0.5 * problem.s_spacing
+        err = FIELD_ERROR * f.cell + 0.5 * problem.s_spacing
         self.gsafe = np.maximum(err[:, None], err[None, :])
         usable = [b for b, al in enumerate(problem.allowed) if len(al)]
         self.bnd = np.asarray(usable, dtype=np.int64)
@@ -371,11 +377,17 @@ class Annealer:
         g = par[pid]
         x = g[:, 0] * pts[:, 0] + g[:, 1] * pts[:, 1] + g[:, 2]
         y = g[:, 3] * pts[:, 0] + g[:, 4] * pts[:, 1] + g[:, 5]
-        gx = np.rint((x - g[:, 6]) * g[:, 8])
-        gy = np.rint((y - g[:, 7]) * g[:, 8])
-        ok = (gx >= 0) & (gx < g[:, 9]) & (gy >= 0) & (gy < g[:, 10])
+        fx = (x - g[:, 6]) * g[:, 8]
+        fy = (y - g[:, 7]) * g[:, 8]
+        gx = np.floor(fx)
+        gy = np.floor(fy)
+        wx, wy = fx - gx, fy - gy
+        ok = (gx >= 0) & (gx < g[:, 9] - 1) & (gy >= 0) & (gy < g[:, 10] - 1)
         flat = np.where(ok, g[:, 11] + gy * g[:, 9] + gx, 0).astype(np.int64)
-        d = np.where(ok, p.fields.values[flat], BIG)
+        row = np.where(ok, g[:, 9], 0).astype(np.int64)
+        v = p.fields.values
+        d = (1 - wy) * ((1 - wx) * v[flat] + wx * v[flat + 1]) + wy * ((1 - wx) * v[flat + row] + wx * v[flat + row + 1])
+        d = np.where(ok, d, BIG)
         dmin = np.minimum.reduceat(d, starts)
         pen = np.add.reduceat(np.maximum(0.0, -d - g[:, 12]) * g[:, 13], starts)
         return np.minimum(dmin[:m], dmin[m:]), pen[:m] + pen[m:]
