@@ -91,8 +91,25 @@ class Segmenter:
                     faired = True
         if not faired:
             self._fair()
+        self._lower_max_error()
         self.progress("segment", 1.0, "done")
         return self._compact()
+
+    def _lower_max_error(self) -> None:
+        """With patches to spare, split charts whose largest edge error is above the limit."""
+        limit = self.params.max_edge_error
+        if limit <= 0:
+            return
+        tried: set[int] = set()
+        while len(self._live()) < self.params.max_patches:
+            self.cancel.check()
+            cand = [r for r in self._live() if r not in tried and self.flats[r].max_edge_error > limit]
+            if not cand:
+                return
+            worst = max(cand, key=lambda r: (self.flats[r].max_edge_error, -r))
+            self.progress("segment", 0.97, f"lowering the largest edge error ({self.flats[worst].max_edge_error:.2f})")
+            if not self._split_best(worst, by_max=True):
+                tried.add(worst)
 
     def _live(self) -> list[int]:
         return np.unique(self.labels).tolist()
@@ -148,9 +165,10 @@ class Segmenter:
 
         Each chain is replaced by the shortest edge path between its two end
         corners through the interior of the two charts, within
-        ``fair_rings`` face rings of the old chain; the two charts are then
-        re-cut along it. The new cut is kept only if both charts stay disks
-        with valid flattenings and their squared error grows by at most
+        ``fair_rings`` face rings of the old chain, and the two charts are
+        re-cut along it; failing that, their common boundary is mode-filtered
+        (corners fixed). A re-cut is kept only if both charts stay disks with
+        valid flattenings and their squared error grows by at most
         ``fair_tolerance`` (relative).
         """
         topo = self.topo
@@ -163,23 +181,46 @@ class Segmenter:
                 continue
             if not (np.any(self.labels == a) and np.any(self.labels == b)):
                 continue
-            new = self._fair_chain(a, b, chain, keys)
-            if new is None:
-                continue
-            pa, pb = new == a, new == b
-            if not (chart_shape(topo, pa).is_disk and chart_shape(topo, pb).is_disk):
-                continue
-            if min(pa.sum(), pb.sum()) < min(self.params.min_patch_faces, len(self.flats[a].faces), len(self.flats[b].faces)):
-                continue
-            fa = flatten_faces(topo, np.flatnonzero(pa), a, *self._iterations())
-            fb = flatten_faces(topo, np.flatnonzero(pb), b, *self._iterations())
-            if fa.flipped or fb.flipped or not (fa.boundary_simple and fb.boundary_simple):
-                continue
-            old = self._score(self.flats[a]) + self._score(self.flats[b])
-            if self._score(fa) + self._score(fb) > old * (1.0 + self.params.fair_tolerance):
-                continue
-            self.labels = new
-            self.flats[a], self.flats[b] = fa, fb
+            for new in (self._fair_chain(a, b, chain, keys), self._mode_pair(a, b)):
+                if new is not None and self._try_recut(a, b, new):
+                    break
+
+    def _mode_pair(self, a: int, b: int) -> np.ndarray | None:
+        """Labels with the boundary between charts ``a`` and ``b`` mode-filtered.
+
+        Faces touching a third chart stay, so corners do not move.
+        """
+        if self.params.smooth_passes <= 0:
+            return None
+        topo = self.topo
+        union = (self.labels == a) | (self.labels == b)
+        outside = np.zeros(len(topo.vertices), dtype=bool)
+        outside[topo.faces[~union].reshape(-1)] = True
+        movable = union & ~outside[topo.faces].any(axis=1)
+        new = mode_filter(self.graph, self.labels, movable, a, b, self.params.smooth_passes)
+        new = smooth_boundaries(topo, new, movable)
+        return None if np.array_equal(new, self.labels) else new
+
+    def _try_recut(self, a: int, b: int, new: np.ndarray) -> bool:
+        """Adopt ``new`` labels for charts ``a`` and ``b`` if both stay good disks."""
+        topo = self.topo
+        pa, pb = new == a, new == b
+        if not (pa.any() and pb.any()):
+            return False
+        if not (chart_shape(topo, pa).is_disk and chart_shape(topo, pb).is_disk):
+            return False
+        if min(pa.sum(), pb.sum()) < min(self.params.min_patch_faces, len(self.flats[a].faces), len(self.flats[b].faces)):
+            return False
+        fa = flatten_faces(topo, np.flatnonzero(pa), a, *self._iterations())
+        fb = flatten_faces(topo, np.flatnonzero(pb), b, *self._iterations())
+        if fa.flipped or fb.flipped or not (fa.boundary_simple and fb.boundary_simple):
+            return False
+        old = self._score(self.flats[a]) + self._score(self.flats[b])
+        if self._score(fa) + self._score(fb) > old * (1.0 + self.params.fair_tolerance):
+            return False
+        self.labels = new
+        self.flats[a], self.flats[b] = fa, fb
+        return True
 
     def _fair_chain(self, a: int, b: int, chain: np.ndarray, keys: np.ndarray, labels: np.ndarray | None = None) -> np.ndarray | None:
         """Labels with the chain between charts ``a`` and ``b`` replaced by a shortest path."""
@@ -335,10 +376,15 @@ class Segmenter:
 
     # ------------------------------------------------------------ splits
 
-    def _split_best(self, r: int) -> bool:
-        """Split chart ``r`` by the candidate with least resulting error."""
+    def _split_best(self, r: int, by_max: bool = False) -> bool:
+        """Split chart ``r`` by the candidate with least resulting error.
+
+        With ``by_max`` a candidate must lower the chart's largest edge error
+        by a tenth without raising its squared error; the lowest maximum wins.
+        """
         lab_new = self.next_label
         current = self._score(self.flats[r])
+        current_max = self.flats[r].max_edge_error
         # a chart whose flattening is invalid may be split below the size limit
         min_faces = self.params.min_patch_faces if self._badness(r) < _INVALID else 1
         best = None
@@ -354,7 +400,7 @@ class Segmenter:
                 continue
             if not (chart_shape(self.topo, pa).is_disk and chart_shape(self.topo, pb).is_disk):
                 continue
-            bound = current if best is None else min(current, best[0])
+            bound = current if best is None or by_max else min(current, best[0])
             big, small = (pa, pb) if pa.sum() >= pb.sum() else (pb, pa)
             f_big = flatten_faces(self.topo, np.flatnonzero(big), r if big is pa else lab_new, *self._iterations())
             if self._score(f_big) >= bound:
@@ -362,7 +408,12 @@ class Segmenter:
             f_small = flatten_faces(self.topo, np.flatnonzero(small), r if small is pa else lab_new, *self._iterations())
             fa, fb = (f_big, f_small) if big is pa else (f_small, f_big)
             score = self._score(fa) + self._score(fb)
-            if score < bound:
+            if by_max:
+                worst_max = max(fa.max_edge_error, fb.max_edge_error)
+                valid = not (fa.flipped or fb.flipped) and fa.boundary_simple and fb.boundary_simple
+                if valid and score < bound and worst_max < 0.9 * current_max and (best is None or worst_max < best[0]):
+                    best = (worst_max, new, fa, fb)
+            elif score < bound:
                 best = (score, new, fa, fb)
         if best is None:
             return False
