@@ -445,7 +445,7 @@ class GrblSimulator:
         self._ov = [feed, rapid, spindle]
 
     def _soft_reset(self) -> None:
-        moving = bool(self._planner) or self._homing_end is not None or self._state in ("Run", "Hold", "Home")
+        moving = bool(self._planner) or self._homing_end is not None  # motion queued, running or held
         self.resets += 1
         self._rx.clear()
         self._line.clear()
