@@ -293,14 +293,19 @@ class LaserService:
 
     # -------------------------------------------------------------- control
     def pause(self) -> None:
-        """Feed hold: motion decelerates to a stop; in laser mode the laser is off while held."""
+        """Feed hold: motion decelerates to a stop; in laser mode the laser is off while held.
+
+        Does nothing when no job is running (a held idle machine would refuse the next job).
+        """
+        if not self.running:
+            return
         self._paused = True
         self.driver.feed_hold()
         if self.status.job is JobState.RUNNING:
             self._set(job=JobState.PAUSED)
 
     def resume(self) -> None:
-        """Resume after :meth:`pause`."""
+        """Resume after :meth:`pause` (a ``~`` is harmless when nothing is held)."""
         self._paused = False
         self.driver.resume()
         if self.status.job is JobState.PAUSED:

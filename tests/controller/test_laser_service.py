@@ -164,3 +164,11 @@ def test_abort_early_or_during_the_check_pass_runs_nothing(service):
         svc.unlock()
     svc.start(job(5))  # the abort does not linger into the next job
     assert svc.wait(10.0).job is JobState.DONE
+
+
+def test_pause_without_a_job_does_not_hold_the_machine(service):
+    svc, sim, _ = service()
+    svc.connect()
+    svc.pause()
+    time.sleep(0.05)
+    assert sim.state == "Idle" and ord("!") not in sim.realtime_received
