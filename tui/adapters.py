@@ -24,6 +24,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,8 @@ from .backend import DeviceInfo, EventInfo, FileInfo, JobDetail, JobSummary, Ste
 from .preview_data import Preview, job_preview
 
 OPERATOR = "dashboard"
+RECOVER_EVERY_S = 2.0
+"""How often reading the queue also flags machine steps whose driving process died."""
 
 
 class StepOutcomeError(EmbroFormError):
@@ -90,6 +93,7 @@ class JobsBackend:
         self._dbs: list[JobDB] = []
         self._dbs_lock = threading.Lock()
         self._procs: list[subprocess.Popen[bytes]] = []
+        self._recovered_at = 0.0
         JobDB.in_folder(self.data_dir).close()  # create and migrate once, with a clear error if it cannot
 
     # ---------------------------------------------------------------- plumbing
@@ -114,6 +118,12 @@ class JobsBackend:
 
     # ----------------------------------------------------------------- reading
     def jobs(self, state: str | None = None, batch_id: str | None = None) -> list[JobSummary]:
+        now = time.monotonic()
+        if now - self._recovered_at > RECOVER_EVERY_S:
+            # A step left started by a process that died shows as needs_attention as soon
+            # as its lease runs out, not only when the dashboard starts.
+            self._recovered_at = now
+            steps.recover(self.db)
         rows = self.db.jobs(state=state, batch_id=batch_id)
         rows.sort(key=lambda r: (-int(r["priority"]), int(r["id"])))
         attention = {(r["job_id"]): r["message"] for r in self.db.query(

@@ -7,8 +7,6 @@ the laser is controller's GRBL simulator behind the real ``LaserService``.
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from jobs import steps
@@ -184,15 +182,17 @@ async def test_restart_shows_a_step_the_dead_dashboard_left_started_as_needs_att
         make_real, make_app, mesh_file, tmp_path) -> None:
     first = make_real(workers=0)
     job_id = ready_job(first, mesh_file)
-    # The dashboard that drove the laser dies right after recording the step as started.
-    steps.start_step(first.db, job_id, "laser_cut", operator="dashboard", lease_s=0.05)
+    # The dashboard that drove the laser dies right after recording the step as started;
+    # the new one starts before the dead one's lease has run out.
+    steps.start_step(first.db, job_id, "laser_cut", operator="dashboard", lease_s=1.5)
     first.close()
-    time.sleep(0.1)  # the dead dashboard's 50 ms lease has expired
     second = make_real(workers=0)
     app = make_app(second, start_dir=tmp_path)
     async with app.run_test(size=(80, 24)) as pilot:
         await wait_until(pilot, lambda: app.started and app.jobs_seen, what="jobs shown")
-        assert app.jobs_seen[0].state == "needs_attention"
+        assert app.jobs_seen[0].state == "laser_cut"  # still held by the dead process's lease
+        await wait_until(pilot, lambda: app.jobs_seen[0].state == "needs_attention", timeout=8,
+                         what="the expired step flagged")
         app.open_job(job_id)
         await wait_until(pilot, lambda: app.detail is not None)
         banner = str(app.job_pane.query_one("#job-attention").render())
