@@ -69,8 +69,7 @@ class GrblError(DeviceError):
         where = f"line {line_no}" if line_no else "a command"
         super().__init__(
             f"GRBL rejected {where} ({line!r}) with error:{code}: {meaning}",
-            hint or "Fix that line of the G-code file and run the job again from the start; "
-            "nothing after it was sent.",
+            hint or "Fix that line of the G-code file and run the job again from the start.",
         )
         self.code = code
         self.line_no = line_no

@@ -123,8 +123,14 @@ class _Stream:
                     last_rx = d._last_rx
                 error = self._acknowledge(replies)
                 if error is not None:
-                    if self.program.lines and self._in_check_mode():
+                    if self._in_check_mode():
+                        error.hint = "Nothing moved (check mode). Fix that line and check the job again."
                         return self._finish(Outcome.FAILED, error)
+                    error.hint = (
+                        "The machine was stopped at once (feed hold, then soft reset), so nothing "
+                        "after that line ran; GRBL is now in alarm and its position may be off. Fix "
+                        "the line, home or unlock the machine, and run the job again from the start."
+                    )
                     return self._halted(Outcome.FAILED, error)
                 if new_alarms:
                     code = new_alarms[-1]

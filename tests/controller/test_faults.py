@@ -126,3 +126,11 @@ def test_cancel_token_aborts_with_laser_off(make_sim, make_driver):
     result = driver.stream(job(200), on_progress=on_progress, cancel=token)
     assert result.outcome is Outcome.ABORTED and result.alarm == 3
     assert not sim.laser_on and sim.alarms == [3]
+
+
+def test_error_hint_says_what_happened_to_the_machine(make_sim, make_driver):
+    sim = make_sim(faults=GrblFaults(error_on_line=10), time_scale=5.0)
+    driver, _ = make_driver(sim)
+    result = driver.stream(job(100))
+    assert "stopped at once" in result.error.hint and "alarm" in result.error.hint
+    str(result.error)  # message and hint read as one paragraph
