@@ -133,4 +133,3 @@ def test_error_hint_says_what_happened_to_the_machine(make_sim, make_driver):
     driver, _ = make_driver(sim)
     result = driver.stream(job(100))
     assert "stopped at once" in result.error.hint and "alarm" in result.error.hint
-    str(result.error)  # message and hint read as one paragraph
