@@ -243,16 +243,57 @@ def _run_route(ctx: RunContext) -> list[Path]:
     return files
 
 
+def _run_stitches(ctx: RunContext) -> list[Path]:
+    from .stitches import plan_from_route
+
+    plan = plan_from_route(ctx.results["route"], ctx.params, progress=ctx.sub_progress("stitches"), cancel=ctx.cancel)
+    ctx.results["stitches"] = plan
+    return save_result(plan, ctx.out_dir, "stitches")
+
+
+REPORT_PICTURES = (
+    ("Flattened patches", "flatten"),
+    ("Layout in the hoop", "layout"),
+    ("Merge point sets", "points"),
+    ("Lacing areas", "areas"),
+    ("Lacing route", "route"),
+    ("Stitch plan (lacing purple, tunnels red)", "stitches"),
+)
+
+
+def _run_export(ctx: RunContext) -> list[Path]:
+    from .export import write_machine_files, write_report
+    from .stitches import draw_stitch_plan
+
+    plan = ctx.results["stitches"]
+    mf = write_machine_files(
+        ctx.out_dir, plan, ctx.results["layout"].contour_mm, ctx.params,
+        progress=ctx.sub_progress("export"), cancel=ctx.cancel,
+    )
+    ctx.metrics.update(mf.figures)
+    files = list(mf.paths)
+    files += write_picture(ctx, draw_stitch_plan(mf.plan, mf.rings[-1]), "stitches")
+    pictures = [(title, ctx.out_dir / f"{name}.png") for title, name in REPORT_PICTURES if (ctx.out_dir / f"{name}.png").exists()]
+    ctx.cancel.check()
+    files.append(
+        write_report(
+            ctx.out_dir / "report.pdf", pictures, dict(ctx.metrics), ctx.params,
+            colour_stop_instruction=plan.colour_stop_instruction,
+        )
+    )
+    return files
+
+
 RUNNERS: dict[str, Callable[[RunContext], list[Path]]] = {
     "mesh": _run_mesh,
     "segment": _run_segment,
     "flatten": _run_flatten,
     "graph": _run_graph,
     "layout": _run_layout,
+    "points": _run_points,
+    "areas": _run_areas,
+    "route": _run_route,
+    "stitches": _run_stitches,
+    "export": _run_export,
 }
-"""Implemented stages in pipeline order (pipeline.STAGES gives the full list)."""
-
-if "layout" in RUNNERS:
-    # The merge points, areas and route work on the layout's result; they
-    # join the pipeline as soon as the layout runner is registered above.
-    RUNNERS.update({"points": _run_points, "areas": _run_areas, "route": _run_route})
+"""Every stage's runner, in pipeline order (the same order as pipeline.STAGES)."""
