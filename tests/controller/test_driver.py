@@ -250,3 +250,11 @@ def test_soft_reset_while_moving_reports_alarm_3_and_the_laser_goes_off(make_sim
     assert driver.soft_reset() == 3
     assert not sim.laser_on and driver.query_status().state == "Alarm"
     assert Realtime.RESET in sim.realtime_received and any("ALARM:3" in m for m in driver.messages)
+
+
+def test_reconnect_on_the_same_port(make_driver):
+    driver, sim = make_driver(pty=True)
+    driver.close()
+    info = driver.connect()
+    assert info.version == "1.1h" and driver.query_status().state == "Idle"
+    assert sim.resets == 0
