@@ -129,6 +129,7 @@ async def run(args: argparse.Namespace, linger: bool = False) -> dict:
             "compute_done_s": compute_done,
         }
     backend.close()
+    shutil.rmtree(tmp, ignore_errors=True)
     warm = [g for g, t in zip(gaps[1:], stamps[1:], strict=True) if t < args.warmup]
     kept = [(g, c, t) for g, c, t in zip(gaps[1:], cpus[1:], stamps[1:], strict=True) if t >= args.warmup]
     stalls = sorted(max(0.0, g - 0.01) * 1000 for g, _, _ in kept)
