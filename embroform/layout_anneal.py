@@ -43,6 +43,9 @@ from .progress import CancelToken, Progress
 TOPOLOGY_MOVES = 0.3
 """Fraction of moves that exchange a kept boundary (when the annealer may change the tree)."""
 
+PENALTY_START = 1.0
+"""Penalty weight at the first iteration; it grows geometrically to ``Problem.penalty``."""
+
 OVERLAP_TOL = 0.1
 """Penetration (in distance-field cells) below which a sample does not count as inside."""
 
@@ -470,7 +473,7 @@ class Annealer:
         for it in range(n_it):
             # penalty weight grows geometrically from 1 to the heavy weight, so
             # early states may cross overlaps while the result ends free of them
-            weight = heavy ** min(1.0, 2.0 * it / max(1, n_it - 1))
+            weight = PENALTY_START * (heavy / PENALTY_START) ** min(1.0, 2.0 * it / max(1, n_it - 1))
             threshold = base + weight * pen - temp * logu[it]
             temp *= schedule.cooling
             if not len(self.tree.edges):
