@@ -6,6 +6,8 @@ tests are quick; the pseudo-terminal tests use the real SerialTransport.
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from controller.grbl.driver import GrblDriver
@@ -14,6 +16,16 @@ from controller.mock import GrblSimulator
 from controller.transports import SerialTransport
 
 FAST = dict(banner_timeout=0.4, poll_interval=0.05, stall_timeout=1.0, reply_timeout=2.0, hold_timeout=0.5)
+
+
+def until(predicate, timeout: float = 3.0) -> bool:
+    """Poll ``predicate`` until it holds (``True``) or ``timeout`` passes (``False``)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return bool(predicate())
 
 
 def job_text(n: int = 100, *, feed: float = 3000.0, power: float = 500.0, step: float = 2.0) -> str:

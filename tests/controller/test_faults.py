@@ -8,7 +8,7 @@ from controller.errors import ConnectionLost, DeviceStalled, GrblAlarm, GrblErro
 from controller.grbl.driver import Outcome
 from controller.mock import GrblFaults
 
-from .conftest import job
+from .conftest import job, until
 
 
 def _sent_once(sim, program, upto: int) -> None:
@@ -31,8 +31,7 @@ def test_disconnect_mid_job_interrupts_and_resends_nothing(make_sim, make_driver
     _sent_once(sim, program, result.lines_acked)
     # the controller finishes what it had queued; laser mode turns the laser off when motion stops
     assert sim.wait_idle(5.0)
-    time.sleep(0.02)
-    assert not sim.laser_on
+    assert until(lambda: not sim.laser_on)
 
 
 def test_error_on_line_k_stops_feeding_and_halts(make_sim, make_driver):

@@ -9,6 +9,8 @@ import pytest
 from controller.grbl.codes import RX_BUFFER_SIZE, Realtime
 from controller.grbl.protocol import StatusReport, parse_line
 
+from .conftest import until
+
 
 class Raw:
     """A raw host on a simulator's pipe: write bytes, read lines."""
@@ -84,7 +86,7 @@ def test_receive_buffer_really_drops_bytes_on_overflow(raw):
     host.lines(until="Grbl")
     blast = "".join(f"G1X{i % 2}.000Y{i:03d}.000F60\n" for i in range(60))  # slow moves fill the planner
     host.send(blast)
-    time.sleep(0.3)
+    assert until(lambda: sim.bytes_in == len(blast))  # every byte has crossed the wire
     assert sim.planner_blocks == 15
     assert sim.rx_peak == RX_BUFFER_SIZE
     assert sim.rx_dropped > 0
@@ -94,13 +96,14 @@ def test_receive_buffer_really_drops_bytes_on_overflow(raw):
 def test_realtime_bytes_bypass_a_full_buffer(raw):
     host, sim = raw(time_scale=1.0, baud=115200)
     host.lines(until="Grbl")
-    host.send("".join(f"G1X{i % 2}Y{i}F60\n" for i in range(60)))
-    time.sleep(0.3)
+    blast = "".join(f"G1X{i % 2}Y{i}F60\n" for i in range(60))
+    host.send(blast)
+    assert until(lambda: sim.bytes_in == len(blast))
     assert sim.rx_peak == RX_BUFFER_SIZE
     report = host.status()
     assert report.state == "Run" and report.rx_free == 0 and report.planner_free == 0
     host.send(b"!")
-    time.sleep(0.05)
+    assert until(lambda: sim.state == "Hold:0")
     assert host.status().state == "Hold"
     assert sim.realtime_received.count(ord("?")) == 2 and ord("!") in sim.realtime_received
 
@@ -122,8 +125,7 @@ def test_soft_reset_while_moving_raises_alarm_3_and_laser_goes_off(raw):
     host.lines(until="Grbl")
     host.send("M3S500\nG1X100F600\n")
     host.lines(count=2)
-    time.sleep(0.1)
-    assert sim.laser_on
+    assert until(lambda: sim.laser_on)
     host.send(bytes([Realtime.RESET]))
     lines = host.lines(until="[MSG:'$H'")
     assert lines[0] == "ALARM:3" and lines[1].startswith("Grbl 1.1h")
@@ -143,17 +145,16 @@ def test_feed_hold_turns_laser_off_and_resume_back_on(raw):
     host.lines(until="Grbl")
     host.send("M4S500\nG1X100F600\n")
     host.lines(count=2)
-    time.sleep(0.05)
-    assert sim.laser_on
+    assert until(lambda: sim.laser_on)
     host.send(b"!")
-    time.sleep(0.05)
-    assert sim.state == "Hold:0" and not sim.laser_on
+    assert until(lambda: sim.state == "Hold:0")
+    assert not sim.laser_on
     x = sim.position[0]
     time.sleep(0.05)
     assert sim.position[0] == x
     host.send(b"~")
-    time.sleep(0.05)
-    assert sim.state == "Run" and sim.laser_on and sim.position[0] > x
+    assert until(lambda: sim.state == "Run" and sim.laser_on)
+    assert until(lambda: sim.position[0] > x)
 
 
 def test_without_laser_mode_the_laser_stays_on_when_stopped(raw):
@@ -166,8 +167,7 @@ def test_without_laser_mode_the_laser_stays_on_when_stopped(raw):
     assert sim.laser_on  # the hazard the driver's laser-mode check prevents
     host.send("M5\n")
     host.lines(count=1)
-    time.sleep(0.02)
-    assert not sim.laser_on
+    assert until(lambda: not sim.laser_on)
 
 
 def test_homing_and_check_mode(raw):
