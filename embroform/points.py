@@ -25,8 +25,9 @@ Selection, in order (all thresholds in :class:`embroform.params.PointsParams`):
    (glued by the layout) or nearly meet beside a touching edge, and two
    tunnels there would crowd each other's skirt boxes.
 3. **Too close.** A set whose points lie closer than ``min_gap_mm`` to each
-   other is dropped (its boundaries already nearly meet), unless it has three
-   or more distinct points.
+   other, or whose tunnels would overlap each other, is dropped (its
+   boundaries already nearly meet), unless it has three or more distinct
+   points.
 4. **Crowding.** Greedily by decreasing turning angle (corners first), a set
    is kept only if each of its points is at least ``min_spacing_mm`` from
    every point already kept; corner sets with three or more points are
@@ -331,6 +332,19 @@ def _positions(cm: ContourMap, st: _Set) -> np.ndarray:
     return np.array([cm.at(e, t) for e, t, _ in st.copies])
 
 
+def _footprints_touch(cm: ContourMap, st: _Set, tp) -> bool:
+    """Whether the tunnel footprints of a set's copies would overlap (the copies nearly meet)."""
+    from shapely.geometry import Polygon
+
+    h = tp.length_mm / 2
+    polys = []
+    for e, t, _ in st.copies:
+        p, a = cm.at(e, t), _tangent(cm, e, t)
+        n = np.array([a[1], -a[0]])
+        polys.append(Polygon([p - h * a - tp.d_in_mm * n, p + h * a - tp.d_in_mm * n, p + h * a + tp.d_out_mm * n, p - h * a + tp.d_out_mm * n]))
+    return any(polys[i].intersects(polys[j]) for i in range(len(polys)) for j in range(i + 1, len(polys)))
+
+
 def _distinct_corner_copies(cm: ContourMap, v: int, tol: float) -> list:
     idx = np.flatnonzero(cm.vertex == v)
     out: list = []
@@ -412,7 +426,7 @@ def merge_points(
     for st in [*corner_sets, *sets.values()]:
         pos = _positions(cm, st)
         spread = max(float(np.linalg.norm(pos[i] - pos[j])) for i in range(len(pos)) for j in range(i + 1, len(pos)))
-        if len(pos) < 3 and spread < min_gap:
+        if len(pos) < 3 and (spread < min_gap or _footprints_touch(cm, st, tp)):
             dropped_close += 1
             if st.boundary >= 0:
                 near.append((st.boundary, st.param))
@@ -437,7 +451,7 @@ def merge_points(
         acc_pos = np.vstack([acc_pos, pos])
 
     progress("points", 0.6, "spacing")
-    added, long_gaps, max_gap = _add_spacing(cm, graph, mesh, layout, accepted, pp.max_spacing_mm, min_spacing, min_gap, near, cancel)
+    added, long_gaps, max_gap = _add_spacing(cm, graph, mesh, layout, accepted, pp.max_spacing_mm, min_spacing, min_gap, near, cancel, tp)
     accepted += added
     progress("points", 0.9, "numbering")
     ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
@@ -557,7 +571,7 @@ def _side_arc(cm: ContourMap, b: int, s: float, patch: int) -> float | None:
     return float(cm.arc[e] + t * (cm.arc[e + 1] - cm.arc[e]))
 
 
-def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, min_gap, near, cancel):
+def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, min_gap, near, cancel, tp):
     """Add seam sets so no two neighbouring anchors on a boundary copy are too far apart."""
     corner_params: dict[int, list[float]] = {}
     for st in accepted:
@@ -628,7 +642,7 @@ def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, mi
                 if st is None:
                     continue
                 pos = _positions(cm, st)
-                if np.linalg.norm(pos[0] - pos[1]) < min_gap:
+                if np.linalg.norm(pos[0] - pos[1]) < min_gap or _footprints_touch(cm, st, tp):
                     near.append((b.index, s))
                     continue
                 added.append(st)
