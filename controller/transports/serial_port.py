@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Callable
 
@@ -80,6 +81,8 @@ class SerialTransport:
         ser.dsrdtr = False
         ser.dtr = self.dtr
         ser.rts = self.rts
+        if os.name == "posix":
+            ser.exclusive = True  # a second program streaming to the same laser is refused
         try:
             ser.open()
         except serial.SerialException as exc:

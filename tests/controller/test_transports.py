@@ -46,6 +46,7 @@ def test_dtr_and_rts_are_set_low_before_the_port_opens():
     assert before["dtr"] is False and before["rts"] is False
     assert before["port"] == "/dev/ttyFAKE" and before["baudrate"] == 115200
     assert before["dsrdtr"] is False and before["rtscts"] is False
+    assert before["exclusive"] is True
     assert not [e for e in events[opened:] if e[0] == "set" and e[1] in ("dtr", "rts")]
     # the factory built the port unopened: no port was passed to its constructor
     assert events[0][0] == "set"
@@ -55,6 +56,18 @@ def test_real_pyserial_applies_dtr_on_open_not_before():
     port = serial.Serial()
     port.dtr = False
     assert port._dtr_state is False and not port.is_open
+
+
+def test_a_second_program_cannot_open_the_same_port():
+    pty = PseudoTerminal()
+    first = SerialTransport(pty.path)
+    first.open()
+    try:
+        with pytest.raises(TransportError, match="Cannot open"):
+            SerialTransport(pty.path).open()
+    finally:
+        first.close()
+        pty.close()
 
 
 def test_missing_port_raises_transport_error_with_a_hint():
