@@ -97,6 +97,7 @@ class _Stream:
         self.start = driver.clock()
         self.last_ack_time = self.start
         self.status_at_ack = driver._status_count
+        self.best_fraction = 0.0
 
     # The loop: acknowledge, feed, poll, watch for faults, report.
     def run(self) -> StreamResult:
@@ -245,6 +246,11 @@ class _Stream:
         else:
             fraction = self.bytes_acked / self.total_bytes if self.total_bytes else 1.0
             eta = None
+        if fraction < self.best_fraction:
+            # an older report's planner fill can make the estimate step back: never show that
+            fraction = self.best_fraction
+            eta = total_time * (1.0 - fraction) if total_time > 0 else eta
+        self.best_fraction = fraction
         return StreamProgress(
             self.acked, n, self.bytes_acked, self.total_bytes, fraction, eta, self.in_flight, report
         )
