@@ -66,7 +66,6 @@ def run(mode: StreamMode, lines: int, baud: int, time_scale: float) -> dict:
             "rx_peak_device": sim.rx_peak,
             "rx_peak_driver": result.peak_in_flight,
             "rx_dropped": sim.rx_dropped,
-            "planner_peak_note": "planner not the bottleneck" if time_scale >= 100 else "",
         }
     finally:
         driver.close()

@@ -265,3 +265,20 @@ def test_service_abort_stops_the_machine(design, stick):
     service.abort("operator stop")
     assert machine.state == "stopped"
     assert service.status.stage == "aborted" and service.status.last_error == "operator stop"
+
+
+def test_service_without_a_reporting_machine_uses_the_given_estimate(design, stick):
+    blocks = blocks_from_counts([800, 400], spm=400, names=["lacing", "tunnels"],
+                                instructions=["", "Cut the lacing thread, change thread and bobbin."])
+    service = EmbroideryService(stick)
+    service.deliver(design, name="POUCH.EXP", blocks=blocks)
+    status = service.wait(5.0)
+    assert status.stage == "delivered" and status.eta_s == pytest.approx(180.0)
+    assert service.session.estimate_s == pytest.approx(180.0)
+    service.confirm_hoop()
+    service.start()
+    assert service.status.stage == "stitching" and service.status.waiting_for is None
+    service.confirm_colour_change()  # a real machine reports nothing: the operator's word moves it on
+    assert service.status.block == 1 and service.status.eta_s <= 60.0 + 1e-6
+    service.confirm_complete()
+    assert service.status.stage == "done"
