@@ -9,6 +9,7 @@ the SVGs before committing them.
 from __future__ import annotations
 
 from datetime import UTC
+from pathlib import Path
 
 import pytest
 
@@ -16,6 +17,7 @@ from tests.tui.conftest import wait_until
 from tui.app import DashboardApp
 from tui.demo import demo_backend
 from tui.demo import freeze_running as running
+from tui.screens.modals import SubmitScreen
 
 
 @pytest.fixture
@@ -25,8 +27,8 @@ def demo(tmp_path):
     backend.close()
 
 
-def app_for(backend, *, job: int | None = None, tab: str = "queue") -> tuple[DashboardApp, object]:
-    app = DashboardApp(backend, poll_interval=0.05, tz=UTC)
+def app_for(backend, *, job: int | None = None, tab: str = "queue", **kwargs) -> tuple[DashboardApp, object]:
+    app = DashboardApp(backend, poll_interval=0.05, tz=UTC, **kwargs)
 
     async def ready(pilot) -> None:
         await wait_until(pilot, lambda: app.started and app.snapshots > 0, what="first snapshot")
@@ -95,3 +97,21 @@ def test_quit_asks_first_while_a_machine_runs(snap_compare, demo) -> None:
 def test_job_screen_scales_up(snap_compare, demo) -> None:
     app, ready = app_for(demo, job=2, tab="job")
     assert snap_compare(app, run_before=ready, terminal_size=(120, 36))
+
+
+def test_submit_dialog_with_the_file_picker(snap_compare, demo, tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # the picker shows the folder's name as given: keep it relative
+    (tmp_path / "meshes" / "batch-1").mkdir(parents=True)
+    for name in ("bunny.off", "pebble.obj", "notes.txt", "batch-1/cone.stl"):
+        (tmp_path / "meshes" / name).write_text("")
+    app, ready = app_for(demo, start_dir=Path("meshes"))
+
+    async def open_dialog(pilot) -> None:
+        await ready(pilot)
+        await pilot.press("n")
+        await wait_until(pilot, lambda: isinstance(app.screen, SubmitScreen))
+        tree = app.screen.query_one("#tree")
+        await wait_until(pilot, lambda: len(tree.root.children) == 3, what="the folder listed")
+        await pilot.pause()
+
+    assert snap_compare(app, run_before=open_dialog)

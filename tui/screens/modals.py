@@ -130,7 +130,11 @@ class SubmitScreen(ModalScreen[SubmitRequest | None]):
             yield Label("Submit meshes: pick a file, or a folder for a batch", classes="title")
             yield MeshTree(self.start, id="tree")
             yield Input(placeholder="path of a mesh file or folder", id="path", compact=True)
-            with Horizontal(classes="fields"):
+            with Horizontal(classes="fields labels"):
+                yield Label("material", classes="field-label")
+                yield Label("hoop", classes="field-label")
+                yield Label("priority", classes="field-label priority-label")
+            with Horizontal(classes="fields values"):
                 yield Select([(m, m) for m in self.material_keys], prompt="material", id="material",
                              value=self.material_keys[0] if self.material_keys else Select.NULL,
                              allow_blank=False, compact=True)
