@@ -71,6 +71,9 @@ VERTEX_TUNNEL = 1
 VERTEX_SKIRT = 2
 VERTEX_DETOUR = 3
 
+DETOUR_ROUNDS = 8
+"""Rounds of re-detouring a connection that still crosses the scanned lacing."""
+
 
 @dataclass(frozen=True)
 class Route:
@@ -448,10 +451,10 @@ def route(
         pts_scanned = scanned_pts.setdefault(area, [])
         if segs and _path_crosses(path, segs):
             new = _detour(path, segs, off, apex[area], patch_p, skirt, Point)
-            if new is not None:
-                new = _around_all(new, foot, skirt, cancel, (visits[i][0], visits[i + 1][0]))
-            if new is None:
-                reasons[i] = "the detour would put stitch points on the patch or in a skirt box"
+            if not isinstance(new, str):
+                new = _around_all(new, foot, skirt, cancel, (visits[i][0], visits[i + 1][0])) or "no path around the tunnels for the detour"
+            if isinstance(new, str):
+                reasons[i] = new
             elif _path_crosses(new, segs):
                 reasons[i] = "no detour beyond the scanned lacing clears the crossing"
             else:
@@ -586,7 +589,7 @@ def _around_all(path: list[np.ndarray], foot: _Boxes, skirt: _Boxes, cancel: Can
     return out
 
 
-def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Point) -> list[np.ndarray] | None:
+def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Point) -> list[np.ndarray] | str:
     """The connection detoured beyond the scanned lacing it crosses, away from the patch.
 
     "Away from the patch" is the side of the connection facing away from
@@ -596,12 +599,13 @@ def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Po
     onto it; the detour's stitch points sit ``off`` beyond them along the
     projection direction (the upper hull of them, so the detour is convex).
     This repeats while the detour still crosses (at most a few rounds).
+    Returns the detoured path, or why there is none.
     """
     p, q = path[0], path[-1]
     d = q - p
     length = float(np.linalg.norm(d))
     if length < 1e-9 or not segs:
-        return None
+        return "the connection has no length"
     u = d / length
     nrm = np.array([-u[1], u[0]])
     away = -nrm if float((apex - p) @ nrm) > 0 else nrm
@@ -609,7 +613,7 @@ def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Po
     b = np.array([sg[1] for sg in segs])
     chosen = np.zeros((0, 2))
     cur = list(path)
-    for _ in range(4):
+    for _ in range(DETOUR_ROUNDS):
         hit = np.zeros(len(a), dtype=bool)
         for x, y in zip(cur[:-1], cur[1:], strict=True):
             hit |= _segments_cross(x, y, a, b)
@@ -620,23 +624,25 @@ def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Po
         tau, h = rel @ u, rel @ away
         sel = (tau > 0.0) & (tau < length) & (h > -1e-9)
         if not sel.any():
-            return None
+            return "the lacing it crosses reaches past its ends, so no detour beside it clears the crossing"
         pts = np.vstack([[0.0, 0.0], np.stack([tau[sel], h[sel]], axis=1), [length, 0.0]])
         pts = pts[np.argsort(pts[:, 0], kind="stable")]
         out = [p]
         for k in _upper_hull(pts)[1:-1]:
             tt, hh = pts[k]
             w = p + tt * u + (hh + off) * away
-            for _ in range(6):
+            for _ in range(12):
                 if not skirt.contains(w).any():
                     break
                 w = w + off * away
-            if patch_p.contains(Point(*w)) or skirt.contains(w).any():
-                return None
+            if patch_p.contains(Point(*w)):
+                return "a detour stitch point would fall on the patch"
+            if skirt.contains(w).any():
+                return "a detour stitch point would fall in a tunnel's skirt box"
             out.append(w)
         out.append(q)
         cur = out
-    return None
+    return f"the detour still crosses after {DETOUR_ROUNDS} rounds"
 
 
 def _tunnel_overlaps(foot: _Boxes, ms: MergeSets) -> int:
