@@ -432,7 +432,7 @@ def prepare(
         cap=cap,
         penalty=lp.overlap_penalty,
         motions=[h.motions for h in hinges],
-        allowed=[h.allowed for h in hinges],
+        allowed=[distinct_placements(h, glue_tol) for h in hinges],
         ends=[h.ends for h in hinges],
         pairs=[(h.a, h.b) for h in hinges],
     )
@@ -440,6 +440,22 @@ def prepare(
     return Prepared(
         problem, hinges, trees, seeds, pruned, allowance, clearance, usable, mesh_max_dim, fixed, area_tol, hulls
     )
+
+
+def distinct_placements(h: Hinge, tol: float) -> np.ndarray:
+    """Allowed edges of a hinge, one per distinct placement (j,) int64.
+
+    Along a straight glued boundary every edge gives the same placement;
+    annealing over such duplicates would only waste moves.
+    """
+    out: list[int] = []
+    seen: list[np.ndarray] = []
+    for k in h.allowed:
+        m = h.motions[k]
+        if not any(np.abs(m[:2] - q[:2]).max() <= tol for q in seen):
+            seen.append(m)
+            out.append(int(k))
+    return np.asarray(out, dtype=np.int64)
 
 
 def draw_trees(
