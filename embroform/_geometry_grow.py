@@ -115,13 +115,14 @@ def _subgraph(graph: DualGraph, allowed: np.ndarray, factor: np.ndarray | None):
     fids = np.flatnonzero(allowed)
     local = np.full(len(allowed), -1, dtype=np.int64)
     local[fids] = np.arange(len(fids))
-    rows = np.repeat(np.arange(len(fids)), 3)
-    cols = local[graph.topo.neighbors[fids]].reshape(-1)
-    w = graph.base[fids].reshape(-1)
-    keep = cols >= 0
+    cols = local[graph.topo.neighbors[fids]]
+    w = graph.base[fids]
     if factor is not None:
-        w = w * factor[graph.topo.neighbors[fids]].reshape(-1)
-    mat = csr_matrix((np.maximum(w[keep], 1e-300), (rows[keep], cols[keep])), shape=(len(fids), len(fids)))
+        w = w * factor[graph.topo.neighbors[fids]]
+    keep = cols >= 0
+    indptr = np.concatenate([[0], np.cumsum(keep.sum(axis=1))])
+    k = len(fids)
+    mat = csr_matrix((np.maximum(w[keep], 1e-300), cols[keep], indptr), shape=(k, k))
     return mat, fids, local
 
 

@@ -195,12 +195,9 @@ def chart_shape(topo: Topology, mask: np.ndarray) -> ChartShape:
     ChartShape
     """
     fids = np.flatnonzero(mask)
-    comp = face_components(topo, mask)
-    n_comp = int(comp.max() + 1) if len(fids) else 0
-    fe = topo.face_edges[fids].reshape(-1)
-    n_e = len(np.unique(fe))
-    n_v = len(np.unique(topo.faces[fids]))
     half = chart_boundary_halfedges(topo, mask)
+    n_e = (3 * len(fids) + len(half)) // 2  # interior edges twice, boundary edges once
+    n_v = len(np.unique(topo.faces[fids]))
     loops: list[np.ndarray] = []
     pinched = np.zeros(0, dtype=np.int64)
     if len(half):
@@ -220,7 +217,15 @@ def chart_shape(topo: Topology, mask: np.ndarray) -> ChartShape:
                     seen.add(cur)
                     cur = nxt[cur]
                 loops.append(np.asarray(loop, dtype=np.int64))
-    return ChartShape(n_comp, n_v - n_e + len(fids), loops, pinched)
+    euler = n_v - n_e + len(fids)
+    if len(loops) == 1 and len(pinched) == 0 and euler == 1:
+        # every piece of a proper subset of a connected closed mesh has a
+        # boundary loop, so a single loop means a single piece
+        n_comp = 1
+    else:
+        comp = face_components(topo, mask)
+        n_comp = int(comp.max() + 1) if len(fids) else 0
+    return ChartShape(n_comp, euler, loops, pinched)
 
 
 def angle_defects(topo: Topology) -> np.ndarray:

@@ -30,7 +30,7 @@ import numpy as np
 
 from ._geometry_grow import DualGraph
 from ._geometry_mesh import build_topology, chart_shape
-from .errors import LabelsError
+from .errors import LabelsError, SegmentationError
 from .params import SegmentParams
 from .progress import NEVER, CancelToken, Progress, no_progress
 
@@ -80,7 +80,12 @@ def segment(mesh, params: SegmentParams, seed: int = 0, progress: Progress = no_
     topo = build_topology(mesh.vertices, mesh.faces)
     seg = Segmenter(topo, DualGraph(topo), params, seed, progress, cancel)
     labels = seg.run()
-    return Segmentation(labels=labels, n_patches=int(labels.max()) + 1, method="dcharts")
+    n = int(labels.max()) + 1
+    for r in range(n):
+        shape = chart_shape(topo, labels == r)
+        if not shape.is_disk:  # an invariant of the method: say so rather than hand it on
+            raise SegmentationError(f"Built-in segmentation produced patch {r}, which {shape.defect()}.", "Try another --seed and report the mesh.")
+    return Segmentation(labels=labels, n_patches=n, method="dcharts")
 
 
 def segmentation_from_labels(mesh, labels: np.ndarray) -> Segmentation:

@@ -27,6 +27,6 @@ def test_spot_at_default_settings(mesh_path):
     assert flat.flipped == 0
     assert flat.self_crossing == 0
     assert flat.rms_edge_error <= 0.02
-    assert flat.max_edge_error < 0.6
+    assert flat.max_edge_error < 0.35, "seams run through the tips (horns, ears, muzzle)"
     graph = build_graph(mesh, seg)
     assert len(graph.boundaries) >= seg.n_patches - 1
