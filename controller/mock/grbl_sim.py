@@ -305,7 +305,7 @@ class GrblSimulator:
             return min(0.0005, self._out_pacer.wait(now) or 0.0005)
         if self._planner or self._homing_end is not None:
             return 0.001
-        return 0.002
+        return 0.01  # idle: select() still wakes at once when a byte arrives
 
     def _wait(self, timeout: float) -> None:
         fd = self._rfd
