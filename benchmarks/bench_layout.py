@@ -15,6 +15,7 @@ Run from the repository root::
     python benchmarks/bench_layout.py                 # spot, fandisk, knight
     python benchmarks/bench_layout.py --split         # split unpackable shapes
     python benchmarks/bench_layout.py --meshes spot.obj --iterations 1000
+    python benchmarks/bench_layout.py --meshes box3    # a subdivided box (packs)
 """
 
 from __future__ import annotations
@@ -57,11 +58,14 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.trees} trees x {args.iterations} iterations, {workers} worker(s)")
     rows = []
     for name in args.meshes:
-        path = args.mesh_dir / name
-        if not path.exists():
-            print(f"{name}: not found in {args.mesh_dir}", file=sys.stderr)
-            continue
-        mesh = load_mesh(path)
+        if name.startswith("box"):
+            mesh = _box_mesh(name)
+        else:
+            path = args.mesh_dir / name
+            if not path.exists():
+                print(f"{name}: not found in {args.mesh_dir}", file=sys.stderr)
+                continue
+            mesh = load_mesh(path)
         seg = segment(mesh, params.segment, seed=params.seed)
         flat = flatten(mesh, seg, params.flatten)
         graph = build_graph(mesh, seg)
@@ -95,6 +99,19 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
     return 0
+
+
+def _box_mesh(name: str):
+    """``box`` or ``boxN``: a 1 x 1.5 x 2 box subdivided N times (default 3)."""
+    import trimesh
+
+    from embroform.mesh import mesh_from_arrays
+
+    level = int(name[3:] or 3)
+    m = trimesh.creation.box((1.0, 1.5, 2.0))
+    for _ in range(level):
+        m = m.subdivide()
+    return mesh_from_arrays(m.vertices, m.faces, name)
 
 
 def compare(flat, graph, mesh, params: Params, workers: int) -> None:

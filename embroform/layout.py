@@ -726,7 +726,11 @@ def _subtrees(tree: Tree) -> list[set[int]]:
 
 
 def _collisions(prep: Prepared, flat: FlatPatches, pl: Placed, i: int, j: int) -> tuple[Collision, Collision]:
-    """The overlap of patches ``i`` and ``j`` seen from each of them, the smaller first."""
+    """The overlap of patches ``i`` and ``j`` seen from each of them, the larger first.
+
+    Splitting the larger patch first keeps the pieces from getting ever smaller
+    around one collision.
+    """
     polys = [p.uv[p.boundary] @ pl.transforms[k, :2, :2].T + pl.transforms[k, :2, 2] for k, p in enumerate(flat.patches)]
     inter = shapely.intersection(shapely.Polygon(polys[i]), shapely.Polygon(polys[j]))
     centre_g = np.asarray(inter.centroid.coords[0])
@@ -742,7 +746,7 @@ def _collisions(prep: Prepared, flat: FlatPatches, pl: Placed, i: int, j: int) -
                 touch = fp.uv[[loc[int(chain[k])], loc[int(chain[k + 1])]]].mean(axis=0)
                 break
         out.append(Collision(me, other, -1, touch, inv[:2, :2] @ centre_g + inv[:2, 2]))
-    out.sort(key=lambda c: abs(polygon_area(polys[c.patch])))
+    out.sort(key=lambda c: -abs(polygon_area(polys[c.patch])))
     return out[0], out[1]
 
 
@@ -798,7 +802,8 @@ def layout_with_splits(
                 tries = list(err.collisions)
             elif err.hinge is not None:
                 h = err.hinge
-                first = h.a if h.a in err.part else h.b
+                area = [abs(polygon_area(flat.patches[x].uv[flat.patches[x].boundary])) for x in (h.a, h.b)]
+                first = h.a if area[0] >= area[1] else h.b
                 tries = [hinge_collision(flat, h, first), hinge_collision(flat, h, h.a + h.b - first)]
             else:
                 raise

@@ -7,7 +7,7 @@ only its hull extents and its distance terms against the rest are recomputed.
 
 Cost of a state (``objective="bbox"``, the paper's)::
 
-    f = size / size_lb + w * (overlap / area + sum(clearance violation) / c)
+    f = size / size_lb + w * (10 * overlap / c**2 + sum(clearance shortfall) / c)
 
 ``size`` is the hoop-aspect bounding box of the layout in mesh units per mm
 of usable hoop (its inverse is the scale in mm per mesh unit), minimised over
@@ -45,6 +45,9 @@ TOPOLOGY_MOVES = 0.3
 
 PENALTY_START = 1.0
 """Penalty weight at the first iteration; it grows geometrically to ``Problem.penalty``."""
+
+OVERLAP_WEIGHT = 10.0
+"""Penalty of an overlap one clearance square in size, relative to one pair touching with no clearance."""
 
 OVERLAP_TOL = 0.1
 """Penetration (in distance-field cells) below which a sample does not count as inside."""
@@ -426,7 +429,9 @@ class Annealer:
         c_u = p.clearance_mm / p.fixed_scale if p.fixed_scale > 0 else p.clearance_mm * size
         mask = self.triu & ~(self.adj if adj is None else adj) & ~exempt
         viol = np.maximum(0.0, c_u + self.gsafe[mask] - dmin[mask]).sum() / c_u if c_u > 0 else 0.0
-        pen = float(ov[self.triu].sum()) / p.area + float(viol)
+        # overlap is counted in clearance squares and weighs more than any clearance shortfall
+        unit = max(c_u, 0.01 * np.sqrt(p.area)) ** 2
+        pen = OVERLAP_WEIGHT * float(ov[self.triu].sum()) / unit + float(viol)
         base = 0.0 if self.objective == "overlap" else size / p.size_lb
         return base, pen
 
