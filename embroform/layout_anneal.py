@@ -456,7 +456,7 @@ class Annealer:
         base, pen = self.cost(size, dmin, ov, ex)
         return t, ext, dmin, ov, ex, size, base, pen
 
-    def run(self, schedule: Schedule, seed: int, tree_index: int = 0) -> TreeResult:
+    def run(self, schedule: Schedule, seed: int, tree_index: int = 0, cancel: CancelToken | None = None) -> TreeResult:
         """Anneal from the middle edges; return the best state seen.
 
         Two kinds of move: change one kept boundary's touching edge (the
@@ -476,6 +476,8 @@ class Annealer:
         uni = rng.random((n_it, 4))
         logu = np.log(rng.random(n_it) + 1e-300)
         for it in range(n_it):
+            if cancel is not None and it % 256 == 0:
+                cancel.check()
             # penalty weight grows geometrically from 1 to the heavy weight, so
             # early states may cross overlaps while the result ends free of them
             weight = PENALTY_START * (heavy / PENALTY_START) ** min(1.0, 2.0 * it / max(1, n_it - 1))
@@ -631,7 +633,7 @@ def anneal_trees(
         for k, job in enumerate(jobs):
             cancel.check()
             index, tree, seed, sch, obj = job
-            results.append(Annealer(problem, tree, obj).run(sch, seed, index))
+            results.append(Annealer(problem, tree, obj).run(sch, seed, index, cancel))
             progress("layout", 0.1 + 0.8 * (k + 1) / len(jobs), f"tree {k + 1}/{len(jobs)} annealed")
         return results
     # fork: workers start at once and need no importable __main__ (scripts,

@@ -309,3 +309,33 @@ def test_split_refuses_a_cut_that_leaves_nothing():
     mesh, _labels, flat, _graph = box((1.0, 1.0, 1.0), cells=1)  # two triangles per side: too small to cut
     with pytest.raises(LayoutError):
         split_patch(mesh, flat, Collision(0, 2, -1, np.zeros(2), np.ones(2)))
+
+
+def test_cancel_stops_the_layout(box_case):
+    from embroform.errors import Cancelled
+    from embroform.progress import CancelToken
+
+    mesh, flat, graph, _lay = box_case
+    token = CancelToken()
+    token.cancel("test")
+    with pytest.raises(Cancelled):
+        layout(flat, graph, mesh, fast_params(), cancel=token)
+
+
+def test_annealing_distance_terms_see_gaps_and_penetration(box_case):
+    from embroform.layout_anneal import Annealer
+
+    mesh, flat, graph, _lay = box_case
+    prep = prepare(flat, graph, mesh, fast_params())
+    ann = Annealer(prep.problem, prep.trees[0])
+    side = flat.patches[0].uv.max(axis=0) - flat.patches[0].uv.min(axis=0)
+    t = np.stack([np.eye(3)] * 6)
+    got = {}
+    for gap in (-0.5, -0.1, 0.0, 0.05):
+        t[1][:2, 2] = flat.patches[0].uv.min(axis=0) - flat.patches[1].uv.min(axis=0) + [side[0] + gap, 0.0]
+        d, o = ann.pair_terms(t, np.array([0]), np.array([1]))
+        got[gap] = (float(d[0]), float(o[0]))
+    assert got[0.05][0] == pytest.approx(0.05, abs=1e-6) and got[0.05][1] == 0  # a gap is measured
+    assert abs(got[0.0][0]) < 1e-9 and got[0.0][1] == 0  # side by side: touching, no overlap
+    assert got[-0.1][0] == pytest.approx(-0.1, abs=1e-6) and got[-0.1][1] > 0  # penetration seen
+    assert got[-0.5][1] > got[-0.1][1]  # deeper overlap costs more
