@@ -1,7 +1,8 @@
 """Benchmark of the geometry stages on the shared meshes.
 
 Prints, per mesh, the wall time of intake, segmentation, flattening and the
-patch graph, the peak resident memory of the process that ran them (each mesh
+patch graph, the CPU time of the first three (the figure to compare on a
+shared, busy machine), the peak resident memory of the process that ran them (each mesh
 runs in a fresh Python process, so the figure is that mesh's own peak), and
 the figures the issue asks for: patches, pooled area-weighted RMS and maximum
 edge-length error, flipped triangles and self-crossing boundaries.
@@ -33,6 +34,7 @@ def run_one(path: Path, seed: int) -> dict:
     from embroform.params import Params
 
     params = Params()
+    c0 = time.process_time()
     t0 = time.perf_counter()
     mesh = load_mesh(path)
     t1 = time.perf_counter()
@@ -40,6 +42,7 @@ def run_one(path: Path, seed: int) -> dict:
     t2 = time.perf_counter()
     flat = flatten(mesh, seg, params.flatten)
     t3 = time.perf_counter()
+    c3 = time.process_time()
     graph = build_graph(mesh, seg)
     t4 = time.perf_counter()
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -51,6 +54,7 @@ def run_one(path: Path, seed: int) -> dict:
         "flatten_s": t3 - t2,
         "graph_s": t4 - t3,
         "total_s": t3 - t0,
+        "cpu_s": c3 - c0,
         "peak_mib": peak_kib / 1024,
         "patches": seg.n_patches,
         "boundaries": len(graph.boundaries),
@@ -87,13 +91,13 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = rows[-1]
         print(f"# {r['mesh']}: done in {r['total_s'] + r['graph_s']:.2f} s", file=sys.stderr)
-    head = "| mesh | faces | intake s | segment s | flatten s | graph s | intake+seg+flat s | peak RSS MiB | patches | boundaries | RMS edge error | max edge error | flipped | self-crossing |"
+    head = "| mesh | faces | intake s | segment s | flatten s | graph s | intake+seg+flat s | same, CPU s | peak RSS MiB | patches | boundaries | RMS edge error | max edge error | flipped | self-crossing |"
     print(head)
     print("|" + "|".join(["---"] * (head.count("|") - 1)) + "|")
     for r in rows:
         print(
             f"| {r['mesh']} | {r['faces']} | {r['mesh_s']:.2f} | {r['segment_s']:.2f} | {r['flatten_s']:.2f} | {r['graph_s']:.2f} | "
-            f"{r['total_s']:.2f} | {r['peak_mib']:.0f} | {r['patches']} | {r['boundaries']} | {r['rms']:.4f} | {r['max']:.3f} | {r['flipped']} | {r['crossing']} |"
+            f"{r['total_s']:.2f} | {r['cpu_s']:.2f} | {r['peak_mib']:.0f} | {r['patches']} | {r['boundaries']} | {r['rms']:.4f} | {r['max']:.3f} | {r['flipped']} | {r['crossing']} |"
         )
     return 0
 

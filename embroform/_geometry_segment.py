@@ -97,7 +97,7 @@ class Segmenter:
 
     def _lower_max_error(self) -> None:
         """With patches to spare, split charts whose largest edge error is above the limit."""
-        limit = self.params.max_edge_error
+        limit = self.params.max_edge_ratio * self.params.max_rms_edge_error
         if limit <= 0:
             return
         tried: set[int] = set()

@@ -214,10 +214,10 @@ class SegmentParams:
         edge error grows by at most this fraction.
     smooth_passes : int
         Passes of the mode filter that smooths each new boundary (0 = none).
-    max_edge_error : float
+    max_edge_ratio : float
         Once the RMS target is met, charts whose largest edge error exceeds
-        this are split further while patches remain below ``max_patches``
-        (0 = off).
+        this multiple of ``max_rms_edge_error`` are split further while
+        patches remain below ``max_patches`` (0 = off).
     """
 
     max_rms_edge_error: float = 0.02
@@ -234,7 +234,7 @@ class SegmentParams:
     fair_rings: int = 3
     fair_tolerance: float = 0.05
     smooth_passes: int = 2
-    max_edge_error: float = 0.25
+    max_edge_ratio: float = 12.5
 
 
 @dataclass(frozen=True)

@@ -77,3 +77,25 @@ def test_flat_patches_are_counter_clockwise_and_true_scale(kind):
         l3 = np.linalg.norm(mesh.vertices[p.vertices[p.triangles[:, 1]]] - mesh.vertices[p.vertices[p.triangles[:, 0]]], axis=1)
         l2 = np.linalg.norm(p.uv[p.triangles[:, 1]] - p.uv[p.triangles[:, 0]], axis=1)
         np.testing.assert_allclose(l2, l3, rtol=1e-6)
+
+
+def test_box_sides_are_seen_from_outside():
+    """uv is the side seen from outside: a rotation of (x, y) on top, a reflection underneath."""
+    mesh = primitive("box")
+    seg, flat = _run(mesh)
+    from embroform._geometry_mesh import build_topology
+
+    normals = build_topology(mesh.vertices, mesh.faces).normals
+    checked = 0
+    for p in flat.patches:
+        nz = normals[p.faces[0], 2]
+        if abs(nz) < 0.5:
+            continue
+        xy = mesh.vertices[p.vertices][:, :2]
+        a = np.c_[xy, np.ones(len(xy))]
+        coef, *_ = np.linalg.lstsq(a, p.uv, rcond=None)
+        det = np.linalg.det(coef[:2, :2])
+        assert abs(abs(det) - 1) < 1e-6
+        assert np.sign(det) == np.sign(nz)
+        checked += 1
+    assert checked == 2
