@@ -525,6 +525,8 @@ class Annealer:
                 f = base + heavy * pen
                 if new_edge is not None:
                     choice = self._rehinge(e, new_edge, choice)
+                # compose the hinges afresh: products of deltas would drift from rigid motions
+                t = self.place(choice)
                 if (f, size) < (best[0], best[2]):
                     best = (f, pen, size, choice.copy(), self.tree)
             elif new_edge is None:
