@@ -73,9 +73,9 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         try:
             if args.split:
-                lay, flat2, _g, _s = layout_with_splits(flat, graph, mesh, params)
+                lay, flat2, graph2, _s = layout_with_splits(flat, graph, mesh, params)
             else:
-                lay, flat2 = layout(flat, graph, mesh, params), flat
+                lay, flat2, graph2 = layout(flat, graph, mesh, params), flat, graph
             wall = time.perf_counter() - t0
             rows.append((name, f"{lay.object_max_dim_mm:.1f}", f"{wall:.1f}", f"{lay.anneal_states_per_s:.0f}",
                          f"{lay.overlap_area_mm2:.3g}", f"{lay.min_clearance_mm:.2f}", f"{lay.hoop_fill:.3f}",
@@ -87,11 +87,12 @@ def main(argv: list[str] | None = None) -> int:
             for n in lay.notes:
                 print(f"  note: {n}")
         except EmbroFormError as err:
+            flat2, graph2 = flat, graph
             wall = time.perf_counter() - t0
             rows.append((name, "unpackable", f"{wall:.1f}", "-", "-", "-", "-", str(seg.n_patches), "-"))
             print(f"layout stage {wall:.1f} s: {err.message}")
         if not args.no_compare:
-            compare(flat, graph, mesh, params, workers)
+            compare(flat2, graph2, mesh, params, workers)  # on the split patches if any were split
     print("\nobject size reached in the hoop")
     head = ("mesh", "object mm", "time s", "states/s", "overlap mm2", "clearance mm", "fill", "patches", "splits")
     widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(head)]
