@@ -177,10 +177,10 @@ def grow(graph: DualGraph, allowed: np.ndarray, seeds: list[tuple[int, int]], fa
             lab[closer] = r
     lab[~np.isfinite(best)] = -1
     out[fids] = lab
-    return _reconnect(graph.topo, out, seed_f)
+    return reconnect(graph.topo, out, seed_f)
 
 
-def _reconnect(topo: Topology, labels: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+def reconnect(topo: Topology, labels: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     """Give pieces of the seeds' regions that hold no seed to the neighbouring region they touch most."""
     from ._geometry_mesh import face_components
 

@@ -6,12 +6,12 @@ import numpy as np
 
 from ._geometry_grow import (
     DualGraph,
-    _reconnect,
     cone_factors,
     distances_from,
     farthest,
     grow,
     mode_filter,
+    reconnect,
     shortest_path,
     smooth_boundaries,
 )
@@ -68,32 +68,35 @@ class Segmenter:
         self.progress("segment", 0.15, "flattening charts")
         for r in self._live():
             self._flatten(r)
+        self._split_to_target()
+        if self.params.fair_rings > 0:
+            self.progress("segment", 0.9, "fairing boundaries")
+            self._fair()
+            self._split_to_target()  # fairing may have nudged the error past the target
+        self._lower_max_error()
+        self.progress("segment", 1.0, "done")
+        return self._compact()
+
+    def _split_to_target(self) -> None:
+        """Split the worst chart until the RMS target or the patch limit is reached.
+
+        Charts with an invalid flattening are split first, even past the limit.
+        """
         target = self.params.max_rms_edge_error
-        faired = self.params.fair_rings <= 0
         while True:
             self.cancel.check()
             live = self._live()
             invalid = [r for r in live if self._badness(r) >= _INVALID and r not in self.stuck]
             rms = self._pooled_rms()
             if not invalid and (rms <= target or len(live) >= self.params.max_patches):
-                break
+                return
             cand = invalid or [r for r in live if r not in self.stuck]
             if not cand:
-                break
+                return
             worst = max(cand, key=lambda r: (self._badness(r), -r))
-            self.progress("segment", min(0.95, 0.15 + 0.8 * len(live) / max(self.params.max_patches, 1)), f"{len(live)} charts, RMS {rms:.4f}")
+            self.progress("segment", min(0.9, 0.15 + 0.75 * len(live) / max(self.params.max_patches, 1)), f"{len(live)} charts, RMS {rms:.4f}")
             if not self._split_best(worst):
                 self.stuck.add(worst)
-            if not invalid and len(self._live()) >= self.params.max_patches or self._pooled_rms() <= target:
-                if not faired:
-                    self.progress("segment", 0.95, "fairing boundaries")
-                    self._fair()
-                    faired = True
-        if not faired:
-            self._fair()
-        self._lower_max_error()
-        self.progress("segment", 1.0, "done")
-        return self._compact()
 
     def _lower_max_error(self) -> None:
         """With patches to spare, split charts whose largest edge error is above the limit."""
@@ -497,7 +500,7 @@ class Segmenter:
         new_lab = self.next_label
         seeds = np.array([int(np.flatnonzero(labels == lab)[0]) for lab in (r, new_lab) if np.any(labels == lab)])
         out = mode_filter(self.graph, labels, mask, r, new_lab, self.params.smooth_passes)
-        out = smooth_boundaries(self.topo, _reconnect(self.topo, out, seeds), mask)
+        out = smooth_boundaries(self.topo, reconnect(self.topo, out, seeds), mask)
         for lab in (r, new_lab):
             part = out == lab
             if not part.any() or not chart_shape(self.topo, part).is_disk:
