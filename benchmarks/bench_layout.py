@@ -15,7 +15,7 @@ Run from the repository root::
     python benchmarks/bench_layout.py                 # spot, fandisk, knight
     python benchmarks/bench_layout.py --split         # split unpackable shapes
     python benchmarks/bench_layout.py --meshes spot.obj --iterations 1000
-    python benchmarks/bench_layout.py --meshes box3    # a subdivided box (packs)
+    python benchmarks/bench_layout.py --meshes box3 cylinder   # synthetic inputs that pack
 """
 
 from __future__ import annotations
@@ -58,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.trees} trees x {args.iterations} iterations, {workers} worker(s)")
     rows = []
     for name in args.meshes:
-        if name.startswith("box"):
-            mesh = _box_mesh(name)
+        if name.startswith(("box", "cylinder")):
+            mesh = _synthetic(name)
         else:
             path = args.mesh_dir / name
             if not path.exists():
@@ -102,16 +102,18 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _box_mesh(name: str):
-    """``box`` or ``boxN``: a 1 x 1.5 x 2 box subdivided N times (default 3)."""
+def _synthetic(name: str):
+    """``boxN``: a 1 x 1.5 x 2 box subdivided N times; ``cylinder``: a capped cylinder (r 0.5, h 1.5)."""
     import trimesh
 
     from embroform.mesh import mesh_from_arrays
 
-    level = int(name[3:] or 3)
-    m = trimesh.creation.box((1.0, 1.5, 2.0))
-    for _ in range(level):
-        m = m.subdivide()
+    if name.startswith("cylinder"):
+        m = trimesh.creation.cylinder(radius=0.5, height=1.5, sections=48).subdivide()
+    else:
+        m = trimesh.creation.box((1.0, 1.5, 2.0))
+        for _ in range(int(name[3:] or 3)):
+            m = m.subdivide()
     return mesh_from_arrays(m.vertices, m.faces, name)
 
 
