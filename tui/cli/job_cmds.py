@@ -196,12 +196,13 @@ def cmd_materials(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(rows)
         return 0
-    print(f"{'KEY':<13} {'NAME':<30} {'MM':>5} {'G/M2':>6} {'mN·m':>6}  CUT (power %, mm/min, passes)   ENGRAVE")
+    print(f"{'KEY':<13} {'NAME':<28} {'MM':>4} {'G/M2':>5} {'mN·m':>6}  {'CUT':<30} ENGRAVE")
     for m in rows:
         c, e = m["cut"], m["engrave"]
-        print(f"{m['key']:<13} {m['name'][:30]:<30} {m['thickness_mm']:>5g} {m['weight_g_m2']:>6g} "
-              f"{m['bending_rigidity_mN_m']:>6g}  {c['power_pct']:g} %, {c['speed_mm_min']:g}, {c['passes']:<13}"
-              f"{e['power_pct']:g} %, {e['speed_pct']:g} % speed, {e['frequency_hz']:g} Hz")
+        cut = f"{c['power_pct']:g} %, {c['speed_mm_min']:g} mm/min, {c['passes']}x"
+        eng = f"{e['power_pct']:g} %, {e['speed_pct']:g} % speed, {e['frequency_hz']:g} Hz"
+        print(f"{m['key']:<13} {m['name'][:28]:<28} {m['thickness_mm']:>4g} {m['weight_g_m2']:>5g} "
+              f"{m['bending_rigidity_mN_m']:>6g}  {cut:<30} {eng}")
     return 0
 
 
