@@ -40,6 +40,8 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     p.add_argument("--repair", action="store_true", help="keep the largest body and fill small holes before validating")
     p.add_argument("--hoop", default="bernina-jumbo", metavar="NAME|WxH", help=f"embroidery hoop: {', '.join(HOOPS)}, or a custom field WIDTHxHEIGHT in mm (default bernina-jumbo, 260x400)")
     p.add_argument("--size-mm", type=float, metavar="N", help="requested largest dimension of the finished object in mm (default: as large as the hoop allows)")
+    p.add_argument("--split-unpackable", action="store_true", help="if the patches cannot be packed without overlap, split the offending patch along the collision and pack again (reports what it split)")
+    p.add_argument("-j", "--workers", type=int, default=None, metavar="N", help="processes for the layout annealing (default: one per core)")
     p.add_argument("--material", default="felt", choices=sorted(MATERIALS), help="sheet material preset (default felt)")
     p.add_argument("--criteria", default=DEFAULT_CRITERIA, choices=sorted(CRITERIA), help="merge-point criteria of the paper's Figure 13 (default top10-20mm)")
     p.add_argument("--set", action="append", default=[], metavar="GROUP.KEY=VALUE", help="override any parameter, e.g. --set layout.anneal_max_iter=500 (repeatable)")
@@ -83,6 +85,10 @@ def params_from_args(args: argparse.Namespace) -> Params:
         groups.setdefault(group, {})[field] = _parse_value(value)
     if args.size_mm is not None:
         groups.setdefault("layout", {})["size_mm"] = args.size_mm
+    if getattr(args, "split_unpackable", False):
+        groups.setdefault("layout", {})["split_unpackable"] = True
+    if getattr(args, "workers", None) is not None:
+        groups.setdefault("layout", {})["workers"] = args.workers
     return params.replace(**groups) if groups else params
 
 
