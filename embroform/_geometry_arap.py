@@ -105,25 +105,21 @@ def _max_safe_step(uv: np.ndarray, step: np.ndarray, tris: np.ndarray) -> float:
     If every one stays positive on [0, 1] the full step is taken; otherwise
     0.8 times the smallest positive root.
     """
-    p, d = uv[tris], step[tris]
-    e, f = p[:, 1:] - p[:, :1], d[:, 1:] - d[:, :1]
-
-    def cross(x, y):
-        return x[:, 0] * y[:, 1] - x[:, 1] * y[:, 0]
-
-    q0 = cross(e[:, 0], e[:, 1])
-    q1 = cross(e[:, 0], f[:, 1]) + cross(f[:, 0], e[:, 1])
-    q2 = cross(f[:, 0], f[:, 1])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vertex = np.where(q2 > 0, -q1 / (2 * q2), -1.0)
-        dips = (vertex > 0) & (vertex < 1) & (q0 - q1 * q1 / (4 * q2) <= 0)
-    bad = (q0 + q1 + q2 <= 0) | dips
-    if not np.any(bad):
+    t0, t1, t2 = tris[:, 0], tris[:, 1], tris[:, 2]
+    ea, eb = uv[t1] - uv[t0], uv[t2] - uv[t0]
+    da, db = step[t1] - step[t0], step[t2] - step[t0]
+    q0 = ea[:, 0] * eb[:, 1] - ea[:, 1] * eb[:, 0]
+    q2 = da[:, 0] * db[:, 1] - da[:, 1] * db[:, 0]
+    q1 = ea[:, 0] * db[:, 1] - ea[:, 1] * db[:, 0] + da[:, 0] * eb[:, 1] - da[:, 1] * eb[:, 0]
+    # a triangle can reach zero area on [0, 1] only if its area at 1 is not
+    # positive, or if a convex parabola has its minimum inside (0, 1) at or below 0
+    dips = (q2 > 0) & (q1 < 0) & (-q1 < 2 * q2)
+    bad = (q0 + q1 + q2 <= 0) | (dips & (4 * q0 * q2 - q1 * q1 <= 0))
+    if not bad.any():
         return 1.0
     q0, q1, q2 = q0[bad], q1[bad], q2[bad]
     with np.errstate(divide="ignore", invalid="ignore"):
-        disc = np.maximum(q1 * q1 - 4 * q2 * q0, 0.0)
-        sq = np.sqrt(disc)
+        sq = np.sqrt(np.maximum(q1 * q1 - 4 * q2 * q0, 0.0))
         quad = np.abs(q2) > 1e-14 * np.maximum(np.abs(q1), np.abs(q0))
         r1 = np.where(quad, (-q1 - sq) / (2 * q2), -q0 / q1)
         r2 = np.where(quad, (-q1 + sq) / (2 * q2), np.inf)
@@ -142,7 +138,12 @@ def _pinned_solver(lap: sp.csc_matrix):
     """
     lap = lap.tocsc()
     col0 = lap[1:, 0].toarray()
-    return splu(lap[1:, 1:].tocsc()), col0
+    return _factor(lap[1:, 1:]), col0
+
+
+def _factor(mat: sp.spmatrix):
+    """Sparse LU of a symmetric positive definite matrix (minimum-degree ordering on A + A^T)."""
+    return splu(sp.csc_matrix(mat), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
 
 
 def _two_far_vertices(points: np.ndarray, loop: np.ndarray) -> tuple[int, int]:
@@ -183,7 +184,7 @@ def _tutte(points: np.ndarray, tris: np.ndarray, loop: np.ndarray) -> np.ndarray
     if len(free):
         lff = lap[free][:, free].tocsc()
         rhs = -(lap[free][:, loop] @ uv[loop])
-        uv[free] = splu(lff).solve(rhs)
+        uv[free] = _factor(lff).solve(rhs)
     return uv
 
 
