@@ -555,15 +555,21 @@ def finish(prep: Prepared, results: list[TreeResult], flat: FlatPatches, params:
     """
     order = sorted(results, key=lambda r: (r.penalty > 0, r.cost, r.tree))
     placed = None
+    fallback = None
     first_bad = None
     for rank, r in enumerate(order):
         cand = place_tree(prep, flat, r.final_tree or prep.trees[r.tree], r.choice)
         if cand.overlaps and rank < REPAIR_CANDIDATES:
             cand = repair(prep, flat, cand)
-        if sum(cand.overlaps.values()) == 0:
-            placed = cand
+        if cand.overlaps:
+            first_bad = first_bad or cand
+            continue
+        if _contour_is_simple(prep, flat, cand):
+            placed = (cand, r.tree)
             break
-        first_bad = first_bad or cand
+        # free of overlap, but the contour touches itself: keep looking, keep this one in reserve
+        fallback = fallback or (cand, r.tree)
+    placed = placed or fallback
     if placed is None:
         assert first_bad is not None
         (i, j), a = max(first_bad.overlaps.items(), key=lambda kv: kv[1])
@@ -573,7 +579,17 @@ def finish(prep: Prepared, results: list[TreeResult], flat: FlatPatches, params:
             SPLIT_HINT,
             collisions=_collisions(prep, flat, first_bad, i, j),
         )
-    return _to_layout(prep, flat, params, placed, results, rate, r.tree)
+    return _to_layout(prep, flat, params, placed[0], results, rate, placed[1])
+
+
+def _contour_is_simple(prep: Prepared, flat: FlatPatches, pl: Placed) -> bool:
+    """Whether the merged contour of a candidate is a simple polygon (in mesh units)."""
+    c_patch, c_local = merged_contour(prep, flat, pl)
+    pts = np.asarray([
+        flat.patches[i].uv[k] @ pl.transforms[i, :2, :2].T + pl.transforms[i, :2, 2]
+        for i, k in zip(c_patch, c_local, strict=True)
+    ])
+    return bool(shapely.Polygon(pts).is_valid)
 
 
 def _collisions(prep: Prepared, flat: FlatPatches, pl: Placed, i: int, j: int) -> tuple[Collision, Collision]:
