@@ -17,6 +17,7 @@ def primitive(kind: str, **kw) -> Mesh:
         "cone": lambda: trimesh.creation.cone(kw.get("radius", 0.5), kw.get("height", 1.5), sections=kw.get("sections", 24)),
         "icosphere": lambda: trimesh.creation.icosphere(kw.get("subdivisions", 2)),
         "capsule": lambda: trimesh.creation.capsule(kw.get("height", 1.0), kw.get("radius", 0.5), count=kw.get("count", (16, 16))),
+        "torus": lambda: trimesh.creation.torus(1.0, 0.35, major_sections=kw.get("major", 24), minor_sections=kw.get("minor", 8)),
     }[kind]()
     return mesh_from_arrays(make.vertices, make.faces, name=kind)
 

@@ -19,6 +19,7 @@ SHAPES = [
     ("cylinder", {"sections": 20}),
     ("cone", {"sections": 20}),
     ("box", {}),
+    ("torus", {}),
 ]
 
 PARAMS = SegmentParams(max_patches=10, max_rms_edge_error=0.03)
