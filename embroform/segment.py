@@ -16,10 +16,16 @@ Sheffer 2005) driven by the flattening error itself:
    cuts through the vertex of largest distortion (a seam through a cone point
    such as a horn tip). Splitting stops when the pooled area-weighted RMS
    edge-length error is at most ``max_rms_edge_error`` or ``max_patches`` is
-   reached.
+   reached. New boundaries are smoothed by a mode filter (no staircases or
+   one-triangle teeth) unless that would break a part's disk shape.
+4. Fairing: jagged boundary chains are replaced by shortest paths between
+   their corners where the flattening error allows it.
+5. With patches to spare, charts whose largest edge error exceeds
+   ``max_edge_ratio * max_rms_edge_error`` are split through their worst
+   point.
 
-New boundaries are smoothed (no one-triangle teeth). The result depends only
-on the mesh, the parameters and ``seed``.
+The result depends only on the mesh, the parameters and ``seed``. The method
+is described with measured figures in ``docs/geometry.md``.
 """
 
 from __future__ import annotations
