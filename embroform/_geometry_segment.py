@@ -25,6 +25,7 @@ _INVALID = 1e30
 _INVALID_RMS = 0.1
 _COARSE_REGION = 0.04
 _FAIR_GAIN = 0.03
+_MERGE_MARGIN = 0.95
 
 
 class Segmenter:
@@ -74,6 +75,9 @@ class Segmenter:
             self._fair()
             self._split_to_target()  # fairing may have nudged the error past the target
         self._lower_max_error()
+        if self.params.merge:
+            self.progress("segment", 0.98, "merging")
+            self._merge()
         self.progress("segment", 1.0, "done")
         return self._compact()
 
@@ -113,6 +117,46 @@ class Segmenter:
             self.progress("segment", 0.97, f"lowering the largest edge error ({self.flats[worst].max_edge_error:.2f})")
             if not self._split_best(worst, by_max=True):
                 tried.add(worst)
+
+    def _merge(self) -> None:
+        """Join neighbouring charts while the result stays within the targets.
+
+        Pairs are tried smallest first. A pair is joined if its common boundary
+        is not mostly a sharp crease, the union is a disk with a valid
+        flattening, its largest edge error stays within the limit of
+        :meth:`_lower_max_error` (or the pair's own), and the pooled RMS stays
+        at most ``_MERGE_MARGIN`` times the target.
+        """
+        topo = self.topo
+        ef = topo.edge_faces
+        cos_sharp = np.cos(np.radians(self.params.sharp_angle_deg))
+        sharp = np.einsum("ij,ij->i", topo.normals[ef[:, 0]], topo.normals[ef[:, 1]]) <= cos_sharp
+        limit = self.params.max_edge_ratio * self.params.max_rms_edge_error
+        budget = (_MERGE_MARGIN * self.params.max_rms_edge_error) ** 2 * self.total_area
+        pairs = sorted({p for p, _ in boundary_chains(topo, self.labels)}, key=lambda p: (len(self.flats[p[0]].faces) + len(self.flats[p[1]].faces), p))
+        for a, b in pairs:
+            self.cancel.check()
+            if a not in self.flats or b not in self.flats:
+                continue
+            la, lb = self.labels[ef[:, 0]], self.labels[ef[:, 1]]
+            shared = ((la == a) & (lb == b)) | ((la == b) & (lb == a))
+            if sharp[shared].mean() > 0.5:
+                continue  # keep seams on creases
+            union = (self.labels == a) | (self.labels == b)
+            if not chart_shape(topo, union).is_disk:
+                continue
+            joined = flatten_faces(topo, np.flatnonzero(union), a, *self._iterations())
+            fa, fb = self.flats[a], self.flats[b]
+            if joined.flipped or not joined.boundary_simple:
+                continue
+            if joined.max_edge_error > max(limit, fa.max_edge_error, fb.max_edge_error):
+                continue
+            total = sum(self._score(f) for f in self.flats.values()) - self._score(fa) - self._score(fb) + self._score(joined)
+            if total > budget:
+                continue
+            self.labels[self.labels == b] = a
+            self.flats[a] = joined
+            del self.flats[b]
 
     def _live(self) -> list[int]:
         return np.unique(self.labels).tolist()

@@ -218,6 +218,9 @@ class SegmentParams:
         Once the RMS target is met, charts whose largest edge error exceeds
         this multiple of ``max_rms_edge_error`` are split further while
         patches remain below ``max_patches`` (0 = off).
+    merge : bool
+        Finally join neighbouring patches while the RMS stays within 95 % of
+        ``max_rms_edge_error`` and the largest edge error within its limit.
     """
 
     max_rms_edge_error: float = 0.02
@@ -235,6 +238,7 @@ class SegmentParams:
     fair_tolerance: float = 0.05
     smooth_passes: int = 2
     max_edge_ratio: float = 12.5
+    merge: bool = True
 
 
 @dataclass(frozen=True)
