@@ -49,8 +49,9 @@ group, with the best entry endpoints for an order found exactly by dynamic
 programming. The cost is the total length of the straight connections
 between areas; temperatures are in units of the mean cost change of a random
 move (so the schedule is scale free), the temperature is cooled once per
-sweep of three proposals per area, and the best state found is polished by
-best-improvement local moves.
+sweep of three proposals per area, a search stuck for ``REHEAT_AFTER``
+proposals restarts from the best state at ``REHEAT_T * t0``, and the best
+state found is polished by first-improvement local moves.
 """
 
 from __future__ import annotations
@@ -255,6 +256,12 @@ def _zip(ms: MergeSets, cancel: CancelToken):
 # ------------------------------------------------------------------ ordering
 
 
+REHEAT_AFTER = 300
+"""Annealing iterations without a new best before restarting from the best state."""
+REHEAT_T = 0.3
+"""Temperature (fraction of t0) after such a restart."""
+
+
 def _dp_entries(order: np.ndarray, cost: np.ndarray, allowed: np.ndarray) -> tuple[float, np.ndarray]:
     """Best entries for a fixed order (exact). cost (a, a, 4, 4) from exit of i entered at k to j entered at l."""
     big = 1e18
@@ -343,21 +350,25 @@ def anneal_order(
     cur_c, cur_e = evaluate(cur_o, cur_f)
     best = (cur_o.copy(), cur_e.copy(), cur_f.copy(), cur_c)
     def propose(o: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        o, f = o.copy(), f.copy()
-        move = rng.integers(4 if flippable else 3) if a >= 2 else 3
+        move = int(rng.integers(4 if flippable else 3)) if a >= 2 else 3
+        if move == 3:
+            f = f.copy()
+            if flippable:
+                g = flippable[int(rng.integers(len(flippable)))]
+                f[g] = ~f[g]
+            return o, f
+        i, j = (int(x) for x in rng.integers(a, size=2))
+        while j == i:
+            j = int(rng.integers(a))
+        lst = o.tolist()
         if move == 0:
-            i, j = sorted(rng.choice(a, 2, replace=False))
-            o[i : j + 1] = o[i : j + 1][::-1]
+            i, j = min(i, j), max(i, j)
+            lst[i : j + 1] = lst[i : j + 1][::-1]
         elif move == 1:
-            i, j = rng.choice(a, 2, replace=False)
-            o[i], o[j] = o[j], o[i]
-        elif move == 2:
-            i, j = rng.choice(a, 2, replace=False)
-            o = np.insert(np.delete(o, i), j, o[i])
-        elif flippable:
-            g = flippable[rng.integers(len(flippable))]
-            f[g] = ~f[g]
-        return o, f
+            lst[i], lst[j] = lst[j], lst[i]
+        else:
+            lst.insert(j, lst.pop(i))
+        return np.array(lst, dtype=np.int64), f
 
     flippable = [g for g in range(ng) if np.any(allowed[groups == g][:, :2] != allowed[groups == g][:, 2:])]
 
@@ -368,6 +379,7 @@ def anneal_order(
     t = t0
     it = 0
     sweep = 3 * max(1, a)
+    last_best = 0
     if a >= 2 or ng > 0:
         for it in range(1, iterations + 1):
             if it % 64 == 0:
@@ -379,8 +391,14 @@ def anneal_order(
                 cur_o, cur_f, cur_c, cur_e = o, f, c, e
                 if c < best[3] - 1e-12:
                     best = (o.copy(), e.copy(), f.copy(), c)
+                    last_best = it
             if it % sweep == 0:
                 t *= cooling
+            if it - last_best > REHEAT_AFTER:
+                # stuck: restart from the best state, warmed up again (the schedule continues)
+                cur_o, cur_e, cur_f, cur_c = best[0].copy(), best[1].copy(), best[2].copy(), best[3]
+                t = max(t, REHEAT_T * t0)
+                last_best = it
     best = _polish(best, evaluate, a, cancel)
     order_best, entries_seq, flips, total = best
     entry = np.zeros(a, dtype=np.int64)
@@ -388,8 +406,8 @@ def anneal_order(
     return order_best, entry, flips, float(total), it
 
 
-def _polish(best, evaluate, a: int, cancel: CancelToken, passes: int = 3):
-    """Best-improvement local search (moves of one area, reversals) from the annealed best."""
+def _polish(best, evaluate, a: int, cancel: CancelToken, passes: int = 10):
+    """First-improvement local search (moves of one area, swaps, reversals) from the annealed best."""
     o, e, f, c = best
     for _ in range(passes):
         improved = False
@@ -398,7 +416,9 @@ def _polish(best, evaluate, a: int, cancel: CancelToken, passes: int = 3):
             for j in range(a):
                 if i == j:
                     continue
-                for cand in (np.insert(np.delete(o, i), j, o[i]), _reversed(o, min(i, j), max(i, j))):
+                swapped = o.copy()
+                swapped[i], swapped[j] = o[j], o[i]
+                for cand in (np.insert(np.delete(o, i), j, o[i]), _reversed(o, min(i, j), max(i, j)), swapped):
                     cc, ee = evaluate(cand, f)
                     if cc < c - 1e-12:
                         o, e, c, improved = cand, ee, cc, True
