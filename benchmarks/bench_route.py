@@ -12,7 +12,9 @@ Usage::
     python benchmarks/bench_route.py [MESH ...] [--out DIR]
 
 Default meshes: spot.obj, fandisk.obj, decimated-knight.off from
-../shared/meshes. Target: points + areas + route for spot.obj under 5 s.
+../shared/meshes, then the built-in examples (``example:cone``,
+``example:egg``, ``example:pebble``). A mesh whose layout stage fails is
+reported and skipped. Target: points + areas + route for spot.obj under 5 s.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from embroform.route import route
 
 MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 DEFAULT = ("spot.obj", "fandisk.obj", "decimated-knight.off")
+EXAMPLES = ("example:cone", "example:egg", "example:pebble")
 PRESETS = ("top10", "top10-20mm", "top10-10mm")
 
 
@@ -72,13 +75,19 @@ def bench(mesh_path: Path, out: Path) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("meshes", nargs="*", default=[str(MESHES / m) for m in DEFAULT])
+    ap.add_argument("meshes", nargs="*", default=[*(str(MESHES / m) for m in DEFAULT), *EXAMPLES])
     ap.add_argument("--out", type=Path, default=None, help="keep the run folders here")
     args = ap.parse_args(argv)
     base = args.out or Path(tempfile.mkdtemp(prefix="bench_route_"))
     rows: list[dict] = []
     for m in args.meshes:
         path = Path(m)
+        if m.startswith("example:"):
+            from embroform.examples import write_example
+
+            path = base / f"{m.split(':', 1)[1]}.obj"
+            base.mkdir(parents=True, exist_ok=True)
+            write_example(m.split(":", 1)[1], path)
         try:
             rows += bench(path, base / path.stem)
         except EmbroFormError as exc:

@@ -14,12 +14,13 @@ Connecting
 The areas are visited in the order chosen by :mod:`embroform.areas`, each
 from its chosen entry endpoint, zig-zagging step by step between its two
 sides. The lacing runs through each tunnel along the boundary in the
-direction the area gives it (the entry-direction rule): it enters at a
-stitch point ``reach`` before the tunnel centre and leaves at a stitch point
-``reach`` after it, ``reach = length/2 + skirt_margin + stitch_gap/2``, so
-both stitch points lie just outside the tunnel's own skirt box and the
-string is straight through the tunnel (the centre is a polyline vertex that
-is not a stitch point).
+direction the area gives it (the entry-direction rule), on the line
+``w = d_out / 2`` through the tunnel's hollow part beyond the boundary: it
+enters at a stitch point ``reach`` before the tunnel and leaves at a stitch
+point ``reach`` after it, ``reach = length/2 + skirt_margin + stitch_gap/2``,
+so both stitch points lie just outside the tunnel's own skirt box and the
+string is straight through the tunnel (the point under the tunnel is a
+polyline vertex that is not a stitch point).
 
 Skirting
 --------
