@@ -50,22 +50,27 @@ class LaserAdapter:
     model : str
     poll_s : float
         How often the job's progress is read while it runs.
+    check : bool
+        Run the file through GRBL's check mode (``$C``) before the real pass.
     """
 
     kind = "laser"
 
-    def __init__(self, service: Any, *, name: str = "laser", model: str = "GRBL 1.1", poll_s: float = 0.05) -> None:
-        self.service, self.name, self.model, self.poll_s = service, name, model, poll_s
+    def __init__(self, service: Any, *, name: str = "laser", model: str = "GRBL 1.1", poll_s: float = 0.05,
+                 check: bool = True) -> None:
+        self.service, self.name, self.model, self.poll_s, self.check = service, name, model, poll_s, check
 
     def run(self, step: StepName, files: list[Path], settings: dict[str, Any], progress: Progress,
             cancel: CancelToken) -> str:
         program = _pick(files, GCODE_SUFFIXES, step, "G-code file")
-        self.service.start(program, check=False, cancel=cancel)
-        while self.service.running:
-            status = self.service.status
+        # check=True: GRBL's check mode passes over the whole file first, so a line it
+        # rejects stops the job before anything moves.
+        self.service.start(program, check=self.check, cancel=cancel)
+        while True:
+            status = self.service.wait(self.poll_s)
+            if status.job.final:
+                break
             progress(str(step), float(status.fraction or 0.0), str(status.job))
-            time.sleep(self.poll_s)
-        self.service.wait()
         result = self.service.result
         if result is None:
             raise JobError(f"The laser ended step '{step}' without a result.", "Check the laser and its log.")
@@ -87,10 +92,9 @@ class LaserAdapter:
 def mock_laser(*, time_scale: float = 50.0, faults: Any = None, name: str = "mock-laser") -> LaserAdapter:
     """A :class:`LaserAdapter` on controller's GRBL simulator over an in-process pipe."""
     from controller.laser import LaserService
-    from controller.mock.faults import NO_FAULTS
-    from controller.mock.grbl_sim import GrblSimulator
+    from controller.mock import GrblFaults, GrblSimulator
 
-    sim = GrblSimulator(time_scale=time_scale, faults=faults or NO_FAULTS)
+    sim = GrblSimulator(time_scale=time_scale, faults=faults or GrblFaults())
     adapter = LaserAdapter(LaserService(sim.attach_pipe()), name=name, model="GRBL 1.1 simulator")
     adapter.simulator = sim  # type: ignore[attr-defined]  # kept alive and inspectable
     return adapter
@@ -165,19 +169,22 @@ class EmbroideryAdapter:
         ``operator(stage, text)``; raise :class:`~embroform.errors.Cancelled` to abort.
     name, model : str
     poll_s : float
+    fat83 : bool
+        Deliver under an 8.3 short name (machines that read only those).
     """
 
     kind = "embroidery"
 
     def __init__(self, service: Any, operator: Any, *, name: str = "embroidery", model: str = "",
-                 poll_s: float = 0.02) -> None:
-        self.service, self.operator, self.name, self.model, self.poll_s = service, operator, name, model, poll_s
+                 poll_s: float = 0.02, fat83: bool = False) -> None:
+        self.service, self.operator, self.name, self.model = service, operator, name, model
+        self.poll_s, self.fat83 = poll_s, fat83
 
     def run(self, step: StepName, files: list[Path], settings: dict[str, Any], progress: Progress,
             cancel: CancelToken) -> str:
         design = _pick(files, DESIGN_SUFFIXES, step, "embroidery design")
         svc = self.service
-        svc.deliver(design, overwrite=True, cancel=cancel)
+        svc.deliver(design, fat83=self.fat83, overwrite=True, cancel=cancel)
         svc.wait()
         actions = {"delivered": svc.confirm_hoop, "ready": svc.start,
                    "colour_stop": svc.confirm_colour_change, "finished": svc.confirm_complete}
@@ -214,7 +221,7 @@ def mock_embroidery(volume: Path, operator: Any, *, time_scale: float = 200.0,
                     name: str = "mock-embroidery") -> EmbroideryAdapter:
     """An :class:`EmbroideryAdapter` on controller's mock machine reading the folder ``volume``."""
     from controller.embroidery import EmbroideryService
-    from controller.mock.embroidery_machine import MockEmbroideryMachine
+    from controller.mock import MockEmbroideryMachine
 
     Path(volume).mkdir(parents=True, exist_ok=True)
     machine = MockEmbroideryMachine(volume, time_scale=time_scale)
