@@ -25,7 +25,8 @@ polyline vertex that is not a stitch point).
 Skirting
 --------
 No lacing stitch point may lie inside any skirt box. An entry or exit stitch
-that falls in a neighbour's box is moved further along its tangent; a
+that falls in a neighbour's box is moved further along its tangent (up to
+8 mm), tilting the straight pass by up to 20 degrees if that is not enough; a
 connection between two tunnels that would cross any tunnel's footprint
 (the float would be caught by that tunnel's stitches) is routed around the
 boxes by the shortest path through the corners of the skirt boxes.
@@ -400,20 +401,12 @@ def route(
     skirt_bad = 0
     for p, sgn, _ in visits:
         cancel.check()
-        d = sgn * ms.point_tangent[p]
         line = ms.point_xy[p] + ms.point_normal[p] * (tp.d_out_mm / 2)
-        ends = []
-        for s in (-1.0, 1.0):
-            best = None
-            for extra in np.arange(0.0, 4.01, 0.4):
-                q = line + s * d * (reach + extra)
-                if not skirt.contains(q).any():
-                    best = q
-                    break
-            if best is None:
-                best = line + s * d * reach
-                skirt_bad += 1
-            ends.append(best)
+        ends = _pass_ends(line, sgn * ms.point_tangent[p], reach, skirt, foot, p)
+        if ends is None:
+            d = sgn * ms.point_tangent[p]
+            ends = (line - d * reach, line + d * reach)
+            skirt_bad += 1
         passes.append((ends[0], line, ends[1]))
 
     # connections, routed around the footprints
@@ -577,6 +570,37 @@ def _path_crosses(path: list[np.ndarray], segs: list[tuple[np.ndarray, np.ndarra
     a = np.array([s[0] for s in segs])
     b = np.array([s[1] for s in segs])
     return any(_segments_cross(p, q, a, b).any() for p, q in zip(path[:-1], path[1:], strict=True))
+
+
+PASS_TILTS_DEG = (0.0, 5.0, -5.0, 10.0, -10.0, 15.0, -15.0, 20.0, -20.0)
+"""Tilts of the string's line through a tunnel tried when a stitch would fall in a neighbour's skirt box."""
+
+
+def _pass_ends(
+    line: np.ndarray, d: np.ndarray, reach: float, skirt: _Boxes, foot: _Boxes, own: int
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Entry and exit stitch points of a pass, outside every skirt box (None if none found).
+
+    The pass stays straight through the tunnel; each end may move further
+    out (up to 8 mm), and the whole line may tilt a little about the point
+    under the tunnel when one end would fall in a neighbour's box. The pass
+    must cross no other tunnel's footprint.
+    """
+    others = np.ones(len(foot.c), dtype=bool)
+    others[own] = False
+    for tilt in np.radians(PASS_TILTS_DEG):
+        c, s = np.cos(tilt), np.sin(tilt)
+        dd = np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
+        ends = []
+        for sign in (-1.0, 1.0):
+            for extra in np.arange(0.0, 8.01, 0.4):
+                q = line + sign * dd * (reach + extra)
+                if not skirt.contains(q).any() and not (foot.hits(line, q) & others).any():
+                    ends.append(q)
+                    break
+        if len(ends) == 2:
+            return ends[0], ends[1]
+    return None
 
 
 def _around_all(path: list[np.ndarray], foot: _Boxes, skirt: _Boxes, cancel: CancelToken, own: tuple[int, ...]) -> list[np.ndarray] | None:
