@@ -527,7 +527,10 @@ class Annealer:
                     choice = self._rehinge(e, new_edge, choice)
                 # compose the hinges afresh: products of deltas would drift from rigid motions
                 t = self.place(choice)
-                if (f, size) < (best[0], best[2]):
+                # the box size breaks ties only for the box objective: overlap-only keeps
+                # the first overlap-free state, as a naive implementation does
+                tie = size < best[2] if self.objective == "bbox" else False
+                if f < best[0] or (f == best[0] and tie):
                     best = (f, pen, size, choice.copy(), self.tree)
             elif new_edge is None:
                 choice[e] = old
