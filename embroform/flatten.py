@@ -180,13 +180,22 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
     areas = topo.areas[fids]
     # Fewer iterations can keep a concave notch from being pulled across
     # itself; the segmentation checks its charts with SegmentParams' counts,
-    # which are among these fall-backs.
+    # which are among these fall-backs. Of the maps with a simple boundary
+    # the one with the least error is kept.
     tries = [(iterations, polish), (iterations, 0), (10, 5), (10, 0), (0, 0)] if fallbacks else [(iterations, polish)]
+    best = None
     for it, po in dict.fromkeys(tries):
-        uv = flatten_disk(points, tris, loop, it, po)
-        uv = uv * best_scale(points, uv, tris, areas)
-        if boundary_is_simple(uv, loop):
-            break
+        cand = flatten_disk(points, tris, loop, it, po)
+        cand = cand * best_scale(points, cand, tris, areas)
+        if best is None:
+            best = (np.inf, cand)  # kept only if no map has a simple boundary
+        if boundary_is_simple(cand, loop):
+            err = _rms(points, cand, tris, areas)
+            if err < best[0]:
+                best = (err, cand)
+            if it == iterations and po == polish:
+                break  # the requested map is fine
+    uv = best[1]
     sa = signed_areas(uv, tris)
     if _polygon_area(uv[loop]) < 0:
         loop = loop[::-1]
@@ -207,6 +216,11 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
         boundary_simple=boundary_is_simple(uv, loop),
         area=total,
     )
+
+
+def _rms(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.ndarray) -> float:
+    err = edge_errors(points, uv, tris)
+    return float(np.sqrt(np.sum(areas * np.mean(err**2, axis=1)) / max(float(areas.sum()), 1e-300)))
 
 
 def _polygon_area(poly: np.ndarray) -> float:
