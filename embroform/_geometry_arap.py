@@ -160,13 +160,16 @@ def _lscm(points: np.ndarray, tris: np.ndarray, loop: np.ndarray) -> np.ndarray 
     if a == b:
         return None
     try:
-        uv, _ = igl.lscm(points, tris, np.array([a, b], dtype=np.int64), np.array([[0.0, 0.0], [1.0, 0.0]]))
+        out = igl.lscm(points, tris, np.array([a, b], dtype=np.int64), np.array([[0.0, 0.0], [1.0, 0.0]]))
     except Exception:  # libigl reports solver failures as generic runtime errors
         return None
-    uv = np.asarray(uv, dtype=np.float64)
-    if uv.shape != (len(points), 2) or not np.all(np.isfinite(uv)):
-        return None
-    return uv
+    # libigl 2.6 returns (uv, Q); 2.5 returned (ok, uv): take the (p, 2) array
+    items = out if isinstance(out, tuple) else (out,)
+    for item in items:
+        if isinstance(item, np.ndarray) and item.shape == (len(points), 2):
+            uv = np.asarray(item, dtype=np.float64)
+            return uv if np.all(np.isfinite(uv)) else None
+    return None
 
 
 def _tutte(points: np.ndarray, tris: np.ndarray, loop: np.ndarray) -> np.ndarray:
