@@ -187,9 +187,11 @@ class SegmentParams:
     max_patches : int
         Upper bound on the number of patches.
     min_patch_faces : int
-        Patches smaller than this are merged into a neighbour.
+        No split makes a patch with fewer faces (a patch whose flattening is
+        invalid may still be split below it); smaller pieces join a neighbour.
     initial_patches : int
-        Seed count of the first cone-fitting pass.
+        Not used by the built-in method, which starts from crease regions
+        (one chart on a smooth mesh) and splits; kept so saved parameters load.
     lloyd_iterations : int
         Refinement iterations of region growing per pass.
     sharp_angle_deg : float
