@@ -189,9 +189,6 @@ class SegmentParams:
     min_patch_faces : int
         No split makes a patch with fewer faces (a patch whose flattening is
         invalid may still be split below it); smaller pieces join a neighbour.
-    initial_patches : int
-        Not used by the built-in method, which starts from crease regions
-        (one chart on a smooth mesh) and splits; kept so saved parameters load.
     lloyd_iterations : int
         Refinement iterations of region growing per pass.
     sharp_angle_deg : float
@@ -228,7 +225,6 @@ class SegmentParams:
     max_rms_edge_error: float = 0.02
     max_patches: int = 25
     min_patch_faces: int = 12
-    initial_patches: int = 8
     lloyd_iterations: int = 4
     sharp_angle_deg: float = 60.0
     min_patch_area: float = 0.005
