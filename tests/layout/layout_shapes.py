@@ -13,27 +13,8 @@ import numpy as np
 
 from embroform.flatten import FlatPatch, FlatPatches
 from embroform.graph import Boundary, PatchGraph
+from embroform.layout_split import boundary_loop
 from embroform.mesh import Mesh
-
-
-def _loop(tri_local: np.ndarray) -> np.ndarray:
-    """Boundary loop (local ids, following the triangles' orientation) of a disk."""
-    count: dict[tuple[int, int], int] = defaultdict(int)
-    for t in tri_local:
-        for k in range(3):
-            a, b = int(t[k]), int(t[(k + 1) % 3])
-            count[(min(a, b), max(a, b))] += 1
-    nxt = {}
-    for t in tri_local:
-        for k in range(3):
-            a, b = int(t[k]), int(t[(k + 1) % 3])
-            if count[(min(a, b), max(a, b))] == 1:
-                nxt[a] = b
-    start = min(nxt)
-    loop = [start]
-    while nxt[loop[-1]] != start:
-        loop.append(nxt[loop[-1]])
-    return np.asarray(loop, np.int64)
 
 
 def flat_from_uv(mesh: Mesh, labels: np.ndarray, uv_of) -> FlatPatches:
@@ -45,7 +26,7 @@ def flat_from_uv(mesh: Mesh, labels: np.ndarray, uv_of) -> FlatPatches:
         loc = {int(g): k for k, g in enumerate(verts)}
         tri = np.asarray([[loc[int(g)] for g in f] for f in mesh.faces[faces]], np.int64)
         uv = uv_of(i, mesh.vertices[verts])
-        patches.append(FlatPatch(i, faces, verts, tri, uv, _loop(tri), 0.0, 0.0, 1.0, 0))
+        patches.append(FlatPatch(i, faces, verts, tri, uv, boundary_loop(tri), 0.0, 0.0, 1.0, 0))
     return FlatPatches(tuple(patches), 0.0, 0.0, 0)
 
 
