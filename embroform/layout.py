@@ -252,6 +252,10 @@ class Prepared:
     hull_list : list of (h, 2) float64
         Convex hull of each patch in its ``uv``.
     notes : tuple of str
+    band : float
+        Seam band in mesh units (``LayoutParams.glue_band_mm`` at the largest
+        possible scale): overlap of two glued patches within it of their
+        glued seam copies is not overlap.
     """
 
     problem: Problem
@@ -267,6 +271,7 @@ class Prepared:
     area_tol: float
     hull_list: list = field(default_factory=list)
     notes: tuple[str, ...] = field(default=())
+    band: float = 0.0
 
 
 class UnpackableError(LayoutError):
@@ -399,7 +404,9 @@ def prepare(
     scale_hi = fixed or 1.0 / size_lb
     glue_tol = GLUE_TOLERANCE * mesh_max_dim
     area_tol = tolerances().area_mm2 / scale_hi**2
-    hinges = build_hinges(flat, graph, len(mesh.vertices), glue_tol, area_tol)
+    # at the largest possible scale, so that the band is at most glue_band_mm on the fabric
+    band = lp.glue_band_mm / scale_hi
+    hinges = build_hinges(flat, graph, len(mesh.vertices), glue_tol, area_tol, band)
     pruned = tuple(h.boundary for h in hinges if h.overlap.all())
     cancel.check()
     progress("layout", 0.03, f"{len(hinges)} boundaries, {len(pruned)} pruned")
@@ -439,7 +446,8 @@ def prepare(
     )
     progress("layout", 0.08, f"{len(trees)} spanning trees")
     return Prepared(
-        problem, hinges, trees, seeds, pruned, allowance, clearance, usable, mesh_max_dim, fixed, area_tol, hulls
+        problem, hinges, trees, seeds, pruned, allowance, clearance, usable, mesh_max_dim, fixed, area_tol, hulls,
+        band=band,
     )
 
 

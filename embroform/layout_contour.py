@@ -7,12 +7,13 @@ from typing import TYPE_CHECKING
 
 import networkx as nx
 import numpy as np
+import shapely
 
 from .draw import TUNNEL, Canvas, colour
 from .errors import LayoutError
 from .flatten import FlatPatches
 from .layout_anneal import Tree, edge_motions
-from .layout_geometry import convex_hull, pair_distances, pair_overlaps
+from .layout_geometry import apply, convex_hull, pair_distances, pair_overlaps, seam_overlap_area
 
 if TYPE_CHECKING:
     from .layout import Layout, Prepared
@@ -49,13 +50,38 @@ def place_tree(prep: Prepared, flat: FlatPatches, tree: Tree, choice: np.ndarray
         spans.append(prep.hinges[b].span[k])
     polys = [p.uv[p.boundary] @ t[i, :2, :2].T + t[i, :2, 2] for i, p in enumerate(flat.patches)]
     touching = _touching_pairs(prep, tree, np.asarray(spans, np.int64).reshape(-1, 2))
-    overlaps = {k: a for k, a in (pair_overlaps(polys) if n > 1 else {}).items() if a > prep.area_tol}
+    overlaps = pair_overlaps(polys) if n > 1 else {}
+    if prep.band > 0:
+        overlaps = _outside_seam_bands(prep, flat, tree, spans, t, polys, overlaps)
+    overlaps = {k: a for k, a in overlaps.items() if a > prep.area_tol}
     far = [(i, j) for i in range(n) for j in range(i + 1, n) if not touching[i, j]]
     dist = pair_distances(polys, far)
     return Placed(
         tree, np.asarray(choice), t, np.asarray(spans, np.int64).reshape(-1, 2), np.asarray(edges, np.int64),
         touching, overlaps, float(dist.min()) if len(dist) else float("inf"),
     )
+
+
+def _outside_seam_bands(
+    prep: Prepared, flat: FlatPatches, tree: Tree, spans: list, t: np.ndarray, polys: list[np.ndarray], overlaps: dict
+) -> dict:
+    """Overlaps with each kept boundary's pair counted outside its seam band only.
+
+    Parallel kept boundaries cannot occur (a tree joins two patches once), so
+    each glued pair has one seam; overlap anywhere else still counts.
+    """
+    out = dict(overlaps)
+    for (b, u, v), (lo, hi) in zip(tree.edges, spans, strict=True):
+        key = (min(u, v), max(u, v))
+        if out.get(key, 0.0) <= prep.area_tol:
+            continue
+        h = prep.hinges[b]
+        loc_u, loc_v = (h.local_a, h.local_b) if h.a == u else (h.local_b, h.local_a)
+        copy_u = apply(t[u], flat.patches[u].uv[loc_u[lo : hi + 2]])
+        copy_v = apply(t[v], flat.patches[v].uv[loc_v[lo : hi + 2]])
+        inter = shapely.intersection(shapely.Polygon(polys[u]), shapely.Polygon(polys[v]))
+        out[key] = seam_overlap_area(inter, copy_u, copy_v, prep.band)
+    return out
 
 
 def _touching_pairs(prep: Prepared, tree: Tree, spans: np.ndarray) -> np.ndarray:

@@ -7,7 +7,7 @@ name says ``_mm``. See :mod:`embroform.layout` for the stage itself.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -110,6 +110,8 @@ class Hinge:
         The boundary is a closed loop (its chain repeats its first vertex).
     chain : (K + 1,) int64
         Global vertex ids of the boundary's chain.
+    local_a, local_b : (K + 1,) int64
+        Local vertex indices of the chain in patches ``a`` and ``b``.
     """
 
     boundary: int
@@ -121,6 +123,8 @@ class Hinge:
     overlap: np.ndarray
     closed: bool
     chain: np.ndarray
+    local_a: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    local_b: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def allowed(self) -> np.ndarray:
@@ -146,7 +150,9 @@ def loop_position(flat: FlatPatches) -> list[np.ndarray]:
     return out
 
 
-def build_hinges(flat: FlatPatches, graph: PatchGraph, n_vertices: int, glue_tol: float, area_tol: float) -> list[Hinge]:
+def build_hinges(
+    flat: FlatPatches, graph: PatchGraph, n_vertices: int, glue_tol: float, area_tol: float, band: float = 0.0
+) -> list[Hinge]:
     """All hinge motions, glued runs and pairwise overlaps of every boundary.
 
     Parameters
@@ -155,6 +161,11 @@ def build_hinges(flat: FlatPatches, graph: PatchGraph, n_vertices: int, glue_tol
         Two copies of a chain vertex closer than this (mesh units) coincide.
     area_tol : float
         Pairwise overlap areas (mesh units squared) up to this count as none.
+    band : float
+        Seam band (mesh units): chain vertices whose two copies are within
+        ``max(glue_tol, band)`` extend the glued run, and overlap within
+        ``band`` of the glued run's two copies is not overlap (the cut closes
+        it; see :func:`seam_overlap_area`).
 
     Raises
     ------
@@ -177,26 +188,74 @@ def build_hinges(flat: FlatPatches, graph: PatchGraph, n_vertices: int, glue_tol
             )
         ua, ub = flat.patches[a].uv[la], flat.patches[b].uv[lb]
         m = segment_motions(ub[:-1], ub[1:], ua[:-1], ua[1:])
-        k_edges = len(chain) - 1
         moved = np.einsum("kij,pj->kpi", m[:, :2, :2], ub) + m[:, None, :2, 2]
-        close = np.linalg.norm(moved - ua[None], axis=2) <= glue_tol  # (K, K+1)
-        span = np.empty((k_edges, 2), dtype=np.int64)
-        for k in range(k_edges):
-            lo = k
-            while lo > 0 and close[k, lo - 1]:
-                lo -= 1
-            hi = k
-            while hi < k_edges - 1 and close[k, hi + 2]:
-                hi += 1
-            span[k] = (lo, hi)
+        close = np.linalg.norm(moved - ua[None], axis=2) <= max(glue_tol, band)  # (K, K+1)
+        closed = bool(chain[0] == chain[-1])
+        span = glued_spans(close, closed)
         ends = np.stack([chain[span[:, 0]], chain[span[:, 1] + 1]], axis=1)
         pb = flat.patches[b]
         coords = np.einsum("kij,pj->kpi", m[:, :2, :2], pb.uv[pb.boundary]) + m[:, None, :2, 2]
         inter = shapely.intersection(polys[a], shapely.polygons(coords))
-        overlap = shapely.area(inter) > area_tol
-        closed = bool(chain[0] == chain[-1])
-        hinges.append(Hinge(bd.index, a, b, m, span, ends, overlap, closed, chain))
+        areas = shapely.area(inter)
+        if band > 0:
+            for k in np.flatnonzero(areas > area_tol):
+                lo, hi = span[k]
+                areas[k] = seam_overlap_area(inter[k], ua[lo : hi + 2], moved[k, lo : hi + 2], band)
+        overlap = areas > area_tol
+        hinges.append(Hinge(bd.index, a, b, m, span, ends, overlap, closed, chain, la, lb))
     return hinges
+
+
+def glued_spans(close: np.ndarray, closed: bool) -> np.ndarray:
+    """Glued run around each chain edge from which chain vertices coincide.
+
+    Parameters
+    ----------
+    close : (K, K + 1) bool
+        ``close[k, j]``: with the hinge at edge ``k``, the two copies of chain
+        vertex ``j`` coincide (lie within the glue tolerance or seam band).
+    closed : bool
+        The chain is a closed loop; its run then leaves at least one edge
+        unglued, so the merged contour keeps an entry and an exit.
+
+    Returns
+    -------
+    (K, 2) int64
+        First and last chain edge (inclusive) of each run.
+    """
+    k_edges = close.shape[0]
+    longest = k_edges - 1 if closed else k_edges
+    span = np.empty((k_edges, 2), dtype=np.int64)
+    for k in range(k_edges):
+        lo = hi = k
+        while lo > 0 and close[k, lo - 1] and hi - lo + 1 < longest:
+            lo -= 1
+        while hi < k_edges - 1 and close[k, hi + 2] and hi - lo + 1 < longest:
+            hi += 1
+        span[k] = (lo, hi)
+    return span
+
+
+def seam_overlap_area(inter: shapely.Geometry, copy_a: np.ndarray, copy_b: np.ndarray, band: float) -> float:
+    """Area of an overlap of two glued patches outside the seam band.
+
+    Where the two flattened copies of a glued seam cross each other within
+    ``band``, the laser cuts along the union and the seam is simply closed
+    there: that part of the overlap is not a collision.
+
+    Parameters
+    ----------
+    inter : shapely geometry
+        The intersection of the two placed patches.
+    copy_a, copy_b : (p, 2) float64
+        The two placed copies of the glued run's chain vertices.
+    band : float
+        Band half-width around each copy (same units).
+    """
+    seam = shapely.union(
+        shapely.buffer(shapely.linestrings(copy_a), band), shapely.buffer(shapely.linestrings(copy_b), band)
+    )
+    return float(shapely.area(shapely.difference(inter, seam)))
 
 
 # -------------------------------------------------------------- distance fields

@@ -286,6 +286,12 @@ class LayoutParams:
         collision and pack again (the paper's remedy), reporting the split.
     workers : int
         Processes annealing the trees in parallel; 0 = the usable cores (at most 2).
+    glue_band_mm : float
+        Seam band: where the two flattened copies of a glued (kept) seam lie
+        within this distance of each other they are glued (the cut closes
+        them), and overlap of the two patches within it of those copies is
+        not a collision. Converted to mesh units at the largest scale the
+        patch area allows, so on the fabric it is at most this wide.
     """
 
     spanning_trees: int = 20
@@ -298,6 +304,7 @@ class LayoutParams:
     size_mm: float | None = None
     split_unpackable: bool = False
     workers: int = 0
+    glue_band_mm: float = 0.5
 
 
 @dataclass(frozen=True)
