@@ -266,9 +266,20 @@ def _crossings(xy: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
 
 
 def _shortest_around(
-    p: np.ndarray, q: np.ndarray, foot: _Boxes, skirt: _Boxes, cancel: CancelToken, own: tuple[int, ...] = ()
+    p: np.ndarray,
+    q: np.ndarray,
+    foot: _Boxes,
+    skirt: _Boxes,
+    cancel: CancelToken,
+    own: tuple[int, ...] = (),
+    usable=None,
 ) -> list[np.ndarray] | None:
-    """Waypoints of a shortest path p -> q crossing no footprint but the ``own`` ones (None if none found)."""
+    """Waypoints of a shortest path p -> q crossing no footprint but the ``own`` ones (None if none found).
+
+    Waypoints are skirt-box corners outside every skirt box; ``usable``
+    (a predicate on a (2,) float64 point), when given, further restricts
+    which corners may be used.
+    """
     free = np.zeros(len(foot.c), dtype=bool)
     free[list(own)] = True
 
@@ -283,7 +294,7 @@ def _shortest_around(
         nodes = [p, q]
         for i in sorted(involved):
             for c in skirt.corners(i, 0.05):
-                if not skirt.contains(c).any():
+                if not skirt.contains(c).any() and (usable is None or usable(c)):
                     nodes.append(c)
         pts = np.array(nodes)
         m = len(pts)
@@ -386,6 +397,9 @@ def route(
         patch = patch.buffer(0)
     patch_p = prep(patch)
 
+    def off_patch(c: np.ndarray) -> bool:
+        return not patch_p.contains(Point(*c))
+
     # visits in lacing order
     visits: list[tuple[int, int, int]] = []  # (point, sign, area)
     for ai in areas.order:
@@ -446,7 +460,11 @@ def route(
         if segs and _path_crosses(path, segs):
             new = _detour(path, segs, off, apex[area], patch_p, skirt, Point)
             if not isinstance(new, str):
-                new = _around_all(new, foot, skirt, cancel, (visits[i][0], visits[i + 1][0])) or "no path around the tunnels for the detour"
+                new = _around_all(new, foot, skirt, cancel, (visits[i][0], visits[i + 1][0]), off_patch) or (
+                    "no path around the tunnels for the detour that stays off the patch"
+                )
+            if not isinstance(new, str):
+                new = _detour_point_fault(new[1:-1], patch_p, skirt, Point) or new
             if isinstance(new, str):
                 reasons[i] = new
             elif _path_crosses(new, segs):
@@ -603,11 +621,16 @@ def _pass_ends(
     return None
 
 
-def _around_all(path: list[np.ndarray], foot: _Boxes, skirt: _Boxes, cancel: CancelToken, own: tuple[int, ...]) -> list[np.ndarray] | None:
-    """Route every leg of a path around the tunnel footprints (None if a leg cannot be)."""
+def _around_all(
+    path: list[np.ndarray], foot: _Boxes, skirt: _Boxes, cancel: CancelToken, own: tuple[int, ...], usable=None
+) -> list[np.ndarray] | None:
+    """Route every leg of a path around the tunnel footprints (None if a leg cannot be).
+
+    ``usable`` restricts the corner waypoints as in :func:`_shortest_around`.
+    """
     out = [path[0]]
     for a, b in zip(path[:-1], path[1:], strict=True):
-        way = _shortest_around(a, b, foot, skirt, cancel, own)
+        way = _shortest_around(a, b, foot, skirt, cancel, own, usable)
         if way is None:
             return None
         out += [*way, b]
@@ -660,14 +683,27 @@ def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Po
                 if not skirt.contains(w).any():
                     break
                 w = w + off * away
-            if patch_p.contains(Point(*w)):
-                return "a detour stitch point would fall on the patch"
-            if skirt.contains(w).any():
-                return "a detour stitch point would fall in a tunnel's skirt box"
+            fault = _detour_point_fault([w], patch_p, skirt, Point)
+            if fault:
+                return fault
             out.append(w)
         out.append(q)
         cur = out
     return f"the detour still crosses after {DETOUR_ROUNDS} rounds"
+
+
+def _detour_point_fault(points: list[np.ndarray], patch_p, skirt: _Boxes, Point) -> str | None:
+    """Why a detour's stitch points (each (2,) float64) cannot be used, or None if they all can.
+
+    Every stitch point of a detour, including the corners added to route it
+    around the tunnels, must lie off the patch and outside every skirt box.
+    """
+    for w in points:
+        if patch_p.contains(Point(*w)):
+            return "a detour stitch point would fall on the patch"
+        if skirt.contains(w).any():
+            return "a detour stitch point would fall in a tunnel's skirt box"
+    return None
 
 
 def _tunnel_overlaps(foot: _Boxes, ms: MergeSets) -> int:

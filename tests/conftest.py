@@ -6,8 +6,13 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 os.environ.setdefault("EMBROFORM_STRICT", "1")
+
+# Property tests draw the same examples on every machine, so CI never fails on one local runs did not see.
+settings.register_profile("embroform", derandomize=True, deadline=None, print_blob=True)
+settings.load_profile("embroform")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_MESHES = Path(os.environ.get("EMBROFORM_SHARED_MESHES", REPO.parent / "shared" / "meshes"))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, Polygon
 
@@ -109,6 +109,8 @@ def test_unfolded_cube_closes_every_seam() -> None:
     criteria=st.sampled_from(sorted(CRITERIA)),
     seed=st.integers(0, 3),
 )
+# a detour routed around a tunnel once took the skirt box's inner corner, on the patch
+@example(n=20, top=3, bottom=2, height=1.0, scale=30.0, criteria="top10-20mm", seed=0)
 def test_route_invariants_on_generated_cylinders(n, top, bottom, height, scale, criteria, seed) -> None:
     case = cylinder_case(n=n, touch=(top, bottom), scale_mm=scale, height=height)
     ms, la, rt = run(case, Params().replace(points=CRITERIA[criteria]), seed)
