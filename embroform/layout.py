@@ -671,7 +671,10 @@ def layout_with_splits(
         except UnpackableError as err:
             if len(splits) == max_splits:
                 raise UnpackableError(
-                    f"{err.message} (after {len(splits)} splits: {'; '.join(splits)})", err.hint
+                    f"{err.message} (after {len(splits)} splits: {'; '.join(splits)})",
+                    "Splitting did not make the shape packable. Segment it into more, smaller patches "
+                    "(for example --set segment.max_rms_edge_error=0.012 --set segment.max_patches=40) "
+                    "or with an external segmentation (--labels FILE).",
                 ) from err
             if err.collisions:
                 tries = list(err.collisions)
