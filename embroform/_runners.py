@@ -54,14 +54,13 @@ def _run_mesh(ctx: RunContext) -> list[Path]:
 
     mesh = load_mesh(ctx.mesh_path, ctx.params.mesh, repair=ctx.repair)
     ctx.results["mesh"] = mesh
-    ext = mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)
     ctx.metrics.update(
         {
             "mesh_name": mesh.name,
             "mesh_sha256": mesh.sha256,
             "vertices": int(len(mesh.vertices)),
             "faces": mesh.n_faces,
-            "mesh_extent": [round(float(x), 6) for x in ext],
+            "mesh_extent": [round(float(x), 6) for x in mesh.extent],
             "mesh_repairs": list(mesh.repairs),
         }
     )

@@ -10,6 +10,7 @@ from pathlib import Path
 from embroform.errors import InputError, ParamsError
 from embroform.params import CRITERIA, DEFAULT_CRITERIA, HOOPS, MATERIALS, Params, parse_hoop
 from embroform.pipeline import STAGES
+from embroform.progress import no_progress
 
 RUN_DESCRIPTION = """\
 Run the EmbroForm pipeline on a closed mesh and write every stage's files into
@@ -173,7 +174,7 @@ class _progress_display:
 
     def __enter__(self):
         if self.quiet:
-            return self._plain
+            return no_progress
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         self._progress = Progress(
@@ -182,9 +183,6 @@ class _progress_display:
         )
         self._progress.__enter__()
         return self._rich
-
-    def _plain(self, stage: str, fraction: float, message: str = "") -> None:
-        pass
 
     def _rich(self, stage: str, fraction: float, message: str = "") -> None:
         assert self._progress is not None
