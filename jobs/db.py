@@ -20,7 +20,7 @@ import random
 import socket
 import sqlite3
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -159,8 +159,9 @@ class JobDB:
                 "Upgrade embroform, or use another --data-dir.",
             )
         if found < SCHEMA_VERSION or migrations.pending(self.db):
-            if not self.conn.execute("PRAGMA journal_mode").fetchone()[0].lower() == "wal":
-                self.db.enable_wal()
+            # Switching to WAL needs an exclusive lock that SQLite does not wait
+            # for when another connection is switching at the same moment.
+            self._retry_locked(self._enable_wal, "switch the database to WAL mode")
             with self.write("migrate the schema"):
                 migrations.apply(self.db)
 
@@ -184,14 +185,24 @@ class JobDB:
         with self._errors(doing):
             self.conn.execute("COMMIT")
 
+    def _enable_wal(self) -> None:
+        if self.conn.execute("PRAGMA journal_mode").fetchone()[0].lower() != "wal":
+            self.db.enable_wal()
+
     def _begin_immediate(self, doing: str) -> None:
-        # SQLite's own busy handler sleeps in growing steps (up to 100 ms) and
-        # convoys under many writers; retry here with short random pauses instead.
+        self._retry_locked(lambda: self.conn.execute("BEGIN IMMEDIATE"), doing)
+
+    def _retry_locked(self, action: Callable[[], object], doing: str) -> None:
+        """Run ``action``, retrying while the database is locked, up to ``timeout``.
+
+        SQLite's own busy handler sleeps in growing steps (up to 100 ms) and
+        convoys under many writers; retry here with short random pauses instead.
+        """
         deadline = time.monotonic() + self.timeout
         pause = 0.0005
         while True:
             try:
-                self.conn.execute("BEGIN IMMEDIATE")
+                action()
                 return
             except sqlite3.OperationalError as exc:
                 text = str(exc).lower()
