@@ -230,6 +230,19 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
     return done
 
 
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _block_stop_signals() -> None:
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+
+
+def _unblock_stop_signals() -> None:
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+
+
 def _child(data_dir: str, index: int, burst: bool, lease_s: float, poll_s: float, quiet: bool) -> None:
     shutdown = threading.Event()
 
@@ -238,6 +251,7 @@ def _child(data_dir: str, index: int, burst: bool, lease_s: float, poll_s: float
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
+    _unblock_stop_signals()  # a stop signal that came during start-up is delivered to stop() now
     work(data_dir, index=index, burst=burst, lease_s=lease_s, poll_s=poll_s, shutdown=shutdown,
          log=None if quiet else lambda m: print(m, flush=True))
 
@@ -259,11 +273,7 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
     procs: list[Any] = []
     stopping = threading.Event()
 
-    parent = os.getpid()
-
     def forward(signum: int, frame: object) -> None:
-        if os.getpid() != parent:  # a child hit before installing its own handlers: nothing claimed yet
-            raise SystemExit(0)
         stopping.set()
         for p in procs:
             if p.is_alive() and p.pid:
@@ -280,8 +290,15 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
                 break
             p = ctx.Process(target=_child, args=(str(data_dir), i, burst, lease_s, poll_s, quiet),
                             name=f"embroform-worker-{i}")
-            p.start()
-            procs.append(p)
+            # The stop signals stay blocked across the fork: the child inherits the
+            # mask and takes a pending signal once its own handlers are in place
+            # (_child), so a signal that arrives while it starts is never lost.
+            _block_stop_signals()
+            try:
+                p.start()
+                procs.append(p)
+            finally:
+                _unblock_stop_signals()
         for p in procs:
             p.join()
     finally:
