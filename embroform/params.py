@@ -383,6 +383,13 @@ class TunnelParams:
         Margin around a tunnel's bounding box free of lacing stitches (paper: 1.5 mm).
     detour_offset_mm : float
         Offset of detoured stitch points beyond the current outermost (paper: 0.8 mm).
+    seat_shift_mm : float
+        How far a tunnel may slide along the contour from its merge point to
+        find material under its tie-ins at a sharp corner (not in the paper;
+        see ``embroform.seating``).
+    seat_turn_deg : float
+        How far a tunnel may turn off the contour's local direction for the
+        same reason.
     """
 
     width_mm: float = 3.0
@@ -392,6 +399,8 @@ class TunnelParams:
     d_out_mm: float = 2.0
     skirt_margin_mm: float = 1.5
     detour_offset_mm: float = 0.8
+    seat_shift_mm: float = 6.0
+    seat_turn_deg: float = 25.0
 
 
 @dataclass(frozen=True)

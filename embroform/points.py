@@ -42,7 +42,7 @@ Selection, in order (all thresholds in :class:`embroform.params.PointsParams`):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -51,6 +51,7 @@ from .errors import StageError
 from .params import Params
 from .progress import NEVER, CancelToken, Progress, no_progress
 from .results import freeze
+from .seating import seat_tunnels
 
 KIND_CURVATURE = 0
 KIND_CORNER = 1
@@ -119,6 +120,16 @@ class MergeSets:
         Longest gap between neighbouring anchors on any boundary copy.
     min_spacing_mm, min_gap_mm : float
         The thresholds used.
+    seat_xy, seat_tangent : (p, 2) float64 or None
+        Where each point's tunnel is stitched and its direction along the
+        boundary: on the contour, at most ``params.tunnel.seat_shift_mm``
+        along it from the point and ``seat_turn_deg`` off its direction, moved
+        only where a sharp corner leaves too little fabric under the tie-ins
+        (see ``embroform.seating``). None means at the point itself; use
+        :attr:`tunnel_xy`, :attr:`tunnel_tangent`, :attr:`tunnel_normal`.
+    seat_room_mm : (p,) float64 or None
+        The seat's room: the smallest depth of an inner tunnel stitch inside
+        the cut or of an outer one outside it, capped at the full reach.
     """
 
     point_xy: np.ndarray
@@ -154,6 +165,25 @@ class MergeSets:
     glued_lo: np.ndarray
     glued_hi: np.ndarray
     end_set: np.ndarray
+    seat_xy: np.ndarray | None = None
+    seat_tangent: np.ndarray | None = None
+    seat_room_mm: np.ndarray | None = None
+
+    @property
+    def tunnel_xy(self) -> np.ndarray:
+        """(p, 2) float64: where each point's tunnel is centred, mm."""
+        return self.point_xy if self.seat_xy is None else self.seat_xy
+
+    @property
+    def tunnel_tangent(self) -> np.ndarray:
+        """(p, 2) float64: unit vector along each tunnel (counter-clockwise)."""
+        return self.point_tangent if self.seat_tangent is None else self.seat_tangent
+
+    @property
+    def tunnel_normal(self) -> np.ndarray:
+        """(p, 2) float64: unit vector across each tunnel, out of the patch."""
+        t = self.tunnel_tangent
+        return np.stack([t[:, 1], -t[:, 0]], axis=1).reshape(-1, 2)
 
     @property
     def n_sets(self) -> int:
@@ -455,6 +485,9 @@ def merge_points(
     accepted += added
     progress("points", 0.9, "numbering")
     ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
+    progress("points", 0.95, "seating tunnels")
+    centre, tangent, room = seat_tunnels(cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp)
+    ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room))
     return _with_seams(ms, graph, mesh, layout)
 
 

@@ -390,8 +390,8 @@ def route(
     foot_lim = np.tile([-half, half, -tp.d_in_mm, tp.d_out_mm], (t, 1))
     g = tp.skirt_margin_mm
     skirt_lim = foot_lim + np.array([-g, g, -g, g])
-    foot = _Boxes(ms.point_xy, ms.point_tangent, ms.point_normal, foot_lim)
-    skirt = _Boxes(ms.point_xy, ms.point_tangent, ms.point_normal, skirt_lim)
+    foot = _Boxes(ms.tunnel_xy, ms.tunnel_tangent, ms.tunnel_normal, foot_lim)
+    skirt = _Boxes(ms.tunnel_xy, ms.tunnel_tangent, ms.tunnel_normal, skirt_lim)
     patch = Polygon(np.asarray(layout.contour_mm))
     if not patch.is_valid:
         patch = patch.buffer(0)
@@ -415,10 +415,10 @@ def route(
     skirt_bad = 0
     for p, sgn, _ in visits:
         cancel.check()
-        line = ms.point_xy[p] + ms.point_normal[p] * (tp.d_out_mm / 2)
-        ends = _pass_ends(line, sgn * ms.point_tangent[p], reach, skirt, foot, p)
+        line = ms.tunnel_xy[p] + ms.tunnel_normal[p] * (tp.d_out_mm / 2)
+        ends = _pass_ends(line, sgn * ms.tunnel_tangent[p], reach, skirt, foot, p)
         if ends is None:
-            d = sgn * ms.point_tangent[p]
+            d = sgn * ms.tunnel_tangent[p]
             ends = (line - d * reach, line + d * reach)
             skirt_bad += 1
         passes.append((ends[0], line, ends[1]))
@@ -446,7 +446,7 @@ def route(
     apex = {}
     for ai in range(areas.n_areas):
         first = areas.visit_point[(areas.visit_area == ai) & (areas.visit_step == 0)]
-        apex[ai] = ms.point_xy[first].mean(axis=0) if len(first) else np.zeros(2)
+        apex[ai] = ms.tunnel_xy[first].mean(axis=0) if len(first) else np.zeros(2)
     conn_area = [visits[i][2] if visits[i][2] == visits[i + 1][2] else -1 for i in range(len(passes) - 1)]
     order_conn = sorted(range(len(pieces)), key=lambda i: float(np.linalg.norm(passes[i + 1][1] - passes[i][1])))
     for i in order_conn:
@@ -546,9 +546,9 @@ def route(
         lacing_stitch=freeze(mask),
         lacing_tunnel=freeze(tunnel_of),
         lacing_kind=freeze(np.array(kind, dtype=np.int64)),
-        tunnel_xy=freeze(np.array(ms.point_xy)),
-        tunnel_across=freeze(np.array(ms.point_normal)),
-        tunnel_along=freeze(np.array(ms.point_tangent)),
+        tunnel_xy=freeze(np.array(ms.tunnel_xy)),
+        tunnel_across=freeze(np.array(ms.tunnel_normal)),
+        tunnel_along=freeze(np.array(ms.tunnel_tangent)),
         tunnel_sign=freeze(sign),
         tunnel_set=freeze(np.array(ms.point_set)),
         tunnel_point=freeze(np.arange(t, dtype=np.int64)),
@@ -709,9 +709,9 @@ def _detour_point_fault(points: list[np.ndarray], patch_p, skirt: _Boxes, Point)
 def _tunnel_overlaps(foot: _Boxes, ms: MergeSets) -> int:
     """Pairs of tunnel footprints that overlap (tested by corner containment and edges)."""
     count = 0
-    t = len(ms.point_xy)
+    t = len(ms.tunnel_xy)
     for i in range(t):
-        near = np.flatnonzero(np.linalg.norm(ms.point_xy - ms.point_xy[i], axis=1) < 10.0)
+        near = np.flatnonzero(np.linalg.norm(ms.tunnel_xy - ms.tunnel_xy[i], axis=1) < 10.0)
         ci = foot.corners(i, 0.0)
         for j in near:
             if j <= i:

@@ -1,0 +1,218 @@
+"""Seat each tunnel where the fabric can hold it (paper sections 3.2 and 6.2).
+
+A hollow edge tunnel is a bar 3.2 mm long across the boundary, reaching
+``d_in`` (2 mm) into the patch and ``d_out`` (2 mm) beyond it. Its tie-in and
+tie-off stitches sit on the inner edge of that bar. Laid naively, centred on
+its merge point and square to the one contour edge it falls on, a tunnel at a
+sharp corner of the cut has its inner corners outside the patch (a spike is
+narrower than 2 mm there) or its outer corners on the neighbouring patch (the
+two sides of a notch are closer than 2 mm there). The paper warns that too
+little material under the tie-in tears (section 6.2).
+
+:func:`seat_tunnels` therefore looks, for every tunnel, at positions up to
+``seat_shift_mm`` along the contour from its merge point (each neighbour
+taking at most half of the room between them, so that two seats stay a tunnel
+length plus a skirt margin apart along the contour and keep their order) and at directions up to ``seat_turn_deg`` off the local chord of the
+contour, and keeps the one whose worst stitch has the most room: the
+smallest of the inner stitches' depth inside the cut and the outer stitches'
+distance outside it, each counted up to its full reach. Ties go to the
+smallest move and turn, so a tunnel on a straight boundary stays where it was.
+
+The merge point itself (its contour edge, parameter and arc length) does not
+move; only where its tunnel is stitched does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .params import TunnelParams
+
+__all__ = ["seat_tunnels", "tunnel_room"]
+
+
+def _at_arc(xy: np.ndarray, arc: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points and edge directions at arc lengths ``s`` (wrapped) along a closed contour."""
+    n = len(xy)
+    total = float(arc[-1])
+    s = np.mod(s, total)
+    e = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, n - 1)
+    a, b = xy[e], xy[(e + 1) % n]
+    seg = np.maximum(arc[e + 1] - arc[e], 1e-12)
+    t = ((s - arc[e]) / seg)[:, None]
+    d = b - a
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    return a + t * (b - a), d
+
+
+def _signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, polygon) -> np.ndarray:
+    """Distance of each point to the given segments, positive inside ``polygon``."""
+    import shapely
+
+    d = seg_b - seg_a
+    ll = np.maximum(np.einsum("ij,ij->i", d, d), 1e-24)
+    rel = points[:, None, :] - seg_a[None, :, :]
+    u = np.clip(np.einsum("pij,ij->pi", rel, d) / ll, 0.0, 1.0)
+    near = seg_a[None] + u[..., None] * d[None]
+    dist = np.linalg.norm(points[:, None, :] - near, axis=2).min(axis=1)
+    inside = shapely.contains_xy(polygon, points[:, 0], points[:, 1])
+    return np.where(inside, dist, -dist)
+
+
+def _local_frame(tp: TunnelParams) -> tuple[np.ndarray, np.ndarray]:
+    """Along-boundary stations of a tunnel's stitches and the inner/outer offsets."""
+    k = max(2, round(tp.length_mm / tp.stitch_gap_mm))
+    s = np.linspace(-tp.length_mm / 2, tp.length_mm / 2, k + 1)
+    return s, np.array([-tp.d_in_mm, tp.d_out_mm])
+
+
+def tunnel_room(
+    centre: np.ndarray, tangent: np.ndarray, contour_mm: np.ndarray, tp: TunnelParams, polygon=None
+) -> np.ndarray:
+    """(t,) float64: each tunnel's room, mm; ``d_in``/``d_out``-capped, negative when a stitch is on the wrong side.
+
+    The room of a tunnel is the smallest, over its stitches, of the inner
+    stitches' depth inside the contour and the outer stitches' distance
+    outside it, each relative to its full reach (``d_in`` and ``d_out``), in
+    mm of the smaller reach.
+    """
+    import shapely
+
+    xy = np.asarray(contour_mm, dtype=np.float64)
+    poly = polygon if polygon is not None else shapely.Polygon(xy)
+    shapely.prepare(poly)
+    c = np.asarray(centre, dtype=np.float64).reshape(-1, 2)
+    a = np.asarray(tangent, dtype=np.float64).reshape(-1, 2)
+    return np.array(
+        [
+            _room(c[i : i + 1], a[i : i + 1], xy, np.roll(xy, -1, axis=0), poly, tp)[0]
+            for i in range(len(c))
+        ]
+    )
+
+
+def _room(
+    c: np.ndarray, a: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, poly, tp: TunnelParams
+) -> np.ndarray:
+    """Room (see :func:`tunnel_room`) of candidate frames ``c`` (k, 2) with tangents ``a`` (k, 2)."""
+    s, (inner, outer) = _local_frame(tp)
+    nrm = np.stack([a[:, 1], -a[:, 0]], axis=1)
+    base = c[:, None, :] + s[None, :, None] * a[:, None, :]
+    pin = (base + inner * nrm[:, None, :]).reshape(-1, 2)
+    pout = (base + outer * nrm[:, None, :]).reshape(-1, 2)
+    reach = tp.length_mm / 2 + max(tp.d_in_mm, tp.d_out_mm) + 1.0
+    lo = np.minimum(pin.min(axis=0), pout.min(axis=0)) - reach
+    hi = np.maximum(pin.max(axis=0), pout.max(axis=0)) + reach
+    keep = ~(
+        (np.maximum(seg_a[:, 0], seg_b[:, 0]) < lo[0])
+        | (np.minimum(seg_a[:, 0], seg_b[:, 0]) > hi[0])
+        | (np.maximum(seg_a[:, 1], seg_b[:, 1]) < lo[1])
+        | (np.minimum(seg_a[:, 1], seg_b[:, 1]) > hi[1])
+    )
+    sa, sb = seg_a[keep], seg_b[keep]
+    unit = min(tp.d_in_mm, tp.d_out_mm)
+    k = len(c)
+    din = np.minimum(_signed_depth(pin, sa, sb, poly) / tp.d_in_mm, 1.0).reshape(k, -1).min(axis=1)
+    dout = (
+        np.minimum(-_signed_depth(pout, sa, sb, poly) / tp.d_out_mm, 1.0).reshape(k, -1).min(axis=1)
+    )
+    return unit * np.minimum(din, dout)
+
+
+def seat_tunnels(
+    contour_mm: np.ndarray,
+    point_arc: np.ndarray,
+    point_xy: np.ndarray,
+    point_tangent: np.ndarray,
+    tp: TunnelParams,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where to stitch each merge point's tunnel.
+
+    Parameters
+    ----------
+    contour_mm : (c, 2) float
+        The cut contour, counter-clockwise, mm.
+    point_arc : (p,) float
+        Arc length of each merge point from contour point 0, mm.
+    point_xy, point_tangent : (p, 2) float
+        Merge points and their contour tangents (counter-clockwise).
+    tp : TunnelParams
+        Dimensions, ``seat_shift_mm`` and ``seat_turn_deg``.
+
+    Returns
+    -------
+    centre : (p, 2) float64
+        Tunnel centres, on the contour.
+    tangent : (p, 2) float64
+        Unit vectors along the tunnel (close to the contour's direction).
+    room : (p,) float64
+        The chosen seat's room (see :func:`tunnel_room`).
+    """
+    import shapely
+
+    xy = np.asarray(contour_mm, dtype=np.float64)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1))])
+    total = float(arc[-1])
+    parc = np.asarray(point_arc, dtype=np.float64)
+    pxy = np.asarray(point_xy, dtype=np.float64).reshape(-1, 2)
+    ptan = np.asarray(point_tangent, dtype=np.float64).reshape(-1, 2)
+    m = len(parc)
+    centre, tangent, room = pxy.copy(), ptan.copy(), np.zeros(m)
+    if m == 0 or total <= 0:
+        return centre, tangent, room
+    poly = shapely.Polygon(xy)
+    if not poly.is_valid:
+        poly = poly.buffer(0)
+    shapely.prepare(poly)
+    seg_a, seg_b = xy, np.roll(xy, -1, axis=0)
+    order = np.argsort(parc, kind="stable")
+    sorted_arc = parc[order]
+    gap_next = np.empty(m)
+    gap_prev = np.empty(m)
+    if m == 1:
+        gap_next[:] = gap_prev[:] = total
+    else:
+        nxt = np.roll(sorted_arc, -1)
+        nxt[-1] += total
+        gap = nxt - sorted_arc
+        gap_next[order] = gap
+        gap_prev[order] = np.roll(gap, 1)
+    step = 0.25
+    turns = (
+        np.deg2rad(np.arange(-tp.seat_turn_deg, tp.seat_turn_deg + 1e-9, 5.0))
+        if tp.seat_turn_deg > 0
+        else np.zeros(1)
+    )
+    half = tp.length_mm / 2
+    keep_apart = tp.length_mm + tp.skirt_margin_mm  # two seats never closer along the contour
+    for i in range(m):
+        lim_lo = min(tp.seat_shift_mm, max(0.0, gap_prev[i] - keep_apart) / 2)
+        lim_hi = min(tp.seat_shift_mm, max(0.0, gap_next[i] - keep_apart) / 2)
+        shifts = np.concatenate(
+            [[0.0], np.arange(step, lim_lo + 1e-9, step) * -1, np.arange(step, lim_hi + 1e-9, step)]
+        )
+        c, _ = _at_arc(xy, arc, parc[i] + shifts)
+        p0, _ = _at_arc(xy, arc, parc[i] + shifts - half)
+        p1, _ = _at_arc(xy, arc, parc[i] + shifts + half)
+        chord = p1 - p0
+        ok = np.linalg.norm(chord, axis=1) > 1e-9
+        chord[~ok] = ptan[i]
+        chord /= np.linalg.norm(chord, axis=1, keepdims=True)
+        ang = np.arctan2(chord[:, 1], chord[:, 0])
+        cand_c = np.repeat(c, len(turns), axis=0)
+        cand_ang = (ang[:, None] + turns[None, :]).reshape(-1)
+        cand_t = np.stack([np.cos(cand_ang), np.sin(cand_ang)], axis=1)
+        cand_shift = np.repeat(shifts, len(turns))
+        cand_turn = np.tile(np.abs(turns), len(shifts))
+        # the merge point's own frame first: kept unless something has more room
+        cand_c = np.vstack([pxy[i : i + 1], cand_c])
+        cand_t = np.vstack([ptan[i : i + 1], cand_t])
+        cand_shift = np.concatenate([[0.0], cand_shift])
+        cand_turn = np.concatenate([[0.0], cand_turn])
+        r = _room(cand_c, cand_t, seg_a, seg_b, poly, tp)
+        # full room is full room: then prefer the smallest move and turn
+        score = np.round(r, 2) - 1e-3 * np.abs(cand_shift) - 1e-4 * np.degrees(cand_turn)
+        score[0] += 1e-3  # the unmoved frame wins ties with the unmoved chord
+        best = int(np.argmax(score))
+        centre[i], tangent[i], room[i] = cand_c[best], cand_t[best], r[best]
+    return centre, tangent, room

@@ -1,0 +1,128 @@
+"""Tunnel seats: enough fabric under every tie-in, even at sharp corners."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from embroform.params import Params
+from embroform.seating import seat_tunnels, tunnel_room
+
+TP = Params().tunnel
+
+
+def _arc(xy: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1))])
+
+
+def _edge_distances(xy: np.ndarray, p: np.ndarray) -> np.ndarray:
+    a, b = xy, np.roll(xy, -1, axis=0)
+    d = b - a
+    u = np.clip(((p - a) * d).sum(axis=1) / (d * d).sum(axis=1), 0, 1)
+    return np.linalg.norm(a + u[:, None] * d - p, axis=1)
+
+
+def _on_contour(xy: np.ndarray, p: np.ndarray) -> float:
+    return float(_edge_distances(xy, p).min())
+
+
+def _spike(tip_angle_deg: float, length: float = 40.0) -> np.ndarray:
+    """A counter-clockwise kite: a spike of the given tip angle at (0, 0), pointing -x."""
+    h = length * np.tan(np.radians(tip_angle_deg) / 2)
+    return np.array([[0.0, 0.0], [length, -h], [length + 30.0, 0.0], [length, h]])
+
+
+def test_a_tunnel_on_a_straight_boundary_stays_where_it_is():
+    sq = np.array([[0.0, 0.0], [60.0, 0.0], [60.0, 60.0], [0.0, 60.0]])
+    arc = np.array([30.0, 90.0])
+    xy = np.array([[30.0, 0.0], [60.0, 30.0]])
+    tan = np.array([[1.0, 0.0], [0.0, 1.0]])
+    c, t, room = seat_tunnels(sq, arc, xy, tan, TP)
+    assert np.allclose(c, xy) and np.allclose(t, tan)
+    assert np.allclose(room, min(TP.d_in_mm, TP.d_out_mm))
+
+
+@pytest.mark.parametrize(("tip", "least"), [(40.0, 0.6), (60.0, 0.9), (90.0, 0.9)])
+def test_a_tunnel_at_a_sharp_tip_moves_off_it_onto_fabric(tip, least):
+    """Off the tip, a 60 or 90 degree spike holds the whole tunnel; 40 degrees, most of it within 6 mm."""
+    xy = _spike(tip)
+    tan0 = xy[1] - xy[0]
+    tan0 /= np.linalg.norm(tan0)
+    # naively square to the edge at the tip, the inner stitches poke out of the spike
+    naive = tunnel_room(xy[:1], tan0[None], xy, TP)[0]
+    assert naive < 0.5
+    c, t, room = seat_tunnels(xy, np.array([0.0]), xy[:1], tan0[None], TP)
+    assert room[0] >= least * TP.d_in_mm
+    assert tunnel_room(c, t, xy, TP)[0] == pytest.approx(room[0])
+    assert _on_contour(xy, c[0]) < 1e-9
+    moved = np.linalg.norm(c[0] - xy[0])
+    assert 0 < moved <= TP.seat_shift_mm + 1e-9
+    # still a tunnel across the boundary (along the edge it now sits on, within the turn limit)
+    k = int(np.argmin(_edge_distances(xy, c[0])))
+    edge = xy[(k + 1) % 4] - xy[k]
+    edge /= np.linalg.norm(edge)
+    assert float(t[0] @ edge) >= np.cos(np.radians(TP.seat_turn_deg)) - 1e-9
+
+
+def test_neighbouring_seats_keep_their_order_and_a_tunnel_apart():
+    xy = _spike(50.0)
+    total = _arc(xy)[-1]
+    arc = np.array([0.0, 6.0, total - 6.0])
+    e = xy[1] - xy[0]
+    e /= np.linalg.norm(e)
+    f = xy[0] - xy[3]
+    f /= np.linalg.norm(f)
+    pts = np.array([xy[0], xy[0] + 6.0 * e, xy[0] - 6.0 * f])
+    tans = np.array([e, e, f])
+    c, _, _ = seat_tunnels(xy, arc, pts, tans, TP)
+    a_all = _arc(xy)
+
+    # arc position of each seat: walk the edges
+    def arc_of(p):
+        best = None
+        for k in range(len(xy)):
+            a, b = xy[k], xy[(k + 1) % len(xy)]
+            d = b - a
+            u = float(np.clip((p - a) @ d / (d @ d), 0, 1))
+            dist = float(np.linalg.norm(a + u * d - p))
+            if best is None or dist < best[0]:
+                best = (dist, a_all[k] + u * np.linalg.norm(d))
+        return best[1]
+
+    s = np.array([arc_of(p) for p in c])
+    s = np.where(s > total / 2, s - total, s)  # unwrap around the tip at arc 0
+    keep = TP.length_mm + TP.skirt_margin_mm
+    order = np.argsort(arc - np.where(arc > total / 2, total, 0))
+    assert np.all(np.diff(s[order]) >= keep - 1e-6)
+
+
+def test_seat_limits_are_parameters():
+    xy = _spike(60.0)
+    tan0 = (xy[1] - xy[0]) / np.linalg.norm(xy[1] - xy[0])
+    fixed = Params().replace(tunnel={"seat_shift_mm": 0.0, "seat_turn_deg": 0.0}).tunnel
+    c, t, _ = seat_tunnels(xy, np.array([0.0]), xy[:1], tan0[None], fixed)
+    assert np.allclose(c[0], xy[0])
+
+
+@pytest.mark.timeout(300)
+def test_pipeline_seats_every_tunnel_on_the_examples(tmp_path):
+    """On a built-in shape, the route stitches every tunnel at its seat, with room."""
+    from embroform.examples import write_example
+    from embroform.layout import Layout
+    from embroform.pipeline import run_pipeline
+    from embroform.points import MergeSets
+    from embroform.results import load_result
+    from embroform.route import Route
+
+    mesh = tmp_path / "pebble.obj"
+    write_example("pebble", mesh)
+    params = Params().replace(layout={"anneal_max_iter": 300, "spanning_trees": 2, "workers": 1})
+    out = tmp_path / "out"
+    run_pipeline(mesh, out, params, until="route")
+    ms = load_result(MergeSets, out, "merge_sets")
+    rt = load_result(Route, out, "route")
+    lay = load_result(Layout, out, "layout")
+    assert ms.seat_xy is not None and np.allclose(rt.tunnel_xy, ms.tunnel_xy)
+    room = tunnel_room(rt.tunnel_xy, rt.tunnel_along, lay.contour_mm, TP)
+    assert np.allclose(room, ms.seat_room_mm, atol=1e-9)
+    assert room.min() >= 0.5 * TP.d_in_mm
