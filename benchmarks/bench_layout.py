@@ -16,6 +16,12 @@ Run from the repository root::
     python benchmarks/bench_layout.py --split         # split unpackable shapes
     python benchmarks/bench_layout.py --meshes spot.obj --iterations 1000
     python benchmarks/bench_layout.py --meshes box3 cylinder   # synthetic inputs that pack
+    python benchmarks/bench_layout.py --patience 1000 0   # convergence stop against all 5000 iterations
+
+With ``--patience N`` a tree stops early once, in the second half of its
+iterations, N in a row bring no new best state (``layout.anneal_patience``;
+the default 0 runs every iteration). With several values, each mesh is laid out once per
+value and the table has a row for each.
 """
 
 from __future__ import annotations
@@ -48,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=0)
     ap.add_argument("--split", action="store_true", help="split unpackable shapes (--split-unpackable)")
     ap.add_argument("--no-compare", action="store_true", help="skip the objective comparison")
+    ap.add_argument("--patience", type=int, nargs="+", default=[Params().layout.anneal_patience],
+                    help="convergence stop(s) to run (0 = every iteration)")
     args = ap.parse_args(argv)
     params = Params().replace(
         hoop=parse_hoop(args.hoop),
@@ -70,36 +78,47 @@ def main(argv: list[str] | None = None) -> int:
         flat = flatten(mesh, seg, params.flatten)
         graph = build_graph(mesh, seg)
         print(f"\n== {name}: {seg.n_patches} patches, {len(graph.boundaries)} boundaries")
-        t0 = time.perf_counter()
-        try:
-            if args.split:
-                lay, flat2, graph2, _s = layout_with_splits(flat, graph, mesh, params)
-            else:
-                lay, flat2, graph2 = layout(flat, graph, mesh, params), flat, graph
-            wall = time.perf_counter() - t0
-            rows.append((name, f"{lay.object_max_dim_mm:.1f}", f"{wall:.1f}", f"{lay.anneal_states_per_s:.0f}",
-                         f"{lay.overlap_area_mm2:.3g}", f"{lay.min_clearance_mm:.2f}", f"{lay.hoop_fill:.3f}",
-                         str(len(flat2.patches)), str(len(lay.splits))))
-            print(f"layout stage {wall:.1f} s, {lay.anneal_states_per_s:.0f} states/s, "
-                  f"object {lay.object_max_dim_mm:.1f} mm (pruned {len(lay.pruned)} boundaries)")
-            for s in lay.splits:
-                print(f"  split: {s}")
-            for n in lay.notes:
-                print(f"  note: {n}")
-        except EmbroFormError as err:
-            flat2, graph2 = flat, graph
-            wall = time.perf_counter() - t0
-            rows.append((name, "unpackable", f"{wall:.1f}", "-", "-", "-", "-", str(seg.n_patches), "-"))
-            print(f"layout stage {wall:.1f} s: {err.message}")
+        for patience in args.patience:
+            run_params = params.replace(layout={"anneal_patience": patience})
+            label = f"{name} (patience {patience})" if len(args.patience) > 1 else name
+            flat2, graph2 = _one_layout(label, flat, graph, mesh, run_params, args.split, rows, seg.n_patches)
         if not args.no_compare:
             compare(flat2, graph2, mesh, params, workers)  # on the split patches if any were split
     print("\nobject size reached in the hoop")
-    head = ("mesh", "object mm", "time s", "states/s", "overlap mm2", "clearance mm", "fill", "patches", "splits")
+    head = ("mesh", "object mm", "time s", "states/s", "iter/tree", "overlap mm2", "clearance mm", "fill", "patches",
+            "splits")
     widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(head)]
     print("  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)))
     for r in rows:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
     return 0
+
+
+def _one_layout(label, flat, graph, mesh, params, split, rows, n_patches):
+    """Lay out once, print a line and add a table row; returns the (possibly split) patches and graph."""
+    t0 = time.perf_counter()
+    try:
+        if split:
+            lay, flat2, graph2, _s = layout_with_splits(flat, graph, mesh, params)
+        else:
+            lay, flat2, graph2 = layout(flat, graph, mesh, params), flat, graph
+        wall = time.perf_counter() - t0
+        rows.append((label, f"{lay.object_max_dim_mm:.1f}", f"{wall:.1f}", f"{lay.anneal_states_per_s:.0f}",
+                     f"{lay.anneal_iterations_mean:.0f}", f"{lay.overlap_area_mm2:.3g}", f"{lay.min_clearance_mm:.2f}",
+                     f"{lay.hoop_fill:.3f}", str(len(flat2.patches)), str(len(lay.splits))))
+        print(f"layout stage {wall:.1f} s, {lay.anneal_states_per_s:.0f} states/s, "
+              f"{lay.anneal_iterations_mean:.0f} iterations per tree, "
+              f"object {lay.object_max_dim_mm:.1f} mm (pruned {len(lay.pruned)} boundaries)")
+        for s in lay.splits:
+            print(f"  split: {s}")
+        for n in lay.notes:
+            print(f"  note: {n}")
+    except EmbroFormError as err:
+        flat2, graph2 = flat, graph
+        wall = time.perf_counter() - t0
+        rows.append((label, "unpackable", f"{wall:.1f}", "-", "-", "-", "-", "-", str(n_patches), "-"))
+        print(f"layout stage {wall:.1f} s: {err.message}")
+    return flat2, graph2
 
 
 def _synthetic(name: str):

@@ -151,6 +151,7 @@ def _run_layout(ctx: RunContext) -> list[Path]:
             "object_max_dim_mm": round(lay.object_max_dim_mm, 2),
             "spanning_trees": lay.spanning_trees,
             "anneal_states_per_s": round(lay.anneal_states_per_s, 1),
+            "anneal_iterations_mean": round(lay.anneal_iterations_mean, 1),
             "layout_scale_mm_per_unit": round(lay.scale_mm_per_unit, 6),
             "layout_pruned_boundaries": list(lay.pruned),
             "layout_notes": list(lay.notes),

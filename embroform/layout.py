@@ -151,6 +151,9 @@ class Layout:
         Annealing throughput (evaluated states per second, all workers).
     anneal_states : int
         Number of annealing states evaluated in total.
+    anneal_iterations_mean : float
+        Iterations run per tree on average (fewer than ``anneal_max_iter``
+        where a tree converged; see ``LayoutParams.anneal_patience``).
     pruned : tuple of int
         Boundaries pruned because their patches overlap wherever they touch.
     best_tree : int
@@ -193,6 +196,7 @@ class Layout:
     best_tree: int = 0
     splits: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    anneal_iterations_mean: float = 0.0
 
     @property
     def n_patches(self) -> int:
@@ -345,7 +349,7 @@ def layout(
     prep = prepare(flat, graph, mesh, params, progress, cancel)
     lp = params.layout
     workers = lp.workers or default_workers()
-    schedule = Schedule(lp.anneal_t0, lp.anneal_cooling, lp.anneal_max_iter)
+    schedule = Schedule(lp.anneal_t0, lp.anneal_cooling, lp.anneal_max_iter, lp.anneal_patience)
     t0 = time.perf_counter()
     results = anneal_trees(
         prep.problem, prep.trees, prep.seeds, schedule, workers=workers, progress=progress, cancel=cancel
@@ -480,8 +484,11 @@ def draw_trees(
     Parallel boundaries (two patches sharing several) are collapsed to one
     graph edge weighted by their total length; each tree then keeps one of
     them, drawn with probability proportional to its length. Trees are drawn
-    by ``networkx.random_spanning_tree`` with ``multiplicative=True``, so a
-    tree's probability is proportional to the product of its boundary lengths.
+    by :func:`weighted_spanning_tree` (Wilson's algorithm), so a tree's
+    probability is proportional to the product of its boundary lengths: the
+    distribution of ``networkx.random_spanning_tree(..., multiplicative=True)``,
+    which computes it by repeated Laplacian determinants and took 1.5 s of
+    spot's layout stage.
 
     Returns
     -------
@@ -530,10 +537,11 @@ def draw_trees(
     else:
         seen: set[frozenset] = set()
         attempts = 0
+        nodes = sorted(g.nodes)
+        w = nx.to_numpy_array(g, nodelist=nodes, weight="weight")
         while len(trees) < count and attempts < 3 * count:
             attempts += 1
-            t = nx.random_spanning_tree(g, weight="weight", multiplicative=True, seed=int(rng.integers(2**31)))
-            key = frozenset(tuple(sorted(e)) for e in t.edges())
+            key = frozenset((nodes[min(a, b)], nodes[max(a, b)]) for a, b in weighted_spanning_tree(w, rng))
             if key not in seen:
                 seen.add(key)
                 trees.append(key)
@@ -547,6 +555,49 @@ def draw_trees(
             kept.append((pick, a, b))
         out.append(kept)
     return out
+
+
+def weighted_spanning_tree(weights: np.ndarray, rng: np.random.Generator) -> list[tuple[int, int]]:
+    """A random spanning tree with probability proportional to the product of its edge weights.
+
+    Wilson's algorithm: from each vertex not yet in the tree, a random walk
+    (stepping along an edge with probability proportional to its weight) runs
+    until it hits the tree; its loop-erased path joins the tree. For an
+    undirected weighted graph this samples exactly the weighted spanning-tree
+    distribution (Wilson 1996).
+
+    Parameters
+    ----------
+    weights : (n, n) float
+        Symmetric non-negative edge weights (0: no edge) of a connected graph.
+    rng : numpy Generator
+
+    Returns
+    -------
+    list of (int, int)
+        The n - 1 tree edges ``(child, parent)``.
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    n = len(w)
+    if n <= 1:
+        return []
+    cum = np.cumsum(w, axis=1)
+    if (cum[:, -1] <= 0).any():
+        raise ValueError("every vertex needs an edge of positive weight")
+    in_tree = np.zeros(n, dtype=bool)
+    nxt = np.full(n, -1, dtype=np.int64)
+    root = int(rng.integers(n))
+    in_tree[root] = True
+    for start in rng.permutation(n):
+        u = int(start)
+        while not in_tree[u]:
+            nxt[u] = min(int(np.searchsorted(cum[u], rng.random() * cum[u, -1], side="right")), n - 1)
+            u = int(nxt[u])
+        u = int(start)
+        while not in_tree[u]:
+            in_tree[u] = True
+            u = int(nxt[u])
+    return [(v, int(nxt[v])) for v in range(n) if v != root]
 
 
 # ------------------------------------------------------------------ finishing
@@ -738,6 +789,7 @@ def _to_layout(
         min_clearance_mm=float(pl.min_distance * scale), object_max_dim_mm=float(prep.mesh_max_dim * scale),
         max_object_dim_mm=float(max_dim), hoop_fill=0.0, spanning_trees=len(prep.trees),
         anneal_states_per_s=float(rate), anneal_states=int(sum(r.states for r in results)),
+        anneal_iterations_mean=float(np.mean([r.iterations for r in results])) if results else 0.0,
         pruned=prep.pruned, best_tree=best_tree,
     )
     c_patch, c_local = merged_contour(prep, flat, pl)

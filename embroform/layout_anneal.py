@@ -122,11 +122,17 @@ class Problem:
 
 @dataclass(frozen=True)
 class Schedule:
-    """Annealing schedule: initial temperature, geometric cooling, iterations."""
+    """Annealing schedule: initial temperature, geometric cooling, iterations.
+
+    ``patience``: once the penalty has its full weight (the second half of
+    the iterations), stop after this many iterations in a row without a new
+    best state; 0 runs every iteration.
+    """
 
     t0: float
     cooling: float
     iterations: int
+    patience: int = 0
 
 
 @dataclass(frozen=True)
@@ -143,6 +149,8 @@ class TreeResult:
         Objective, penalty part and box size of the best state.
     states : int
         States evaluated.
+    iterations : int
+        Iterations run (fewer than the schedule's when it converged first).
     seconds : float
     final_tree : Tree
         The tree of the best state (differs from the start with topology moves).
@@ -156,6 +164,7 @@ class TreeResult:
     states: int
     seconds: float
     final_tree: Tree | None = None
+    iterations: int = 0
 
 
 @dataclass(frozen=True)
@@ -475,9 +484,15 @@ class Annealer:
         n_it = schedule.iterations
         uni = rng.random((n_it, 4))
         logu = np.log(rng.random(n_it) + 1e-300)
+        patience = schedule.patience
+        last_best = 0
+        ran = 0
         for it in range(n_it):
             if cancel is not None and it % 256 == 0:
                 cancel.check()
+            if patience and 2 * it >= n_it and it - last_best >= patience:
+                break
+            ran = it + 1
             # penalty weight grows geometrically from 1 to the heavy weight, so
             # early states may cross overlaps while the result ends free of them
             weight = PENALTY_START * (heavy / PENALTY_START) ** min(1.0, 2.0 * it / max(1, n_it - 1))
@@ -532,11 +547,12 @@ class Annealer:
                 tie = size < best[2] if self.objective == "bbox" else False
                 if f < best[0] or (f == best[0] and tie):
                     best = (f, pen, size, choice.copy(), self.tree)
+                    last_best = it
             elif new_edge is None:
                 choice[e] = old
         return TreeResult(
             tree_index, best[3], float(best[0]), float(best[1]), float(best[2]), self.states,
-            time.perf_counter() - t_start, best[4],
+            time.perf_counter() - t_start, best[4], ran,
         )
 
     def _propose(self, r: np.ndarray, choice: np.ndarray, t: np.ndarray):

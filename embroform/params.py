@@ -269,6 +269,15 @@ class LayoutParams:
         Geometric cooling rate per iteration (paper: 0.995).
     anneal_max_iter : int
         Maximum annealing iterations per tree (paper: 5000).
+    anneal_patience : int
+        Convergence stop: in the second half of the iterations (once the
+        overlap penalty has its full weight and the temperature, below 4e-6,
+        accepts no uphill move), a tree stops after this many iterations in a
+        row without a new best state. 0 (the default) runs all
+        ``anneal_max_iter``. Not in the paper: a speed knob with a price.
+        ``benchmarks/bench_layout.py --patience 1000 0`` on spot: 13.0 s and
+        134.1 mm against 16.5 s and 136.3 mm for the full runs (fandisk:
+        127.4 mm both, 14.8 s against 20.3 s).
     overlap_penalty : float
         Weight of the overlap area in the objective (heavy).
     clearance_mm : float or None
@@ -298,6 +307,7 @@ class LayoutParams:
     anneal_t0: float = 1.0
     anneal_cooling: float = 0.995
     anneal_max_iter: int = 5000
+    anneal_patience: int = 0
     overlap_penalty: float = 1000.0
     clearance_mm: float | None = None
     margin_mm: float = 10.0

@@ -224,6 +224,33 @@ def test_spanning_trees_are_weighted_by_boundary_length():
     assert without_long / draws < 0.12
 
 
+def test_wilson_draws_trees_in_proportion_to_their_weight_product():
+    """The sampler's frequencies match the exact weighted distribution (enumerated by networkx)."""
+    import networkx as nx
+
+    from embroform.layout import weighted_spanning_tree
+
+    g = nx.Graph()
+    g.add_weighted_edges_from([(0, 1, 1.0), (1, 2, 4.0), (2, 3, 1.0), (3, 0, 2.0), (0, 2, 0.5), (1, 3, 3.0)])
+    w = nx.to_numpy_array(g, nodelist=range(4), weight="weight")
+    exact = {}
+    for t in nx.SpanningTreeIterator(g):
+        key = frozenset(tuple(sorted(e)) for e in t.edges())
+        exact[key] = float(np.prod([g.edges[e]["weight"] for e in t.edges()]))
+    total = sum(exact.values())
+    rng = np.random.default_rng(1)
+    draws = 16000
+    seen = dict.fromkeys(exact, 0)
+    for _ in range(draws):
+        key = frozenset(tuple(sorted(e)) for e in weighted_spanning_tree(w, rng))
+        seen[key] += 1  # a KeyError here would be a non-tree
+    assert len(exact) == 16
+    for key, weight in exact.items():
+        p = weight / total
+        sd = np.sqrt(p * (1 - p) / draws)
+        assert abs(seen[key] / draws - p) < 5 * sd + 1e-3, (sorted(key), seen[key] / draws, p)
+
+
 def test_distinct_trees_are_enumerated_when_there_are_few():
     _mesh, _labels, flat, graph = box((1, 1, 1), cells=1)
     hinges = build_hinges(flat, graph, 8, 1e-9, 1e-12)
