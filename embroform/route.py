@@ -289,13 +289,17 @@ def _shortest_around(
     if not blocked(p, q).any():
         return []
     involved: set[int] = set(np.flatnonzero(blocked(p, q)).tolist())
-    for _ in range(6):
+    # corners just outside each skirt box first; farther rings only where tunnels crowd
+    # so closely that the near corners of one lie in the skirt of the next
+    rings = (0.05,)
+    for _ in range(8):
         cancel.check()
         nodes = [p, q]
         for i in sorted(involved):
-            for c in skirt.corners(i, 0.05):
-                if not skirt.contains(c).any() and (usable is None or usable(c)):
-                    nodes.append(c)
+            for grow in rings:
+                for c in skirt.corners(i, grow):
+                    if not skirt.contains(c).any() and (usable is None or usable(c)):
+                        nodes.append(c)
         pts = np.array(nodes)
         m = len(pts)
         dist = [np.inf] * m
@@ -331,7 +335,9 @@ def _shortest_around(
             return path[::-1]
         new = blockers - involved
         if not new:
-            return None
+            if len(rings) > 1:
+                return None
+            rings = (0.05, 1.0, 2.5)
         involved |= new
     return None
 

@@ -16,7 +16,8 @@ length plus a skirt margin apart along the contour and keep their order) and at 
 contour, and keeps the one whose worst stitch has the most room: the
 smallest of the inner stitches' depth inside the cut and the outer stitches'
 distance outside it, each counted up to its full reach. Ties go to the
-smallest move and turn, so a tunnel on a straight boundary stays where it was.
+smallest move and turn, so a tunnel on a straight boundary stays where it was;
+one that has 90 % of its reach where it is (``SETTLED``) is not moved at all.
 
 The merge point itself (its contour edge, parameter and arc length) does not
 move; only where its tunnel is stitched does.
@@ -29,6 +30,9 @@ import numpy as np
 from .params import TunnelParams
 
 __all__ = ["seat_tunnels", "tunnel_room"]
+
+SETTLED = 0.9
+"""A tunnel with this fraction of its full reach where it is stays there unsearched."""
 
 
 def _at_arc(xy: np.ndarray, arc: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,6 +181,80 @@ def seat_tunnels(
         gap = nxt - sorted_arc
         gap_next[order] = gap
         gap_prev[order] = np.roll(gap, 1)
+    max_turn = np.deg2rad(max(tp.seat_turn_deg, 0.0))
+    half = tp.length_mm / 2
+    keep_apart = tp.length_mm + tp.skirt_margin_mm  # two seats never closer along the contour
+    full = min(tp.d_in_mm, tp.d_out_mm)
+
+    def frames(s0: float, shifts: np.ndarray, turns: np.ndarray, fallback: np.ndarray):
+        """Candidate centres, tangents, |shift| and |turn| for shifts x turns around arc ``s0``."""
+        c, _ = _at_arc(xy, arc, s0 + shifts)
+        p0, _ = _at_arc(xy, arc, s0 + shifts - half)
+        p1, _ = _at_arc(xy, arc, s0 + shifts + half)
+        chord = p1 - p0
+        bad = np.linalg.norm(chord, axis=1) <= 1e-9
+        chord[bad] = fallback
+        chord /= np.linalg.norm(chord, axis=1, keepdims=True)
+        ang = (np.arctan2(chord[:, 1], chord[:, 0])[:, None] + turns[None, :]).reshape(-1)
+        return (
+            np.repeat(c, len(turns), axis=0),
+            np.stack([np.cos(ang), np.sin(ang)], axis=1),
+            np.repeat(np.abs(shifts), len(turns)),
+            np.tile(np.abs(turns), len(shifts)),
+        )
+
+    def grid(lo: float, hi: float, step: float) -> np.ndarray:
+        g = np.concatenate([np.arange(0.0, -lo - 1e-9, -step)[1:], np.arange(0.0, hi + 1e-9, step)])
+        return np.unique(np.concatenate([g, [-lo, hi]]))
+
+    for i in range(m):
+        here = _room(pxy[i : i + 1], ptan[i : i + 1], seg_a, seg_b, poly, tp)[0]
+        room[i] = here
+        if here >= SETTLED * full:  # room enough where it is: a tunnel only moves off a sharp corner
+            continue
+        lim_lo = min(tp.seat_shift_mm, max(0.0, gap_prev[i] - keep_apart) / 2)
+        lim_hi = min(tp.seat_shift_mm, max(0.0, gap_next[i] - keep_apart) / 2)
+        # coarse (0.5 mm, 10 degrees), then fine (0.25 mm, 5 degrees) around the best coarse seat
+        coarse_turns = np.unique(np.concatenate([np.arange(0.0, max_turn + 1e-9, np.deg2rad(10.0)), [max_turn]]))
+        coarse_turns = np.unique(np.concatenate([-coarse_turns, coarse_turns]))
+        shifts = grid(lim_lo, lim_hi, 0.5)
+        c, t, sh, tu = frames(parc[i], shifts, coarse_turns, ptan[i])
+        r = _room(c, t, seg_a, seg_b, poly, tp)
+        k = int(np.argmax(np.round(r, 2) - 1e-3 * sh - 1e-4 * np.degrees(tu)))
+        s_best = float(np.repeat(shifts, len(coarse_turns))[k])
+        a_best = float(np.tile(coarse_turns, len(shifts))[k])
+        fine_s = np.clip(s_best + np.arange(-0.5, 0.51, 0.25), -lim_lo, lim_hi)
+        fine_t = np.clip(a_best + np.deg2rad(np.arange(-10.0, 10.1, 5.0)), -max_turn, max_turn)
+        c2, t2, sh2, tu2 = frames(parc[i], np.unique(fine_s), np.unique(fine_t), ptan[i])
+        # the merge point's own frame first: kept unless something has more room
+        cand_c = np.vstack([pxy[i : i + 1], c, c2])
+        cand_t = np.vstack([ptan[i : i + 1], t, t2])
+        cand_shift = np.concatenate([[0.0], sh, sh2])
+        cand_turn = np.concatenate([[0.0], tu, tu2])
+        r_all = np.concatenate([[here], r, _room(c2, t2, seg_a, seg_b, poly, tp)])
+        # full room is full room: then prefer the smallest move and turn
+        score = np.round(r_all, 2) - 1e-3 * cand_shift - 1e-4 * np.degrees(cand_turn)
+        score[0] += 1e-3  # the unmoved frame wins ties with the unmoved chord
+        best = int(np.argmax(score))
+        centre[i], tangent[i], room[i] = cand_c[best], cand_t[best], r_all[best]
+    return centre, tangent, room
+    poly = shapely.Polygon(xy)
+    if not poly.is_valid:
+        poly = poly.buffer(0)
+    shapely.prepare(poly)
+    seg_a, seg_b = xy, np.roll(xy, -1, axis=0)
+    order = np.argsort(parc, kind="stable")
+    sorted_arc = parc[order]
+    gap_next = np.empty(m)
+    gap_prev = np.empty(m)
+    if m == 1:
+        gap_next[:] = gap_prev[:] = total
+    else:
+        nxt = np.roll(sorted_arc, -1)
+        nxt[-1] += total
+        gap = nxt - sorted_arc
+        gap_next[order] = gap
+        gap_prev[order] = np.roll(gap, 1)
     step = 0.25
     turns = (
         np.deg2rad(np.arange(-tp.seat_turn_deg, tp.seat_turn_deg + 1e-9, 5.0))
@@ -185,7 +263,12 @@ def seat_tunnels(
     )
     half = tp.length_mm / 2
     keep_apart = tp.length_mm + tp.skirt_margin_mm  # two seats never closer along the contour
+    full = min(tp.d_in_mm, tp.d_out_mm)
     for i in range(m):
+        here = _room(pxy[i : i + 1], ptan[i : i + 1], seg_a, seg_b, poly, tp)[0]
+        if here >= SETTLED * full:  # room enough where it is: a tunnel only moves off a sharp corner
+            room[i] = here
+            continue
         lim_lo = min(tp.seat_shift_mm, max(0.0, gap_prev[i] - keep_apart) / 2)
         lim_hi = min(tp.seat_shift_mm, max(0.0, gap_next[i] - keep_apart) / 2)
         shifts = np.concatenate(
