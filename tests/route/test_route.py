@@ -14,7 +14,7 @@ from embroform.params import CRITERIA, Params
 from embroform.points import merge_points
 from embroform.progress import CancelToken
 from embroform.results import load_result, save_result
-from embroform.route import VERTEX_DETOUR, VERTEX_TUNNEL, Route, draw_route, route
+from embroform.route import PASS_TILTS_DEG, VERTEX_DETOUR, VERTEX_TUNNEL, Route, draw_route, route
 from tests.route.layouts import cube_case, cylinder_case
 
 
@@ -79,7 +79,10 @@ def check_invariants(case, ms, la, rt: Route) -> None:
     for c in centres:
         t = int(rt.lacing_tunnel[c])
         run_dir = xy[c + 1] - xy[c - 1]
-        assert abs(run_dir @ rt.tunnel_across[t]) < 1e-9
+        # straight through, tilted at most the documented 20 degrees where an end dodges a skirt box
+        assert abs(run_dir @ rt.tunnel_across[t]) <= np.linalg.norm(run_dir) * np.sin(np.radians(max(PASS_TILTS_DEG))) + 1e-9
+        off = xy[c] - xy[c - 1]
+        assert abs(off[0] * run_dir[1] - off[1] * run_dir[0]) < 1e-6 * np.linalg.norm(run_dir) ** 2
         assert boxes[t].contains(Point(*xy[c]))
     assert rt.seams_laced_fraction == pytest.approx(1.0)
     assert len(rt.crossing_reason) == rt.lacing_crossings
