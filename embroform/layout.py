@@ -74,7 +74,7 @@ from .layout_geometry import (
     polygon_area,
     rotation,
 )
-from .layout_split import Collision, hinge_collision, split_patch
+from .layout_split import Collision, hinge_collisions, pick_collision, split_patch
 from .mesh import Mesh
 from .params import Hoop, Params, tolerances
 from .progress import NEVER, CancelToken, Progress, no_progress
@@ -671,7 +671,8 @@ def _collisions(prep: Prepared, flat: FlatPatches, pl: Placed, i: int, j: int) -
                 chain = prep.hinges[b].chain
                 touch = fp.uv[[loc[int(chain[k])], loc[int(chain[k + 1])]]].mean(axis=0)
                 break
-        out.append(Collision(me, other, -1, touch, inv[:2, :2] @ centre_g + inv[:2, 2]))
+        region = shapely.transform(inter, lambda xy, inv=inv: xy @ inv[:2, :2].T + inv[:2, 2])
+        out.append(Collision(me, other, -1, touch, inv[:2, :2] @ centre_g + inv[:2, 2], region))
     out.sort(key=lambda c: -abs(polygon_area(polys[c.patch])))
     return out[0], out[1]
 
@@ -726,25 +727,23 @@ def layout_with_splits(
                     "Splitting did not make the shape packable. Segment it into more, smaller patches "
                     "(for example --set segment.max_rms_edge_error=0.012 --set segment.max_patches=40) "
                     "or with an external segmentation (--labels FILE).",
+                    err.hinge, err.collisions, err.part,
                 ) from err
             if err.collisions:
-                tries = list(err.collisions)
+                cols = list(err.collisions)
             elif err.hinge is not None:
-                h = err.hinge
-                area = [abs(polygon_area(flat.patches[x].uv[flat.patches[x].boundary])) for x in (h.a, h.b)]
-                first = h.a if area[0] >= area[1] else h.b
-                tries = [hinge_collision(flat, h, first), hinge_collision(flat, h, h.a + h.b - first)]
+                cols = hinge_collisions(flat, err.hinge, err.hinge.a) + hinge_collisions(flat, err.hinge, err.hinge.b)
             else:
                 raise
-            report = ""
-            for col in tries:
-                try:
-                    flat, graph, seg, report = split_patch(mesh, flat, col)
-                    break
-                except LayoutError:
-                    continue
-            if not report:
-                raise
+            col = pick_collision(flat, cols)
+            if col is None:
+                done = f" (after {len(splits)} splits: {'; '.join(splits)})" if splits else ""
+                raise UnpackableError(
+                    f"{err.message}{done} Neither patch of the collision can be cut further.",
+                    "Segment the mesh into more, smaller patches or with an external segmentation (--labels FILE).",
+                    err.hinge, err.collisions, err.part,
+                ) from err
+            flat, graph, seg, report = split_patch(mesh, flat, col)
             splits.append(report)
             progress("layout", 0.0, report)
     raise AssertionError("unreachable")

@@ -2,32 +2,39 @@
 
 When two patches overlap wherever they touch (a thin volume on a short
 concave boundary, such as a bunny's ear), the offending patch is cut in two
-along the collision: the faces beyond a straight line, drawn across the
-patch halfway between the touching edge and the centre of the overlap, become
-a new patch. A flat patch cut in two stays flat (both parts keep their
-``uv``), so nothing is flattened again; the patch graph is rebuilt from the
-new labels. The parts can then attach to the rest of the layout through
-other boundaries.
+along the collision. The cut is a chord of the patch: a shortest interior
+edge path between two of its boundary vertices, which cuts a disk into
+exactly two edge-connected disks. Of all chords, the one chosen leaves (almost)
+none of the overlap on the side of the touching edge, then is the shortest,
+then gives the most even parts. A flat patch cut in two stays flat (both parts
+keep their ``uv``), so nothing is flattened again and the pooled edge error
+is unchanged; the patch graph is rebuilt from the new labels. The parts can
+then attach to the rest of the layout through other boundaries.
 """
 
 from __future__ import annotations
 
+import heapq
 from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 import shapely
 
+from ._geometry_arap import edge_errors, signed_areas
 from .errors import LayoutError
-from .flatten import FlatPatch, FlatPatches
+from .flatten import FlatPatch, FlatPatches, pooled_rms
 from .graph import PatchGraph, build_graph
-from .layout_geometry import Hinge
+from .layout_geometry import Hinge, polygon_area
 from .mesh import Mesh
 from .segment import Segmentation
 
 MIN_PART_FACES = 4
 MIN_PART_FRACTION = 0.15
 """A cut is only made if each side keeps this many faces, and this fraction of the patch."""
+
+LEFT_TOLERANCE = 0.01
+"""Fraction of an overlap that may stay on the touching side of a cut that counts as separating it."""
 
 
 @dataclass(frozen=True)
@@ -46,6 +53,8 @@ class Collision:
         A point of the touching edge in ``patch``'s ``uv``.
     centre : (2,) float64
         Centre of the overlap in ``patch``'s ``uv``.
+    region : shapely geometry or None
+        The overlap itself in ``patch``'s ``uv`` (``None``: only its centre is known).
     """
 
     patch: int
@@ -53,6 +62,7 @@ class Collision:
     boundary: int
     touch: np.ndarray
     centre: np.ndarray
+    region: shapely.Geometry | None = None
 
 
 def hinge_collision(flat: FlatPatches, hinge: Hinge, patch: int) -> Collision:
@@ -61,63 +71,73 @@ def hinge_collision(flat: FlatPatches, hinge: Hinge, patch: int) -> Collision:
     ``patch`` (one of the boundary's two patches) is the one to split: its
     part that reaches into the other is to be cut off.
     """
+    cols = hinge_collisions(flat, hinge, patch)
+    return min(cols, key=lambda c: c.region.area if c.region is not None else 0.0)
+
+
+def hinge_collisions(flat: FlatPatches, hinge: Hinge, patch: int) -> list[Collision]:
+    """The collision of a pruned boundary at each of its edges, seen from ``patch``."""
     a, b = hinge.a, hinge.b
     pa, pb = flat.patches[a], flat.patches[b]
     poly_a = shapely.Polygon(pa.uv[pa.boundary])
-    best = None
-    for k, m in enumerate(hinge.motions):
-        q = pb.uv[pb.boundary] @ m[:2, :2].T + m[:2, 2]
-        inter = shapely.intersection(poly_a, shapely.Polygon(q))
-        if best is None or inter.area < best[0]:
-            best = (inter.area, k, inter, m)
-    assert best is not None
-    _area, k, inter, m = best
     loc_b = {int(g): i for i, g in enumerate(pb.vertices)}
-    edge_b = pb.uv[[loc_b[int(hinge.chain[k])], loc_b[int(hinge.chain[k + 1])]]].mean(axis=0)
-    centre_a = np.asarray(inter.centroid.coords[0])
-    if patch == b:
-        # express the overlap centre in b's frame
-        inv_r = m[:2, :2].T
-        centre_b = inv_r @ (centre_a - m[:2, 2])
-        return Collision(b, a, hinge.boundary, edge_b, centre_b)
-    edge_a = m[:2, :2] @ edge_b + m[:2, 2]
-    return Collision(a, b, hinge.boundary, edge_a, centre_a)
+    out = []
+    for k, m in enumerate(hinge.motions):
+        inter = shapely.intersection(poly_a, shapely.Polygon(pb.uv[pb.boundary] @ m[:2, :2].T + m[:2, 2]))
+        edge_b = pb.uv[[loc_b[int(hinge.chain[k])], loc_b[int(hinge.chain[k + 1])]]].mean(axis=0)
+        centre_a = np.asarray(inter.centroid.coords[0]) if not inter.is_empty else m[:2, :2] @ edge_b + m[:2, 2]
+        if patch == b:
+            # the overlap in b's frame
+            inv_r = m[:2, :2].T
+            region_b = shapely.transform(inter, lambda xy, m=m, inv_r=inv_r: (xy - m[:2, 2]) @ inv_r.T)
+            out.append(Collision(b, a, hinge.boundary, edge_b, inv_r @ (centre_a - m[:2, 2]), region_b))
+        else:
+            out.append(Collision(a, b, hinge.boundary, m[:2, :2] @ edge_b + m[:2, 2], centre_a, inter))
+    return out
+
+
+def pick_collision(flat: FlatPatches, cols: list[Collision]) -> Collision | None:
+    """The collision whose best cut (:func:`best_cut`) costs least, or ``None`` if none can be cut."""
+    best: tuple[float, int] | None = None
+    for i, col in enumerate(cols):
+        cut = best_cut(flat.patches[col.patch], col)
+        if cut is not None and (best is None or cut[0] < best[0]):
+            best = (cut[0], i)
+    return None if best is None else cols[best[1]]
 
 
 def split_patch(mesh: Mesh, flat: FlatPatches, col: Collision) -> tuple[FlatPatches, PatchGraph, Segmentation, str]:
-    """Cut ``col.patch`` across the line halfway from the touch point to the overlap.
+    """Cut ``col.patch`` in two along a mesh path that separates its overlap from its touching edge.
+
+    Every shortest interior edge path between two boundary vertices of the
+    patch (a chord: it cuts a disk into exactly two disks) is a candidate.
+    The chosen one leaves the least of the overlap (``col.region``, or the
+    face at ``col.centre`` when the region is unknown) on the side of the
+    touching edge, then is the shortest, then the most even; both parts keep
+    at least ``MIN_PART_FACES`` faces and ``MIN_PART_FRACTION`` of the patch.
 
     Returns
     -------
     flat, graph, segmentation
-        The new patches (the cut-off part or parts get the next indices), the
-        rebuilt patch graph and the labels.
+        The new patches (the cut-off part gets the next index), the rebuilt
+        patch graph and the labels.
     report : str
         What was split, for the layout's ``splits``.
 
     Raises
     ------
     LayoutError
-        If the cut leaves a part that is not a topological disk or no part at all.
+        If no chord separates the overlap from the touching edge with both
+        parts large enough.
     """
     p = flat.patches[col.patch]
-    d = col.centre - col.touch
-    if np.linalg.norm(d) == 0:
-        d = np.array([1.0, 0.0])
-    cent = p.uv[p.triangles].mean(axis=1)
-    parts: list[np.ndarray] = []
-    # halfway first; then nearer either end; last through the patch's own centre
-    for mid in [col.touch + f * d for f in (0.5, 0.35, 0.65, 0.2, 0.8)] + [cent.mean(axis=0)]:
-        far = (cent - mid) @ d > 0
-        if min(far.sum(), (~far).sum()) < max(MIN_PART_FACES, MIN_PART_FRACTION * len(far)):
-            continue
-        parts = [comp for side in (~far, far) for comp in _components(p.triangles, np.flatnonzero(side))]
-        break
-    if len(parts) < 2:
+    cut = best_cut(p, col)
+    if cut is None:
         raise LayoutError(
             f"Patch {col.patch} could not be split across its collision with patch {col.other}.",
             "Segment the mesh again with more patches.",
         )
+    parts = [np.flatnonzero(~cut[1]), np.flatnonzero(cut[1])]
     parts.sort(key=lambda c: -len(c))
     labels = np.empty(mesh.n_faces, dtype=np.int64)
     new_patches: list[FlatPatch] = []
@@ -130,9 +150,9 @@ def split_patch(mesh: Mesh, flat: FlatPatches, col: Collision) -> tuple[FlatPatc
         for j, comp in enumerate(parts):
             index = fp.index if j == 0 else next_index + j - 1
             labels[fp.faces[comp]] = index
-            new_patches.append(_sub_patch(fp, comp, index))
+            new_patches.append(_sub_patch(fp, comp, index, mesh.vertices))
     new_patches.sort(key=lambda q: q.index)
-    flat2 = FlatPatches(tuple(new_patches), flat.rms_edge_error, flat.max_edge_error, flat.flipped)
+    flat2 = FlatPatches(tuple(new_patches), pooled_rms(new_patches), flat.max_edge_error, flat.flipped, flat.self_crossing)
     seg = Segmentation(labels, len(new_patches), "split")
     graph = build_graph(mesh, seg)
     faces = ", ".join(str(len(c)) for c in parts)
@@ -144,40 +164,153 @@ def split_patch(mesh: Mesh, flat: FlatPatches, col: Collision) -> tuple[FlatPatc
     return flat2, graph, seg, report
 
 
-def _components(tri: np.ndarray, faces: np.ndarray) -> list[np.ndarray]:
-    """Edge-connected components of a subset of a patch's triangles (local face ids)."""
-    if len(faces) == 0:
-        return []
-    owner: dict[tuple[int, int], list[int]] = defaultdict(list)
-    for f in faces:
-        for k in range(3):
-            a, b = int(tri[f, k]), int(tri[f, (k + 1) % 3])
-            owner[(min(a, b), max(a, b))].append(int(f))
-    nbr: dict[int, list[int]] = defaultdict(list)
-    for fs in owner.values():
-        if len(fs) == 2:
-            nbr[fs[0]].append(fs[1])
-            nbr[fs[1]].append(fs[0])
-    seen: set[int] = set()
-    out = []
-    for f in faces:
-        if int(f) in seen:
+def best_cut(p: FlatPatch, col: Collision) -> tuple[float, np.ndarray] | None:
+    """The best chord of ``p`` for collision ``col``, or ``None`` if no chord qualifies.
+
+    Returns
+    -------
+    cost : float
+        Below 10 if the cut leaves none of the overlap on the touching side;
+        then the cut's length relative to the patch's size, less a bonus for
+        even parts.
+    far : (k,) bool
+        Per local face: on the far side of the cut (away from the touching edge).
+    """
+    n_f = len(p.triangles)
+    need = max(MIN_PART_FACES, MIN_PART_FRACTION * n_f)
+    if n_f < 2 * need:
+        return None
+    weight = _overlap_weights(p, col)
+    if weight.sum() <= 0:
+        return None
+    touch_face = _touch_face(p, col.touch)
+    nbr = _face_neighbours(p.triangles)
+    scale = float(np.sqrt(max(abs(polygon_area(p.uv[p.boundary])), 1e-300)))
+    best: tuple[float, np.ndarray] | None = None
+    for path, length in chords(p):
+        cut = {(min(a, b), max(a, b)) for a, b in zip(path[:-1], path[1:], strict=True)}
+        near = _flood(nbr, cut, touch_face)
+        far = ~near
+        small = min(int(near.sum()), int(far.sum()))
+        if small < need or weight[far].sum() <= 0:
             continue
-        stack, comp = [int(f)], []
-        seen.add(int(f))
-        while stack:
-            x = stack.pop()
-            comp.append(x)
-            for y in nbr[x]:
-                if y not in seen:
-                    seen.add(y)
-                    stack.append(y)
-        out.append(np.asarray(sorted(comp), dtype=np.int64))
+        left = float(weight[near].sum() / weight.sum())
+        cost = (left > LEFT_TOLERANCE) * 10.0 + left + length / scale - 0.5 * small / n_f
+        if best is None or cost < best[0]:
+            best = (cost, far)
+    return best
+
+
+def chords(p: FlatPatch) -> list[tuple[list[int], float]]:
+    """Shortest interior edge paths between every two boundary vertices of a disk patch.
+
+    A path runs through interior vertices only and uses no boundary edge, so
+    it cuts the disk into exactly two disks.
+
+    Returns
+    -------
+    list of (path, length)
+        Local vertex ids from one boundary vertex to another, and the path's
+        length in ``uv`` (mesh units).
+    """
+    on_loop = np.zeros(len(p.vertices), dtype=bool)
+    on_loop[p.boundary] = True
+    loop_edges = {(min(int(a), int(b)), max(int(a), int(b))) for a, b in zip(p.boundary, np.roll(p.boundary, -1), strict=True)}
+    nbr: dict[int, list[tuple[int, float]]] = defaultdict(list)
+    for e in _edge_faces(p.triangles):
+        if e in loop_edges:
+            continue
+        a, b = e
+        w = float(np.linalg.norm(p.uv[a] - p.uv[b]))
+        nbr[a].append((b, w))
+        nbr[b].append((a, w))
+    out = []
+    for src in (int(v) for v in p.boundary):
+        dist = {src: 0.0}
+        prev: dict[int, int] = {}
+        heap = [(0.0, src)]
+        done: set[int] = set()
+        while heap:
+            d, u = heapq.heappop(heap)
+            if u in done:
+                continue
+            done.add(u)
+            if on_loop[u] and u != src:
+                if u > src:
+                    path = [u]
+                    while path[-1] != src:
+                        path.append(prev[path[-1]])
+                    out.append((path[::-1], d))
+                continue  # a path ends at the boundary
+            for w, length in nbr[u]:
+                nd = d + length
+                if nd < dist.get(w, np.inf):
+                    dist[w] = nd
+                    prev[w] = u
+                    heapq.heappush(heap, (nd, w))
     return out
 
 
-def _sub_patch(fp: FlatPatch, comp: np.ndarray, index: int) -> FlatPatch:
-    """The part ``comp`` (local face ids) of a flat patch as a patch of its own."""
+def _overlap_weights(p: FlatPatch, col: Collision) -> np.ndarray:
+    """Area of the collision's overlap on each face (k,) float64 (1 on the centre face if unknown)."""
+    if col.region is not None and not shapely.is_empty(col.region) and shapely.area(col.region) > 0:
+        tris = shapely.polygons(p.uv[p.triangles])
+        return np.asarray(shapely.area(shapely.intersection(tris, col.region)), dtype=np.float64)
+    out = np.zeros(len(p.triangles))
+    cent = p.uv[p.triangles].mean(axis=1)
+    out[int(np.argmin(np.linalg.norm(cent - col.centre, axis=1)))] = 1.0
+    return out
+
+
+def _touch_face(p: FlatPatch, touch: np.ndarray) -> int:
+    """The face on the boundary edge nearest ``touch`` (the edge the patch is attached by)."""
+    loop = p.boundary
+    mid = 0.5 * (p.uv[loop] + p.uv[np.roll(loop, -1)])
+    k = int(np.argmin(np.linalg.norm(mid - touch, axis=1)))
+    a, b = int(loop[k]), int(loop[(k + 1) % len(loop)])
+    return _edge_faces(p.triangles)[(min(a, b), max(a, b))][0]
+
+
+def _edge_faces(tri: np.ndarray) -> dict[tuple[int, int], list[int]]:
+    """Faces on each edge (sorted local vertex pair) of a patch."""
+    owner: dict[tuple[int, int], list[int]] = defaultdict(list)
+    for f, t in enumerate(tri):
+        for k in range(3):
+            a, b = int(t[k]), int(t[(k + 1) % 3])
+            owner[(min(a, b), max(a, b))].append(f)
+    return owner
+
+
+def _face_neighbours(tri: np.ndarray) -> list[list[tuple[int, tuple[int, int]]]]:
+    """Per face, its edge neighbours and the edge they share."""
+    out: list[list[tuple[int, tuple[int, int]]]] = [[] for _ in range(len(tri))]
+    for e, fs in _edge_faces(tri).items():
+        if len(fs) == 2:
+            out[fs[0]].append((fs[1], e))
+            out[fs[1]].append((fs[0], e))
+    return out
+
+
+def _flood(nbr: list[list[tuple[int, tuple[int, int]]]], cut: set[tuple[int, int]], start: int) -> np.ndarray:
+    """Faces reached from ``start`` across interior edges not in ``cut`` (k,) bool."""
+    seen = np.zeros(len(nbr), dtype=bool)
+    seen[start] = True
+    stack = [start]
+    while stack:
+        x = stack.pop()
+        for y, e in nbr[x]:
+            if not seen[y] and e not in cut:
+                seen[y] = True
+                stack.append(y)
+    return seen
+
+
+def _sub_patch(fp: FlatPatch, comp: np.ndarray, index: int, points: np.ndarray) -> FlatPatch:
+    """The part ``comp`` (local face ids) of a flat patch as a patch of its own.
+
+    ``points`` (n_vertices, 3) float64 are the mesh's vertices: the part's
+    edge errors and areas are measured again (its ``uv`` is the patch's).
+    """
     tri = fp.triangles[comp]
     used = np.unique(tri)
     remap = np.full(len(fp.vertices), -1, dtype=np.int64)
@@ -189,9 +322,16 @@ def _sub_patch(fp: FlatPatch, comp: np.ndarray, index: int) -> FlatPatch:
             f"Splitting patch {fp.index} would leave a part that is not a topological disk.",
             "Segment the mesh again with more patches.",
         )
+    xyz, uv = points[fp.vertices[used]], fp.uv[used]
+    err = edge_errors(xyz, uv, tri_local)
+    e3 = xyz[tri_local]
+    areas = 0.5 * np.linalg.norm(np.cross(e3[:, 1] - e3[:, 0], e3[:, 2] - e3[:, 0]), axis=1)
+    total = float(areas.sum())
+    rms = float(np.sqrt(np.sum(areas * np.mean(err**2, axis=1)) / total)) if total > 0 else 0.0
+    flat_area = float(signed_areas(uv, tri_local).sum())
     return FlatPatch(
-        index, fp.faces[comp], fp.vertices[used], tri_local, fp.uv[used], loop,
-        fp.rms_edge_error, fp.max_edge_error, fp.area_ratio, 0,
+        index, fp.faces[comp], fp.vertices[used], tri_local, uv, loop,
+        rms, float(err.max()), flat_area / total if total > 0 else 1.0, 0, fp.boundary_simple, total,
     )
 
 
