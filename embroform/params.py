@@ -444,7 +444,13 @@ class StitchParams:
 
 @dataclass(frozen=True)
 class Params:
-    """All pipeline parameters. ``seed`` drives every random choice."""
+    """All pipeline parameters. ``seed`` drives every random choice.
+
+    ``material`` names a preset of :data:`MATERIALS`; ``material_settings``,
+    when given, is that material as the shop has edited it (its laser
+    settings tuned on their machine, as kept in the job database) and is what
+    the laser files and the report use.
+    """
 
     seed: int = 0
     hoop: Hoop = field(default_factory=lambda: HOOPS[DEFAULT_HOOP])
@@ -457,6 +463,7 @@ class Params:
     areas: AreasParams = field(default_factory=AreasParams)
     tunnel: TunnelParams = field(default_factory=TunnelParams)
     stitch: StitchParams = field(default_factory=StitchParams)
+    material_settings: Material | None = None
 
     def __post_init__(self) -> None:
         if self.material not in MATERIALS:
@@ -464,6 +471,16 @@ class Params:
                 f"Unknown material '{self.material}'.",
                 f"Use one of {', '.join(MATERIALS)}.",
             )
+        if self.material_settings is not None:
+            for op in ("cut", "engrave"):
+                ls = getattr(self.material_settings, op)
+                if not (0 <= ls.power_pct <= 100 and ls.speed_mm_min > 0 and 0 < ls.speed_pct <= 100
+                        and ls.passes >= 1 and ls.frequency_hz > 0):
+                    raise ParamsError(
+                        f"The {op} setting of material '{self.material_settings.key}' is not usable: {ls}.",
+                        "Power and speed are percentages (power 0-100, speed 1-100), the feed and the "
+                        "frequency positive and the passes at least 1; fix the material's settings.",
+                    )
         if not 0 < self.points.top_fraction <= 1:
             raise ParamsError("points.top_fraction must be in (0, 1].")
         if self.layout.size_mm is not None and self.layout.size_mm <= 0:
@@ -478,7 +495,8 @@ class Params:
 
     @property
     def material_preset(self) -> Material:
-        return MATERIALS[self.material]
+        """The material in use: the shop's edited copy if given, else the preset."""
+        return self.material_settings if self.material_settings is not None else MATERIALS[self.material]
 
     def replace(self, **changes: Any) -> Params:
         """A copy with top-level fields or whole groups replaced.

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from embroform.errors import Cancelled, EmbroFormError
-from embroform.params import MATERIALS, Params, parse_hoop
+from embroform.params import MATERIALS, LaserSetting, Material, Params, parse_hoop
 from embroform.progress import CancelToken
 
 from . import queue
@@ -56,10 +56,26 @@ def worker_name(index: int = 0) -> str:
 
 
 def job_params(db: JobDB, job: dict[str, Any]) -> Params:
-    """The pipeline parameters of a job row."""
-    preset = db.material(job["material"])["preset"]
+    """The pipeline parameters of a job row, with the job's material as the shop edited it.
+
+    The material row's laser settings (``materials edit``) are what the laser
+    files, the PDF's settings note and the report carry.
+    """
+    row = db.material(job["material"])
+    preset = row["preset"] if row["preset"] in MATERIALS else "felt"
+    try:
+        edited = Material(
+            key=row["key"], name=row["name"], thickness_mm=float(row["thickness_mm"]),
+            weight_g_m2=float(row["weight_g_m2"]), bending_rigidity_mN_m=float(row["bending_rigidity_mN_m"]),
+            cut=LaserSetting(**row["cut"]), engrave=LaserSetting(**row["engrave"]),
+        )
+    except (TypeError, ValueError) as exc:
+        raise JobError(
+            f"The material '{row['key']}' in the job database has unreadable settings ({exc}).",
+            "Edit the material again with power_pct, speed_mm_min, speed_pct, passes and frequency_hz.",
+        ) from exc
     return Params(seed=int(job["params"].get("seed", 0)), hoop=parse_hoop(job["hoop"]),
-                  material=preset if preset in MATERIALS else "felt")
+                  material=preset, material_settings=edited)
 
 
 class _Heartbeat(threading.Thread):

@@ -63,6 +63,25 @@ def test_cut_uses_the_material_preset(files):
     assert np.allclose(np.hypot(*(pts - np.array(mf.figures["recentre_mm"])).T), 30.0, atol=0.01)
 
 
+def test_a_shop_edited_material_drives_the_cut_and_the_pdf_note(tmp_path):
+    """``Params.material_settings`` (the job database's edited copy) wins over the preset."""
+    import dataclasses
+
+    from embroform.errors import ParamsError
+    from embroform.params import LaserSetting
+
+    plan, contour = small_plan()
+    edited = dataclasses.replace(MATERIALS["felt"], cut=LaserSetting(51.0, 700.0, 25.0, 3, 1000.0))
+    params = P.replace(material="felt", material_settings=edited)
+    write_machine_files(tmp_path, plan, contour, params)
+    text = (tmp_path / "cut.gcode").read_text("ascii")
+    burning = [seg for seg in run_gcode(text) if seg[5]]
+    assert {seg[6] for seg in burning} == {510.0}
+    assert "F700" in text and text.count("(pass ") == 3
+    with pytest.raises(ParamsError, match="not usable"):  # an edit the laser cannot run
+        P.replace(material_settings=dataclasses.replace(edited, cut=LaserSetting(150.0, 700.0, 25.0)))
+
+
 def test_faux_leather_two_passes_and_s_scaled_to_s_max():
     m = MATERIALS["faux-leather"]
     text = cut_program(circle_contour(), m, s_max=255)

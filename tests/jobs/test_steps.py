@@ -73,6 +73,12 @@ def test_material_edit_reaches_instructions_of_later_jobs(db, meshes):
     job = queue.submit(db, [meshes / "ball.obj"], roots=[meshes]).job_ids[0]
     assert db.step(job, "laser_cut")["instructions"]["settings"]["cut"]["power_pct"] == 51.0
     assert any(e["kind"] == "material_edited" for e in db.events())
+    # and the pipeline's laser files are made with the edited setting
+    from jobs.worker import job_params
+
+    params = job_params(db, db.job(job))
+    assert params.material == "felt" and params.material_preset.cut.power_pct == 51.0
+    assert params.material_preset.cut.speed_mm_min == 700.0
 
 
 @pytest.mark.parametrize("bad", [StepName.STABILISER, StepName.ENGRAVE, StepName.WASH])
