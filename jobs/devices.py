@@ -213,6 +213,8 @@ class EmbroideryAdapter:
         st = svc.status
         receipt = svc.receipt
         where = f" as {receipt.name}" if receipt is not None else ""
+        if receipt is not None and receipt.companions:
+            where += f" with {', '.join(receipt.companions)}"
         return (f"{design.name} delivered{where}; {st.stitches_total} stitches in {st.blocks} colour block(s), "
                 f"{stops} colour stop(s)")
 

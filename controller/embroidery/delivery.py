@@ -40,6 +40,13 @@ class DeliveryReceipt:
     """Hex digest of the file as read back from the volume (equal to the source's)."""
     eject: str
     """What happened about ejecting (``"not ejected: ..."`` or ``"ejected ..."``)."""
+    companions: tuple[str, ...] = ()
+    """Files delivered with the design (an EXP's INF colour file), verified the same way."""
+
+
+COMPANIONS = {".exp": ".inf"}
+"""A design of this extension is delivered with the file of the same stem and that extension, if present
+(a Bernina reads an EXP's thread colours from its INF)."""
 
 
 def deliver(
@@ -108,14 +115,55 @@ def deliver(
             f"{name} already exists on {transport.root}.",
             "Give another name, or allow overwriting (--overwrite).",
         )
+    extra: list[tuple[str, bytes]] = []
+    if not isinstance(design, bytes | bytearray) and suffix in COMPANIONS:
+        companion = _companion(Path(design), COMPANIONS[suffix])
+        if companion is not None:
+            cname = str(Path(name).with_suffix(companion.suffix.upper() if name.isupper() else companion.suffix))
+            check_fat_name(cname)
+            if transport.exists(cname) and not overwrite:
+                raise DeliveryError(
+                    f"{cname} already exists on {transport.root}.",
+                    "Give another name, or allow overwriting (--overwrite).",
+                )
+            extra.append((cname, companion.read_bytes()))
+    need = len(data) + sum(len(b) for _, b in extra)
     free = transport.free_bytes()
-    if free < len(data) + SPACE_MARGIN:
+    if free < need + SPACE_MARGIN:
         raise DeliveryError(
             f"The volume {transport.root} is full: {free} bytes free, the design needs "
-            f"{len(data)} (plus {SPACE_MARGIN} to spare).",
+            f"{need} (plus {SPACE_MARGIN} to spare).",
             "Free space on the stick (delete old designs) or use another one; nothing was written.",
         )
     cancel.check()
+    digest, path = _write_verified(transport, name, data)
+    for k, (cname, cdata) in enumerate(extra):
+        try:
+            _write_verified(transport, cname, cdata)
+        except (DeliveryError, OSError) as exc:
+            # all or nothing: a design without the colours it was delivered with is removed too
+            for written in [name, *(n for n, _ in extra[:k])]:
+                transport.remove(written)
+            reason = exc.message if isinstance(exc, DeliveryError) else str(exc)
+            raise DeliveryError(
+                f"{cname}, delivered with {name}, could not be written ({reason}); {name} was removed again.",
+                "The stick may be full or failing: try another one.",
+            ) from exc
+    transport.sync()
+    message = transport.eject() if eject else "not ejected (not requested)"
+    return DeliveryReceipt(name, path, len(data), digest, message, tuple(n for n, _ in extra))
+
+
+def _companion(design: Path, suffix: str) -> Path | None:
+    """The file beside ``design`` with the same stem and ``suffix`` (any case), if any."""
+    for cand in (design.with_suffix(suffix), design.with_suffix(suffix.upper())):
+        if cand.is_file():
+            return cand
+    return None
+
+
+def _write_verified(transport: FolderTransport, name: str, data: bytes) -> tuple[str, Path]:
+    """Write ``name`` atomically, read it back and compare; returns (SHA-256, path)."""
     digest = hashlib.sha256(data).hexdigest()
     tmp = f"EF{secrets.token_hex(3).upper()}.TMP"
     path = transport.write_atomic(name, data, tmp)
@@ -127,6 +175,4 @@ def deliver(
             f"({len(back)} of {len(data)} bytes read back, SHA-256 differs); it was removed.",
             "The stick may be failing: try another one.",
         )
-    transport.sync()
-    message = transport.eject() if eject else "not ejected (not requested)"
-    return DeliveryReceipt(name, path, len(data), digest, message)
+    return digest, path

@@ -135,6 +135,31 @@ def test_volume_faults_give_a_clear_error_and_leave_nothing_half_written(design,
         assert _only(stick) == []
 
 
+def test_an_exp_goes_with_its_inf_colour_file(design, stick):
+    inf = design.with_suffix(".inf")
+    inf.write_bytes(b"\x00\x00\x00\x01" + b"colours" * 10)
+    receipt = deliver(design, stick)
+    assert receipt.companions == ("pouch design.inf",)
+    assert (stick / "pouch design.inf").read_bytes() == inf.read_bytes()
+    short = deliver(design, stick, fat83=True)
+    assert (short.name, short.companions) == ("POUCHDES.EXP", ("POUCHDES.INF",))
+    assert _only(stick) == ["POUCHDES.EXP", "POUCHDES.INF", "pouch design.exp", "pouch design.inf"]
+    # an INF already there is not overwritten unless asked, and then nothing is written
+    with pytest.raises(DeliveryError, match="POUCH.INF already exists"):
+        (stick / "POUCH.INF").write_bytes(b"old")
+        deliver(design, stick, name="POUCH.EXP")
+    assert not (stick / "POUCH.EXP").exists()
+    assert deliver(design, stick, name="POUCH.EXP", overwrite=True).companions == ("POUCH.INF",)
+
+
+def test_a_failed_inf_takes_its_exp_off_the_volume_again(design, stick):
+    design.with_suffix(".inf").write_bytes(b"\x00" * 4096)
+    volume = FolderTransport(stick, fs=FaultyFs(stick, VolumeFaults(full_after=design.stat().st_size + 100)))
+    with pytest.raises(DeliveryError, match="could not be written.*removed again"):
+        deliver(design, volume, name="POUCH.EXP")
+    assert _only(stick) == []
+
+
 def test_vanished_volume_before_delivery(design, stick):
     volume = FolderTransport(stick)
     stick.rmdir()

@@ -178,10 +178,12 @@ def cmd_deliver(args: argparse.Namespace) -> int:
                       eject=args.eject)
     if args.json:
         json.dump({"name": receipt.name, "path": str(receipt.path), "size": receipt.size,
-                   "sha256": receipt.sha256, "eject": receipt.eject}, sys.stdout, indent=2)
+                   "sha256": receipt.sha256, "eject": receipt.eject, "companions": list(receipt.companions)},
+                  sys.stdout, indent=2)
         print()
     else:
-        print(f"delivered {receipt.path} ({receipt.size} bytes), read back and verified, "
+        extra = f", with {', '.join(receipt.companions)}" if receipt.companions else ""
+        print(f"delivered {receipt.path} ({receipt.size} bytes){extra}, read back and verified, "
               f"SHA-256 {receipt.sha256[:16]}...; {receipt.eject}")
     return 0
 
