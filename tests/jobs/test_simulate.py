@@ -84,3 +84,38 @@ def test_cancelling_the_job_stops_the_embroidery_machine(db, submitted, data_dir
     assert machine.machine.state == "stopped" and machine.service.status.stage == "aborted"
     assert waits == ["delivered", "ready"]
     assert (tmp_path / "volume" / design.name).read_bytes() == design.read_bytes()
+
+
+def test_simulate_the_whole_pipeline_sends_the_real_files(db, tmp_path):
+    """All ten stages (short layout schedule), then the real cut/engrave G-code on the GRBL
+    simulator and the real design.exp + design.inf on the mock embroidery machine."""
+    from embroform.examples import write_example
+    from embroform.pipeline import run_pipeline
+    from jobs.devices import mock_embroidery
+    from jobs.simulate import AutoOperator, simulate
+
+    roots = tmp_path / "meshes"
+    roots.mkdir()
+    write_example("cone", roots / "cone.obj")
+
+    def short_runner(mesh, out, params, **kw):
+        quick = params.replace(layout={"anneal_max_iter": 300, "spanning_trees": 2, "workers": 1})
+        return run_pipeline(mesh, out, quick, **kw)
+
+    operator = AutoOperator()
+    volume = tmp_path / "volume"
+    volume.mkdir()
+    laser = mock_laser(time_scale=400.0)
+    embroidery = mock_embroidery(volume, operator, time_scale=1600.0)
+    try:
+        sim = simulate(db, roots / "cone.obj", laser=laser, embroidery=embroidery, roots=[roots],
+                       runner=short_runner, operator=operator)
+    finally:
+        laser.close()
+    assert sim.state == "done" and sim.placeholders == []
+    job = db.job(sim.job_id)
+    assert job["state"] == "done"
+    assert sorted(p.name for p in volume.iterdir()) == ["design.exp", "design.inf"]
+    finished = {e["step"]: e["what"] for e in sim.timeline if e["kind"] == "step_finished"}
+    assert "cut.gcode" in finished["laser_cut"] and "engrave.gcode" in finished["engrave"]
+    assert "with design.inf" in finished["embroider"] and "1 colour stop" in finished["embroider"]
