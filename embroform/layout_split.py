@@ -19,6 +19,8 @@ from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
 import shapely
 
 from ._geometry_arap import edge_errors, signed_areas
@@ -32,6 +34,9 @@ from .segment import Segmentation
 MIN_PART_FACES = 4
 MIN_PART_FRACTION = 0.15
 """A cut is only made if each side keeps this many faces, and this fraction of the patch."""
+
+MAX_CHORD_ENDS = 48
+"""At most this many boundary vertices of a patch are tried as ends of a cut."""
 
 LEFT_TOLERANCE = 0.01
 """Fraction of an overlap that may stay on the touching side of a cut that counts as separating it."""
@@ -184,12 +189,11 @@ def best_cut(p: FlatPatch, col: Collision) -> tuple[float, np.ndarray] | None:
     if weight.sum() <= 0:
         return None
     touch_face = _touch_face(p, col.touch)
-    nbr = _face_neighbours(p.triangles)
+    dual = _Dual(p.triangles)
     scale = float(np.sqrt(max(abs(polygon_area(p.uv[p.boundary])), 1e-300)))
     best: tuple[float, np.ndarray] | None = None
     for path, length in chords(p):
-        cut = {(min(a, b), max(a, b)) for a, b in zip(path[:-1], path[1:], strict=True)}
-        near = _flood(nbr, cut, touch_face)
+        near = dual.side(path, touch_face)
         far = ~near
         small = min(int(near.sum()), int(far.sum()))
         if small < need or weight[far].sum() <= 0:
@@ -202,7 +206,10 @@ def best_cut(p: FlatPatch, col: Collision) -> tuple[float, np.ndarray] | None:
 
 
 def chords(p: FlatPatch) -> list[tuple[list[int], float]]:
-    """Shortest interior edge paths between every two boundary vertices of a disk patch.
+    """Shortest interior edge paths between two boundary vertices of a disk patch.
+
+    The ends are every boundary vertex, or ``MAX_CHORD_ENDS`` of them evenly
+    spread along the boundary of a large patch.
 
     A path runs through interior vertices only and uses no boundary edge, so
     it cuts the disk into exactly two disks.
@@ -224,8 +231,10 @@ def chords(p: FlatPatch) -> list[tuple[list[int], float]]:
         w = float(np.linalg.norm(p.uv[a] - p.uv[b]))
         nbr[a].append((b, w))
         nbr[b].append((a, w))
+    step = max(1, int(np.ceil(len(p.boundary) / MAX_CHORD_ENDS)))
+    ends = {int(v) for v in p.boundary[::step]}
     out = []
-    for src in (int(v) for v in p.boundary):
+    for src in sorted(ends):
         dist = {src: 0.0}
         prev: dict[int, int] = {}
         heap = [(0.0, src)]
@@ -236,7 +245,7 @@ def chords(p: FlatPatch) -> list[tuple[list[int], float]]:
                 continue
             done.add(u)
             if on_loop[u] and u != src:
-                if u > src:
+                if u > src and u in ends:
                     path = [u]
                     while path[-1] != src:
                         path.append(prev[path[-1]])
@@ -281,28 +290,25 @@ def _edge_faces(tri: np.ndarray) -> dict[tuple[int, int], list[int]]:
     return owner
 
 
-def _face_neighbours(tri: np.ndarray) -> list[list[tuple[int, tuple[int, int]]]]:
-    """Per face, its edge neighbours and the edge they share."""
-    out: list[list[tuple[int, tuple[int, int]]]] = [[] for _ in range(len(tri))]
-    for e, fs in _edge_faces(tri).items():
-        if len(fs) == 2:
-            out[fs[0]].append((fs[1], e))
-            out[fs[1]].append((fs[0], e))
-    return out
+class _Dual:
+    """The edge adjacency of a patch's faces, for splitting it along vertex paths."""
 
+    def __init__(self, tri: np.ndarray) -> None:
+        self.n = len(tri)
+        pairs = [(e, fs) for e, fs in _edge_faces(tri).items() if len(fs) == 2]
+        self.index = {e: i for i, (e, _fs) in enumerate(pairs)}
+        self.fa = np.asarray([fs[0] for _e, fs in pairs], dtype=np.int64)
+        self.fb = np.asarray([fs[1] for _e, fs in pairs], dtype=np.int64)
 
-def _flood(nbr: list[list[tuple[int, tuple[int, int]]]], cut: set[tuple[int, int]], start: int) -> np.ndarray:
-    """Faces reached from ``start`` across interior edges not in ``cut`` (k,) bool."""
-    seen = np.zeros(len(nbr), dtype=bool)
-    seen[start] = True
-    stack = [start]
-    while stack:
-        x = stack.pop()
-        for y, e in nbr[x]:
-            if not seen[y] and e not in cut:
-                seen[y] = True
-                stack.append(y)
-    return seen
+    def side(self, path: list[int], start: int) -> np.ndarray:
+        """Faces (k,) bool reached from face ``start`` without crossing the edges of ``path``."""
+        keep = np.ones(len(self.fa), dtype=bool)
+        keep[[self.index[(min(a, b), max(a, b))] for a, b in zip(path[:-1], path[1:], strict=True)]] = False
+        adj = scipy.sparse.coo_matrix(
+            (np.ones(int(keep.sum())), (self.fa[keep], self.fb[keep])), shape=(self.n, self.n)
+        ).tocsr()
+        _n, comp = scipy.sparse.csgraph.connected_components(adj, directed=False)
+        return comp == comp[start]
 
 
 def _sub_patch(fp: FlatPatch, comp: np.ndarray, index: int, points: np.ndarray) -> FlatPatch:

@@ -12,8 +12,7 @@ from embroform.layout import UnpackableError, layout, layout_with_splits
 from embroform.layout_geometry import polygon_area
 from embroform.layout_split import (
     MIN_PART_FACES,
-    _face_neighbours,
-    _flood,
+    _Dual,
     best_cut,
     boundary_loop,
     chords,
@@ -60,8 +59,7 @@ def test_every_chord_cuts_a_knight_patch_into_two_disks(knight):
         assert path[0] in on_loop and path[-1] in on_loop and path[0] != path[-1]
         assert not on_loop & set(path[1:-1])  # inside, so the cut crosses the patch once
         assert length == pytest.approx(np.linalg.norm(np.diff(p.uv[path], axis=0), axis=1).sum())
-        cut = {(min(a, b), max(a, b)) for a, b in zip(path[:-1], path[1:], strict=True)}
-        side = _flood(_face_neighbours(p.triangles), cut, 0)
+        side = _Dual(p.triangles).side(path, 0)
         assert 0 < side.sum() < len(side)
         for part in (side, ~side):
             assert boundary_loop(p.triangles[part]) is not None
