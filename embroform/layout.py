@@ -688,9 +688,12 @@ def layout_with_splits(
 ) -> tuple[Layout, FlatPatches, PatchGraph, Segmentation | None]:
     """:func:`layout`, splitting offending patches until the shape packs (the paper's remedy).
 
-    Each time the patches cannot be packed, the patch named in the error is
-    cut across its collision (:func:`embroform.layout_split.split_patch`) and
-    the layout is tried again, at most ``max_splits`` times.
+    Each time the patches cannot be packed, one of the two colliding patches
+    is cut in two (:func:`embroform.layout_split.split_patch`) and the layout
+    is tried again, at most ``max_splits`` times. For a pruned boundary every
+    touching edge and both patches are candidates; the one cut is the one
+    whose best chord frees the touching edge of the overlap at least cost
+    (:func:`embroform.layout_split.pick_collision`).
 
     Returns
     -------
