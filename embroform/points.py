@@ -486,7 +486,9 @@ def merge_points(
     progress("points", 0.9, "numbering")
     ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
     progress("points", 0.95, "seating tunnels")
-    centre, tangent, room = seat_tunnels(cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp)
+    centre, tangent, room = seat_tunnels(
+        cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp, keep_apart_mm=min(min_spacing, tunnel_spacing)
+    )
     ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room))
     return _with_seams(ms, graph, mesh, layout)
 

@@ -10,9 +10,11 @@ two sides of a notch are closer than 2 mm there). The paper warns that too
 little material under the tie-in tears (section 6.2).
 
 :func:`seat_tunnels` therefore looks, for every tunnel, at positions up to
-``seat_shift_mm`` along the contour from its merge point (each neighbour
-taking at most half of the room between them, so that two seats stay a tunnel
-length plus a skirt margin apart along the contour and keep their order) and at directions up to ``seat_turn_deg`` off the local chord of the
+``seat_shift_mm`` along the contour from its merge point, never closer to a
+neighbouring seat than the merge points' spacing rule asks (7 mm along the
+contour), so that tunnels keep their order and each pass's end stitches stay
+out of the next tunnel's skirt box. The tunnels with the least room choose
+first and may use all the slack their neighbours leave and at directions up to ``seat_turn_deg`` off the local chord of the
 contour, and keeps the one whose worst stitch has the most room: the
 smallest of the inner stitches' depth inside the cut and the outer stitches'
 distance outside it, each counted up to its full reach. Ties go to the
@@ -129,6 +131,7 @@ def seat_tunnels(
     point_xy: np.ndarray,
     point_tangent: np.ndarray,
     tp: TunnelParams,
+    keep_apart_mm: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where to stitch each merge point's tunnel.
 
@@ -142,6 +145,11 @@ def seat_tunnels(
         Merge points and their contour tangents (counter-clockwise).
     tp : TunnelParams
         Dimensions, ``seat_shift_mm`` and ``seat_turn_deg``.
+    keep_apart_mm : float, optional
+        Closest two seats may come along the contour; default the merge
+        points' own spacing rule, a tunnel length plus two skirt margins and
+        a stitch gap (7 mm), so that each pass's end stitches stay out of the
+        neighbouring tunnel's skirt box.
 
     Returns
     -------
@@ -169,21 +177,27 @@ def seat_tunnels(
         poly = poly.buffer(0)
     shapely.prepare(poly)
     seg_a, seg_b = xy, np.roll(xy, -1, axis=0)
-    order = np.argsort(parc, kind="stable")
-    sorted_arc = parc[order]
-    gap_next = np.empty(m)
-    gap_prev = np.empty(m)
-    if m == 1:
-        gap_next[:] = gap_prev[:] = total
-    else:
-        nxt = np.roll(sorted_arc, -1)
-        nxt[-1] += total
-        gap = nxt - sorted_arc
-        gap_next[order] = gap
-        gap_prev[order] = np.roll(gap, 1)
+    # neighbours along the contour (cyclic); seats are tracked by their signed arc offset
+    by_arc = np.argsort(parc, kind="stable")
+    rank = np.empty(m, dtype=np.int64)
+    rank[by_arc] = np.arange(m)
+    prev_of = by_arc[(rank - 1) % m]
+    next_of = by_arc[(rank + 1) % m]
+    offset = np.zeros(m)
+
+    def gap(a: int, b: int) -> float:
+        """Arc from seat ``a`` forward to seat ``b`` (the whole contour for a single tunnel)."""
+        if a == b:
+            return total
+        return float((parc[b] + offset[b] - parc[a] - offset[a]) % total)
+
     max_turn = np.deg2rad(max(tp.seat_turn_deg, 0.0))
     half = tp.length_mm / 2
-    keep_apart = tp.length_mm + tp.skirt_margin_mm  # two seats never closer along the contour
+    keep_apart = (
+        keep_apart_mm
+        if keep_apart_mm is not None
+        else tp.length_mm + 2 * tp.skirt_margin_mm + tp.stitch_gap_mm
+    )
     full = min(tp.d_in_mm, tp.d_out_mm)
 
     def frames(s0: float, shifts: np.ndarray, turns: np.ndarray, fallback: np.ndarray):
@@ -208,12 +222,14 @@ def seat_tunnels(
         return np.unique(np.concatenate([g, [-lo, hi]]))
 
     for i in range(m):
-        here = _room(pxy[i : i + 1], ptan[i : i + 1], seg_a, seg_b, poly, tp)[0]
-        room[i] = here
+        room[i] = _room(pxy[i : i + 1], ptan[i : i + 1], seg_a, seg_b, poly, tp)[0]
+    # the tunnels with least room choose first; each may use all the slack its neighbours leave
+    for i in (int(k) for k in np.argsort(room, kind="stable")):
+        here = room[i]
         if here >= SETTLED * full:  # room enough where it is: a tunnel only moves off a sharp corner
-            continue
-        lim_lo = min(tp.seat_shift_mm, max(0.0, gap_prev[i] - keep_apart) / 2)
-        lim_hi = min(tp.seat_shift_mm, max(0.0, gap_next[i] - keep_apart) / 2)
+            break
+        lim_lo = min(tp.seat_shift_mm, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
+        lim_hi = min(tp.seat_shift_mm, max(0.0, gap(i, int(next_of[i])) - keep_apart))
         # coarse (0.5 mm, 10 degrees), then fine (0.25 mm, 5 degrees) around the best coarse seat
         coarse_turns = np.unique(np.concatenate([np.arange(0.0, max_turn + 1e-9, np.deg2rad(10.0)), [max_turn]]))
         coarse_turns = np.unique(np.concatenate([-coarse_turns, coarse_turns]))
@@ -231,12 +247,16 @@ def seat_tunnels(
         cand_t = np.vstack([ptan[i : i + 1], t, t2])
         cand_shift = np.concatenate([[0.0], sh, sh2])
         cand_turn = np.concatenate([[0.0], tu, tu2])
+        cand_signed = np.concatenate(
+            [[0.0], np.repeat(shifts, len(coarse_turns)), np.repeat(np.unique(fine_s), len(np.unique(fine_t)))]
+        )
         r_all = np.concatenate([[here], r, _room(c2, t2, seg_a, seg_b, poly, tp)])
         # full room is full room: then prefer the smallest move and turn
         score = np.round(r_all, 2) - 1e-3 * cand_shift - 1e-4 * np.degrees(cand_turn)
         score[0] += 1e-3  # the unmoved frame wins ties with the unmoved chord
         best = int(np.argmax(score))
         centre[i], tangent[i], room[i] = cand_c[best], cand_t[best], r_all[best]
+        offset[i] = cand_signed[best]
     return centre, tangent, room
     poly = shapely.Polygon(xy)
     if not poly.is_valid:
@@ -262,7 +282,11 @@ def seat_tunnels(
         else np.zeros(1)
     )
     half = tp.length_mm / 2
-    keep_apart = tp.length_mm + tp.skirt_margin_mm  # two seats never closer along the contour
+    keep_apart = (
+        keep_apart_mm
+        if keep_apart_mm is not None
+        else tp.length_mm + 2 * tp.skirt_margin_mm + tp.stitch_gap_mm
+    )
     full = min(tp.d_in_mm, tp.d_out_mm)
     for i in range(m):
         here = _room(pxy[i : i + 1], ptan[i : i + 1], seg_a, seg_b, poly, tp)[0]

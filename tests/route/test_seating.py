@@ -67,12 +67,12 @@ def test_a_tunnel_at_a_sharp_tip_moves_off_it_onto_fabric(tip, least):
 def test_neighbouring_seats_keep_their_order_and_a_tunnel_apart():
     xy = _spike(50.0)
     total = _arc(xy)[-1]
-    arc = np.array([0.0, 6.0, total - 6.0])
+    arc = np.array([0.0, 12.0, total - 12.0])
     e = xy[1] - xy[0]
     e /= np.linalg.norm(e)
     f = xy[0] - xy[3]
     f /= np.linalg.norm(f)
-    pts = np.array([xy[0], xy[0] + 6.0 * e, xy[0] - 6.0 * f])
+    pts = np.array([xy[0], xy[0] + 12.0 * e, xy[0] - 12.0 * f])
     tans = np.array([e, e, f])
     c, _, _ = seat_tunnels(xy, arc, pts, tans, TP)
     a_all = _arc(xy)
@@ -91,9 +91,10 @@ def test_neighbouring_seats_keep_their_order_and_a_tunnel_apart():
 
     s = np.array([arc_of(p) for p in c])
     s = np.where(s > total / 2, s - total, s)  # unwrap around the tip at arc 0
-    keep = TP.length_mm + TP.skirt_margin_mm
+    keep = TP.length_mm + 2 * TP.skirt_margin_mm + TP.stitch_gap_mm
     order = np.argsort(arc - np.where(arc > total / 2, total, 0))
     assert np.all(np.diff(s[order]) >= keep - 1e-6)
+    assert not np.allclose(c[0], xy[0])  # the tip's tunnel did move, within the room it had
 
 
 def test_seat_limits_are_parameters():
