@@ -125,6 +125,27 @@ def _room(
     return unit * np.minimum(din, dout)
 
 
+def _footprints(c: np.ndarray, t: np.ndarray, tp: TunnelParams):
+    """Shapely rectangles of tunnels centred at ``c`` (k, 2) along ``t`` (k, 2)."""
+    import shapely
+
+    h = tp.length_mm / 2
+    n = np.stack([t[:, 1], -t[:, 0]], axis=1)
+    corners = np.stack(
+        [c - h * t - tp.d_in_mm * n, c + h * t - tp.d_in_mm * n, c + h * t + tp.d_out_mm * n, c - h * t + tp.d_out_mm * n],
+        axis=1,
+    )
+    return shapely.polygons(corners)
+
+
+def _footprints_meet(c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarray, tp: TunnelParams) -> np.ndarray:
+    """(k,) bool: whether each candidate footprint meets any of the other tunnels' footprints."""
+    import shapely
+
+    others = shapely.union_all(_footprints(oc, ot, tp))
+    return shapely.intersects(_footprints(c, t, tp), others)
+
+
 def seat_tunnels(
     contour_mm: np.ndarray,
     point_arc: np.ndarray,
@@ -253,73 +274,15 @@ def seat_tunnels(
         r_all = np.concatenate([[here], r, _room(c2, t2, seg_a, seg_b, poly, tp)])
         # full room is full room: then prefer the smallest move and turn
         score = np.round(r_all, 2) - 1e-3 * cand_shift - 1e-4 * np.degrees(cand_turn)
+        # never onto another tunnel: a seat whose footprint meets a neighbour's (across a notch) is out
+        near = np.flatnonzero(np.linalg.norm(centre - pxy[i], axis=1) < tp.seat_shift_mm + 3 * tp.length_mm)
+        near = near[near != i]
+        if len(near):
+            hits = _footprints_meet(cand_c, cand_t, centre[near], tangent[near], tp)
+            hits[0] = False  # the merge point's own frame stays possible
+            score[hits] = -np.inf
         score[0] += 1e-3  # the unmoved frame wins ties with the unmoved chord
         best = int(np.argmax(score))
         centre[i], tangent[i], room[i] = cand_c[best], cand_t[best], r_all[best]
         offset[i] = cand_signed[best]
-    return centre, tangent, room
-    poly = shapely.Polygon(xy)
-    if not poly.is_valid:
-        poly = poly.buffer(0)
-    shapely.prepare(poly)
-    seg_a, seg_b = xy, np.roll(xy, -1, axis=0)
-    order = np.argsort(parc, kind="stable")
-    sorted_arc = parc[order]
-    gap_next = np.empty(m)
-    gap_prev = np.empty(m)
-    if m == 1:
-        gap_next[:] = gap_prev[:] = total
-    else:
-        nxt = np.roll(sorted_arc, -1)
-        nxt[-1] += total
-        gap = nxt - sorted_arc
-        gap_next[order] = gap
-        gap_prev[order] = np.roll(gap, 1)
-    step = 0.25
-    turns = (
-        np.deg2rad(np.arange(-tp.seat_turn_deg, tp.seat_turn_deg + 1e-9, 5.0))
-        if tp.seat_turn_deg > 0
-        else np.zeros(1)
-    )
-    half = tp.length_mm / 2
-    keep_apart = (
-        keep_apart_mm
-        if keep_apart_mm is not None
-        else tp.length_mm + 2 * tp.skirt_margin_mm + tp.stitch_gap_mm
-    )
-    full = min(tp.d_in_mm, tp.d_out_mm)
-    for i in range(m):
-        here = _room(pxy[i : i + 1], ptan[i : i + 1], seg_a, seg_b, poly, tp)[0]
-        if here >= SETTLED * full:  # room enough where it is: a tunnel only moves off a sharp corner
-            room[i] = here
-            continue
-        lim_lo = min(tp.seat_shift_mm, max(0.0, gap_prev[i] - keep_apart) / 2)
-        lim_hi = min(tp.seat_shift_mm, max(0.0, gap_next[i] - keep_apart) / 2)
-        shifts = np.concatenate(
-            [[0.0], np.arange(step, lim_lo + 1e-9, step) * -1, np.arange(step, lim_hi + 1e-9, step)]
-        )
-        c, _ = _at_arc(xy, arc, parc[i] + shifts)
-        p0, _ = _at_arc(xy, arc, parc[i] + shifts - half)
-        p1, _ = _at_arc(xy, arc, parc[i] + shifts + half)
-        chord = p1 - p0
-        ok = np.linalg.norm(chord, axis=1) > 1e-9
-        chord[~ok] = ptan[i]
-        chord /= np.linalg.norm(chord, axis=1, keepdims=True)
-        ang = np.arctan2(chord[:, 1], chord[:, 0])
-        cand_c = np.repeat(c, len(turns), axis=0)
-        cand_ang = (ang[:, None] + turns[None, :]).reshape(-1)
-        cand_t = np.stack([np.cos(cand_ang), np.sin(cand_ang)], axis=1)
-        cand_shift = np.repeat(shifts, len(turns))
-        cand_turn = np.tile(np.abs(turns), len(shifts))
-        # the merge point's own frame first: kept unless something has more room
-        cand_c = np.vstack([pxy[i : i + 1], cand_c])
-        cand_t = np.vstack([ptan[i : i + 1], cand_t])
-        cand_shift = np.concatenate([[0.0], cand_shift])
-        cand_turn = np.concatenate([[0.0], cand_turn])
-        r = _room(cand_c, cand_t, seg_a, seg_b, poly, tp)
-        # full room is full room: then prefer the smallest move and turn
-        score = np.round(r, 2) - 1e-3 * np.abs(cand_shift) - 1e-4 * np.degrees(cand_turn)
-        score[0] += 1e-3  # the unmoved frame wins ties with the unmoved chord
-        best = int(np.argmax(score))
-        centre[i], tangent[i], room[i] = cand_c[best], cand_t[best], r[best]
     return centre, tangent, room

@@ -97,6 +97,16 @@ def test_neighbouring_seats_keep_their_order_and_a_tunnel_apart():
     assert not np.allclose(c[0], xy[0])  # the tip's tunnel did move, within the room it had
 
 
+def test_footprint_meeting_is_detected():
+    from embroform.seating import _footprints_meet
+
+    c = np.array([[0.0, 0.0], [10.0, 0.0]])
+    t = np.array([[1.0, 0.0], [1.0, 0.0]])
+    other_c, other_t = np.array([[0.0, 3.9]]), np.array([[-1.0, 0.0]])  # facing across a 3.9 mm notch
+    assert _footprints_meet(c, t, other_c, other_t, TP).tolist() == [True, False]
+    assert not _footprints_meet(c[:1], t[:1], np.array([[0.0, 4.1]]), other_t, TP)[0]
+
+
 def test_seat_limits_are_parameters():
     xy = _spike(60.0)
     tan0 = (xy[1] - xy[0]) / np.linalg.norm(xy[1] - xy[0])
@@ -127,3 +137,4 @@ def test_pipeline_seats_every_tunnel_on_the_examples(tmp_path):
     room = tunnel_room(rt.tunnel_xy, rt.tunnel_along, lay.contour_mm, TP)
     assert np.allclose(room, ms.seat_room_mm, atol=1e-9)
     assert room.min() >= 0.5 * TP.d_in_mm
+    assert rt.tunnel_overlaps == 0 and rt.extra_tunnel_passes == 0 and rt.skirt_violations == 0
