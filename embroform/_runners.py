@@ -50,7 +50,7 @@ def write_picture(ctx: RunContext, canvas: Canvas, name: str, png_px: int = 1200
 
 
 def _run_mesh(ctx: RunContext) -> list[Path]:
-    from .mesh import load_mesh
+    from .mesh import load_mesh, saddle_fraction
 
     mesh = load_mesh(ctx.mesh_path, ctx.params.mesh, repair=ctx.repair)
     ctx.results["mesh"] = mesh
@@ -62,6 +62,7 @@ def _run_mesh(ctx: RunContext) -> list[Path]:
             "faces": mesh.n_faces,
             "mesh_extent": [round(float(x), 6) for x in mesh.extent],
             "mesh_repairs": list(mesh.repairs),
+            "mesh_saddle_fraction": round(saddle_fraction(mesh), 4),
         }
     )
     return save_result(mesh, ctx.out_dir, "mesh")

@@ -307,6 +307,18 @@ class UnpackableError(LayoutError):
         self.part = part
 
 
+def with_mesh_advice(err: UnpackableError, mesh: Mesh) -> UnpackableError:
+    """``err`` with a sentence added to its hint when the mesh itself is why (mostly saddles)."""
+    from .mesh import saddle_advice
+
+    advice = saddle_advice(mesh)
+    if not advice or advice in err.hint:
+        return err
+    return UnpackableError(
+        err.message, f"{err.hint} {advice}".strip(), hinge=err.hinge, collisions=err.collisions, part=err.part
+    )
+
+
 SPLIT_HINT = (
     "Use the split option (--split-unpackable) to cut the offending patch, or segment the mesh again "
     "with more patches."
@@ -346,17 +358,20 @@ def layout(
         message names the colliding pair; see ``params.layout.split_unpackable``),
         or if the requested object size does not fit the hoop.
     """
-    prep = prepare(flat, graph, mesh, params, progress, cancel)
-    lp = params.layout
-    workers = lp.workers or default_workers()
-    schedule = Schedule(lp.anneal_t0, lp.anneal_cooling, lp.anneal_max_iter, lp.anneal_patience)
-    t0 = time.perf_counter()
-    results = anneal_trees(
-        prep.problem, prep.trees, prep.seeds, schedule, workers=workers, progress=progress, cancel=cancel
-    )
-    rate = states_per_second(results, time.perf_counter() - t0)
-    cancel.check()
-    out = finish(prep, results, flat, params, rate)
+    try:
+        prep = prepare(flat, graph, mesh, params, progress, cancel)
+        lp = params.layout
+        workers = lp.workers or default_workers()
+        schedule = Schedule(lp.anneal_t0, lp.anneal_cooling, lp.anneal_max_iter, lp.anneal_patience)
+        t0 = time.perf_counter()
+        results = anneal_trees(
+            prep.problem, prep.trees, prep.seeds, schedule, workers=workers, progress=progress, cancel=cancel
+        )
+        rate = states_per_second(results, time.perf_counter() - t0)
+        cancel.check()
+        out = finish(prep, results, flat, params, rate)
+    except UnpackableError as err:
+        raise with_mesh_advice(err, mesh) from err
     progress("layout", 1.0, f"{out.object_max_dim_mm:.0f} mm object in {params.hoop.name}")
     return out
 
@@ -725,13 +740,13 @@ def layout_with_splits(
             return replace(lay, splits=tuple(splits)), flat, graph, seg
         except UnpackableError as err:
             if len(splits) == max_splits:
-                raise UnpackableError(
+                raise with_mesh_advice(UnpackableError(
                     f"{err.message} (after {len(splits)} splits: {'; '.join(splits)})",
                     "Splitting did not make the shape packable. Segment it into more, smaller patches "
                     "(for example --set segment.max_rms_edge_error=0.012 --set segment.max_patches=40) "
                     "or with an external segmentation (--labels FILE).",
                     err.hinge, err.collisions, err.part,
-                ) from err
+                ), mesh) from err
             if err.collisions:
                 cols = list(err.collisions)
             elif err.hinge is not None:
@@ -741,11 +756,11 @@ def layout_with_splits(
             col = pick_collision(flat, cols)
             if col is None:
                 done = f" (after {len(splits)} splits: {'; '.join(splits)})" if splits else ""
-                raise UnpackableError(
+                raise with_mesh_advice(UnpackableError(
                     f"{err.message}{done} Neither patch of the collision can be cut further.",
                     "Segment the mesh into more, smaller patches or with an external segmentation (--labels FILE).",
                     err.hinge, err.collisions, err.part,
-                ) from err
+                ), mesh) from err
             flat, graph, seg, report = split_patch(mesh, flat, col)
             splits.append(report)
             progress("layout", 0.0, report)

@@ -234,6 +234,50 @@ def clean_and_validate(vertices, faces, name: str, sha: str, params: MeshParams,
     return Mesh(freeze(np.asarray(tm.vertices, np.float64)), freeze(np.asarray(tm.faces, np.int64)), name, sha, tuple(repairs))
 
 
+SADDLE_EXCESS_DEG = 10.0
+"""A vertex whose face angles sum to more than 360 degrees plus this is counted as a saddle."""
+
+PACKABLE_SADDLE_FRACTION = 0.2
+"""Above this fraction of saddle vertices, flattened patches tend to curl into their
+neighbours (the meshes that pack here have under 5 %; decimated-knight.off has 49 %)."""
+
+
+def vertex_angle_sums(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n,) float64: the sum of the face angles at each vertex, radians (2 pi where flat).
+
+    Below 2 pi a vertex is a cone point (positive curvature), above it a
+    saddle; a developable patch has sums of exactly 2 pi inside.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    out = np.zeros(len(v))
+    for k in range(3):
+        a, b, c = v[f[:, k]], v[f[:, (k + 1) % 3]], v[f[:, (k + 2) % 3]]
+        u, w = b - a, c - a
+        den = np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-300)
+        np.add.at(out, f[:, k], np.arccos(np.clip((u * w).sum(axis=1) / den, -1.0, 1.0)))
+    return out
+
+
+def saddle_fraction(mesh: Mesh, excess_deg: float = SADDLE_EXCESS_DEG) -> float:
+    """Fraction of the mesh's vertices whose face angles sum to over 360 + ``excess_deg`` degrees."""
+    sums = vertex_angle_sums(mesh.vertices, mesh.faces)
+    return float((np.degrees(sums) > 360.0 + excess_deg).mean()) if len(sums) else 0.0
+
+
+def saddle_advice(mesh: Mesh) -> str:
+    """A sentence for an unpackable layout when the mesh is mostly saddles, else ''."""
+    frac = saddle_fraction(mesh)
+    if frac <= PACKABLE_SADDLE_FRACTION:
+        return ""
+    return (
+        f"This mesh is crumpled: {frac:.0%} of its vertices are saddles (face angles summing to more than "
+        f"{360 + SADDLE_EXCESS_DEG:g} degrees; meshes that pack have under 5 %), so its flattened patches curl "
+        "into their neighbours and splitting rarely helps. Use a smoother mesh of the shape (remeshed from the "
+        "source model, or smoothed)."
+    )
+
+
 def _edge_table(f: np.ndarray):
     """Undirected edges with the count of faces using each."""
     e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
