@@ -412,6 +412,11 @@ class TunnelParams:
     seat_shift_mm: float = 6.0
     seat_turn_deg: float = 25.0
 
+    @property
+    def spacing_mm(self) -> float:
+        """Closest two tunnels may sit along a boundary: a tunnel length, two skirt margins and a stitch gap (7 mm)."""
+        return self.length_mm + 2 * self.skirt_margin_mm + self.stitch_gap_mm
+
 
 @dataclass(frozen=True)
 class StitchParams:

@@ -51,7 +51,7 @@ from .errors import StageError
 from .params import Params
 from .progress import NEVER, CancelToken, Progress, no_progress
 from .results import freeze
-from .seating import seat_tunnels
+from .seating import seat_tunnels, tunnel_footprints
 
 KIND_CURVATURE = 0
 KIND_CORNER = 1
@@ -364,14 +364,9 @@ def _positions(cm: ContourMap, st: _Set) -> np.ndarray:
 
 def _footprints_touch(cm: ContourMap, st: _Set, tp) -> bool:
     """Whether the tunnel footprints of a set's copies would overlap (the copies nearly meet)."""
-    from shapely.geometry import Polygon
-
-    h = tp.length_mm / 2
-    polys = []
-    for e, t, _ in st.copies:
-        p, a = cm.at(e, t), _tangent(cm, e, t)
-        n = np.array([a[1], -a[0]])
-        polys.append(Polygon([p - h * a - tp.d_in_mm * n, p + h * a - tp.d_in_mm * n, p + h * a + tp.d_out_mm * n, p - h * a + tp.d_out_mm * n]))
+    centres = np.array([cm.at(e, t) for e, t, _ in st.copies])
+    tangents = np.array([_tangent(cm, e, t) for e, t, _ in st.copies])
+    polys = tunnel_footprints(centres, tangents, tp)
     return any(polys[i].intersects(polys[j]) for i in range(len(polys)) for j in range(i + 1, len(polys)))
 
 
@@ -417,7 +412,7 @@ def merge_points(
         If the contour does not match the patch graph.
     """
     pp, tp = params.points, params.tunnel
-    tunnel_spacing = tp.length_mm + 2 * tp.skirt_margin_mm + tp.stitch_gap_mm
+    tunnel_spacing = tp.spacing_mm
     min_spacing = pp.min_spacing_mm if pp.min_spacing_mm is not None else tunnel_spacing
     min_gap = pp.min_gap_mm if pp.min_gap_mm is not None else 2 * tp.d_out_mm
     glue_tol = 1e-6 * max(1.0, float(np.ptp(np.asarray(layout.contour_mm), axis=0).max()))

@@ -10,12 +10,13 @@ two sides of a notch are closer than 2 mm there). The paper warns that too
 little material under the tie-in tears (section 6.2).
 
 :func:`seat_tunnels` therefore looks, for every tunnel, at positions up to
-``seat_shift_mm`` along the contour from its merge point, never closer to a
+``seat_shift_mm`` along the contour from its merge point and at directions up
+to ``seat_turn_deg`` off the local chord of the contour, never closer to a
 neighbouring seat than the merge points' spacing rule asks (7 mm along the
-contour), so that tunnels keep their order and each pass's end stitches stay
-out of the next tunnel's skirt box. The tunnels with the least room choose
-first and may use all the slack their neighbours leave and at directions up to ``seat_turn_deg`` off the local chord of the
-contour, and keeps the one whose worst stitch has the most room: the
+contour, so that tunnels keep their order and each pass's end stitches stay
+out of the next tunnel's skirt box) nor onto another tunnel's footprint. The
+tunnels with the least room choose first and may use all the slack their
+neighbours leave. Each keeps the seat whose worst stitch has the most room: the
 smallest of the inner stitches' depth inside the cut and the outer stitches'
 distance outside it, each counted up to its full reach. Ties go to the
 smallest move and turn, so a tunnel on a straight boundary stays where it was;
@@ -31,24 +32,20 @@ import numpy as np
 
 from .params import TunnelParams
 
-__all__ = ["seat_tunnels", "tunnel_room"]
+__all__ = ["seat_tunnels", "tunnel_footprints", "tunnel_room"]
 
 SETTLED = 0.9
 """A tunnel with this fraction of its full reach where it is stays there unsearched."""
 
 
-def _at_arc(xy: np.ndarray, arc: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Points and edge directions at arc lengths ``s`` (wrapped) along a closed contour."""
+def _at_arc(xy: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(k, 2) float64: the points at arc lengths ``s`` (wrapped) along a closed contour."""
     n = len(xy)
-    total = float(arc[-1])
-    s = np.mod(s, total)
+    s = np.mod(s, float(arc[-1]))
     e = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, n - 1)
     a, b = xy[e], xy[(e + 1) % n]
-    seg = np.maximum(arc[e + 1] - arc[e], 1e-12)
-    t = ((s - arc[e]) / seg)[:, None]
-    d = b - a
-    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    return a + t * (b - a), d
+    t = ((s - arc[e]) / np.maximum(arc[e + 1] - arc[e], 1e-12))[:, None]
+    return a + t * (b - a)
 
 
 def _signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, polygon) -> np.ndarray:
@@ -89,12 +86,9 @@ def tunnel_room(
     shapely.prepare(poly)
     c = np.asarray(centre, dtype=np.float64).reshape(-1, 2)
     a = np.asarray(tangent, dtype=np.float64).reshape(-1, 2)
-    return np.array(
-        [
-            _room(c[i : i + 1], a[i : i + 1], xy, np.roll(xy, -1, axis=0), poly, tp)[0]
-            for i in range(len(c))
-        ]
-    )
+    seg_b = np.roll(xy, -1, axis=0)
+    # one tunnel at a time: _room keeps only the contour segments near the frames it is given
+    return np.array([_room(c[i : i + 1], a[i : i + 1], xy, seg_b, poly, tp)[0] for i in range(len(c))])
 
 
 def _room(
@@ -125,8 +119,12 @@ def _room(
     return unit * np.minimum(din, dout)
 
 
-def _footprints(c: np.ndarray, t: np.ndarray, tp: TunnelParams):
-    """Shapely rectangles of tunnels centred at ``c`` (k, 2) along ``t`` (k, 2)."""
+def tunnel_footprints(c: np.ndarray, t: np.ndarray, tp: TunnelParams) -> np.ndarray:
+    """(k,) shapely Polygons: the footprints of tunnels centred at ``c`` (k, 2) along ``t`` (k, 2).
+
+    A footprint is the tunnel's bar: ``length_mm`` along the boundary, from
+    ``d_in`` inside the patch to ``d_out`` beyond it.
+    """
     import shapely
 
     h = tp.length_mm / 2
@@ -142,8 +140,8 @@ def _footprints_meet(c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarra
     """(k,) bool: whether each candidate footprint meets any of the other tunnels' footprints."""
     import shapely
 
-    others = shapely.union_all(_footprints(oc, ot, tp))
-    return shapely.intersects(_footprints(c, t, tp), others)
+    others = shapely.union_all(tunnel_footprints(oc, ot, tp))
+    return shapely.intersects(tunnel_footprints(c, t, tp), others)
 
 
 def seat_tunnels(
@@ -168,9 +166,9 @@ def seat_tunnels(
         Dimensions, ``seat_shift_mm`` and ``seat_turn_deg``.
     keep_apart_mm : float, optional
         Closest two seats may come along the contour; default the merge
-        points' own spacing rule, a tunnel length plus two skirt margins and
-        a stitch gap (7 mm), so that each pass's end stitches stay out of the
-        neighbouring tunnel's skirt box.
+        points' own spacing rule (``TunnelParams.spacing_mm``, 7 mm), so that
+        each pass's end stitches stay out of the neighbouring tunnel's skirt
+        box.
 
     Returns
     -------
@@ -214,36 +212,31 @@ def seat_tunnels(
 
     max_turn = np.deg2rad(max(tp.seat_turn_deg, 0.0))
     half = tp.length_mm / 2
-    keep_apart = (
-        keep_apart_mm
-        if keep_apart_mm is not None
-        else tp.length_mm + 2 * tp.skirt_margin_mm + tp.stitch_gap_mm
-    )
+    keep_apart = keep_apart_mm if keep_apart_mm is not None else tp.spacing_mm
     full = min(tp.d_in_mm, tp.d_out_mm)
 
     def frames(s0: float, shifts: np.ndarray, turns: np.ndarray, fallback: np.ndarray):
-        """Candidate centres, tangents, |shift| and |turn| for shifts x turns around arc ``s0``."""
-        c, _ = _at_arc(xy, arc, s0 + shifts)
-        p0, _ = _at_arc(xy, arc, s0 + shifts - half)
-        p1, _ = _at_arc(xy, arc, s0 + shifts + half)
-        chord = p1 - p0
-        bad = np.linalg.norm(chord, axis=1) <= 1e-9
-        chord[bad] = fallback
+        """Candidate centres, tangents, signed shifts and signed turns for shifts x turns around arc ``s0``."""
+        c = _at_arc(xy, arc, s0 + shifts)
+        chord = _at_arc(xy, arc, s0 + shifts + half) - _at_arc(xy, arc, s0 + shifts - half)
+        chord[np.linalg.norm(chord, axis=1) <= 1e-9] = fallback
         chord /= np.linalg.norm(chord, axis=1, keepdims=True)
         ang = (np.arctan2(chord[:, 1], chord[:, 0])[:, None] + turns[None, :]).reshape(-1)
         return (
             np.repeat(c, len(turns), axis=0),
             np.stack([np.cos(ang), np.sin(ang)], axis=1),
-            np.repeat(np.abs(shifts), len(turns)),
-            np.tile(np.abs(turns), len(shifts)),
+            np.repeat(shifts, len(turns)),
+            np.tile(turns, len(shifts)),
         )
 
     def grid(lo: float, hi: float, step: float) -> np.ndarray:
         g = np.concatenate([np.arange(0.0, -lo - 1e-9, -step)[1:], np.arange(0.0, hi + 1e-9, step)])
         return np.unique(np.concatenate([g, [-lo, hi]]))
 
-    for i in range(m):
-        room[i] = _room(pxy[i : i + 1], ptan[i : i + 1], seg_a, seg_b, poly, tp)[0]
+    # coarse (0.5 mm, 10 degrees), then fine (0.25 mm, 5 degrees) around the best coarse seat
+    coarse_turns = np.unique(np.concatenate([np.arange(0.0, max_turn + 1e-9, np.deg2rad(10.0)), [max_turn]]))
+    coarse_turns = np.unique(np.concatenate([-coarse_turns, coarse_turns]))
+    room[:] = tunnel_room(pxy, ptan, xy, tp, polygon=poly)
     # the tunnels with least room choose first; each may use all the slack its neighbours leave
     for i in (int(k) for k in np.argsort(room, kind="stable")):
         here = room[i]
@@ -251,29 +244,20 @@ def seat_tunnels(
             break
         lim_lo = min(tp.seat_shift_mm, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
         lim_hi = min(tp.seat_shift_mm, max(0.0, gap(i, int(next_of[i])) - keep_apart))
-        # coarse (0.5 mm, 10 degrees), then fine (0.25 mm, 5 degrees) around the best coarse seat
-        coarse_turns = np.unique(np.concatenate([np.arange(0.0, max_turn + 1e-9, np.deg2rad(10.0)), [max_turn]]))
-        coarse_turns = np.unique(np.concatenate([-coarse_turns, coarse_turns]))
-        shifts = grid(lim_lo, lim_hi, 0.5)
-        c, t, sh, tu = frames(parc[i], shifts, coarse_turns, ptan[i])
+        c, t, sh, tu = frames(parc[i], grid(lim_lo, lim_hi, 0.5), coarse_turns, ptan[i])
         r = _room(c, t, seg_a, seg_b, poly, tp)
-        k = int(np.argmax(np.round(r, 2) - 1e-3 * sh - 1e-4 * np.degrees(tu)))
-        s_best = float(np.repeat(shifts, len(coarse_turns))[k])
-        a_best = float(np.tile(coarse_turns, len(shifts))[k])
-        fine_s = np.clip(s_best + np.arange(-0.5, 0.51, 0.25), -lim_lo, lim_hi)
-        fine_t = np.clip(a_best + np.deg2rad(np.arange(-10.0, 10.1, 5.0)), -max_turn, max_turn)
-        c2, t2, sh2, tu2 = frames(parc[i], np.unique(fine_s), np.unique(fine_t), ptan[i])
+        k = int(np.argmax(np.round(r, 2) - 1e-3 * np.abs(sh) - 1e-4 * np.degrees(np.abs(tu))))
+        fine_s = np.unique(np.clip(sh[k] + np.arange(-0.5, 0.51, 0.25), -lim_lo, lim_hi))
+        fine_t = np.unique(np.clip(tu[k] + np.deg2rad(np.arange(-10.0, 10.1, 5.0)), -max_turn, max_turn))
+        c2, t2, sh2, tu2 = frames(parc[i], fine_s, fine_t, ptan[i])
         # the merge point's own frame first: kept unless something has more room
         cand_c = np.vstack([pxy[i : i + 1], c, c2])
         cand_t = np.vstack([ptan[i : i + 1], t, t2])
         cand_shift = np.concatenate([[0.0], sh, sh2])
         cand_turn = np.concatenate([[0.0], tu, tu2])
-        cand_signed = np.concatenate(
-            [[0.0], np.repeat(shifts, len(coarse_turns)), np.repeat(np.unique(fine_s), len(np.unique(fine_t)))]
-        )
         r_all = np.concatenate([[here], r, _room(c2, t2, seg_a, seg_b, poly, tp)])
         # full room is full room: then prefer the smallest move and turn
-        score = np.round(r_all, 2) - 1e-3 * cand_shift - 1e-4 * np.degrees(cand_turn)
+        score = np.round(r_all, 2) - 1e-3 * np.abs(cand_shift) - 1e-4 * np.degrees(np.abs(cand_turn))
         # never onto another tunnel: a seat whose footprint meets a neighbour's (across a notch) is out
         near = np.flatnonzero(np.linalg.norm(centre - pxy[i], axis=1) < tp.seat_shift_mm + 3 * tp.length_mm)
         near = near[near != i]
@@ -284,5 +268,5 @@ def seat_tunnels(
         score[0] += 1e-3  # the unmoved frame wins ties with the unmoved chord
         best = int(np.argmax(score))
         centre[i], tangent[i], room[i] = cand_c[best], cand_t[best], r_all[best]
-        offset[i] = cand_signed[best]
+        offset[i] = cand_shift[best]
     return centre, tangent, room
