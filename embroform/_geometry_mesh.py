@@ -228,6 +228,23 @@ def chart_shape(topo: Topology, mask: np.ndarray) -> ChartShape:
     return ChartShape(n_comp, euler, loops, pinched)
 
 
+def vertex_angle_sums(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n,) float64: the sum of the face angles at each vertex, radians (2 pi where flat).
+
+    Below 2 pi a vertex is a cone point (positive curvature), above it a
+    saddle; a developable patch has sums of exactly 2 pi inside.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    total = np.zeros(len(v))
+    for k in range(3):
+        a = v[f[:, (k + 1) % 3]] - v[f[:, k]]
+        b = v[f[:, (k + 2) % 3]] - v[f[:, k]]
+        cosang = np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
+        np.add.at(total, f[:, k], np.arccos(np.clip(cosang, -1.0, 1.0)))
+    return total
+
+
 def angle_defects(topo: Topology) -> np.ndarray:
     """Angle defect (discrete Gaussian curvature) of every vertex.
 
@@ -236,14 +253,7 @@ def angle_defects(topo: Topology) -> np.ndarray:
     (n,) float64
         ``2 pi - sum of incident corner angles``.
     """
-    v, f = topo.vertices, topo.faces
-    total = np.zeros(len(v))
-    for k in range(3):
-        a = v[f[:, (k + 1) % 3]] - v[f[:, k]]
-        b = v[f[:, (k + 2) % 3]] - v[f[:, k]]
-        cosang = np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
-        np.add.at(total, f[:, k], np.arccos(np.clip(cosang, -1.0, 1.0)))
-    return 2.0 * np.pi - total
+    return 2.0 * np.pi - vertex_angle_sums(topo.vertices, topo.faces)
 
 
 def local_mesh(topo: Topology, fids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

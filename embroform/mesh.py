@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ._geometry_mesh import vertex_angle_sums
 from .errors import MeshError
 from .params import MeshParams
 from .results import freeze
@@ -240,23 +241,6 @@ SADDLE_EXCESS_DEG = 10.0
 PACKABLE_SADDLE_FRACTION = 0.2
 """Above this fraction of saddle vertices, flattened patches tend to curl into their
 neighbours (the meshes that pack here have under 5 %; decimated-knight.off has 49 %)."""
-
-
-def vertex_angle_sums(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(n,) float64: the sum of the face angles at each vertex, radians (2 pi where flat).
-
-    Below 2 pi a vertex is a cone point (positive curvature), above it a
-    saddle; a developable patch has sums of exactly 2 pi inside.
-    """
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    out = np.zeros(len(v))
-    for k in range(3):
-        a, b, c = v[f[:, k]], v[f[:, (k + 1) % 3]], v[f[:, (k + 2) % 3]]
-        u, w = b - a, c - a
-        den = np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-300)
-        np.add.at(out, f[:, k], np.arccos(np.clip((u * w).sum(axis=1) / den, -1.0, 1.0)))
-    return out
 
 
 def saddle_fraction(mesh: Mesh, excess_deg: float = SADDLE_EXCESS_DEG) -> float:

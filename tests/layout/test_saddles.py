@@ -6,14 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
+from embroform._geometry_mesh import vertex_angle_sums
 from embroform.errors import LayoutError
-from embroform.mesh import (
-    load_mesh,
-    mesh_from_arrays,
-    saddle_advice,
-    saddle_fraction,
-    vertex_angle_sums,
-)
+from embroform.mesh import load_mesh, mesh_from_arrays, saddle_advice, saddle_fraction
 from tests.conftest import shared_mesh
 
 
