@@ -396,8 +396,10 @@ def route(
     foot_lim = np.tile([-half, half, -tp.d_in_mm, tp.d_out_mm], (t, 1))
     g = tp.skirt_margin_mm
     skirt_lim = foot_lim + np.array([-g, g, -g, g])
-    foot = _Boxes(ms.tunnel_xy, ms.tunnel_tangent, ms.tunnel_normal, foot_lim)
-    skirt = _Boxes(ms.tunnel_xy, ms.tunnel_tangent, ms.tunnel_normal, skirt_lim)
+    # the seats, read once (MergeSets.tunnel_normal is derived on every access)
+    t_xy, t_along, t_across = ms.tunnel_xy, ms.tunnel_tangent, ms.tunnel_normal
+    foot = _Boxes(t_xy, t_along, t_across, foot_lim)
+    skirt = _Boxes(t_xy, t_along, t_across, skirt_lim)
     patch = Polygon(np.asarray(layout.contour_mm))
     if not patch.is_valid:
         patch = patch.buffer(0)
@@ -421,10 +423,10 @@ def route(
     skirt_bad = 0
     for p, sgn, _ in visits:
         cancel.check()
-        line = ms.tunnel_xy[p] + ms.tunnel_normal[p] * (tp.d_out_mm / 2)
-        ends = _pass_ends(line, sgn * ms.tunnel_tangent[p], reach, skirt, foot, p)
+        line = t_xy[p] + t_across[p] * (tp.d_out_mm / 2)
+        ends = _pass_ends(line, sgn * t_along[p], reach, skirt, foot, p)
         if ends is None:
-            d = sgn * ms.tunnel_tangent[p]
+            d = sgn * t_along[p]
             ends = (line - d * reach, line + d * reach)
             skirt_bad += 1
         passes.append((ends[0], line, ends[1]))
@@ -452,7 +454,7 @@ def route(
     apex = {}
     for ai in range(areas.n_areas):
         first = areas.visit_point[(areas.visit_area == ai) & (areas.visit_step == 0)]
-        apex[ai] = ms.tunnel_xy[first].mean(axis=0) if len(first) else np.zeros(2)
+        apex[ai] = t_xy[first].mean(axis=0) if len(first) else np.zeros(2)
     conn_area = [visits[i][2] if visits[i][2] == visits[i + 1][2] else -1 for i in range(len(passes) - 1)]
     order_conn = sorted(range(len(pieces)), key=lambda i: float(np.linalg.norm(passes[i + 1][1] - passes[i][1])))
     for i in order_conn:
@@ -517,7 +519,7 @@ def route(
     for k in range(len(lac) - 1):
         h = foot.hits(lac[k], lac[k + 1])
         extra += int(sum(1 for j in np.flatnonzero(h) if j not in seg_own[k]))
-    overlaps = _tunnel_overlaps(foot, ms)
+    overlaps = _tunnel_overlaps(foot)
     cx = _crossings(lac) if len(lac) >= 4 else []
     seg_conn = _segment_connection(len(passes), pieces)
     crossing_xy, crossing_reason = [], []
@@ -552,9 +554,9 @@ def route(
         lacing_stitch=freeze(mask),
         lacing_tunnel=freeze(tunnel_of),
         lacing_kind=freeze(np.array(kind, dtype=np.int64)),
-        tunnel_xy=freeze(np.array(ms.tunnel_xy)),
-        tunnel_across=freeze(np.array(ms.tunnel_normal)),
-        tunnel_along=freeze(np.array(ms.tunnel_tangent)),
+        tunnel_xy=freeze(np.array(t_xy)),
+        tunnel_across=freeze(np.array(t_across)),
+        tunnel_along=freeze(np.array(t_along)),
         tunnel_sign=freeze(sign),
         tunnel_set=freeze(np.array(ms.point_set)),
         tunnel_point=freeze(np.arange(t, dtype=np.int64)),
@@ -712,12 +714,11 @@ def _detour_point_fault(points: list[np.ndarray], patch_p, skirt: _Boxes, Point)
     return None
 
 
-def _tunnel_overlaps(foot: _Boxes, ms: MergeSets) -> int:
+def _tunnel_overlaps(foot: _Boxes) -> int:
     """Pairs of tunnel footprints that overlap (tested by corner containment and edges)."""
     count = 0
-    t = len(ms.tunnel_xy)
-    for i in range(t):
-        near = np.flatnonzero(np.linalg.norm(ms.tunnel_xy - ms.tunnel_xy[i], axis=1) < 10.0)
+    for i in range(len(foot.c)):
+        near = np.flatnonzero(np.linalg.norm(foot.c - foot.c[i], axis=1) < 10.0)
         ci = foot.corners(i, 0.0)
         for j in near:
             if j <= i:
