@@ -110,22 +110,14 @@ def deliver(
             f"{name!r} is not a machine embroidery file (extension {suffix or 'missing'}).",
             f"Deliver one of: {', '.join(sorted(MACHINE_FORMATS))}.",
         )
-    if transport.exists(name) and not overwrite:
-        raise DeliveryError(
-            f"{name} already exists on {transport.root}.",
-            "Give another name, or allow overwriting (--overwrite).",
-        )
+    _refuse_existing(transport, name, overwrite)
     extra: list[tuple[str, bytes]] = []
     if not isinstance(design, bytes | bytearray) and suffix in COMPANIONS:
         companion = _companion(Path(design), COMPANIONS[suffix])
         if companion is not None:
             cname = str(Path(name).with_suffix(companion.suffix.upper() if name.isupper() else companion.suffix))
             check_fat_name(cname)
-            if transport.exists(cname) and not overwrite:
-                raise DeliveryError(
-                    f"{cname} already exists on {transport.root}.",
-                    "Give another name, or allow overwriting (--overwrite).",
-                )
+            _refuse_existing(transport, cname, overwrite)
             extra.append((cname, companion.read_bytes()))
     need = len(data) + sum(len(b) for _, b in extra)
     free = transport.free_bytes()
@@ -152,6 +144,15 @@ def deliver(
     transport.sync()
     message = transport.eject() if eject else "not ejected (not requested)"
     return DeliveryReceipt(name, path, len(data), digest, message, tuple(n for n, _ in extra))
+
+
+def _refuse_existing(transport: FolderTransport, name: str, overwrite: bool) -> None:
+    """Refuse to write ``name`` where a file of that name is, unless overwriting was asked for."""
+    if transport.exists(name) and not overwrite:
+        raise DeliveryError(
+            f"{name} already exists on {transport.root}.",
+            "Give another name, or allow overwriting (--overwrite).",
+        )
 
 
 def _companion(design: Path, suffix: str) -> Path | None:
