@@ -68,6 +68,16 @@ async def open_ready(pilot, app, job_id: int) -> None:
     await wait_until(pilot, lambda: app.detail is not None and app.detail.job.state == "ready")
 
 
+async def start_cutting(pilot, app, backend, job_id: int):
+    """Open a ready job, start its laser cut and wait until the simulated laser fires; returns the simulator."""
+    await open_ready(pilot, app, job_id)
+    await pilot.press("s")
+    await answer_yes(pilot, app)
+    sim = laser_of(backend).simulator
+    await wait_until(pilot, lambda: sim.laser_on, what="the laser firing")
+    return sim
+
+
 async def test_whole_job_submit_to_done_with_the_colour_stop(make_real, make_app, mesh_file, tmp_path) -> None:
     backend = make_real()
     app = make_app(backend, start_dir=tmp_path)
@@ -124,11 +134,7 @@ async def test_abort_asks_says_the_laser_is_off_and_the_step_waits_for_redo(make
     job_id = ready_job(backend, mesh_file)
     app = make_app(backend, start_dir=tmp_path)
     async with app.run_test(size=(80, 24)) as pilot:
-        await open_ready(pilot, app, job_id)
-        await pilot.press("s")
-        await answer_yes(pilot, app)
-        sim = laser_of(backend).simulator
-        await wait_until(pilot, lambda: sim.laser_on, what="the laser firing")
+        sim = await start_cutting(pilot, app, backend, job_id)
         await pilot.press("3")
         await wait_until(pilot, lambda: app.tabs.active == "devices")
         await pilot.press("a")
@@ -157,11 +163,7 @@ async def test_a_lost_laser_link_is_shown_and_the_step_is_not_resent(make_real, 
     job_id = ready_job(backend, mesh_file)
     app = make_app(backend, start_dir=tmp_path)
     async with app.run_test(size=(80, 24)) as pilot:
-        await open_ready(pilot, app, job_id)
-        await pilot.press("s")
-        await answer_yes(pilot, app)
-        sim = laser_of(backend).simulator
-        await wait_until(pilot, lambda: sim.laser_on, what="the laser firing")
+        sim = await start_cutting(pilot, app, backend, job_id)
         sent = len(sim.received_lines)
         sim.disconnect()
         await wait_until(pilot, lambda: any("disconnected" in t for ok, t in app.reports if not ok),
