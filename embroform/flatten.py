@@ -199,9 +199,7 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
     sa = signed_areas(uv, tris)
     if _polygon_area(uv[loop]) < 0:
         loop = loop[::-1]
-    err = edge_errors(points, uv, tris)
-    total = float(areas.sum())
-    rms = float(np.sqrt(np.sum(areas * np.mean(err**2, axis=1)) / total)) if total > 0 else 0.0
+    rms, max_err, area_ratio = edge_figures(points, uv, tris, areas)
     return FlatPatch(
         index=index,
         faces=np.asarray(fids, dtype=np.int64),
@@ -210,17 +208,35 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
         uv=uv,
         boundary=np.asarray(loop, dtype=np.int64),
         rms_edge_error=rms,
-        max_edge_error=float(err.max()) if err.size else 0.0,
-        area_ratio=float(sa.sum() / total) if total > 0 else 1.0,
+        max_edge_error=max_err,
+        area_ratio=area_ratio,
         flipped=int(np.count_nonzero(sa <= 0)),
         boundary_simple=boundary_is_simple(uv, loop),
-        area=total,
+        area=float(areas.sum()),
     )
 
 
-def _rms(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.ndarray) -> float:
+def edge_figures(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.ndarray) -> tuple[float, float, float]:
+    """A flattened patch's figures: area-weighted RMS and largest relative edge error, and flat / 3D area.
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    uv : (n, 2) float64
+    tris : (k, 3) int64
+    areas : (k,) float64
+        3D triangle areas.
+    """
     err = edge_errors(points, uv, tris)
-    return float(np.sqrt(np.sum(areas * np.mean(err**2, axis=1)) / max(float(areas.sum()), 1e-300)))
+    total = float(areas.sum())
+    if total <= 0:
+        return 0.0, float(err.max()) if err.size else 0.0, 1.0
+    rms = float(np.sqrt(np.sum(areas * np.mean(err**2, axis=1)) / total))
+    return rms, float(err.max()) if err.size else 0.0, float(signed_areas(uv, tris).sum() / total)
+
+
+def _rms(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.ndarray) -> float:
+    return edge_figures(points, uv, tris, areas)[0]
 
 
 def _polygon_area(poly: np.ndarray) -> float:

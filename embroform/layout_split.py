@@ -23,9 +23,8 @@ import scipy.sparse
 import scipy.sparse.csgraph
 import shapely
 
-from ._geometry_arap import edge_errors, signed_areas
 from .errors import LayoutError
-from .flatten import FlatPatch, FlatPatches, pooled_rms
+from .flatten import FlatPatch, FlatPatches, edge_figures, pooled_rms
 from .graph import PatchGraph, build_graph
 from .layout_geometry import Hinge, polygon_area
 from .mesh import Mesh
@@ -329,15 +328,12 @@ def _sub_patch(fp: FlatPatch, comp: np.ndarray, index: int, points: np.ndarray) 
             "Segment the mesh again with more patches.",
         )
     xyz, uv = points[fp.vertices[used]], fp.uv[used]
-    err = edge_errors(xyz, uv, tri_local)
     e3 = xyz[tri_local]
     areas = 0.5 * np.linalg.norm(np.cross(e3[:, 1] - e3[:, 0], e3[:, 2] - e3[:, 0]), axis=1)
-    total = float(areas.sum())
-    rms = float(np.sqrt(np.sum(areas * np.mean(err**2, axis=1)) / total)) if total > 0 else 0.0
-    flat_area = float(signed_areas(uv, tri_local).sum())
+    rms, max_err, area_ratio = edge_figures(xyz, uv, tri_local, areas)
     return FlatPatch(
         index, fp.faces[comp], fp.vertices[used], tri_local, uv, loop,
-        rms, float(err.max()), flat_area / total if total > 0 else 1.0, 0, fp.boundary_simple, total,
+        rms, max_err, area_ratio, 0, fp.boundary_simple, float(areas.sum()),
     )
 
 
