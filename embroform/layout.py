@@ -45,7 +45,7 @@ import numpy as np
 import shapely
 
 from .errors import LayoutError
-from .flatten import FlatPatches
+from .flatten import FlatPatches, boundary_is_simple
 from .graph import PatchGraph
 from .layout_anneal import (
     Problem,
@@ -405,6 +405,14 @@ def prepare(
             f"The {hoop.name} hoop ({hoop.width_mm:g} x {hoop.height_mm:g} mm) leaves no room inside its "
             f"{lp.margin_mm:g} mm margin and the {allowance:g} mm kept for tunnels and lacing.",
             "Choose a larger hoop or a smaller margin.",
+        )
+    crossing = [p.index for p in flat.patches if not boundary_is_simple(p.uv, p.boundary)]
+    if crossing:
+        raise LayoutError(
+            f"The flattened outline of patch(es) {crossing} crosses or touches itself, so the patch cannot be "
+            "cut from one sheet.",
+            "Split those patches (in the labels file, if the segmentation came from one) so that each flattens "
+            "without folding over itself, or use the built-in segmentation, which never makes such patches.",
         )
     mesh_max_dim = float(np.ptp(mesh.vertices, axis=0).max())
     polys = [p.uv[p.boundary] for p in flat.patches]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -366,3 +367,14 @@ def test_annealing_distance_terms_see_gaps_and_penetration(box_case):
     assert abs(got[0.0][0]) < 1e-9 and got[0.0][1] == 0  # side by side: touching, no overlap
     assert got[-0.1][0] == pytest.approx(-0.1, abs=1e-6) and got[-0.1][1] > 0  # penetration seen
     assert got[-0.5][1] > got[-0.1][1]  # deeper overlap costs more
+
+
+def test_a_patch_whose_outline_crosses_itself_is_refused_by_name(box_case):
+    mesh, flat, graph, _lay = box_case
+    p = flat.patches[1]
+    uv = p.uv.copy()
+    a, b = p.boundary[0], p.boundary[1]
+    uv[[a, b]] = uv[[b, a]]  # swap two neighbouring outline corners: the outline now crosses itself
+    bad = replace(flat, patches=(flat.patches[0], replace(p, uv=uv), *flat.patches[2:]))
+    with pytest.raises(LayoutError, match=r"patch\(es\) \[1\] crosses or touches itself"):
+        prepare(bad, graph, mesh, fast_params())
