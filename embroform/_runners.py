@@ -9,11 +9,12 @@ these. A stage's owner adds its runner here, following the pattern.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from .draw import Canvas
+from .errors import MeshError
 from .params import Params
 from .progress import CancelToken, Progress
 from .results import atomic_write_bytes, atomic_write_text, save_result
@@ -52,7 +53,16 @@ def write_picture(ctx: RunContext, canvas: Canvas, name: str, png_px: int = 1200
 def _run_mesh(ctx: RunContext) -> list[Path]:
     from .mesh import load_mesh, saddle_fraction
 
-    mesh = load_mesh(ctx.mesh_path, ctx.params.mesh, repair=ctx.repair)
+    mesh_params = ctx.params.mesh
+    if ctx.labels_path is not None:
+        if mesh_params.subdivide:
+            raise MeshError(
+                f"A labels file gives one label per face of the file's mesh, so the mesh cannot also be subdivided "
+                f"(mesh.subdivide={mesh_params.subdivide}).",
+                "Leave out --subdivide, or label the subdivided mesh instead.",
+            )
+        mesh_params = replace(mesh_params, subdivide=0)
+    mesh = load_mesh(ctx.mesh_path, mesh_params, repair=ctx.repair)
     ctx.results["mesh"] = mesh
     ctx.metrics.update(
         {
@@ -63,6 +73,9 @@ def _run_mesh(ctx: RunContext) -> list[Path]:
             "mesh_extent": [round(float(x), 6) for x in mesh.extent],
             "mesh_repairs": list(mesh.repairs),
             "mesh_saddle_fraction": round(saddle_fraction(mesh), 4),
+            "mesh_subdivisions": mesh.subdivisions,
+            "mesh_deviation": round(mesh.deviation, 5),
+            "mesh_deviation_mean": round(mesh.deviation_mean, 5),
         }
     )
     return save_result(mesh, ctx.out_dir, "mesh")

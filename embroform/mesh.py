@@ -9,12 +9,17 @@ vertices, zero volume, NaN/infinite coordinates, empty or unreadable files,
 or more faces than ``MeshParams.max_faces``. With ``repair=True`` the safe
 repairs are applied first (keep the largest body, fill small holes) and
 listed in ``Mesh.repairs``.
+
+A crumpled mesh (about half its vertices saddles, as heavily decimated meshes
+are) is then Loop-subdivided until it is smooth enough to flatten into
+packable patches (``MeshParams.subdivide``, automatic by default); how far the
+surface moved is measured and reported.
 """
 
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +53,16 @@ class Mesh:
     sha256 : str
         SHA-256 of the source file's bytes (empty for generated meshes).
     repairs : tuple of str
-        What intake changed (welds, dropped faces, ``--repair`` actions).
+        What intake changed (welds, dropped faces, ``--repair`` actions,
+        subdivision).
+    subdivisions : int
+        Loop subdivision levels applied to the file's mesh (see
+        ``MeshParams.subdivide``).
+    deviation, deviation_mean : float
+        After subdivision: the two-sided largest and mean distance between
+        the subdivided surface and the file's (each one's vertices to the
+        other surface), as fractions of the largest dimension (0 when not
+        subdivided).
     """
 
     vertices: np.ndarray
@@ -56,6 +70,9 @@ class Mesh:
     name: str
     sha256: str
     repairs: tuple[str, ...]
+    subdivisions: int = 0
+    deviation: float = 0.0
+    deviation_mean: float = 0.0
 
     @property
     def n_faces(self) -> int:
@@ -124,7 +141,8 @@ def load_mesh(path: str | Path, params: MeshParams | None = None, repair: bool =
             f"Mesh file '{path}' contains no triangles.",
             "Export the mesh with its faces (triangulated), not only points or lines.",
         )
-    return clean_and_validate(loaded.vertices, loaded.faces, path.stem, hashlib.sha256(data).hexdigest(), params, repair)
+    mesh = clean_and_validate(loaded.vertices, loaded.faces, path.stem, hashlib.sha256(data).hexdigest(), params, repair)
+    return subdivide_crumpled(mesh, params)
 
 
 def mesh_from_arrays(
@@ -141,7 +159,86 @@ def mesh_from_arrays(
     vertices : (n, 3) float
     faces : (m, 3) int
     """
-    return clean_and_validate(vertices, faces, name, "", params or MeshParams(), repair)
+    params = params or MeshParams()
+    return subdivide_crumpled(clean_and_validate(vertices, faces, name, "", params, repair), params)
+
+
+def subdivide_crumpled(mesh: Mesh, params: MeshParams) -> Mesh:
+    """Loop-subdivide a crumpled mesh (or as many levels as ``params.subdivide`` asks).
+
+    A heavily decimated mesh is crumpled: about half its vertices are saddles,
+    so every developable patch has a spiky outline and curls into its
+    neighbours when flattened, and no layout is free of overlap. Loop
+    subdivision replaces the facets by a smooth surface close to them; its
+    distance from the input is measured and kept in ``Mesh.deviation``.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        A validated mesh (closed and manifold, so Loop's rules apply everywhere).
+    params : MeshParams
+        ``subdivide`` (``None`` for automatic), the saddle fractions that
+        start and stop the automatic subdivision, ``max_auto_subdivide`` and
+        ``max_faces``.
+
+    Returns
+    -------
+    Mesh
+        The same mesh when nothing is to be done, else the subdivided one with
+        a line in ``repairs``.
+
+    Raises
+    ------
+    MeshError
+        If the requested levels would exceed ``max_faces``.
+    """
+    before = saddle_fraction(mesh)
+    if params.subdivide is None:
+        if before <= params.crumpled_saddle_fraction:
+            return mesh
+        levels, target = params.max_auto_subdivide, params.smooth_saddle_fraction
+    else:
+        levels, target = params.subdivide, -1.0
+        if mesh.n_faces * 4**levels > params.max_faces:
+            raise MeshError(
+                f"{levels} subdivision levels would give the mesh '{mesh.name}' {mesh.n_faces * 4**levels} faces, "
+                f"more than the limit of {params.max_faces}.",
+                "Ask for fewer levels (--subdivide), or raise mesh.max_faces.",
+            )
+    v, f = mesh.vertices, mesh.faces
+    done, after = 0, before
+    while done < levels and after > target and len(f) * 4 <= params.max_faces:
+        v, f = trimesh.remesh.subdivide_loop(v, f, iterations=1)
+        done += 1
+        after = float((np.degrees(vertex_angle_sums(v, f)) > 360.0 + SADDLE_EXCESS_DEG).mean())
+    if done == 0:
+        return mesh
+    worst, mean = surface_deviation(mesh.vertices, mesh.faces, v, f)
+    deviation, deviation_mean = worst / mesh.max_dimension, mean / mesh.max_dimension
+    note = (
+        f"Loop-subdivided {done} time{'s' if done > 1 else ''} ({len(f)} faces): saddle vertices "
+        f"{before:.0%} -> {after:.1%}; the surface moved by {deviation_mean:.2%} of the size on average, "
+        f"{deviation:.2%} at most (at sharp tips)"
+    )
+    return replace(
+        mesh,
+        vertices=freeze(np.asarray(v, np.float64)),
+        faces=freeze(np.asarray(f, np.int64)),
+        repairs=(*mesh.repairs, note),
+        subdivisions=done,
+        deviation=float(deviation),
+        deviation_mean=float(deviation_mean),
+    )
+
+
+def surface_deviation(v0: np.ndarray, f0: np.ndarray, v1: np.ndarray, f1: np.ndarray) -> tuple[float, float]:
+    """Largest and mean distance from either surface's vertices to the other surface (mesh units)."""
+    a = trimesh.Trimesh(v0, f0, process=False)
+    b = trimesh.Trimesh(v1, f1, process=False)
+    _, d01, _ = trimesh.proximity.closest_point(b, v0)
+    _, d10, _ = trimesh.proximity.closest_point(a, v1)
+    both = np.concatenate([d01, d10])
+    return float(both.max()), float(both.mean())
 
 
 # ------------------------------------------------------------------ cleaning
@@ -238,7 +335,7 @@ def clean_and_validate(vertices, faces, name: str, sha: str, params: MeshParams,
 SADDLE_EXCESS_DEG = 10.0
 """A vertex whose face angles sum to more than 360 degrees plus this is counted as a saddle."""
 
-PACKABLE_SADDLE_FRACTION = 0.2
+PACKABLE_SADDLE_FRACTION = MeshParams.crumpled_saddle_fraction
 """Above this fraction of saddle vertices, flattened patches tend to curl into their
 neighbours (the meshes that pack here have under 5 %; decimated-knight.off has 49 %)."""
 
@@ -257,8 +354,8 @@ def saddle_advice(mesh: Mesh) -> str:
     return (
         f"This mesh is crumpled: {frac:.0%} of its vertices are saddles (face angles summing to more than "
         f"{360 + SADDLE_EXCESS_DEG:g} degrees; meshes that pack have under 5 %), so its flattened patches curl "
-        "into their neighbours and splitting rarely helps. Use a smoother mesh of the shape (remeshed from the "
-        "source model, or smoothed)."
+        "into their neighbours and splitting rarely helps. Leave the mesh's subdivision automatic (or ask for it "
+        "with --subdivide 2), which smooths it within about 1 % of its shape, or use a smoother mesh of the shape."
     )
 
 

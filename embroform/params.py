@@ -167,11 +167,32 @@ class MeshParams:
     repair_max_hole_fraction : float
         With ``--repair``, holes whose boundary is shorter than this fraction of
         the bounding-box diagonal are filled; longer holes are refused.
+    subdivide : int or None
+        Loop subdivision levels applied after intake. ``None`` (default) is
+        automatic: a crumpled mesh, one with more than
+        ``crumpled_saddle_fraction`` of its vertices saddles (face angles
+        summing to over 370 degrees, typical of a heavily decimated mesh), is
+        subdivided one level at a time until at most ``smooth_saddle_fraction``
+        are, for at most ``max_auto_subdivide`` levels and ``max_faces``.
+        Crumpled patches curl into their neighbours when flattened, so such a
+        mesh cannot be packed; the Loop surface stays within about 1 % of the
+        input's size (measured and reported as ``Mesh.deviation``). ``0``
+        never subdivides; ``N`` applies exactly N levels.
+    crumpled_saddle_fraction, smooth_saddle_fraction : float
+        Fractions of saddle vertices (0-1) that start and end the automatic
+        subdivision (the meshes that pack without it have under 5 %).
+    max_auto_subdivide : int
+        Most levels the automatic subdivision applies (each multiplies the
+        face count by 4).
     """
 
     max_faces: int = 200_000
     weld_tolerance: float = 1e-7
     repair_max_hole_fraction: float = 0.05
+    subdivide: int | None = None
+    crumpled_saddle_fraction: float = 0.2
+    smooth_saddle_fraction: float = 0.05
+    max_auto_subdivide: int = 3
 
 
 @dataclass(frozen=True)
@@ -486,6 +507,13 @@ class Params:
                         "Power and speed are percentages (power 0-100, speed 1-100), the feed and the "
                         "frequency positive and the passes at least 1; fix the material's settings.",
                     )
+        sub = self.mesh.subdivide
+        if sub is not None and (isinstance(sub, bool) or not isinstance(sub, int) or not 0 <= sub <= 4):
+            raise ParamsError(
+                f"mesh.subdivide must be a whole number of Loop subdivision levels from 0 to 4, or none "
+                f"for automatic; got {sub!r}.",
+                "Use 0 to keep the mesh as it is, 1 or 2 for a crumpled mesh, or leave it out.",
+            )
         if not 0 < self.points.top_fraction <= 1:
             raise ParamsError("points.top_fraction must be in (0, 1].")
         if self.layout.size_mm is not None and self.layout.size_mm <= 0:

@@ -191,9 +191,10 @@ def check_mesh(path: Path, roots: list[Path], *, repair: bool = False) -> MeshIn
         raise SubmitError(f"The mesh file '{path}' is {size / 2**20:.0f} MiB, larger than the "
                           f"{MAX_MESH_BYTES / 2**20:.0f} MiB allowed.", "Decimate the mesh first.")
     from embroform.mesh import load_mesh
+    from embroform.params import MeshParams
 
     try:
-        load_mesh(real, repair=repair)
+        load_mesh(real, MeshParams(subdivide=0), repair=repair)  # validation only: no need to subdivide
     except EmbroFormError as exc:
         raise SubmitError(f"The mesh '{path}' was refused: {exc.message}", exc.hint) from exc
     return MeshInput(real, sha256_file(real), ext, real.stem[:80])

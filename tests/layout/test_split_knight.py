@@ -31,8 +31,8 @@ QUICK = {"anneal_max_iter": 200, "spanning_trees": 4, "workers": 1}
 
 @pytest.fixture(scope="module")
 def knight():
-    """The knight at the default segmentation: mesh, flat patches, patch graph."""
-    params = Params()
+    """The knight as published (not subdivided) at the default segmentation: mesh, flat patches, patch graph."""
+    params = Params().replace(mesh={"subdivide": 0})
     mesh = load_mesh(shared_mesh("decimated-knight.off"), params.mesh)
     seg = segment(mesh, params.segment, seed=params.seed)
     flat = flatten(mesh, seg, params.flatten)

@@ -18,7 +18,7 @@ from tests.conftest import shared_mesh
     [("spot.obj", 5856), ("bunny.off", 6966), ("decimated-knight.off", 1000), ("fandisk.obj", 12946)],
 )
 def test_accepts_closed_shared_meshes(name: str, faces: int) -> None:
-    mesh = load_mesh(shared_mesh(name))
+    mesh = load_mesh(shared_mesh(name), MeshParams(subdivide=0))
     assert mesh.n_faces == faces
     tm = mesh.to_trimesh()
     assert tm.is_watertight and tm.is_winding_consistent

@@ -39,6 +39,12 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed for every random choice (default 0)")
     p.add_argument("--labels", metavar="FILE", help="face labels file (EvoDevelop format: one integer per face) instead of the built-in segmentation")
     p.add_argument("--repair", action="store_true", help="keep the largest body and fill small holes before validating")
+    p.add_argument(
+        "--subdivide", default="auto", choices=["auto", "0", "1", "2", "3", "4"], metavar="auto|N",
+        help="Loop subdivision levels after intake: auto (default) subdivides a crumpled mesh, one whose vertices "
+        "are mostly saddles as in a heavily decimated mesh, until it can be flattened into packable patches; "
+        "0 keeps the mesh as it is",
+    )
     p.add_argument("--hoop", default="bernina-jumbo", metavar="NAME|WxH", help=f"embroidery hoop: {', '.join(HOOPS)}, or a custom field WIDTHxHEIGHT in mm (default bernina-jumbo, 260x400)")
     p.add_argument("--size-mm", type=float, metavar="N", help="requested largest dimension of the finished object in mm (default: as large as the hoop allows)")
     p.add_argument("--split-unpackable", action="store_true", help="if the patches cannot be packed without overlap, split the offending patch along the collision and pack again (reports what it split)")
@@ -86,6 +92,8 @@ def params_from_args(args: argparse.Namespace) -> Params:
         groups.setdefault(group, {})[field] = _parse_value(value)
     if args.size_mm is not None:
         groups.setdefault("layout", {})["size_mm"] = args.size_mm
+    if getattr(args, "subdivide", "auto") != "auto":
+        groups.setdefault("mesh", {})["subdivide"] = int(args.subdivide)
     if getattr(args, "split_unpackable", False):
         groups.setdefault("layout", {})["split_unpackable"] = True
     if getattr(args, "workers", None) is not None:
