@@ -362,6 +362,18 @@ def _positions(cm: ContourMap, st: _Set) -> np.ndarray:
     return np.array([cm.at(e, t) for e, t, _ in st.copies])
 
 
+def _crowding_rank(st: _Set) -> tuple:
+    """Order in which sets claim room on the contour (crowding is greedy).
+
+    The protected corners (three or more copies, never dropped) come first, so
+    that a two-copy corner or a curvature set next to one gives way instead of
+    putting its tunnels onto the corner's; then by score (corners score
+    infinity), with a fixed tie-break.
+    """
+    protected = st.kind == KIND_CORNER and len(st.copies) >= 3
+    return (not protected, -st.score, st.kind, st.boundary, st.param if st.boundary >= 0 else st.vertex)
+
+
 def _footprints_touch(cm: ContourMap, st: _Set, tp) -> bool:
     """Whether the tunnel footprints of a set's copies would overlap (the copies nearly meet)."""
     centres = np.array([cm.at(e, t) for e, t, _ in st.copies])
@@ -458,8 +470,7 @@ def merge_points(
             continue
         kept.append(st)
     progress("points", 0.4, "crowding")
-    # crowding: greedy by score
-    kept.sort(key=lambda s: (-s.score, s.kind, s.boundary, s.param if s.boundary >= 0 else s.vertex))
+    kept.sort(key=_crowding_rank)
     accepted: list[_Set] = []
     acc_pos = np.zeros((0, 2))
     dropped_crowded = 0

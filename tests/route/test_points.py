@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from embroform.params import CRITERIA, Params
-from embroform.points import KIND_CORNER, PointsError, merge_points, seam_closure, turning_angles
+from embroform.points import (
+    KIND_CORNER,
+    KIND_CURVATURE,
+    PointsError,
+    _crowding_rank,
+    _Set,
+    merge_points,
+    seam_closure,
+    turning_angles,
+)
 from embroform.results import load_result, save_result
 from tests.route.layouts import cube_case, cylinder_case
 
@@ -79,6 +88,17 @@ def test_three_point_corners_are_always_kept(cyl) -> None:
     corner_sets = [s for s in range(ms.n_sets) if ms.set_kind[s] == KIND_CORNER and len(ms.members(s)) >= 3]
     assert len(corner_sets) >= 2
     assert ms.dropped_crowded > 0
+
+
+def test_three_point_corners_claim_room_before_two_point_corners() -> None:
+    # both kinds of corner score infinity; before, the two-copy corner with the lower vertex number
+    # claimed the room first and the protected corner's tunnels landed on its tunnels (knight, 2.3 mm apart)
+    copies2 = [(0, 0.5, 0), (4, 0.5, 1)]
+    copies3 = [(1, 0.5, 0), (5, 0.5, 1), (9, 0.5, 2)]
+    two = _Set(KIND_CORNER, -1, float("nan"), 3, float("inf"), copies2)
+    three = _Set(KIND_CORNER, -1, float("nan"), 7, float("inf"), copies3)
+    curv = _Set(KIND_CURVATURE, 2, 0.4, -1, 3.0, copies2)
+    assert sorted([curv, two, three], key=_crowding_rank) == [three, two, curv]
 
 
 def test_spacing_closes_every_gap_to_20_mm(cyl, cube) -> None:
