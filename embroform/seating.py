@@ -14,7 +14,9 @@ little material under the tie-in tears (section 6.2).
 to ``seat_turn_deg`` off the local chord of the contour, never closer to a
 neighbouring seat than the merge points' spacing rule asks (7 mm along the
 contour, so that tunnels keep their order and each pass's end stitches stay
-out of the next tunnel's skirt box) nor onto another tunnel's footprint. The
+out of the next tunnel's skirt box) nor onto another tunnel's footprint, nor,
+where the contour folds back at a corner, so that the string through one and
+the skirt box of another meet when they did not before. The
 tunnels with the least room choose first and may use all the slack their
 neighbours leave. Each keeps the seat whose worst stitch has the most room: the
 smallest of the inner stitches' depth inside the cut and the outer stitches'
@@ -144,6 +146,36 @@ def _footprints_meet(c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarra
     return shapely.intersects(tunnel_footprints(c, t, tp), others)
 
 
+def _skirts_and_passes(c: np.ndarray, t: np.ndarray, tp: TunnelParams) -> tuple[np.ndarray, np.ndarray]:
+    """(k,) shapely skirt boxes and (k,) pass lines of tunnels centred at ``c`` along ``t``.
+
+    The skirt box is the footprint grown by ``skirt_margin_mm`` all round; the
+    pass line is the string's straight run through the tunnel, ``d_out / 2``
+    beyond the cut, out to its end stitches.
+    """
+    import shapely
+
+    h, g = tp.length_mm / 2, tp.skirt_margin_mm
+    n = np.stack([t[:, 1], -t[:, 0]], axis=1)
+    lo, hi = tp.d_in_mm + g, tp.d_out_mm + g
+    skirts = shapely.polygons(
+        np.stack([c - (h + g) * t - lo * n, c + (h + g) * t - lo * n, c + (h + g) * t + hi * n, c - (h + g) * t + hi * n], axis=1)
+    )
+    reach = h + g + tp.stitch_gap_mm / 2
+    mid = c + n * (tp.d_out_mm / 2)
+    passes = shapely.linestrings(np.stack([mid - reach * t, mid + reach * t], axis=1))
+    return skirts, passes
+
+
+def _passes_blocked(c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarray, tp: TunnelParams) -> np.ndarray:
+    """(k,) bool: whether a candidate's pass runs into another tunnel's skirt box, or another's into its."""
+    import shapely
+
+    skirts, passes = _skirts_and_passes(c, t, tp)
+    o_skirts, o_passes = _skirts_and_passes(oc, ot, tp)
+    return shapely.intersects(passes, shapely.union_all(o_skirts)) | shapely.intersects(skirts, shapely.union_all(o_passes))
+
+
 def seat_tunnels(
     contour_mm: np.ndarray,
     point_arc: np.ndarray,
@@ -263,6 +295,11 @@ def seat_tunnels(
         near = near[near != i]
         if len(near):
             hits = _footprints_meet(cand_c, cand_t, centre[near], tangent[near], tp)
+            # nor where its string and a neighbour's skirt box would meet when they do not now (two
+            # tunnels turning toward each other across a corner leave no room for the end stitches)
+            blocked = _passes_blocked(cand_c, cand_t, centre[near], tangent[near], tp)
+            if not blocked[0]:
+                hits |= blocked
             hits[0] = False  # the merge point's own frame stays possible
             score[hits] = -np.inf
         score[0] += 1e-3  # the unmoved frame wins ties with the unmoved chord

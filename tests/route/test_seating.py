@@ -138,3 +138,16 @@ def test_pipeline_seats_every_tunnel_on_the_examples(tmp_path):
     assert np.allclose(room, ms.seat_room_mm, atol=1e-9)
     assert room.min() >= 0.5 * TP.d_in_mm
     assert rt.tunnel_overlaps == 0 and rt.extra_tunnel_passes == 0 and rt.skirt_violations == 0
+
+
+def test_a_string_meeting_a_neighbours_skirt_box_is_seen():
+    from embroform.seating import _passes_blocked
+
+    along = np.array([[1.0, 0.0]])
+    # in line along the contour: 7 mm apart the end stitches clear the neighbour's skirt box, 5 mm apart not
+    assert not _passes_blocked(np.array([[0.0, 0.0]]), along, np.array([[7.0, 0.0]]), along, TP)[0]
+    assert _passes_blocked(np.array([[0.0, 0.0]]), along, np.array([[5.0, 0.0]]), along, TP)[0]
+    # a neighbour turned across the string, 5 mm ahead (a corner where the contour folds back)
+    assert _passes_blocked(np.array([[0.0, 0.0]]), along, np.array([[5.0, 1.0]]), np.array([[0.0, 1.0]]), TP)[0]
+    # side by side across the contour, far enough: clear
+    assert not _passes_blocked(np.array([[0.0, 0.0]]), along, np.array([[0.0, 12.0]]), along, TP)[0]
