@@ -14,9 +14,10 @@ little material under the tie-in tears (section 6.2).
 to ``seat_turn_deg`` off the local chord of the contour, never closer to a
 neighbouring seat than the merge points' spacing rule asks (7 mm along the
 contour, so that tunnels keep their order and each pass's end stitches stay
-out of the next tunnel's skirt box) nor onto another tunnel's footprint, nor,
-where the contour folds back at a corner, so that the string through one and
-the skirt box of another meet when they did not before. The
+out of the next tunnel's skirt box) nor onto another tunnel's footprint. Where
+the contour folds back at a corner, a seat that makes the string through one
+tunnel meet the skirt box of another when they did not before must gain
+``PASS_BLOCK_PENALTY_MM`` more room to be taken. The
 tunnels with the least room choose first and may use all the slack their
 neighbours leave. Each keeps the seat whose worst stitch has the most room: the
 smallest of the inner stitches' depth inside the cut and the outer stitches'
@@ -38,6 +39,11 @@ __all__ = ["seat_tunnels", "tunnel_footprints", "tunnel_room"]
 
 SETTLED = 0.9
 """A tunnel with this fraction of its full reach where it is stays there unsearched."""
+
+PASS_BLOCK_PENALTY_MM = 0.5
+"""Room (mm) a seat must gain to be taken although it puts its string into a neighbour's skirt
+box, or a neighbour's string into its own, where the merge point's own frame does not: fabric
+under the tie-ins comes first, and the route's tilt search can often still clear the ends."""
 
 
 def _at_arc(xy: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -299,7 +305,7 @@ def seat_tunnels(
             # tunnels turning toward each other across a corner leave no room for the end stitches)
             blocked = _passes_blocked(cand_c, cand_t, centre[near], tangent[near], tp)
             if not blocked[0]:
-                hits |= blocked
+                score[blocked] -= PASS_BLOCK_PENALTY_MM
             hits[0] = False  # the merge point's own frame stays possible
             score[hits] = -np.inf
         score[0] += 1e-3  # the unmoved frame wins ties with the unmoved chord
