@@ -55,6 +55,11 @@ OVERLAP_TOL = 0.1
 FIELD_ERROR = 0.25
 """Assumed error of the bilinear distance fields (cells), kept as extra clearance."""
 
+FAR_SLACK = 1.5
+"""A pair whose hulls are this many clearances apart (plus field error) is not sampled (see
+:meth:`Annealer.near_pair_terms`): the slack covers later states whose box, and so whose
+clearance in mesh units, is larger."""
+
 ANGLES = 72
 """Directions (over the full circle) used for the rotated bounding box in the loop."""
 
@@ -407,6 +412,32 @@ class Annealer:
         pen = np.add.reduceat(np.maximum(0.0, -d - g[:, 12]) * g[:, 13], starts)
         return np.minimum(dmin[:m], dmin[m:]), pen[:m] + pen[m:]
 
+    def near_pair_terms(
+        self, t: np.ndarray, ext: np.ndarray, size: float, q: np.ndarray, r: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`pair_terms` for the pairs that may come within the clearance; a bound for the rest.
+
+        The hulls' support values along the ``ANGLES`` directions give, for
+        each pair, the widest gap between their projections: a lower bound
+        of their distance. A pair whose bound exceeds ``FAR_SLACK`` times the
+        clearance (plus its field error) can neither overlap nor fall short
+        of the clearance, in this state or one up to ``FAR_SLACK`` times as
+        large, so its distance terms are not sampled: its bound stands for
+        its distance and its overlap is 0. The cost is unchanged.
+        """
+        if len(q) == 0:
+            return np.zeros(0), np.zeros(0)
+        k = ANGLES
+        p = self.p
+        gap = (-ext[r][:, (np.arange(k) + k // 2) % k] - ext[q]).max(axis=1)
+        c_u = p.clearance_mm / p.fixed_scale if p.fixed_scale > 0 else p.clearance_mm * size
+        near = gap < FAR_SLACK * (c_u + self.gsafe[q, r])
+        d = gap.copy()
+        o = np.zeros(len(q))
+        if near.any():
+            d[near], o[near] = self.pair_terms(t, q[near], r[near])
+        return d, o
+
     def candidates(
         self, ext: np.ndarray, rows: np.ndarray, cols_mask: np.ndarray, adj: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -526,7 +557,7 @@ class Annealer:
                 _al2, _m2, en2 = edge_motions(self.p, b2, y)
                 ex_n = self.exempt(choice, extra=(y, x, en2[k2]), drop=e)
             i, j = self.candidates(ext_n, s, self.rest_mask[e], adj_n)
-            d, o = self.pair_terms(t_n, i, j)
+            d, o = self.near_pair_terms(t_n, ext_n, size_n, i, j)
             block = self.block[e]
             dmin_n = dmin.copy()
             ov_n = ov.copy()

@@ -378,3 +378,27 @@ def test_a_patch_whose_outline_crosses_itself_is_refused_by_name(box_case):
     bad = replace(flat, patches=(flat.patches[0], replace(p, uv=uv), *flat.patches[2:]))
     with pytest.raises(LayoutError, match=r"patch\(es\) \[1\] crosses or touches itself"):
         prepare(bad, graph, mesh, fast_params())
+
+
+def test_far_pairs_are_bounded_not_sampled_and_the_cost_is_unchanged(box_case):
+    from embroform.layout_anneal import FAR_SLACK, Annealer
+
+    mesh, flat, graph, _lay = box_case
+    prep = prepare(flat, graph, mesh, fast_params())
+    ann = Annealer(prep.problem, prep.trees[0])
+    side = float(np.ptp(flat.patches[0].uv, axis=0).max())
+    t = np.stack([np.eye(3)] * 6)
+    for k in range(6):  # the six faces side by side in a row: neighbours touch, the others are a side apart
+        t[k][:2, 2] = flat.patches[0].uv.min(axis=0) - flat.patches[k].uv.min(axis=0) + [k * side, 0.0]
+    ext = ann.extents(t, np.arange(6))
+    size = ann.size_of(ext)
+    q, r = np.triu_indices(6, 1)
+    d_all, o_all = ann.pair_terms(t, q, r)
+    d, o = ann.near_pair_terms(t, ext, size, q, r)
+    c_u = prep.problem.clearance_mm * size
+    limit = FAR_SLACK * (c_u + ann.gsafe[q, r])
+    far = d >= limit
+    assert far.any() and (~far).any()
+    assert np.allclose(d[~far], d_all[~far]) and np.array_equal(o[~far], o_all[~far])
+    assert (d[far] <= d_all[far] + 1e-9).all()  # a lower bound of the sampled distance
+    assert (o_all[far] == 0).all() and (d_all[far] >= c_u + ann.gsafe[q, r][far]).all()  # it costs nothing
