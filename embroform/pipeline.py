@@ -17,7 +17,7 @@ from typing import Any
 
 from ._runners import RUNNERS as _RUNNERS
 from ._runners import RunContext
-from .errors import InputError
+from .errors import Cancelled, EmbroFormError, InputError
 from .params import Params
 from .progress import NEVER, CancelToken, Progress, no_progress
 from .results import atomic_write_text
@@ -126,22 +126,40 @@ def run_pipeline(
     done: list[str] = []
     timings: dict[str, float] = {}
     files: list[Path] = []
-    for stage in stages[: stages.index(last) + 1]:
-        cancel.check()
-        progress(stage, 0.0, "starting")
-        t0 = time.perf_counter()
-        written = _RUNNERS[stage](ctx)
-        timings[stage] = round(time.perf_counter() - t0, 4)
-        done.append(stage)
-        files.extend(written)
-        progress(stage, 1.0, "done")
-        if on_stage_done:
-            on_stage_done(stage, list(written))
-    metrics = dict(ctx.metrics)
-    metrics["stages"] = done
-    metrics["timings_s"] = timings
-    metrics["timings_s"]["total"] = round(sum(timings.values()), 4)
-    metrics_path = out / "metrics.json"
-    atomic_write_text(metrics_path, json.dumps(metrics, indent=2, sort_keys=False) + "\n")
+    stage = ""
+    try:
+        for stage in stages[: stages.index(last) + 1]:
+            cancel.check()
+            progress(stage, 0.0, "starting")
+            t0 = time.perf_counter()
+            written = _RUNNERS[stage](ctx)
+            timings[stage] = round(time.perf_counter() - t0, 4)
+            done.append(stage)
+            files.extend(written)
+            progress(stage, 1.0, "done")
+            if on_stage_done:
+                on_stage_done(stage, list(written))
+    except EmbroFormError as err:
+        # the figures of the stages that ran, and why the next one stopped: a failed run
+        # leaves a record (and replaces any metrics.json of an earlier run in this folder)
+        failure = {"stage": stage, "message": err.message, "hint": err.hint, "cancelled": isinstance(err, Cancelled)}
+        _write_metrics(out, ctx.metrics, done, timings, failure)
+        raise
+    metrics_path, metrics = _write_metrics(out, ctx.metrics, done, timings)
     files.append(metrics_path)
     return PipelineResult(out, tuple(done), metrics, tuple(files))
+
+
+def _write_metrics(
+    out: Path, figures: dict, done: list[str], timings: dict[str, float], failure: dict | None = None
+) -> tuple[Path, dict]:
+    """Write ``metrics.json`` atomically: the stages' figures, the stages run and their times."""
+    metrics = dict(figures)
+    metrics["stages"] = list(done)
+    metrics["timings_s"] = dict(timings)
+    metrics["timings_s"]["total"] = round(sum(timings.values()), 4)
+    if failure is not None:
+        metrics["failed"] = failure
+    path = out / "metrics.json"
+    atomic_write_text(path, json.dumps(metrics, indent=2, sort_keys=False) + "\n")
+    return path, metrics

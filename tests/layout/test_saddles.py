@@ -87,4 +87,9 @@ def test_the_unpackable_knight_says_why(tmp_path):
         run_pipeline(shared_mesh("decimated-knight.off"), tmp_path / "out", params, until="layout")
     assert "saddles" in err.value.hint and "--split-unpackable" in err.value.hint
     assert "--subdivide 2" in err.value.hint
+    # the failed run leaves its figures and why it stopped
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert m["stages"] == ["mesh", "segment", "flatten", "graph"] and m["failed"]["stage"] == "layout"
+    assert m["failed"]["message"] == err.value.message and "saddles" in m["failed"]["hint"]
+    assert m["mesh_saddle_fraction"] > 0.4 and m["failed"]["cancelled"] is False
     assert (tmp_path / "out" / "flat_patches.json").exists()  # the stages before are kept
