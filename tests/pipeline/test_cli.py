@@ -31,6 +31,18 @@ def test_run_until_mesh_writes_metrics(tmp_path, capsys) -> None:
     assert (out / "mesh.json").exists() and (out / "mesh.npz").exists()
 
 
+def test_run_says_when_it_subdivided_the_mesh_and_obeys_subdivide(tmp_path, capsys) -> None:
+    knight = str(shared_mesh("decimated-knight.off"))
+    assert main(["run", knight, "--out", str(tmp_path / "a"), "--until", "mesh"]) == 0
+    out = capsys.readouterr().out
+    assert "mesh: Loop-subdivided 2 times (16000 faces)" in out
+    assert main(["run", knight, "--out", str(tmp_path / "b"), "--until", "mesh", "--subdivide", "0"]) == 0
+    assert "Loop-subdivided" not in capsys.readouterr().out
+    assert json.loads((tmp_path / "b" / "metrics.json").read_text())["faces"] == 1000
+    assert main(["run", knight, "--out", str(tmp_path / "c"), "--until", "mesh", "--subdivide", "1"]) == 0
+    assert json.loads((tmp_path / "c" / "metrics.json").read_text())["mesh_subdivisions"] == 1
+
+
 def test_refused_mesh_is_one_paragraph_without_traceback(tmp_path, capsys) -> None:
     code = main(["run", str(shared_mesh("teapot.obj")), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
@@ -55,6 +67,7 @@ def test_debug_shows_the_exception(tmp_path) -> None:
         (["--set", "nosuch.x=1"], "Unknown parameter group 'nosuch'"),
         (["--set", "layout.nosuch=1"], "Unknown parameter in 'layout'"),
         (["--size-mm", "-5"], "must be positive"),
+        (["--set", "mesh.subdivide=1.5"], "mesh.subdivide must be a whole number"),
     ],
 )
 def test_bad_options_are_refused(tmp_path, capsys, argv, text) -> None:

@@ -166,6 +166,9 @@ def _summary(result) -> None:
         ("embroidery_minutes", "embroidery time (min)"),
     ]
     print(f"Stages run: {', '.join(result.stages_done)} in {m['timings_s']['total']:.1f} s")
+    if m.get("mesh_subdivisions"):
+        # the shape was changed at intake: say so where the designer looks first
+        print(f"  mesh: {m['mesh_repairs'][-1]}")
     for key, label in keys:
         if key in m:
             print(f"  {label:<24} {m[key]}")
