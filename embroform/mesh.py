@@ -178,8 +178,8 @@ def subdivide_crumpled(mesh: Mesh, params: MeshParams) -> Mesh:
         A validated mesh (closed and manifold, so Loop's rules apply everywhere).
     params : MeshParams
         ``subdivide`` (``None`` for automatic), the saddle fractions that
-        start and stop the automatic subdivision, ``max_auto_subdivide`` and
-        ``max_faces``.
+        start and stop the automatic subdivision, ``max_auto_subdivide``,
+        ``auto_subdivide_max_faces`` and ``max_faces``.
 
     Returns
     -------
@@ -197,7 +197,9 @@ def subdivide_crumpled(mesh: Mesh, params: MeshParams) -> Mesh:
         if before <= params.crumpled_saddle_fraction:
             return mesh
         levels, target = params.max_auto_subdivide, params.smooth_saddle_fraction
+        face_cap = min(params.max_faces, params.auto_subdivide_max_faces)
     else:
+        face_cap = params.max_faces
         levels, target = params.subdivide, -1.0
         if mesh.n_faces * 4**levels > params.max_faces:
             raise MeshError(
@@ -207,7 +209,7 @@ def subdivide_crumpled(mesh: Mesh, params: MeshParams) -> Mesh:
             )
     v, f = mesh.vertices, mesh.faces
     done, after = 0, before
-    while done < levels and after > target and len(f) * 4 <= params.max_faces:
+    while done < levels and after > target and len(f) * 4 <= face_cap:
         v, f = trimesh.remesh.subdivide_loop(v, f, iterations=1)
         done += 1
         after = float((np.degrees(vertex_angle_sums(v, f)) > 360.0 + SADDLE_EXCESS_DEG).mean())
@@ -220,6 +222,8 @@ def subdivide_crumpled(mesh: Mesh, params: MeshParams) -> Mesh:
         f"{before:.0%} -> {after:.1%}; the surface moved by {deviation_mean:.2%} of the size on average, "
         f"{deviation:.2%} at most (at sharp tips)"
     )
+    if params.subdivide is None and after > target:
+        note += f"; stopped short of {target:.0%} saddles by the {face_cap} face limit"
     return replace(
         mesh,
         vertices=freeze(np.asarray(v, np.float64)),

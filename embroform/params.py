@@ -173,10 +173,12 @@ class MeshParams:
         ``crumpled_saddle_fraction`` of its vertices saddles (face angles
         summing to over 370 degrees, typical of a heavily decimated mesh), is
         subdivided one level at a time until at most ``smooth_saddle_fraction``
-        are, for at most ``max_auto_subdivide`` levels and ``max_faces``.
+        are, for at most ``max_auto_subdivide`` levels and ``auto_subdivide_max_faces``.
         Crumpled patches curl into their neighbours when flattened, so such a
-        mesh cannot be packed; the Loop surface stays within about 1 % of the
-        input's size (measured and reported as ``Mesh.deviation``). ``0``
+        mesh cannot be packed; the Loop surface moves by a fraction of a
+        percent of the size on average and a few percent at the sharpest tips
+        (the knight: 0.26 % and 3.96 %; measured and reported as
+        ``Mesh.deviation_mean`` and ``Mesh.deviation``). ``0``
         never subdivides; ``N`` applies exactly N levels.
     crumpled_saddle_fraction, smooth_saddle_fraction : float
         Fractions of saddle vertices (0-1) that start and end the automatic
@@ -184,6 +186,10 @@ class MeshParams:
     max_auto_subdivide : int
         Most levels the automatic subdivision applies (each multiplies the
         face count by 4).
+    auto_subdivide_max_faces : int
+        The automatic subdivision stops before a level that would give more
+        faces than this (segmenting grows with the face count; the meshes the
+        pipeline is tuned for have 2 000 to 20 000).
     """
 
     max_faces: int = 200_000
@@ -193,6 +199,7 @@ class MeshParams:
     crumpled_saddle_fraction: float = 0.2
     smooth_saddle_fraction: float = 0.05
     max_auto_subdivide: int = 3
+    auto_subdivide_max_faces: int = 50_000
 
 
 @dataclass(frozen=True)

@@ -55,6 +55,12 @@ def test_a_crumpled_mesh_is_subdivided_until_smooth_and_a_smooth_one_is_left_alo
     assert spot.subdivisions == 0 and spot.n_faces == 5856 and spot.deviation == 0.0
 
 
+def test_automatic_subdivision_stops_at_its_face_limit_and_says_so():
+    knight = load_mesh(shared_mesh("decimated-knight.off"), MeshParams(auto_subdivide_max_faces=10_000))
+    assert knight.subdivisions == 1 and knight.n_faces == 4000
+    assert "stopped short of 5% saddles by the 10000 face limit" in knight.repairs[-1]
+
+
 def test_subdivision_levels_can_be_forced_and_are_bounded():
     box = trimesh.creation.box((1.0, 1.0, 1.0))
     once = mesh_from_arrays(box.vertices, box.faces, "box", MeshParams(subdivide=1))
