@@ -78,6 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         flat = flatten(mesh, seg, params.flatten)
         graph = build_graph(mesh, seg)
         print(f"\n== {name}: {seg.n_patches} patches, {len(graph.boundaries)} boundaries")
+        if mesh.subdivisions:
+            print(f"   intake: {mesh.repairs[-1]}")
         for patience in args.patience:
             run_params = params.replace(layout={"anneal_patience": patience})
             label = f"{name} (patience {patience})" if len(args.patience) > 1 else name
