@@ -412,6 +412,11 @@ class Annealer:
         pen = np.add.reduceat(np.maximum(0.0, -d - g[:, 12]) * g[:, 13], starts)
         return np.minimum(dmin[:m], dmin[m:]), pen[:m] + pen[m:]
 
+    def clearance_units(self, size: float) -> float:
+        """The clearance in mesh units for a state of box size ``size`` (or at the requested scale)."""
+        p = self.p
+        return p.clearance_mm / p.fixed_scale if p.fixed_scale > 0 else p.clearance_mm * size
+
     def near_pair_terms(
         self, t: np.ndarray, ext: np.ndarray, size: float, q: np.ndarray, r: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -428,9 +433,8 @@ class Annealer:
         if len(q) == 0:
             return np.zeros(0), np.zeros(0)
         k = ANGLES
-        p = self.p
         gap = (-ext[r][:, (np.arange(k) + k // 2) % k] - ext[q]).max(axis=1)
-        c_u = p.clearance_mm / p.fixed_scale if p.fixed_scale > 0 else p.clearance_mm * size
+        c_u = self.clearance_units(size)
         near = gap < FAR_SLACK * (c_u + self.gsafe[q, r])
         d = gap.copy()
         o = np.zeros(len(q))
@@ -466,7 +470,7 @@ class Annealer:
         the run (see :meth:`run`).
         """
         p = self.p
-        c_u = p.clearance_mm / p.fixed_scale if p.fixed_scale > 0 else p.clearance_mm * size
+        c_u = self.clearance_units(size)
         mask = self.triu & ~(self.adj if adj is None else adj) & ~exempt
         viol = np.maximum(0.0, c_u + self.gsafe[mask] - dmin[mask]).sum() / c_u if c_u > 0 else 0.0
         # overlap is counted in clearance squares and weighs more than any clearance shortfall

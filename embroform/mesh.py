@@ -212,7 +212,7 @@ def subdivide_crumpled(mesh: Mesh, params: MeshParams) -> Mesh:
     while done < levels and after > target and len(f) * 4 <= face_cap:
         v, f = trimesh.remesh.subdivide_loop(v, f, iterations=1)
         done += 1
-        after = float((np.degrees(vertex_angle_sums(v, f)) > 360.0 + SADDLE_EXCESS_DEG).mean())
+        after = _saddle_fraction(v, f)
     if done == 0:
         return mesh
     worst, mean = surface_deviation(mesh.vertices, mesh.faces, v, f)
@@ -346,7 +346,12 @@ neighbours (the meshes that pack here have under 5 %; decimated-knight.off has 4
 
 def saddle_fraction(mesh: Mesh, excess_deg: float = SADDLE_EXCESS_DEG) -> float:
     """Fraction of the mesh's vertices whose face angles sum to over 360 + ``excess_deg`` degrees."""
-    sums = vertex_angle_sums(mesh.vertices, mesh.faces)
+    return _saddle_fraction(mesh.vertices, mesh.faces, excess_deg)
+
+
+def _saddle_fraction(vertices: np.ndarray, faces: np.ndarray, excess_deg: float = SADDLE_EXCESS_DEG) -> float:
+    """:func:`saddle_fraction` of raw arrays (for meshes being built)."""
+    sums = vertex_angle_sums(vertices, faces)
     return float((np.degrees(sums) > 360.0 + excess_deg).mean()) if len(sums) else 0.0
 
 
@@ -359,7 +364,8 @@ def saddle_advice(mesh: Mesh) -> str:
         f"This mesh is crumpled: {frac:.0%} of its vertices are saddles (face angles summing to more than "
         f"{360 + SADDLE_EXCESS_DEG:g} degrees; meshes that pack have under 5 %), so its flattened patches curl "
         "into their neighbours and splitting rarely helps. Leave the mesh's subdivision automatic (or ask for it "
-        "with --subdivide 2), which smooths it within about 1 % of its shape, or use a smoother mesh of the shape."
+        "with --subdivide 2), which smooths it (the surface moves a fraction of a percent of the size on average, "
+        "a few percent at sharp tips), or use a smoother mesh of the shape."
     )
 
 

@@ -127,20 +127,19 @@ def _room(
     return unit * np.minimum(din, dout)
 
 
-def tunnel_footprints(c: np.ndarray, t: np.ndarray, tp: TunnelParams) -> np.ndarray:
+def tunnel_footprints(c: np.ndarray, t: np.ndarray, tp: TunnelParams, grow: float = 0.0) -> np.ndarray:
     """(k,) shapely Polygons: the footprints of tunnels centred at ``c`` (k, 2) along ``t`` (k, 2).
 
     A footprint is the tunnel's bar: ``length_mm`` along the boundary, from
-    ``d_in`` inside the patch to ``d_out`` beyond it.
+    ``d_in`` inside the patch to ``d_out`` beyond it; ``grow`` (mm) widens it
+    on all four sides (``skirt_margin_mm`` gives the skirt box).
     """
     import shapely
 
-    h = tp.length_mm / 2
+    h = tp.length_mm / 2 + grow
+    lo, hi = tp.d_in_mm + grow, tp.d_out_mm + grow
     n = np.stack([t[:, 1], -t[:, 0]], axis=1)
-    corners = np.stack(
-        [c - h * t - tp.d_in_mm * n, c + h * t - tp.d_in_mm * n, c + h * t + tp.d_out_mm * n, c - h * t + tp.d_out_mm * n],
-        axis=1,
-    )
+    corners = np.stack([c - h * t - lo * n, c + h * t - lo * n, c + h * t + hi * n, c - h * t + hi * n], axis=1)
     return shapely.polygons(corners)
 
 
@@ -161,13 +160,9 @@ def _skirts_and_passes(c: np.ndarray, t: np.ndarray, tp: TunnelParams) -> tuple[
     """
     import shapely
 
-    h, g = tp.length_mm / 2, tp.skirt_margin_mm
+    skirts = tunnel_footprints(c, t, tp, grow=tp.skirt_margin_mm)
     n = np.stack([t[:, 1], -t[:, 0]], axis=1)
-    lo, hi = tp.d_in_mm + g, tp.d_out_mm + g
-    skirts = shapely.polygons(
-        np.stack([c - (h + g) * t - lo * n, c + (h + g) * t - lo * n, c + (h + g) * t + hi * n, c - (h + g) * t + hi * n], axis=1)
-    )
-    reach = h + g + tp.stitch_gap_mm / 2
+    reach = tp.length_mm / 2 + tp.skirt_margin_mm + tp.stitch_gap_mm / 2
     mid = c + n * (tp.d_out_mm / 2)
     passes = shapely.linestrings(np.stack([mid - reach * t, mid + reach * t], axis=1))
     return skirts, passes
