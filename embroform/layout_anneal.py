@@ -22,6 +22,13 @@ edge, and only edges at which they do not overlap (checked exactly) are
 allowed. ``objective="overlap"`` drops the size term (the naive formulation;
 used for the benchmark comparison).
 
+Each state's numeric work (moving the subtree and its hull extents, the box
+size, re-measuring its pairs, the cost) runs in the compiled kernels of
+:mod:`embroform.layout_kernel`, one call each; the vectorised methods here
+(``extents``, ``size_of``, ``pair_terms``, ``near_pair_terms``,
+``candidates``, ``cost``, ``place``) compute the same terms with numpy: they
+evaluate the first state and are the reference the kernels are tested against.
+
 Runs are independent per tree and seeded per tree, so a pool of processes
 gives the same answer as one process.
 """
@@ -36,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import layout_kernel as kernel
 from .errors import Cancelled
 from .layout_geometry import DistanceFields, invert_rigid
 from .progress import CancelToken, Progress
@@ -64,6 +72,9 @@ ANGLES = 72
 """Directions (over the full circle) used for the rotated bounding box in the loop."""
 
 BIG = 1e30
+
+WARM_UP_ITERATIONS = 20
+"""Iterations of the throw-away run that loads the compiled kernels before worker processes fork."""
 
 
 @dataclass(frozen=True)
@@ -238,16 +249,6 @@ def junction_pairs(n: int, hinges: list[tuple[int, int, np.ndarray]]) -> np.ndar
     return out
 
 
-def _inv(m: np.ndarray) -> np.ndarray:
-    """Inverse of one (3, 3) rigid motion."""
-    out = np.empty((3, 3))
-    rt = m[:2, :2].T
-    out[:2, :2] = rt
-    out[:2, 2] = -rt @ m[:2, 2]
-    out[2] = (0.0, 0.0, 1.0)
-    return out
-
-
 def _find(comp: dict[int, int], x: int) -> int:
     """Union-find root of ``x`` (adds ``x`` as its own root if new)."""
     while comp.setdefault(x, x) != x:
@@ -283,7 +284,24 @@ class Annealer:
         self.bnd = np.asarray(usable, dtype=np.int64)
         self.bnd_a = np.asarray([problem.pairs[b][0] for b in usable], dtype=np.int64)
         self.bnd_b = np.asarray([problem.pairs[b][1] for b in usable], dtype=np.int64)
+        scalars = [0.0] * 10
+        scalars[kernel.S_WIDTH] = problem.width_mm
+        scalars[kernel.S_HEIGHT] = problem.height_mm
+        scalars[kernel.S_SIZE_LB] = problem.size_lb
+        scalars[kernel.S_AREA] = problem.area
+        scalars[kernel.S_CLEAR_MM] = problem.clearance_mm
+        scalars[kernel.S_FIXED] = problem.fixed_scale
+        scalars[kernel.S_CAP] = problem.cap
+        scalars[kernel.S_FAR] = FAR_SLACK
+        scalars[kernel.S_OVERLAP_W] = OVERLAP_WEIGHT
+        scalars[kernel.S_BBOX] = 1.0 if objective == "bbox" else 0.0
+        (self.k_hulls, self.k_dirs, self.k_fpar, self.k_values, self.k_samples, self.k_srange, self.k_gsafe,
+         self.k_box, self.k_scal) = kernel.pack(
+            problem.hulls, self.dirs, self.field_par, problem.s_spacing, f.values, problem.samples,
+            problem.s_start, problem.s_count, self.gsafe, self.w_idx, self.h_idx, scalars,
+        )
         self.states = 0
+        self._motions: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._setup(tree)
 
     def _setup(self, tree: Tree) -> None:
@@ -297,7 +315,7 @@ class Annealer:
         for b, u, v in tree.edges:
             self.parent[v] = u
             children[u].append(v)
-            al, m, en = edge_motions(self.p, b, u)
+            al, m, en = self.edge_motions(b, u)
             self.allowed.append(al)
             self.mot.append(m)
             self.ends.append(en)
@@ -317,19 +335,29 @@ class Annealer:
             rest = np.ones(n, dtype=bool)
             rest[sub] = False
             self.rest_mask.append(rest)
-        self.rest_idx = [np.flatnonzero(r) for r in self.rest_mask]
-        # flat indices of the (subtree x rest) block and its transpose in an (n, n) matrix
-        self.block = [
-            np.concatenate([(s[:, None] * n + r[None, :]).ravel(), (r[:, None] * n + s[None, :]).ravel()])
-            for s, r in zip(self.sub, self.rest_idx, strict=True)
-        ]
         # tree edges sharing a patch with each tree edge (junctions can only form among them)
         self.near_edges = []
         for e, (_b, u, v) in enumerate(tree.edges):
             self.near_edges.append([f for f, (_b2, u2, v2) in enumerate(tree.edges) if f != e and {u2, v2} & {u, v}])
         self.movable = np.asarray([e for e, al in enumerate(self.allowed) if len(al) > 1], dtype=np.int64)
+        self.in_sub = [~r for r in self.rest_mask]
+        # the kernels' view of the tree: edge ends and motions padded to the longest edge list
+        self.k_eu = np.asarray([u for _b, u, _v in tree.edges], dtype=np.int64)
+        self.k_ev = np.asarray([v for _b, _u, v in tree.edges], dtype=np.int64)
+        longest = max((len(m) for m in self.mot), default=1)
+        self.k_mot = np.zeros((len(self.mot), longest, 3, 3))
+        for e, m in enumerate(self.mot):
+            self.k_mot[e, : len(m)] = m
         self.kept = np.zeros(len(self.p.allowed), dtype=bool)
         self.kept[[b for b, _u, _v in tree.edges]] = True
+
+    def edge_motions(self, boundary: int, parent: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`edge_motions`, kept for the run: topology moves ask for the same ones again."""
+        key = (boundary, parent)
+        got = self._motions.get(key)
+        if got is None:
+            got = self._motions[key] = edge_motions(self.p, boundary, parent)
+        return got
 
     # ---------------------------------------------------------------- state
     def place(self, choice: np.ndarray) -> np.ndarray:
@@ -514,6 +542,7 @@ class Annealer:
         t, ext, dmin, ov, ex, size, base, pen = self.evaluate(choice)
         heavy = self.p.penalty
         best = (base + heavy * pen, pen, size, choice.copy(), self.tree)
+        t_n, ext_n, dmin_n, ov_n = np.empty_like(t), np.empty_like(ext), np.empty_like(dmin), np.empty_like(ov)
         self.states = 1
         temp = schedule.t0
         n_it = schedule.iterations
@@ -540,11 +569,7 @@ class Annealer:
                 continue
             self.states += 1
             e, s, delta, new_edge = move
-            t_n = t.copy()
-            t_n[s] = np.einsum("ij,sjk->sik", delta, t[s])
-            ext_n = ext.copy()
-            ext_n[s] = self.extents(t_n, s)
-            size_n = self.size_of(ext_n)
+            size_n = kernel.move(t, ext, s, delta, self.k_hulls, self.k_dirs, self.k_box, self.k_scal, t_n, ext_n)
             if self.objective == "bbox" and size_n / self.p.size_lb > threshold:
                 continue
             _b, u, v = self.tree.edges[e]
@@ -558,25 +583,22 @@ class Annealer:
                 adj_n = self.adj.copy()
                 adj_n[u, v] = adj_n[v, u] = False
                 adj_n[x, y] = adj_n[y, x] = True
-                _al2, _m2, en2 = edge_motions(self.p, b2, y)
+                _al2, _m2, en2 = self.edge_motions(b2, y)
                 ex_n = self.exempt(choice, extra=(y, x, en2[k2]), drop=e)
-            i, j = self.candidates(ext_n, s, self.rest_mask[e], adj_n)
-            d, o = self.near_pair_terms(t_n, ext_n, size_n, i, j)
-            block = self.block[e]
-            dmin_n = dmin.copy()
-            ov_n = ov.copy()
-            dmin_n.ravel()[block] = BIG
-            ov_n.ravel()[block] = 0.0
-            dmin_n[i, j] = dmin_n[j, i] = d
-            ov_n[i, j] = ov_n[j, i] = o
-            base_n, pen_n = self.cost(size_n, dmin_n, ov_n, ex_n, adj_n)
+            base_n, pen_n = kernel.pairs_and_cost(
+                t_n, ext_n, size_n, self.in_sub[e], adj_n, ex_n, dmin, ov, self.k_fpar, self.k_values,
+                self.k_samples, self.k_srange, self.k_gsafe, self.k_scal, dmin_n, ov_n,
+            )
             if base_n + weight * pen_n <= threshold:
-                t, ext, dmin, ov, ex, size, base, pen = t_n, ext_n, dmin_n, ov_n, ex_n, size_n, base_n, pen_n
+                # the candidate's buffers become the state's; the old ones are reused next time
+                t, t_n, ext, ext_n = t_n, t, ext_n, ext
+                dmin, dmin_n, ov, ov_n = dmin_n, dmin, ov_n, ov
+                ex, size, base, pen = ex_n, size_n, base_n, pen_n
                 f = base + heavy * pen
                 if new_edge is not None:
                     choice = self._rehinge(e, new_edge, choice)
                 # compose the hinges afresh: products of deltas would drift from rigid motions
-                t = self.place(choice)
+                kernel.place(self.tree.root, self.k_eu, self.k_ev, self.k_mot, choice, t)
                 # the box size breaks ties only for the box objective: overlap-only keeps
                 # the first overlap-free state, as a naive implementation does
                 tie = size < best[2] if self.objective == "bbox" else False
@@ -603,9 +625,9 @@ class Annealer:
                 b2 = int(self.bnd[c])
                 a2, bb2 = int(self.bnd_a[c]), int(self.bnd_b[c])
                 y, x = (a2, bb2) if not ins[a2] else (bb2, a2)
-                al2, m2, _en2 = edge_motions(self.p, b2, y)
+                al2, m2, _en2 = self.edge_motions(b2, y)
                 k2 = int(r[3] * len(al2))
-                delta = t[y] @ m2[k2] @ _inv(t[x])
+                delta = kernel.hinge_delta(t[y], m2[k2], t[x])
                 return e, self.sub[e], delta, (b2, y, x, k2)
         if not len(self.movable):
             return None
@@ -625,7 +647,7 @@ class Annealer:
                 new = (old + 1) % len(al)
         _b, u, v = self.tree.edges[e]
         self._last_new = new
-        delta = t[u] @ self.mot[e][new] @ _inv(t[v])
+        delta = kernel.hinge_delta(t[u], self.mot[e][new], t[v])
         return e, self.sub[e], delta, None
 
     def _rehinge(self, e: int, new_edge: tuple[int, int, int, int], choice: np.ndarray) -> np.ndarray:
@@ -693,8 +715,13 @@ def anneal_trees(
             progress("layout", 0.1 + 0.8 * (k + 1) / len(jobs), f"tree {k + 1}/{len(jobs)} annealed")
         return results
     # fork: workers start at once and need no importable __main__ (scripts,
-    # notebooks); they only run numpy code, so the parent's threads do not matter.
+    # notebooks); they only run numpy and compiled code, so the parent's threads do not matter.
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    if method == "fork":
+        # compile the kernels (first run on a machine) or load them from the cache once, here,
+        # so that the forked workers inherit them instead of each doing it again
+        progress("layout", 0.1, "loading the annealing kernels (compiled on a machine's first run)")
+        Annealer(problem, trees[0], objective).run(Schedule(schedule.t0, schedule.cooling, WARM_UP_ITERATIONS), 0)
     ctx = multiprocessing.get_context(method)
     pool = ctx.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(problem,))
     try:
