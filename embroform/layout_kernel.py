@@ -9,8 +9,8 @@ vectorised reference methods of :class:`embroform.layout_anneal.Annealer`
 which tests compare them against.
 
 The kernels write into buffers the caller owns (no allocation per state) and
-are compiled once per machine (``cache=True`` keeps the machine code next to
-this file, or in numba's cache folder when that is read-only).
+are compiled once per machine (see :func:`_compiled` for where the machine
+code is kept).
 
 Arrays of a problem (see :func:`pack`)::
 
@@ -39,6 +39,19 @@ of the size, total patch area, clearance (mm), requested scale (0: none), box ca
 units), far-pair slack, overlap weight, 1.0 for the box objective (0.0: overlap only)."""
 
 BIG = 1e30
+
+
+def _compiled(fn):
+    """``fn`` compiled with numba, its machine code cached when a cache folder is writable.
+
+    numba keeps the cache in ``__pycache__`` beside this file, or else in the
+    user's cache folder (``NUMBA_CACHE_DIR`` chooses another); where neither
+    can be written, the kernels are compiled again on each run (about 5 s).
+    """
+    try:
+        return njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # no cache locator: nowhere to keep the machine code
+        return njit(nogil=True)(fn)
 
 
 def pack(
@@ -72,7 +85,7 @@ def pack(
     )
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def box_size(ext: np.ndarray, box: np.ndarray, scal: np.ndarray) -> float:
     """Hoop-aspect box size (mesh units per usable mm) from per-patch extents (n, k)."""
     n, k_n = ext.shape
@@ -93,7 +106,7 @@ def box_size(ext: np.ndarray, box: np.ndarray, scal: np.ndarray) -> float:
     return best
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def move(
     t: np.ndarray,
     ext: np.ndarray,
@@ -133,7 +146,7 @@ def move(
     return box_size(ext_out, box, scal)
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def _one_way(
     t: np.ndarray, own: int, oth: int, fpar: np.ndarray, values: np.ndarray, samples: np.ndarray, s_range: np.ndarray
 ) -> tuple[float, float]:
@@ -177,7 +190,7 @@ def _one_way(
     return dmin, pen
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def pair_terms(
     t: np.ndarray, a: int, b: int, fpar: np.ndarray, values: np.ndarray, samples: np.ndarray, s_range: np.ndarray
 ) -> tuple[float, float]:
@@ -187,7 +200,7 @@ def pair_terms(
     return min(d1, d2), p1 + p2
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def pairs_and_cost(
     t: np.ndarray,
     ext: np.ndarray,
@@ -265,7 +278,7 @@ def pairs_and_cost(
     return base, pen
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def place(root: int, eu: np.ndarray, ev: np.ndarray, mot: np.ndarray, choice: np.ndarray, t: np.ndarray) -> None:
     """Compose the hinges: ``t[v] = t[u] @ mot[e, choice[e]]`` for tree edges in BFS order."""
     for i in range(t.shape[0]):
@@ -283,7 +296,7 @@ def place(root: int, eu: np.ndarray, ev: np.ndarray, mot: np.ndarray, choice: np
         t[v, 2, 2] = 1.0
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def hinge_delta(t_parent: np.ndarray, m: np.ndarray, t_child: np.ndarray) -> np.ndarray:
     """The rigid motion ``t_parent @ m @ inverse(t_child)`` that re-hinges a child (3, 3)."""
     a = np.zeros((3, 3))

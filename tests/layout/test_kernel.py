@@ -96,3 +96,18 @@ def test_hinge_delta_is_the_rigid_re_hinging_motion():
     for _ in range(20):
         tp, m, tc = _rigid(rng, 5.0), _rigid(rng, 5.0), _rigid(rng, 5.0)
         assert np.allclose(kernel.hinge_delta(tp, m, tc), tp @ m @ np.linalg.inv(tc), atol=1e-12)
+
+
+def test_kernels_still_compile_where_no_cache_folder_can_be_written(monkeypatch):
+    calls = []
+
+    def fake_njit(**options):
+        calls.append(options)
+        if options.get("cache"):
+            raise RuntimeError("cannot cache function 'f': no locator available for file 'x.py'")
+        return lambda fn: fn
+
+    monkeypatch.setattr(kernel, "njit", fake_njit)
+    f = kernel._compiled(lambda x: x + 1)
+    assert f(1) == 2
+    assert calls == [{"cache": True, "nogil": True}, {"nogil": True}]
