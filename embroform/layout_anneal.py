@@ -618,7 +618,7 @@ class Annealer:
         if self.topology and r[0] < TOPOLOGY_MOVES:
             e = int(r[1] * n_edges)
             _b, u, v = self.tree.edges[e]
-            ins = ~self.rest_mask[e]
+            ins = self.in_sub[e]
             cross = np.flatnonzero((ins[self.bnd_a] != ins[self.bnd_b]) & ~self.kept[self.bnd])
             if len(cross):
                 c = int(cross[int(r[2] * len(cross))])

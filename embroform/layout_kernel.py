@@ -86,6 +86,16 @@ def pack(
 
 
 @_compiled
+def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = a @ b`` for two (3, 3) rigid motions (last rows ``(0, 0, 1)``); ``out`` may not be ``b``."""
+    for i in range(2):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+    out[2, 0] = out[2, 1] = 0.0
+    out[2, 2] = 1.0
+
+
+@_compiled
 def box_size(ext: np.ndarray, box: np.ndarray, scal: np.ndarray) -> float:
     """Hoop-aspect box size (mesh units per usable mm) from per-patch extents (n, k)."""
     n, k_n = ext.shape
@@ -131,9 +141,7 @@ def move(
         for k in range(k_n):
             ext_out[i, k] = ext[i, k]
     for s in sub:
-        for i in range(2):
-            for j in range(3):
-                t_out[s, i, j] = delta[i, 0] * t[s, 0, j] + delta[i, 1] * t[s, 1, j] + delta[i, 2] * t[s, 2, j]
+        _compose(delta, t[s], t_out[s])
         for k in range(k_n):
             ext_out[s, k] = -np.inf
         for h in range(hulls.shape[1]):
@@ -281,28 +289,18 @@ def pairs_and_cost(
 @_compiled
 def place(root: int, eu: np.ndarray, ev: np.ndarray, mot: np.ndarray, choice: np.ndarray, t: np.ndarray) -> None:
     """Compose the hinges: ``t[v] = t[u] @ mot[e, choice[e]]`` for tree edges in BFS order."""
-    for i in range(t.shape[0]):
-        for a in range(3):
-            for b in range(3):
-                t[i, a, b] = 0.0
-    t[root, 0, 0] = t[root, 1, 1] = t[root, 2, 2] = 1.0
+    for a in range(3):  # the root stays put; every other patch is reached by a tree edge
+        for b in range(3):
+            t[root, a, b] = 1.0 if a == b else 0.0
     for e in range(eu.shape[0]):
-        u, v = eu[e], ev[e]
-        m = mot[e, choice[e]]
-        for i in range(2):
-            for j in range(3):
-                t[v, i, j] = t[u, i, 0] * m[0, j] + t[u, i, 1] * m[1, j] + t[u, i, 2] * m[2, j]
-        t[v, 2, 0] = t[v, 2, 1] = 0.0
-        t[v, 2, 2] = 1.0
+        _compose(t[eu[e]], mot[e, choice[e]], t[ev[e]])
 
 
 @_compiled
 def hinge_delta(t_parent: np.ndarray, m: np.ndarray, t_child: np.ndarray) -> np.ndarray:
     """The rigid motion ``t_parent @ m @ inverse(t_child)`` that re-hinges a child (3, 3)."""
-    a = np.zeros((3, 3))
-    for i in range(2):
-        for j in range(3):
-            a[i, j] = t_parent[i, 0] * m[0, j] + t_parent[i, 1] * m[1, j] + t_parent[i, 2] * m[2, j]
+    a = np.empty((3, 3))
+    _compose(t_parent, m, a)
     # inverse(t_child) = [R^T, -R^T x]; a @ inverse(t_child), last row (0, 0, 1)
     out = np.zeros((3, 3))
     cx, cy = t_child[0, 2], t_child[1, 2]
