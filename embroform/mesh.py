@@ -333,6 +333,7 @@ def clean_and_validate(vertices, faces, name: str, sha: str, params: MeshParams,
     if volume < 0:
         tm.invert()
         repairs.append("turned faces outward")
+    _check_genus(tm, name)
     return Mesh(freeze(np.asarray(tm.vertices, np.float64)), freeze(np.asarray(tm.faces, np.int64)), name, sha, tuple(repairs))
 
 
@@ -508,6 +509,34 @@ def _check_topology(v: np.ndarray, f: np.ndarray, name: str, diag: float, repair
             f"The mesh '{name}' cannot become a pull-up object: " + "; ".join(defects) + ".",
             "A pull-up object is cut from one sheet that closes into one watertight body. " + hint,
         )
+
+
+def genus(faces: np.ndarray) -> int:
+    """The genus of a closed, connected, orientable triangle mesh: ``(2 - (V - E + F)) / 2``.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        Triangles of a closed manifold surface (unreferenced vertices are not counted).
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    n_vertices = len(np.unique(f))
+    n_edges = len(np.unique(np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0))
+    return (2 - (n_vertices - n_edges + len(f))) // 2
+
+
+def _check_genus(tm: trimesh.Trimesh, name: str) -> None:
+    """Refuse a closed body with handles: the lacing closes one sheet into a sphere-like body only."""
+    g = genus(tm.faces)
+    if g == 0:
+        return
+    handles = "1 handle (a hole through it, as in a ring or a mug's handle)" if g == 1 else f"{g} handles (holes through it)"
+    raise MeshError(
+        f"The mesh '{name}' has genus {g}: it is closed but has {handles}. A pull-up object is one sheet "
+        "laced shut around a sphere-like body (genus 0), and a sheet cannot close around a handle.",
+        "Close the hole in a modelling tool (fill it, or cut the handle and cap both ends) so the body "
+        "has genus 0, or make the part as separate genus-0 pieces.",
+    )
 
 
 def _repair(v: np.ndarray, f: np.ndarray, diag: float, params: MeshParams) -> tuple[np.ndarray, np.ndarray, list[str]]:

@@ -173,3 +173,21 @@ def test_reads_every_format(tmp_path, ext: str) -> None:
     m = load_mesh(p)
     assert m.n_faces == len(b.faces)
     assert m.to_trimesh().is_watertight
+
+
+def test_torus_refused_at_intake_with_its_genus(tmp_path) -> None:
+    torus = trimesh.creation.torus(major_radius=1.0, minor_radius=0.35)
+    with pytest.raises(MeshError, match="genus 1") as info:
+        mesh_from_arrays(torus.vertices, torus.faces)
+    assert "1 handle" in info.value.message and "genus 0" in info.value.hint
+    path = tmp_path / "ring.stl"
+    torus.export(path)
+    with pytest.raises(MeshError, match="genus 1"):
+        load_mesh(path)
+
+
+def test_genus_of_a_sphere_and_a_box_is_zero() -> None:
+    from embroform.mesh import genus
+
+    assert genus(trimesh.creation.icosphere(subdivisions=2).faces) == 0
+    assert genus(box().faces) == 0
