@@ -19,6 +19,8 @@ surface moved is measured and reported.
 from __future__ import annotations
 
 import hashlib
+import io
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -31,6 +33,9 @@ from .params import MeshParams
 from .results import freeze
 
 FORMATS = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+MAX_COORDINATE = 1e9
+"""Largest coordinate magnitude intake accepts, in file units (a kilometre in micrometres);
+beyond it the squared lengths the checks use lose all precision."""
 REPAIR_HINT = (
     "Run again with --repair to keep the largest body and fill small holes, or fix the mesh in a "
     "modelling tool (for example Blender: Select All, Mesh > Clean Up > Merge by Distance and Fill Holes, "
@@ -118,6 +123,11 @@ def load_mesh(path: str | Path, params: MeshParams | None = None, repair: bool =
         raise MeshError(f"Mesh file '{path}' does not exist.", "Check the path and the file name.")
     if path.is_dir():
         raise MeshError(f"'{path}' is a folder, not a mesh file.", "Give one mesh file (OBJ, STL, PLY, OFF or GLB).")
+    if not path.is_file():
+        raise MeshError(
+            f"'{path}' is not a regular file (a pipe, socket or device): a mesh cannot be read from it.",
+            "Save the mesh to a file and give that file.",
+        )
     if path.suffix.lower() not in FORMATS:
         raise MeshError(
             f"'{path.name}' is not in a mesh format embroform reads.",
@@ -129,19 +139,25 @@ def load_mesh(path: str | Path, params: MeshParams | None = None, repair: bool =
         raise MeshError(f"Mesh file '{path}' could not be read: {exc.strerror}.", "Check the file's permissions.") from exc
     if not data.strip():
         raise MeshError(f"Mesh file '{path}' is empty.", "Export the mesh again.")
+    kind = path.suffix.lower().lstrip(".")
     try:
-        loaded = trimesh.load(path, process=False, force="mesh")
+        if kind == "gltf":  # its buffers are separate files beside it
+            loaded = trimesh.load(path, process=False, force="mesh")
+        else:  # from the bytes already read: the file's name need not be valid UTF-8
+            loaded = trimesh.load(io.BytesIO(data), file_type=kind, process=False, force="mesh")
     except Exception as exc:  # noqa: BLE001 - trimesh raises many types for corrupt files
         raise MeshError(
-            f"Mesh file '{path}' could not be read as {path.suffix.lstrip('.').upper()}: {exc}.",
+            f"Mesh file '{path}' could not be read as {kind.upper()}: {exc}.",
             "Check that the file is a valid mesh and export it again.",
         ) from exc
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise MeshError(
-            f"Mesh file '{path}' contains no triangles.",
-            "Export the mesh with its faces (triangulated), not only points or lines.",
+            f"Mesh file '{path}' contains no triangles that could be read as {kind.upper()}.",
+            "Export the mesh with its faces (triangulated), not only points or lines; if the file is in "
+            "another format than its extension says, give it that format's extension.",
         )
-    mesh = clean_and_validate(loaded.vertices, loaded.faces, path.stem, hashlib.sha256(data).hexdigest(), params, repair)
+    name = os.fsencode(path.stem).decode("utf-8", "replace")
+    mesh = clean_and_validate(loaded.vertices, loaded.faces, name, hashlib.sha256(data).hexdigest(), params, repair)
     return subdivide_crumpled(mesh, params)
 
 
@@ -270,6 +286,16 @@ def clean_and_validate(vertices, faces, name: str, sha: str, params: MeshParams,
                 f"(first at vertex {int(np.flatnonzero(bad)[0])}).",
                 "Fix or delete those vertices in a modelling tool.",
             )
+    used = np.unique(f)
+    too_far = np.abs(v[used]).max(axis=1) > MAX_COORDINATE
+    if too_far.any():
+        first = int(used[np.flatnonzero(too_far)[0]])
+        raise MeshError(
+            f"The mesh '{name}' has {int(too_far.sum())} vertices with coordinates beyond "
+            f"{MAX_COORDINATE:.0e} units (the first, vertex {first}, at {_fmt_point(v[first])}): "
+            "they are corrupt or in the wrong units.",
+            "Fix or delete those vertices in a modelling tool, or export the mesh in smaller units.",
+        )
     if len(f) > params.max_faces:
         raise MeshError(
             f"The mesh '{name}' has {len(f)} faces, more than the limit of {params.max_faces}.",

@@ -180,6 +180,11 @@ def _readable_ext(path: Path) -> bool:
     return True
 
 
+def shown_path(path: str | Path) -> str:
+    """A path as text for the database and the screen: bytes that are not UTF-8 become U+FFFD."""
+    return os.fsencode(path).decode("utf-8", "replace")
+
+
 def check_mesh(path: Path, roots: list[Path], *, repair: bool = False) -> MeshInput:
     """Every submit-time check of one mesh file; raises :class:`SubmitError`."""
     real = check_inside(path, roots)
@@ -197,7 +202,7 @@ def check_mesh(path: Path, roots: list[Path], *, repair: bool = False) -> MeshIn
         load_mesh(real, MeshParams(subdivide=0), repair=repair)  # validation only: no need to subdivide
     except EmbroFormError as exc:
         raise SubmitError(f"The mesh '{path}' was refused: {exc.message}", exc.hint) from exc
-    return MeshInput(real, sha256_file(real), ext, real.stem[:80])
+    return MeshInput(real, sha256_file(real), ext, shown_path(real.stem)[:80])
 
 
 def _check_options(db: JobDB, material: str, hoop: str, priority: int, until: str | None) -> str:
@@ -281,7 +286,7 @@ def enqueue(
                     "INSERT INTO jobs (batch_id, name, mesh_path, mesh_sha256, mesh_file, folder, params, "
                     "material, hoop, priority, state, created_at, updated_at) "
                     "VALUES (?, ?, ?, ?, '', '', ?, ?, ?, ?, 'queued', ?, ?)",
-                    (batch_id, m.name, str(m.path), m.sha256, json.dumps(params), material, hoop,
+                    (batch_id, m.name, shown_path(m.path), m.sha256, json.dumps(params), material, hoop,
                      int(priority), t, t),
                 )
                 job_id = int(cur.lastrowid)
@@ -302,7 +307,7 @@ def enqueue(
                         "INSERT INTO steps (job_id, name, seq, kind, state, instructions) VALUES (?, ?, ?, ?, 'pending', ?)",
                         (job_id, step.value, seq, STEP_KIND[step].value, json.dumps(instr)),
                     )
-                db.event(job_id, "submitted", to_state="queued", mesh=str(m.path), sha256=m.sha256,
+                db.event(job_id, "submitted", to_state="queued", mesh=shown_path(m.path), sha256=m.sha256,
                          material=material, hoop=hoop, priority=priority, batch_id=batch_id, params=params)
                 ids.append(job_id)
     except BaseException:
