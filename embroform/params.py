@@ -600,3 +600,64 @@ class Tolerances:
 def tolerances() -> Tolerances:
     """Tolerances, with ``strict`` from the environment (``EMBROFORM_STRICT``)."""
     return Tolerances(strict=os.environ.get("EMBROFORM_STRICT", "") not in ("", "0"))
+
+
+# --------------------------------------------------------------------- recipes
+
+RECIPE_KEYS = ("seed", "criteria", "size_mm", "subdivide", "split_unpackable", "workers", "set")
+"""What a designer may ask of a run, as ``embroform run`` and ``embroform submit`` accept it:
+``seed`` (int), ``criteria`` (a :data:`CRITERIA` name), ``size_mm`` (float or None),
+``subdivide`` (levels 0-4, or None for automatic), ``split_unpackable`` (bool), ``workers``
+(layout processes, or None for the default) and ``set`` (a list of ``GROUP.KEY=VALUE`` overrides)."""
+
+
+def _parse_value(text: str) -> Any:
+    low = text.lower()
+    if low in ("none", "null"):
+        return None
+    if low in ("true", "false"):
+        return low == "true"
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def params_from_recipe(
+    recipe: dict[str, Any], *, hoop: str = DEFAULT_HOOP, material: str = DEFAULT_MATERIAL,
+    material_settings: Material | None = None,
+) -> Params:
+    """The pipeline parameters of a recipe (see :data:`RECIPE_KEYS`); one builder for ``run`` and jobs.
+
+    Raises
+    ------
+    ParamsError
+        For an unknown key, criteria, group or field, or a value the parameters refuse.
+    """
+    unknown = sorted(set(recipe) - set(RECIPE_KEYS))
+    if unknown:
+        raise ParamsError(f"Unknown recipe option(s): {', '.join(unknown)}.", f"Use: {', '.join(RECIPE_KEYS)}.")
+    criteria = recipe.get("criteria") or DEFAULT_CRITERIA
+    if criteria not in CRITERIA:
+        raise ParamsError(f"Unknown merge-point criteria '{criteria}'.", f"Use one of: {', '.join(CRITERIA)}.")
+    groups: dict[str, dict[str, Any]] = {}
+    for item in recipe.get("set") or ():
+        key, sep, value = str(item).partition("=")
+        group, dot, name = key.partition(".")
+        if not sep or not dot:
+            raise ParamsError(f"--set '{item}' is not GROUP.KEY=VALUE.", "For example --set layout.anneal_max_iter=500.")
+        groups.setdefault(group, {})[name] = _parse_value(value)
+    layout = groups.setdefault("layout", {})
+    if recipe.get("size_mm") is not None:
+        layout["size_mm"] = float(recipe["size_mm"])
+    if recipe.get("split_unpackable"):
+        layout["split_unpackable"] = True
+    if recipe.get("workers") is not None:
+        layout["workers"] = int(recipe["workers"])
+    if recipe.get("subdivide") is not None:
+        groups.setdefault("mesh", {})["subdivide"] = int(recipe["subdivide"])
+    params = Params(seed=int(recipe.get("seed") or 0), hoop=parse_hoop(hoop), material=material,
+                    points=CRITERIA[criteria], material_settings=material_settings)
+    return params.replace(**{g: v for g, v in groups.items() if v})

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from embroform.errors import EmbroFormError
-from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL, MATERIALS, parse_hoop
+from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL, MATERIALS, params_from_recipe, parse_hoop
 
 from . import states
 from .db import JobDB, now
@@ -234,15 +234,17 @@ def submit(
     hoop: str = DEFAULT_HOOP,
     priority: int = 0,
     until: str | None = None,
-    seed: int = 0,
     repair: bool = False,
+    recipe: dict[str, Any] | None = None,
     roots: list[Path] | None = None,
 ) -> Submission:
     """Check and queue one or many meshes; all or nothing.
 
     Every mesh is checked (inside an allowed folder, a readable mesh format,
-    loadable and valid) and every option (material, hoop, stage) before
-    anything is written; then all jobs are inserted in one transaction.
+    loadable and valid) and every option (material, hoop, stage, the recipe of
+    :data:`embroform.params.RECIPE_KEYS`) before anything is written; then all
+    jobs are inserted in one transaction. The worker builds the job's
+    parameters from the stored recipe with the same builder as ``embroform run``.
 
     Raises
     ------
@@ -250,10 +252,15 @@ def submit(
         For the first refused input or option; nothing is queued.
     """
     spec = _check_options(db, material, hoop, priority, until)
+    recipe = dict(recipe or {})
+    try:
+        params_from_recipe(recipe, hoop=spec, material=db.material(material)["preset"])
+    except EmbroFormError as exc:
+        raise SubmitError(exc.message, exc.hint) from exc
     files, is_batch = expand_inputs(inputs)
     allowed = roots if roots is not None else mesh_roots(db)
     meshes = [check_mesh(f, allowed, repair=repair) for f in files]
-    params = {"until": until, "seed": int(seed), "repair": bool(repair)}
+    params = {"until": until, "repair": bool(repair), **recipe}
     return enqueue(db, meshes, material=material, hoop=spec, priority=priority,
                    params=params, batch_id=uuid.uuid4().hex[:12] if is_batch else None)
 

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from embroform.errors import Cancelled, EmbroFormError
-from embroform.params import MATERIALS, LaserSetting, Material, Params, parse_hoop
+from embroform.params import MATERIALS, RECIPE_KEYS, LaserSetting, Material, Params, params_from_recipe
 from embroform.progress import CancelToken
 
 from . import queue
@@ -74,8 +74,8 @@ def job_params(db: JobDB, job: dict[str, Any]) -> Params:
             f"The material '{row['key']}' in the job database has unreadable settings ({exc}).",
             "Edit the material again with power_pct, speed_mm_min, speed_pct, passes and frequency_hz.",
         ) from exc
-    return Params(seed=int(job["params"].get("seed", 0)), hoop=parse_hoop(job["hoop"]),
-                  material=preset, material_settings=edited)
+    recipe = {k: v for k, v in job["params"].items() if k in RECIPE_KEYS}
+    return params_from_recipe(recipe, hoop=job["hoop"], material=preset, material_settings=edited)
 
 
 class _Heartbeat(threading.Thread):

@@ -173,9 +173,10 @@ class JobsBackend:
         return job_preview(detail.folder)
 
     # ---------------------------------------------------------------- changing
-    def submit(self, paths: Sequence[Path], material: str, hoop: str, priority: int = 0) -> list[int]:
+    def submit(self, paths: Sequence[Path], material: str, hoop: str, priority: int = 0,
+               recipe: dict | None = None) -> list[int]:
         sub = queue.submit(self.db, [Path(p) for p in paths], material=material, hoop=hoop,
-                           priority=int(priority), until=self.until, roots=self.mesh_roots)
+                           priority=int(priority), until=self.until, recipe=recipe, roots=self.mesh_roots)
         return list(sub.job_ids)
 
     def cancel(self, job_id: int) -> None:

@@ -325,7 +325,7 @@ class DashboardApp(App[None]):
         def submitted(req: SubmitRequest | None) -> None:
             if req is not None:
                 self.call_backend("submit", self.backend.submit, list(req.paths), req.material, req.hoop,
-                                  req.priority, done=lambda ids: "Queued job(s) " + ", ".join(map(str, ids)) + ".")
+                                  req.priority, req.recipe, done=lambda ids: "Queued job(s) " + ", ".join(map(str, ids)) + ".")
 
         self.push_screen(SubmitScreen(self.start_dir, self.material_keys, self.hoop_names), submitted)
 

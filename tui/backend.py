@@ -241,8 +241,9 @@ class Backend(Protocol):
         """The job's furthest stage picture (``tui.preview_data.job_preview`` of its folder)."""
 
     # ---------------------------------------------------------------- changing
-    def submit(self, paths: Sequence[Path], material: str, hoop: str, priority: int = 0) -> list[int]:
-        """Queue meshes (a folder is a batch); returns the new job ids."""
+    def submit(self, paths: Sequence[Path], material: str, hoop: str, priority: int = 0,
+               recipe: dict | None = None) -> list[int]:
+        """Queue meshes (a folder is a batch) with a recipe of ``run`` options; returns the new job ids."""
 
     def cancel(self, job_id: int) -> None:
         """Cancel a job (its compute stops at the next check)."""

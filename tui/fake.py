@@ -205,7 +205,8 @@ class FakeBackend:
             self._set_job(job_id, state=state, step=at)
             return job_id
 
-    def submit(self, paths: Sequence[Path], material: str, hoop: str, priority: int = 0) -> list[int]:
+    def submit(self, paths: Sequence[Path], material: str, hoop: str, priority: int = 0,
+               recipe: dict | None = None) -> list[int]:
         if material not in self.materials():
             raise FakeError(f"Unknown material '{material}'.", f"Use one of: {', '.join(self.materials())}.")
         missing = [str(p) for p in paths if not Path(p).is_file()]

@@ -143,3 +143,34 @@ def test_unavailable_stage_is_refused(db, meshes, monkeypatch):
     with pytest.raises(SubmitError, match="not available"):
         queue.submit(db, [meshes / "ball.obj"], roots=[meshes], until="export")
     _nothing_queued(db)
+
+
+def test_the_recipe_of_run_is_stored_and_the_worker_builds_the_same_params(db, meshes, monkeypatch):
+    from embroform.params import params_from_recipe
+    from jobs.worker import job_params
+    from tui.cli import build_parser, main
+    from tui.cli.pipeline_cmds import recipe_from_args
+
+    options = ["--criteria", "top10-10mm", "--size-mm", "90", "--subdivide", "1", "--seed", "7",
+               "--set", "layout.anneal_max_iter=300", "--set", "stitch.machine_speed_spm=500", "--hoop", "200x200"]
+    monkeypatch.setenv("EMBROFORM_MESH_ROOTS", str(meshes))
+    assert main(["--data-dir", str(db.data_dir), "submit", str(meshes / "ball.obj"), *options]) == 0
+    job = db.jobs()[0]
+    assert job["params"]["criteria"] == "top10-10mm" and job["params"]["set"][0] == "layout.anneal_max_iter=300"
+    run_args = build_parser().parse_args(["run", "x.obj", "--out", "o", *options])
+    expected = params_from_recipe(recipe_from_args(run_args), hoop="200x200", material="felt")
+    built = job_params(db, job)
+    assert built.replace(material_settings=None) == expected
+    assert (built.layout.size_mm, built.layout.anneal_max_iter, built.mesh.subdivide, built.seed) == (90.0, 300, 1, 7)
+
+
+@pytest.mark.parametrize("recipe, match", [
+    ({"set": ["layout.no_such_field=1"]}, "Unknown parameter in 'layout'"),
+    ({"set": ["nonsense"]}, "is not GROUP.KEY=VALUE"),
+    ({"criteria": "top50"}, "Unknown merge-point criteria"),
+    ({"size_mm": -5}, "size"),
+])
+def test_a_bad_recipe_is_refused_before_anything_is_queued(db, meshes, recipe, match):
+    with pytest.raises(SubmitError, match=match):
+        queue.submit(db, [meshes / "ball.obj"], roots=[meshes], recipe=recipe)
+    _nothing_queued(db)

@@ -204,3 +204,24 @@ async def test_restart_shows_a_step_the_dead_dashboard_left_started_as_needs_att
         await answer_yes(pilot, app)  # the checklist was not ticked: asked first
         await wait_until(pilot, lambda: app.detail.step("laser_cut").state == "done", what="confirmed")
         assert app.detail.current.name == "stabiliser"
+
+
+async def test_submit_dialog_takes_the_options_of_run(make_real, make_app, mesh_file) -> None:
+    backend = make_real()
+    app = make_app(backend)
+    async with app.run_test(size=(80, 24)) as pilot:
+        await wait_until(pilot, lambda: app.started, what="backend started")
+        await pilot.press("n")
+        await wait_until(pilot, lambda: isinstance(app.screen, SubmitScreen))
+        app.screen.query_one("#path").value = str(mesh_file)
+        app.screen.query_one("#options").value = "--criteria top10 --size-mm 80 --set nonsense"
+        await pilot.click("#ok")
+        await pilot.pause()
+        assert isinstance(app.screen, SubmitScreen)
+        assert "is not GROUP.KEY=VALUE" in str(app.screen.query_one("#submit-error").render())
+        app.screen.query_one("#options").value = "--criteria top10 --size-mm 80 --set layout.anneal_max_iter=50"
+        await pilot.click("#ok")
+        await wait_until(pilot, lambda: backend.jobs(), what="job submitted")
+    with JobDB.in_folder(backend.data_dir) as db:
+        params = db.jobs()[0]["params"]
+    assert (params["criteria"], params["size_mm"], params["set"]) == ("top10", 80.0, ["layout.anneal_max_iter=50"])

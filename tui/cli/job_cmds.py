@@ -20,6 +20,7 @@ from jobs.db import JobDB
 from jobs.states import ALL_STEPS, PHYSICAL_STEPS
 
 from .common import data_dir
+from .pipeline_cmds import add_recipe_args, recipe_from_args
 
 _STAGES = ("mesh", "segment", "flatten", "graph", "layout", "points", "areas", "route", "stitches", "export")
 
@@ -43,7 +44,7 @@ def _print_json(value: Any) -> None:
 def cmd_submit(args: argparse.Namespace) -> int:
     with _open(args) as db:
         sub = queue.submit(db, args.mesh, material=args.material, hoop=args.hoop, priority=args.priority,
-                           until=args.until, seed=args.seed, repair=args.repair)
+                           until=args.until, repair=args.repair, recipe=recipe_from_args(args))
     if args.json:
         _print_json({"job_ids": list(sub.job_ids), "batch_id": sub.batch_id})
     else:
@@ -259,8 +260,8 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     p.add_argument("--hoop", default=DEFAULT_HOOP, help=f"hoop preset or WxH in mm ({', '.join(HOOPS)}; default {DEFAULT_HOOP})")
     p.add_argument("--priority", type=int, default=0, help="higher runs first (default 0)")
     p.add_argument("--until", choices=_STAGES, default=None, help="last pipeline stage to run (default: all available)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the pipeline (default 0)")
     p.add_argument("--repair", action="store_true", help="apply the safe mesh repairs")
+    add_recipe_args(p)
     p.add_argument("--json", action="store_true", help="print {job_ids, batch_id} as JSON")
     p.set_defaults(func=cmd_submit)
 

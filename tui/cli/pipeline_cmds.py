@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 
-from embroform.errors import InputError, ParamsError
-from embroform.params import CRITERIA, DEFAULT_CRITERIA, HOOPS, MATERIALS, Params, parse_hoop
+from embroform.errors import InputError
+from embroform.params import CRITERIA, DEFAULT_CRITERIA, HOOPS, MATERIALS, params_from_recipe
 from embroform.pipeline import STAGES
 from embroform.progress import no_progress
 
@@ -36,22 +37,11 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     p.add_argument("mesh", metavar="MESH", help="mesh file, or example:egg|pebble|cone")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     p.add_argument("--until", choices=STAGES, metavar="STAGE", help=f"stop after this stage ({', '.join(STAGES)})")
-    p.add_argument("--seed", type=int, default=0, help="seed for every random choice (default 0)")
     p.add_argument("--labels", metavar="FILE", help="face labels file (EvoDevelop format: one integer per face) instead of the built-in segmentation")
     p.add_argument("--repair", action="store_true", help="keep the largest body and fill small holes before validating")
-    p.add_argument(
-        "--subdivide", default="auto", choices=["auto", "0", "1", "2", "3", "4"], metavar="auto|N",
-        help="Loop subdivision levels after intake: auto (default) subdivides a crumpled mesh, one whose vertices "
-        "are mostly saddles as in a heavily decimated mesh, until it can be flattened into packable patches; "
-        "0 keeps the mesh as it is",
-    )
     p.add_argument("--hoop", default="bernina-jumbo", metavar="NAME|WxH", help=f"embroidery hoop: {', '.join(HOOPS)}, or a custom field WIDTHxHEIGHT in mm (default bernina-jumbo, 260x400)")
-    p.add_argument("--size-mm", type=float, metavar="N", help="requested largest dimension of the finished object in mm (default: as large as the hoop allows)")
-    p.add_argument("--split-unpackable", action="store_true", help="if the patches cannot be packed without overlap, split the offending patch along the collision and pack again (reports what it split)")
-    p.add_argument("-j", "--workers", type=int, default=None, metavar="N", help="processes for the layout annealing (default: one per core)")
     p.add_argument("--material", default="felt", choices=sorted(MATERIALS), help="sheet material preset (default felt)")
-    p.add_argument("--criteria", default=DEFAULT_CRITERIA, choices=sorted(CRITERIA), help="merge-point criteria of the paper's Figure 13 (default top10-20mm)")
-    p.add_argument("--set", action="append", default=[], metavar="GROUP.KEY=VALUE", help="override any parameter, e.g. --set layout.anneal_max_iter=500 (repeatable)")
+    add_recipe_args(p)
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout at the end")
     p.set_defaults(func=cmd_run)
 
@@ -66,39 +56,54 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     e.set_defaults(func=cmd_example)
 
 
-def _parse_value(text: str):
-    low = text.lower()
-    if low in ("none", "null"):
-        return None
-    if low in ("true", "false"):
-        return low == "true"
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    return text
+def add_recipe_args(p: argparse.ArgumentParser) -> None:
+    """The options that shape a run (:data:`embroform.params.RECIPE_KEYS`), for ``run`` and ``submit``."""
+    p.add_argument("--seed", type=int, default=0, help="seed for every random choice (default 0)")
+    p.add_argument(
+        "--subdivide", default="auto", choices=["auto", "0", "1", "2", "3", "4"], metavar="auto|N",
+        help="Loop subdivision levels after intake: auto (default) subdivides a crumpled mesh, one whose vertices "
+        "are mostly saddles as in a heavily decimated mesh, until it can be flattened into packable patches; "
+        "0 keeps the mesh as it is",
+    )
+    p.add_argument("--size-mm", type=float, metavar="N", help="requested largest dimension of the finished object in mm (default: as large as the hoop allows)")
+    p.add_argument("--split-unpackable", action="store_true", help="if the patches cannot be packed without overlap, split the offending patch along the collision and pack again (reports what it split)")
+    p.add_argument("-j", "--workers", type=int, default=None, metavar="N", help="processes for the layout annealing (default: one per core, at most 2)")
+    p.add_argument("--criteria", default=DEFAULT_CRITERIA, choices=sorted(CRITERIA), help="merge-point criteria of the paper's Figure 13 (default top10-20mm)")
+    p.add_argument("--set", action="append", default=[], metavar="GROUP.KEY=VALUE", help="override any parameter, e.g. --set layout.anneal_max_iter=500 (repeatable)")
 
 
-def params_from_args(args: argparse.Namespace) -> Params:
-    """Build ``Params`` from the run options (shared with ``submit``)."""
-    params = Params(seed=args.seed, hoop=parse_hoop(args.hoop), material=args.material, points=CRITERIA[args.criteria])
-    groups: dict[str, dict] = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        group, dot, field = key.partition(".")
-        if not sep or not dot:
-            raise ParamsError(f"--set '{item}' is not GROUP.KEY=VALUE.", "For example --set layout.anneal_max_iter=500.")
-        groups.setdefault(group, {})[field] = _parse_value(value)
-    if args.size_mm is not None:
-        groups.setdefault("layout", {})["size_mm"] = args.size_mm
-    if getattr(args, "subdivide", "auto") != "auto":
-        groups.setdefault("mesh", {})["subdivide"] = int(args.subdivide)
-    if getattr(args, "split_unpackable", False):
-        groups.setdefault("layout", {})["split_unpackable"] = True
-    if getattr(args, "workers", None) is not None:
-        groups.setdefault("layout", {})["workers"] = args.workers
-    return params.replace(**groups) if groups else params
+class _OptionsParser(argparse.ArgumentParser):
+    def error(self, message: str):  # raise instead of exiting: the dashboard shows the message
+        raise InputError(f"The options are not understood: {message}.",
+                         "Use the options of 'embroform run', e.g. --criteria top10 --size-mm 90.")
+
+
+def parse_recipe_options(text: str) -> dict:
+    """The recipe that a line of ``run`` options asks for (the dashboard's submit dialog).
+
+    Raises
+    ------
+    InputError
+        For an option ``embroform run`` does not accept or a malformed value.
+    """
+    parser = _OptionsParser(prog="options", add_help=False)
+    add_recipe_args(parser)
+    try:
+        words = shlex.split(text)
+    except ValueError as exc:
+        raise InputError(f"The options are not understood: {exc}.", "Close the quotes.") from exc
+    recipe = recipe_from_args(parser.parse_args(words))
+    params_from_recipe(recipe)  # refuse a bad --set here, while the dialog is open
+    return recipe
+
+
+def recipe_from_args(args: argparse.Namespace) -> dict:
+    """The recipe (:data:`embroform.params.RECIPE_KEYS`) that the options of :func:`add_recipe_args` ask for."""
+    return {
+        "seed": args.seed, "criteria": args.criteria, "size_mm": args.size_mm,
+        "subdivide": None if args.subdivide == "auto" else int(args.subdivide),
+        "split_unpackable": bool(args.split_unpackable), "workers": args.workers, "set": list(args.set),
+    }
 
 
 def resolve_mesh_arg(mesh: str, work_dir: Path) -> Path:
@@ -119,7 +124,7 @@ def resolve_mesh_arg(mesh: str, work_dir: Path) -> Path:
 def cmd_run(args: argparse.Namespace) -> int:
     from embroform.pipeline import run_pipeline
 
-    params = params_from_args(args)
+    params = params_from_recipe(recipe_from_args(args), hoop=args.hoop, material=args.material)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out '{out}' exists and is not a folder.", "Give a folder path.")

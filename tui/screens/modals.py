@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from textual.app import ComposeResult
@@ -11,6 +11,10 @@ from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.screen import ModalScreen
 from textual.widgets import Button, DirectoryTree, Input, Label, Select, Static
+
+from embroform.errors import EmbroFormError
+
+from ..cli.pipeline_cmds import parse_recipe_options
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")
 
@@ -112,6 +116,8 @@ class SubmitRequest:
     material: str
     hoop: str
     priority: int
+    recipe: dict = field(default_factory=dict)
+    """The recipe (:data:`embroform.params.RECIPE_KEYS`) of the options line."""
 
 
 class SubmitScreen(ModalScreen[SubmitRequest | None]):
@@ -142,6 +148,8 @@ class SubmitScreen(ModalScreen[SubmitRequest | None]):
                              value=self.hoop_names[0] if self.hoop_names else Select.NULL,
                              allow_blank=False, compact=True)
                 yield Input("0", placeholder="priority", id="priority", type="integer", compact=True)
+            yield Input(placeholder="options as for 'embroform run', e.g. --criteria top10 --size-mm 90",
+                        id="options", compact=True)
             yield Static("", markup=False, id="submit-error")
             with Horizontal(classes="buttons"):
                 yield Button("Submit", id="ok", variant="primary")
@@ -184,9 +192,14 @@ class SubmitScreen(ModalScreen[SubmitRequest | None]):
         except ValueError:
             error.update("The priority must be a whole number.")
             return
+        try:
+            recipe = parse_recipe_options(self.query_one("#options", Input).value)
+        except EmbroFormError as exc:
+            error.update(f"{exc.message} {exc.hint}")
+            return
         material = self.query_one("#material", Select).value
         hoop = self.query_one("#hoop", Select).value
-        self.dismiss(SubmitRequest(paths, str(material), str(hoop), priority))
+        self.dismiss(SubmitRequest(paths, str(material), str(hoop), priority, recipe))
 
     def action_dismiss_none(self) -> None:
         self.dismiss(None)
