@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from .errors import StageError
+from .fabrication import COLOUR_STOP_INSTRUCTION
 from .params import Params, StitchParams, TunnelParams
 from .progress import NEVER, CancelToken, Progress, no_progress
 from .results import freeze
@@ -78,13 +79,6 @@ LACING_COLOUR = "#7b2d8e"
 TUNNEL_COLOUR = "#d0202a"
 """Red, as in the paper's figures."""
 
-COLOUR_STOP_INSTRUCTION = (
-    "Colour stop after the lacing: cut the lacing top thread by hand, leaving a "
-    "tail of at least 10 cm (it is the pull string; do not let the machine trim "
-    "it). Change the top thread to the tunnel thread. Change the bobbin: take out "
-    "the removable (or water-soluble) lacing bobbin and put in a bobbin of normal "
-    "thread for the tunnels. Then continue."
-)
 
 EXP_MAX_MOVE_UNITS = 127
 """EXP's largest move per record in 0.1 mm; the plan's jump figure uses it."""

@@ -28,6 +28,7 @@ from sqlite_utils import Database
 
 from .errors import DatabaseError, JobNotFound
 from .schema import SCHEMA_VERSION, migrations, schema_version
+from .states import ALL_STEPS
 
 DB_NAME = "jobs.db"
 
@@ -263,7 +264,7 @@ class JobDB:
     def step(self, job_id: int, name: str) -> dict[str, Any]:
         rows = self.query("SELECT * FROM steps WHERE job_id = ? AND name = ?", (int(job_id), str(name)))
         if not rows:
-            raise JobNotFound(f"Job {job_id} has no step '{name}'.", "Steps: compute, laser_cut, stabiliser, engrave, embroider, wash.")
+            raise JobNotFound(f"Job {job_id} has no step '{name}'.", "Steps: " + ", ".join(ALL_STEPS) + ".")
         return rows[0]
 
     def events(self, job_id: int | None = None) -> list[dict[str, Any]]:

@@ -21,7 +21,13 @@ from pathlib import Path
 from typing import Any
 
 from embroform.errors import EmbroFormError
-from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL, MATERIALS, params_from_recipe, parse_hoop
+from embroform.params import (
+    DEFAULT_HOOP,
+    DEFAULT_MATERIAL,
+    MATERIALS,
+    params_from_recipe,
+    parse_hoop,
+)
 
 from . import states
 from .db import JobDB, now

@@ -18,14 +18,15 @@ from sqlite_utils.migrations import Migrations
 
 from embroform.params import MATERIALS, Material
 
+from .states import DEVICE_KIND, JobState, StepKind, StepState
+
 SCHEMA_VERSION = 2
 """The newest schema this code knows; a database with a higher version is refused."""
 
-JOB_STATES = (
-    "queued", "computing", "ready", "laser_cut", "stabiliser", "engrave", "embroider",
-    "wash", "done", "failed", "cancelled", "needs_attention",
-)
-STEP_STATES = ("pending", "started", "done", "failed", "needs_attention", "cancelled")
+JOB_STATES = tuple(s.value for s in JobState)
+STEP_STATES = tuple(s.value for s in StepState)
+STEP_KINDS = tuple(k.value for k in StepKind)
+DEVICE_KINDS = tuple(sorted(set(DEVICE_KIND.values())))
 
 migrations = Migrations("embroform.jobs")
 
@@ -68,7 +69,7 @@ def m0001_initial(db: Database) -> None:
         CREATE TABLE devices (
             id INTEGER PRIMARY KEY AUTOINCREMENT,
             name TEXT NOT NULL UNIQUE,
-            kind TEXT NOT NULL CHECK (kind IN ('laser', 'embroidery')),
+            kind TEXT NOT NULL CHECK (kind IN {_in(DEVICE_KINDS)}),
             model TEXT NOT NULL DEFAULT '',
             connection TEXT NOT NULL DEFAULT '',
             settings TEXT NOT NULL DEFAULT '{{}}',
@@ -108,7 +109,7 @@ def m0001_initial(db: Database) -> None:
             job_id INTEGER NOT NULL REFERENCES jobs(id),
             name TEXT NOT NULL,
             seq INTEGER NOT NULL,
-            kind TEXT NOT NULL CHECK (kind IN ('compute', 'machine', 'manual')),
+            kind TEXT NOT NULL CHECK (kind IN {_in(STEP_KINDS)}),
             state TEXT NOT NULL CHECK (state IN {_in(STEP_STATES)}),
             attempts INTEGER NOT NULL DEFAULT 0,
             started_at REAL,

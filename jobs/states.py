@@ -1,7 +1,8 @@
 """Job and step states, and the transition rules of the step machine.
 
-A job walks ``queued → computing → ready → laser_cut → stabiliser → engrave →
-embroider → wash → done``. Beside that line are ``failed`` (the pipeline
+A job walks ``queued → computing → ready →`` the physical steps of
+:data:`embroform.fabrication.STEPS` (``laser_cut → stabiliser → engrave →
+embroider → wash``) ``→ done``. Beside that line are ``failed`` (the pipeline
 raised), ``cancelled`` (terminal) and ``needs_attention`` (a physical step was
 interrupted or its machine reported a fault: the operator must confirm it
 finished or redo it).
@@ -15,43 +16,20 @@ from __future__ import annotations
 
 from enum import StrEnum
 
+from embroform import fabrication
+from embroform.fabrication import StepKind
+
 from .errors import TransitionError
 
+_CATALOGUE = fabrication.STEPS
 
-class JobState(StrEnum):
-    """Where a job is in its life."""
+JobState = StrEnum("JobState", [(n.upper(), n) for n in (
+    "queued", "computing", "ready", *(s.name for s in fabrication.physical_steps()),
+    "done", "failed", "cancelled", "needs_attention")])
+JobState.__doc__ = "Where a job is in its life: the line of the catalogue's steps, and the states beside it."
 
-    QUEUED = "queued"
-    COMPUTING = "computing"
-    READY = "ready"
-    LASER_CUT = "laser_cut"
-    STABILISER = "stabiliser"
-    ENGRAVE = "engrave"
-    EMBROIDER = "embroider"
-    WASH = "wash"
-    DONE = "done"
-    FAILED = "failed"
-    CANCELLED = "cancelled"
-    NEEDS_ATTENTION = "needs_attention"
-
-
-class StepName(StrEnum):
-    """The steps of a job: one compute step, then the physical steps of paper 5.2."""
-
-    COMPUTE = "compute"
-    LASER_CUT = "laser_cut"
-    STABILISER = "stabiliser"
-    ENGRAVE = "engrave"
-    EMBROIDER = "embroider"
-    WASH = "wash"
-
-
-class StepKind(StrEnum):
-    """How a step is carried out."""
-
-    COMPUTE = "compute"  # the pipeline, in a worker; may run more than once (idempotent)
-    MACHINE = "machine"  # sent to a machine; runs at most once
-    MANUAL = "manual"  # done by the operator's hands; runs at most once
+StepName = StrEnum("StepName", [(s.name.upper(), s.name) for s in _CATALOGUE])
+StepName.__doc__ = "The steps of a job (embroform.fabrication.STEPS): compute, then the physical steps."
 
 
 class StepState(StrEnum):
@@ -65,31 +43,14 @@ class StepState(StrEnum):
     CANCELLED = "cancelled"
 
 
-PHYSICAL_STEPS: tuple[StepName, ...] = (
-    StepName.LASER_CUT,
-    StepName.STABILISER,
-    StepName.ENGRAVE,
-    StepName.EMBROIDER,
-    StepName.WASH,
-)
-"""The physical steps in the order of paper section 5.2."""
+PHYSICAL_STEPS: tuple[StepName, ...] = tuple(StepName(s.name) for s in fabrication.physical_steps())
+"""The physical steps in the catalogue's order (paper section 5.2)."""
 
-ALL_STEPS: tuple[StepName, ...] = (StepName.COMPUTE, *PHYSICAL_STEPS)
+ALL_STEPS: tuple[StepName, ...] = tuple(StepName(s.name) for s in _CATALOGUE)
 
-STEP_KIND: dict[StepName, StepKind] = {
-    StepName.COMPUTE: StepKind.COMPUTE,
-    StepName.LASER_CUT: StepKind.MACHINE,
-    StepName.STABILISER: StepKind.MANUAL,
-    StepName.ENGRAVE: StepKind.MACHINE,
-    StepName.EMBROIDER: StepKind.MACHINE,
-    StepName.WASH: StepKind.MANUAL,
-}
+STEP_KIND: dict[StepName, StepKind] = {StepName(s.name): s.kind for s in _CATALOGUE}
 
-DEVICE_KIND: dict[StepName, str] = {
-    StepName.LASER_CUT: "laser",
-    StepName.ENGRAVE: "laser",
-    StepName.EMBROIDER: "embroidery",
-}
+DEVICE_KIND: dict[StepName, str] = {StepName(s.name): s.device for s in _CATALOGUE if s.device}
 """Which kind of machine a machine step runs on."""
 
 TERMINAL: frozenset[JobState] = frozenset({JobState.DONE, JobState.CANCELLED})

@@ -28,12 +28,13 @@ from pathlib import Path
 from typing import Any
 
 from embroform.errors import Cancelled, EmbroFormError
-from embroform.params import MATERIALS, RECIPE_KEYS, LaserSetting, Material, Params, params_from_recipe
+from embroform.params import MATERIALS, RECIPE_KEYS, Params, params_from_recipe
 from embroform.progress import CancelToken
 
 from . import queue
 from .db import JobDB
 from .errors import JobError, LeaseLost
+from .instructions import material_of_row
 from .queue import Lease
 from .steps import recover
 
@@ -64,11 +65,7 @@ def job_params(db: JobDB, job: dict[str, Any]) -> Params:
     row = db.material(job["material"])
     preset = row["preset"] if row["preset"] in MATERIALS else "felt"
     try:
-        edited = Material(
-            key=row["key"], name=row["name"], thickness_mm=float(row["thickness_mm"]),
-            weight_g_m2=float(row["weight_g_m2"]), bending_rigidity_mN_m=float(row["bending_rigidity_mN_m"]),
-            cut=LaserSetting(**row["cut"]), engrave=LaserSetting(**row["engrave"]),
-        )
+        edited = material_of_row(row)
     except (TypeError, ValueError) as exc:
         raise JobError(
             f"The material '{row['key']}' in the job database has unreadable settings ({exc}).",

@@ -20,32 +20,17 @@ from typing import Any
 
 import numpy as np
 
+from embroform import fabrication
 from embroform.errors import EmbroFormError
+from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL, HOOPS, MATERIALS
 
 from .backend import DeviceInfo, EventInfo, FileInfo, JobDetail, JobSummary, StepInfo
 from .braille import Shape
 from .preview_data import CONTOUR, MERGE_POINTS, ROUTE, Preview
 
-STEPS = ("compute", "laser_cut", "stabiliser", "engrave", "embroider", "wash")
-KIND = {"compute": "compute", "laser_cut": "machine", "stabiliser": "manual",
-        "engrave": "machine", "embroider": "machine", "wash": "manual"}
-DEVICE_OF = {"laser_cut": "laser", "engrave": "laser", "embroider": "embroidery"}
-
-_INSTRUCTIONS = {
-    "laser_cut": ("Laser-cut the layout", "Cut the layout from the sheet.",
-                  ["Lay the sheet flat on the laser bed.", "Cut with 30 % power, 1200 mm/min, 1 pass.",
-                   "Leave the sheet in place."]),
-    "stabiliser": ("Stabiliser layers", "Two layers of water-soluble stabiliser.",
-                   ["Layer 1 on top of the cut sheet, now.", "Layer 2 beneath, after engraving."]),
-    "engrave": ("Engrave the calibration grid", "Engrave the grid and cross on the stabiliser.",
-                ["Engrave with 2 % power, 100 % speed, 500 Hz.", "Check the sheet is not cut through."]),
-    "embroider": ("Embroider the lacing and the tunnels", "Hoop the sandwich and embroider.",
-                  ["Hoop the sandwich, layout centred.", "Calibrate on the engraved cross.",
-                   "Block 1: silk top thread, water-soluble bobbin.",
-                   "At the colour stop: tunnel thread, regular bobbin."]),
-    "wash": ("Wash out the support", "Wash away the stabilisers and the lacing bobbin thread.",
-             ["Trim the jump threads.", "Soak and rinse until the stabiliser is gone.", "Dry flat."]),
-}
+STEPS = tuple(s.name for s in fabrication.STEPS)
+KIND = {s.name: s.kind.value for s in fabrication.STEPS}
+DEVICE_OF = {s.name: s.device for s in fabrication.STEPS if s.device}
 
 
 def sample_preview(seed: int = 1) -> Preview:
@@ -66,12 +51,13 @@ class FakeError(EmbroFormError):
 
 
 def instructions(step: str, material: str) -> dict[str, Any]:
-    """The fake's instructions for a physical step (empty for compute)."""
-    if step not in _INSTRUCTIONS:
+    """The catalogue's instructions for a physical step with a material preset (empty for compute)."""
+    entry = fabrication.step(step)
+    if entry.kind is fabrication.StepKind.COMPUTE:
         return {}
-    title, summary, checklist = _INSTRUCTIONS[step]
-    return {"title": title, "summary": f"{summary} Material: {material}.", "checklist": list(checklist),
-            "settings": {"material": material}, "files": []}
+    preset = MATERIALS.get(material, MATERIALS[DEFAULT_MATERIAL])
+    texts = entry.texts(fabrication.StepContext(preset, HOOPS[DEFAULT_HOOP]))
+    return {**texts.as_record(), "settings": {"material": material}, "files": []}
 
 
 class FakeBackend:

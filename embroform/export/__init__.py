@@ -275,6 +275,6 @@ def write_report(
         if colour_stop_instruction is None
         else {"colour_stop_instruction": colour_stop_instruction}
     )
-    data = report_pdf(pictures, figures, params.material_preset, **kwargs)
+    data = report_pdf(pictures, figures, params.material_preset, params.hoop, **kwargs)
     atomic_write_bytes(path, data)
     return Path(path)

@@ -27,39 +27,17 @@ from reportlab.platypus import (
     TableStyle,
 )
 
-from ..params import Material
-from ..stitches import COLOUR_STOP_INSTRUCTION
+from ..fabrication import COLOUR_STOP_INSTRUCTION, StepContext, physical_steps
+from ..params import Hoop, Material
 from .laserdoc import settings_note
 
 
 def fabrication_steps(
-    material: Material, colour_stop_instruction: str = COLOUR_STOP_INSTRUCTION
-) -> list[str]:
-    """The fabrication steps of the paper's section 5.2, as checklist lines."""
-    e = material.engrave
-    return [
-        f"Laser-cut the patch contour from the {material.name} (laser.pdf page 1 at 100 %, "
-        "pattern.dxf, or cut.gcode after framing with frame.gcode).",
-        "Without moving or taking out the cut material, apply a layer of sticky water-soluble "
-        "stabiliser directly onto it.",
-        f"Engrave the calibration rectangle and its centre cross onto the stabiliser "
-        f"({e.power_pct:g} % power, {e.speed_pct:g} % speed, {e.frequency_hz:g} Hz; engrave.gcode "
-        "or the black lines of laser.pdf) so the sheet material underneath is not cut.",
-        "Peel the excess sheet material off the stabiliser.",
-        "Put another layer of sticky water-soluble stabiliser underneath the material, "
-        "sandwiching the cut patch.",
-        "Hoop the sandwich and align the machine's hoop centre with the engraved centre cross "
-        "and its axes with the centre lines.",
-        "Thread the silk top thread for the lacing and the removable (or water-soluble) lacing "
-        "bobbin; set the machine to its lowest speed.",
-        "Switch off the machine's automatic cutting of connecting (jump) stitches and its "
-        "securing stitches at jumps, so every lacing float stays one uncut thread.",
-        "Embroider colour 1, the lacing (purple), from design.exp.",
-        f"At the colour stop: {colour_stop_instruction}",
-        "Embroider colour 2, the tunnels (red).",
-        "Wash away the stabilisers and the lacing bobbin thread.",
-        "Pull the lacing string to form the 3D object; pull long boundaries segment by segment.",
-    ]
+    material: Material, hoop: Hoop, colour_stop_instruction: str = COLOUR_STOP_INSTRUCTION
+) -> list[tuple[str, tuple[str, ...]]]:
+    """The physical steps of the fabrication catalogue as (title, checklist lines)."""
+    ctx = StepContext(material, hoop, colour_stop_instruction)
+    return [(t.title, t.checklist) for t in (s.texts(ctx) for s in physical_steps())]
 
 
 def _image(data: bytes | str | Path, max_w: float, max_h: float) -> Image:
@@ -82,6 +60,7 @@ def report_pdf(
     pictures: Sequence[tuple[str, bytes | str | Path]],
     figures: Mapping[str, Any],
     material: Material,
+    hoop: Hoop,
     *,
     title: str = "EmbroForm fabrication report",
     colour_stop_instruction: str = COLOUR_STOP_INSTRUCTION,
@@ -95,6 +74,8 @@ def report_pdf(
     figures : mapping
         Name to value (patches, tunnels, lacing length, stitches, ...).
     material : Material
+    hoop : Hoop
+        The hoop the embroidery step names.
     colour_stop_instruction : str
         Printed in the checklist at the colour stop.
 
@@ -126,18 +107,21 @@ def report_pdf(
     story += [Paragraph(line, body) for line in settings_note(material)]
 
     story.append(Paragraph("Fabrication steps (paper section 5.2)", styles["Heading2"]))
-    check = [
-        ["", Paragraph(f"{i}. {s}", body)]
-        for i, s in enumerate(fabrication_steps(material, colour_stop_instruction), 1)
-    ]
-    t = Table(check, colWidths=[7 * mm, 150 * mm])
-    t.setStyle(
-        TableStyle(
-            [("BOX", (0, i), (0, i), 0.8, colors.black) for i in range(len(check))]
-            + [("VALIGN", (0, 0), (-1, -1), "TOP"), ("BOTTOMPADDING", (0, 0), (-1, -1), 5)]
+    number = 0
+    for step_title, lines in fabrication_steps(material, hoop, colour_stop_instruction):
+        story.append(Paragraph(step_title, styles["Heading3"]))
+        check = []
+        for line in lines:
+            number += 1
+            check.append(["", Paragraph(f"{number}. {line}", body)])
+        t = Table(check, colWidths=[7 * mm, 150 * mm])
+        t.setStyle(
+            TableStyle(
+                [("BOX", (0, i), (0, i), 0.8, colors.black) for i in range(len(check))]
+                + [("VALIGN", (0, 0), (-1, -1), "TOP"), ("BOTTOMPADDING", (0, 0), (-1, -1), 5)]
+            )
         )
-    )
-    story.append(t)
+        story.append(t)
 
     if pictures:
         story.append(PageBreak())

@@ -6,7 +6,7 @@ import re
 
 from embroform.export import write_report
 from embroform.export.report import fabrication_steps, report_pdf
-from embroform.params import MATERIALS, Params
+from embroform.params import HOOPS, MATERIALS, Params
 from embroform.stitches import draw_stitch_plan
 
 from .designs import small_plan
@@ -18,7 +18,7 @@ def test_report_has_pictures_figures_material_and_checklist(tmp_path):
     (tmp_path / "route.png").write_bytes(draw_stitch_plan(plan).to_png(200))
     figures = {"tunnels": 6, "embroidery_minutes": 3.5, "stitches": plan.figures["stitches"]}
     data = report_pdf(
-        [("stitch plan", png), ("route", tmp_path / "route.png")], figures, MATERIALS["felt"]
+        [("stitch plan", png), ("route", tmp_path / "route.png")], figures, MATERIALS["felt"], HOOPS["bernina-jumbo"]
     )
     assert data.startswith(b"%PDF")
     assert len(re.findall(rb"/Subtype /Image", data)) == 2
@@ -33,12 +33,14 @@ def test_report_has_pictures_figures_material_and_checklist(tmp_path):
 
 
 def test_checklist_follows_section_5_2():
-    steps = fabrication_steps(MATERIALS["tpu"])
+    steps = [line for title, lines in fabrication_steps(MATERIALS["tpu"], HOOPS["bernina-jumbo"])
+             for line in (title, *lines)]
     order = ["Laser-cut", "stabiliser directly", "Engrave", "Peel", "stabiliser underneath", "Hoop", "lowest speed",
              "automatic cutting", "lacing (purple)", "colour stop", "tunnels (red)", "Wash", "Pull"]  # fmt: skip
     pos = [next(i for i, s in enumerate(steps) if key in s) for key in order]
     assert pos == sorted(pos)
     assert any("bobbin" in s and "normal thread" in s for s in steps)
+    assert any("10 cm" in s for s in steps)
 
 
 def test_write_report_is_atomic(tmp_path):

@@ -45,7 +45,7 @@ def test_submit_worker_jobs_job_and_steps(cli, meshes, data_dir):
     assert rep["next_step"] == "stabiliser" and rep["files"]
     assert [e["kind"] for e in rep["events"]][-3:] == ["step_started", "step_confirmed", "note"]
     text = cli("job", job_id)[1]
-    assert "next: stabiliser" in text and "Layer 2" in text
+    assert "next: stabiliser" in text and "sticky water-soluble stabiliser" in text
 
 
 def test_bad_submission_exits_nonzero_with_nothing_queued(cli, meshes, tmp_path):

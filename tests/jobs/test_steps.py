@@ -57,10 +57,12 @@ def test_instructions_carry_material_settings(db, submitted):
     felt = db.material("felt")
     assert by["laser_cut"]["settings"]["cut"] == felt["cut"]
     assert by["engrave"]["settings"]["engrave"]["power_pct"] == 2.0
-    layers = by["stabiliser"]["settings"]["layers"]
-    assert [(x["order"], x["position"]) for x in layers] == [(1, "top"), (2, "beneath")]
+    assert dict(by["stabiliser"]["settings_text"])["Stabiliser"].endswith("layer 1 of 2, on top of the sheet")
+    assert "layer 2 of 2, beneath the sheet" in dict(by["engrave"]["settings_text"])["Stabiliser"]
+    assert dict(by["laser_cut"]["settings_text"])["Laser cut"].startswith(f"{felt['cut']['power_pct']:g} % power")
+    assert all("{" not in value for s in by.values() for _label, value in s.get("settings_text", []))
     text = " ".join(by["embroider"]["checklist"]).lower()
-    assert "engraved cross" in text and "colour stop" in text and "bobbin" in text
+    assert "engraved centre cross" in text and "colour stop" in text and "bobbin" in text
     assert "bobbin" in " ".join(by["wash"]["checklist"]) and "stabiliser" in by["wash"]["summary"]
     for step in ("laser_cut", "stabiliser", "engrave", "embroider", "wash"):
         assert by[step]["settings"]["material"]["key"] == "felt"

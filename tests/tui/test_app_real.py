@@ -122,7 +122,8 @@ async def test_whole_job_submit_to_done_with_the_colour_stop(make_real, make_app
         assert "1 colour stop" in embroidered["detail"]["message"]
         assert ("step_confirmed", "wash") in kinds
         confirmed = [e for e in db.events(job_id) if e["kind"] == "step_confirmed" and e["step"] == "wash"]
-        assert confirmed[0]["detail"]["ticked"] == [0, 1, 2]
+        wash_lines = db.step(job_id, "wash")["instructions"]["checklist"]
+        assert confirmed[0]["detail"]["ticked"] == list(range(len(wash_lines)))
     sim = laser_of(backend).simulator
     assert len([line for line in sim.received_lines if line.startswith("G1")]) >= 8  # two jobs streamed
     assert not sim.laser_on

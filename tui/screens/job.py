@@ -30,19 +30,9 @@ def step_marks(detail: JobDetail) -> list[str]:
     return [f"{STEP_MARK.get(s.state, '[?]')} {s.name}" for s in detail.steps]
 
 
-def settings_text(settings: dict[str, Any]) -> str:
-    """The step's settings as ``key: value`` lines (nested dicts flattened one level)."""
-    lines = []
-    for key, value in settings.items():
-        if isinstance(value, dict):
-            inner = ", ".join(f"{k} {v}" for k, v in value.items())
-            lines.append(f"{key}: {inner}")
-        elif isinstance(value, list):
-            lines.append(f"{key}: " + "; ".join(str(v.get('position', v)) if isinstance(v, dict) else str(v)
-                                                for v in value))
-        else:
-            lines.append(f"{key}: {value}")
-    return "\n".join(lines)
+def settings_text(pairs: Sequence[Sequence[str]]) -> str:
+    """The step's settings as ``Label: value`` lines (the catalogue's words and units)."""
+    return "\n".join(f"{label}: {value}" for label, value in pairs)
 
 
 def figures_text(detail: JobDetail) -> str:
@@ -77,8 +67,8 @@ def guide_text(detail: JobDetail, step: StepInfo | None) -> str:
     text = f"{ins.get('title', step.name)}  ({step.kind} step, {step.state})"
     if ins.get("summary"):
         text += f"\n{ins['summary']}"
-    if ins.get("settings"):
-        text += "\n" + settings_text(ins["settings"])
+    if ins.get("settings_text"):
+        text += "\n" + settings_text(ins["settings_text"])
     if ins.get("files"):
         text += "\nFiles: " + ", ".join(str(f).rsplit("/", 1)[-1] for f in ins["files"])
     if step.message:

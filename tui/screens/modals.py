@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,6 +13,7 @@ from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.screen import ModalScreen
 from textual.widgets import Button, DirectoryTree, Input, Label, Select, Static
 
+from embroform import fabrication
 from embroform.errors import EmbroFormError
 
 from ..cli.pipeline_cmds import parse_recipe_options
@@ -68,14 +70,15 @@ Job            s start the step on its machine   space tick a checklist item
 Devices        p pause   u resume   a abort (asks first; says when the laser is off)
                k continue a machine that waits for you
 
-A job goes: queued → computing → ready → laser_cut → stabiliser → engrave →
-embroider → wash → done. Machine steps are recorded as started before anything
-is sent; a step interrupted by a crash or a lost link shows as needs_attention
-and is never resent by itself: confirm that it finished, or redo it.
+{line}
 
 Without colour: state names are written out; the preview draws patches dim,
 merge points as small crosses and the route bold.
-"""
+""".format(line=textwrap.fill(
+    "A job goes: queued → computing → ready → " + " → ".join(s.name for s in fabrication.physical_steps())
+    + " → done. Machine steps are recorded as started before anything is sent; a step interrupted by a "
+    "crash or a lost link shows as needs_attention and is never resent by itself: confirm that it "
+    "finished, or redo it.", 79))
 
 
 class HelpScreen(ModalScreen[None]):

@@ -10,11 +10,13 @@ from textual.containers import Vertical
 from textual.message import Message
 from textual.widgets import DataTable
 
+from embroform import fabrication
+
 from ..backend import JobSummary
 from ..widgets.line import Line
 
 STATE_FILTERS = (
-    None, "queued", "computing", "ready", "laser_cut", "stabiliser", "engrave", "embroider", "wash",
+    None, "queued", "computing", "ready", *(s.name for s in fabrication.physical_steps()),
     "needs_attention", "failed", "done", "cancelled",
 )
 """What ``f`` cycles through (``None``: every state)."""
