@@ -20,7 +20,7 @@ from embroform.params import MATERIALS, Material
 
 from .states import DEVICE_KIND, JobState, StepKind, StepState
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """The newest schema this code knows; a database with a higher version is refused."""
 
 JOB_STATES = tuple(s.value for s in JobState)
@@ -170,6 +170,22 @@ def m0002_lease_index(db: Database) -> None:
     # Reclaiming looks for computing jobs whose lease ran out.
     db.execute("CREATE INDEX jobs_lease ON jobs (state, lease_expires)")
     db.execute("PRAGMA user_version = 2")
+
+
+@migrations(name="0003_stations")
+def m0003_stations(db: Database) -> None:
+    # A station: one laser, one embroidery machine, the terminal in front of them (jobs.stations).
+    db.execute("""
+        CREATE TABLE stations (
+            name TEXT PRIMARY KEY,
+            laser_port TEXT NOT NULL,
+            baud INTEGER NOT NULL,
+            embroidery TEXT NOT NULL,   -- mount point of the machine's volume, or 'auto'
+            hoop TEXT NOT NULL,
+            material TEXT NOT NULL,
+            created_at REAL NOT NULL
+        )""")
+    db.execute("PRAGMA user_version = 3")
 
 
 def _statements(script: str) -> list[str]:

@@ -306,12 +306,13 @@ class GrblDriver:
         return tuple(pos[:3]) if pos else None  # type: ignore[return-value]
 
     # -------------------------------------------------------------- connect
-    def connect(self) -> MachineInfo:
+    def connect(self, *, reset_if_silent: bool = True) -> MachineInfo:
         """Open the link, wake GRBL, read its version and ``$$``.
 
         Status queries are sent until GRBL answers with a report (or a board
         that reset on opening sends its banner); if nothing answers within
-        ``banner_timeout``, a soft reset is sent and the banner awaited.
+        ``banner_timeout``, a soft reset is sent and the banner awaited, unless
+        ``reset_if_silent`` is false (a check that must not change the machine).
 
         Raises
         ------
@@ -330,12 +331,12 @@ class GrblDriver:
         self.transport.open()
         self._start_reader()
         try:
-            return self._handshake()
+            return self._handshake(reset_if_silent)
         except BaseException:
             self.close()
             raise
 
-    def _handshake(self) -> MachineInfo:
+    def _handshake(self, reset_if_silent: bool) -> MachineInfo:
         # With DTR held low the controller is usually not reset by opening the port, so no
         # banner comes: ask for a status report every quarter second until one (or a
         # banner, from a board that did reset) arrives.
@@ -348,11 +349,12 @@ class GrblDriver:
             alive = self._wait(lambda seen=seen: self._status_count > seen or self._banners > 0,
                                min(0.25, max(0.0, deadline - self.clock())))
         if not alive:
-            self.realtime(Realtime.RESET)
-            if not self._wait(lambda: self._banners > 0, self.banner_timeout):
+            if reset_if_silent:
+                self.realtime(Realtime.RESET)
+            if not reset_if_silent or not self._wait(lambda: self._banners > 0, self.banner_timeout):
                 raise ProtocolError(
                     f"Nothing on {self.transport.name} answered like GRBL (no status report, no "
-                    "banner, not even after a soft reset).",
+                    + ("banner, not even after a soft reset)." if reset_if_silent else "banner)."),
                     "Check the port ('embroform devices'), the baud rate (GRBL 1.1: 115200) and "
                     "that the controller runs GRBL 1.1.",
                 ) from None

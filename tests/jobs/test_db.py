@@ -82,5 +82,6 @@ def test_old_schema_is_migrated_in_place(data_dir):
     assert raw.execute("PRAGMA user_version").fetchone()[0] == 1
     raw.close()
     with JobDB.in_folder(data_dir) as db:
-        assert db.query("PRAGMA user_version")[0]["user_version"] == SCHEMA_VERSION == 2
+        assert db.query("PRAGMA user_version")[0]["user_version"] == SCHEMA_VERSION == 3
         assert db.query("SELECT name FROM sqlite_master WHERE name = 'jobs_lease'")
+        assert db.query("SELECT name FROM sqlite_master WHERE name = 'stations'")

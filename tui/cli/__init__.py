@@ -17,9 +17,9 @@ from collections.abc import Sequence
 from embroform import __version__
 from embroform.errors import EmbroFormError
 
-from . import dashboard_cmd, device_cmds, job_cmds, pipeline_cmds
+from . import dashboard_cmd, device_cmds, job_cmds, pipeline_cmds, station_cmds
 
-GROUPS = (pipeline_cmds, job_cmds, device_cmds, dashboard_cmd)
+GROUPS = (pipeline_cmds, job_cmds, station_cmds, device_cmds, dashboard_cmd)
 
 DESCRIPTION = """\
 EmbroForm turns a closed 3D mesh into a soft pull-up object: a laser-cut sheet
