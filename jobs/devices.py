@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from embroform.errors import Cancelled
+from embroform.fabrication import COLOUR_STOP_INSTRUCTION
 from embroform.progress import CancelToken, Progress
 
 from .errors import JobError
@@ -205,6 +206,10 @@ class EmbroideryAdapter:
                     answered.add(key)
                     stops += st.stage == "colour_stop"
                     actions[st.stage]()
+                elif st.stage == "stitching" and svc.machine is None and key not in answered:
+                    # a machine that reports nothing: the operator says when it stopped
+                    answered.add(key)
+                    stops += self._machine_stopped(svc, st)
                 progress(str(step), float(st.fraction or 0.0), st.waiting_for or st.stage)
                 time.sleep(self.poll_s)
         except Cancelled:
@@ -217,6 +222,19 @@ class EmbroideryAdapter:
             where += f" with {', '.join(receipt.companions)}"
         return (f"{design.name} delivered{where}; {st.stitches_total} stitches in {st.blocks} colour block(s), "
                 f"{stops} colour stop(s)")
+
+
+    def _machine_stopped(self, svc: Any, st: Any) -> int:
+        """Ask the operator to say when a silent machine stops; returns 1 at a colour stop."""
+        if st.block < st.blocks - 1:
+            self.operator("stitching", f"The machine stitches colour {st.block + 1} of {st.blocks}. When it "
+                          f"stops for the colour change: {COLOUR_STOP_INSTRUCTION}")
+            svc.confirm_colour_change()
+            return 1
+        self.operator("stitching", f"The machine stitches colour {st.block + 1} of {st.blocks}, the last. When it "
+                      "has finished, take the hoop off.")
+        svc.confirm_complete()
+        return 0
 
 
 def mock_embroidery(volume: Path, operator: Any, *, time_scale: float = 200.0,

@@ -93,11 +93,15 @@ def step_files(db: JobDB, job_id: int, step: StepName) -> list[Path]:
 
 def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: MachineAdapter, *,
                      operator: str | None = None, lease_s: float = DEFAULT_STEP_LEASE_S,
-                     progress: Progress = no_progress, files: list[Path] | None = None) -> str:
+                     progress: Progress = no_progress, files: list[Path] | None = None,
+                     cancel: CancelToken | None = None) -> str:
     """Start a machine step, send it through ``adapter``, and record how it ended.
 
     files : list of Path, optional
         What to send; default: the files the step's instructions name.
+    cancel : CancelToken, optional
+        Cancelling it aborts the machine (a signal, the operator); the job being
+        cancelled or the step's lease lost cancel it too.
 
     Returns
     -------
@@ -120,7 +124,7 @@ def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: Mach
     device_id = db.add_device(adapter.name, adapter.kind, model=adapter.model)
     lease = steps.start_step(db, job_id, step, operator=operator, device_id=device_id, lease_s=lease_s)
     # From here on the step is on disk as started: whatever happens, it is not sent again by itself.
-    token = CancelToken()  # cancelled by the heartbeat when the job is cancelled or the lease lost
+    token = cancel or CancelToken()  # the heartbeat cancels it too: job cancelled, lease lost
     beat = _StepHeartbeat(db.path, lease, lease_s, token)
     beat.start()
     try:

@@ -153,6 +153,10 @@ def cmd_step(args: argparse.Namespace) -> int:
                 step = nxt.value
             else:
                 step = db.job(args.id)["step"]
+        if args.action == "start" and args.station:
+            from .station_steps import run_on_station
+
+            return run_on_station(db, args.id, step, args.station, operator=operator, quiet=args.quiet)
         if args.action == "start":
             steps.recover(db)
             steps.start_step(db, args.id, step, operator=operator)
@@ -306,6 +310,10 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
                    help=f"the step ({', '.join(s.value for s in PHYSICAL_STEPS)}; default: next or current)")
     p.add_argument("-m", "--note", default=None, help="note to record with the action")
     p.add_argument("--operator", default=None, help="who does it (default: the login name)")
+    p.add_argument("--station", default=None, metavar="NAME",
+                   help="with start: run the machine step on this station's machines (laser_cut, engrave: "
+                   "stream the job's G-code with progress and ETA, Ctrl-C aborts with the laser off; "
+                   "embroider: deliver the design, verified, then answer the machine's waits here)")
     p.set_defaults(func=cmd_step)
 
     p = sub.add_parser("cancel", formatter_class=formatter, help="cancel jobs",
