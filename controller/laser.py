@@ -6,7 +6,11 @@ job, optionally homes it and runs a ``$C`` check pass, then streams the job in
 a background thread. Its state is one immutable :class:`~controller.status.LaserStatus`
 value, replaced on every change and handed to the ``on_status`` callback.
 ``pause``, ``resume``, ``abort`` and the overrides may be called from any
-thread at any time.
+thread at any time. Whether a job runs is kept by the service itself (an
+event the job thread sets when it ends), not read from ``Thread.is_alive``:
+on Python 3.11 a Ctrl-C that interrupts ``Thread.join`` marks the thread dead
+while it still runs (CPython gh-90882), and an abort that trusted it would
+send nothing.
 """
 
 from __future__ import annotations
@@ -68,6 +72,8 @@ class LaserService:
         self._paused = False
         self._connected = False
         self._stop = threading.Event()
+        self._done = threading.Event()
+        self._done.set()
 
     # ---------------------------------------------------------------- status
     @property
@@ -163,7 +169,8 @@ class LaserService:
     # ----------------------------------------------------------------- jobs
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        """Whether a job is under way (until its thread has published the final status)."""
+        return not self._done.is_set()
 
     def start(
         self,
@@ -207,6 +214,7 @@ class LaserService:
         with self._lock:
             self._result = None
             self._status = LaserStatus(job=JobState.CONNECTING, machine=self._status.machine)
+        self._done.clear()
         self._thread = threading.Thread(target=self._guard(target), name="laser-job", daemon=True)
         self._thread.start()
 
@@ -216,6 +224,8 @@ class LaserService:
                 target()
             except DeviceError as exc:
                 self._end(StreamResult(Outcome.FAILED, 0, 0, 0, 0.0, 0, error=exc))
+            finally:
+                self._done.set()
         return run
 
     def _load(self, job: Program | str | Path, info: MachineInfo) -> Program:
@@ -249,11 +259,14 @@ class LaserService:
         self._end(result)
 
     def _aborted_early(self, program: Program, cancel: CancelToken) -> bool:
-        """An abort between phases: nothing of the job is on the machine, nothing to halt."""
+        """An abort between phases: none of the job was sent, but a feed hold (or homing) may be
+        under way, so the machine is halted and its answer awaited as on every abort."""
         if not (self._stop.is_set() or cancel.cancelled):
             return False
-        self.driver.clear_abort()
-        self._end(StreamResult(Outcome.ABORTED, 0, 0, len(program.lines), 0.0, 0))
+        halt = self.driver.halt()
+        outcome = Outcome.ABORTED if halt.laser_off else Outcome.INTERRUPTED
+        self._end(StreamResult(outcome, 0, 0, len(program.lines), 0.0, 0, error=halt.error, alarm=halt.alarm,
+                               halt=halt))
         return True
 
     def _run_frame(self, job, feed: float, cancel: CancelToken) -> None:
@@ -274,7 +287,12 @@ class LaserService:
             message = f"ALARM:{result.alarm} after the reset (expected; position must be re-established)"
         with self._lock:
             self._result = result
-        changes = dict(job=_OUTCOME_STATE[result.outcome], last_error=message, alarm=result.alarm)
+        if result.halt is not None and not result.halt.laser_off:
+            message = f"{result.halt.describe()} {message or ''}".strip()
+        changes = dict(job=_OUTCOME_STATE[result.outcome], last_error=message, alarm=result.alarm,
+                       laser_off=None if result.halt is None else result.halt.laser_off)
+        if result.halt is not None and result.halt.state is not None:
+            changes["machine"] = result.halt.state
         if result.lines_total:
             changes.update(lines_acked=result.lines_acked, bytes_acked=result.bytes_acked)
         if result.outcome is Outcome.DONE:
@@ -286,9 +304,8 @@ class LaserService:
         self._set(**changes)
 
     def wait(self, timeout: float | None = None) -> LaserStatus:
-        """Wait for the job thread to end; returns the final status."""
-        if self._thread is not None:
-            self._thread.join(timeout)
+        """Wait for the job to end (at most ``timeout`` seconds); returns the status then."""
+        self._done.wait(timeout)
         return self.status
 
     # -------------------------------------------------------------- control
@@ -312,11 +329,19 @@ class LaserService:
             self._set(job=JobState.RUNNING)
 
     def abort(self) -> None:
-        """Stop the job: feed hold now, then a soft reset; the laser is off on every path."""
+        """Stop the job, from any thread; returns at once.
+
+        The feed hold is written now; the job's thread then waits for the hold,
+        sends the soft reset and waits for GRBL's answer (:meth:`GrblDriver.halt`),
+        and only then ends the job: :meth:`wait` for it, and read
+        ``status.laser_off`` (``result.halt``) for whether GRBL confirmed the laser
+        off. A second call during the halt writes the reset at once.
+        """
+        again = self._stop.is_set()
         self._stop.set()
         if self.running:
             self._set(job=JobState.ABORTING)
-            self.driver.request_abort()
+            self.driver.request_abort(reset_now=again)
 
     def override(self, byte: Realtime) -> None:
         """Send a feed, rapid or power override byte (see :data:`controller.grbl.driver.OVERRIDES`)."""

@@ -63,6 +63,9 @@ class LaserStatus(NamedTuple):
     """Message of the error that ended the job, or the last alarm."""
     alarm: int | None = None
     """Code of the last ``ALARM:N`` seen during this connection."""
+    laser_off: bool | None = None
+    """After a job that ended by a halt: whether GRBL confirmed the laser off (answered the
+    soft reset). ``None`` when no halt ran."""
 
 
 class EmbroideryStatus(NamedTuple):

@@ -17,13 +17,16 @@ line that way.
 
 Stopping
 --------
-On ``error:N`` the driver stops feeding and halts the machine (feed hold, then
-soft reset) because GRBL would otherwise go on executing the lines already in
-its buffer; the :class:`GrblError` names the line. An abort does the same on
-request. After the reset GRBL reports ``ALARM:3`` when it was moving: that
-alarm is expected and reported, and clearing it (``$X``) is left to the
-operator. A lost link or a mute controller ends the job as interrupted;
-nothing is ever resent by itself.
+On ``error:N`` the driver stops feeding and halts the machine because GRBL
+would otherwise go on executing the lines already in its buffer; the
+:class:`GrblError` names the line. An abort, a mute controller, a controller
+that reports ``Run`` without moving for ``motion_stall_s``, and a lost link do
+the same: every one goes through :meth:`GrblDriver.halt` (feed hold, wait for
+the hold, soft reset, wait for GRBL's answer; see :mod:`.halt`), and the
+result's :class:`HaltReport` says whether GRBL confirmed the laser off. After
+the reset GRBL reports ``ALARM:3`` when it was moving: that alarm is expected
+and reported, and clearing it (``$X``) is left to the operator. Nothing is
+ever resent by itself.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from ..errors import (
 )
 from ..transports import ByteTransport
 from .codes import RX_BUFFER_SIZE, Realtime
+from .halt import HaltReport, halt
 from .program import Program, prepare
 from .protocol import (
     AlarmReply,
@@ -65,6 +69,7 @@ from .streaming import Outcome, StreamMode, StreamProgress, StreamResult, _Strea
 __all__ = [
     "OVERRIDES",
     "GrblDriver",
+    "HaltReport",
     "MachineInfo",
     "Outcome",
     "StreamMode",
@@ -130,6 +135,11 @@ class GrblDriver:
         Seconds to wait for the ``ok`` of a command.
     hold_timeout : float
         Seconds to wait for a feed hold to complete before resetting anyway.
+    motion_stall_s : float
+        Seconds GRBL may report ``Run`` (or ``Jog``) at one unchanging position
+        before the job is halted as stalled. The longest estimated move among
+        the lines in GRBL's planner (slowed by the feed override) is added, so
+        a long slow line or a dwell is not taken for a stall.
     on_message : callable, optional
         Called with every non-reply line (``[MSG:...]``, feedback, noise), from
         the reader thread.
@@ -147,6 +157,7 @@ class GrblDriver:
         banner_timeout: float = 2.5,
         reply_timeout: float = 5.0,
         hold_timeout: float = 2.0,
+        motion_stall_s: float = 30.0,
         on_message: Callable[[str], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -157,6 +168,7 @@ class GrblDriver:
         self.banner_timeout = banner_timeout
         self.reply_timeout = reply_timeout
         self.hold_timeout = hold_timeout
+        self.motion_stall_s = motion_stall_s
         self.on_message = on_message
         self.clock = clock
         self.info: MachineInfo | None = None
@@ -174,6 +186,7 @@ class GrblDriver:
         self._reader: threading.Thread | None = None
         self._running = False
         self._abort = threading.Event()
+        self._reset_now = threading.Event()
         self._busy = threading.Lock()
         self.messages: collections.deque[str] = collections.deque(maxlen=200)
         """Recent messages and feedback lines, oldest first."""
@@ -258,7 +271,7 @@ class GrblDriver:
     # ------------------------------------------------------------- realtime
     def realtime(self, byte: int) -> None:
         """Write one realtime byte now (any thread): outside the line queue and the count."""
-        self.transport.write(bytes((int(byte),)))
+        self.transport.write_realtime(bytes((int(byte),)))
 
     def query_status(self, timeout: float = 1.0) -> StatusReport:
         """Ask for a status report and wait for it."""
@@ -389,8 +402,11 @@ class GrblDriver:
         self._reader = None
 
     # ------------------------------------------------------------- commands
-    def command(self, line: str, timeout: float | None = None) -> list[str]:
+    def command(self, line: str, timeout: float | None = None, *, abortable: bool = False) -> list[str]:
         """Send one line in send-response mode and wait for its ``ok``.
+
+        With ``abortable``, an abort request (:meth:`request_abort`) ends the
+        wait at once and nothing is returned; the caller then halts.
 
         Returns
         -------
@@ -405,20 +421,22 @@ class GrblDriver:
             No answer within ``timeout``.
         """
         with self._busy:
-            return self._command(line, timeout)
+            return self._command(line, timeout, abortable)
 
-    def _command(self, line: str, timeout: float | None) -> list[str]:
+    def _command(self, line: str, timeout: float | None, abortable: bool = False) -> list[str]:
         with self._cond:
             self._replies.clear()
             self._lines.clear()
         self.transport.write(line.encode("ascii") + b"\n")
         wait = self.reply_timeout if timeout is None else timeout
-        if not self._wait(lambda: bool(self._replies), wait):
+        if not self._wait(lambda: bool(self._replies) or (abortable and self._abort.is_set()), wait):
             raise DeviceStalled(
                 f"GRBL did not answer {line!r} within {wait:g} s.",
                 "Check the machine; if it is in a long operation, wait and retry.",
             )
         with self._cond:
+            if not self._replies:
+                return []  # aborted (abortable only)
             reply = self._replies.popleft()
             lines = list(self._lines)
         if isinstance(reply, ErrorReply):
@@ -441,8 +459,8 @@ class GrblDriver:
         self.command("$X")
 
     def home(self, timeout: float = 120.0) -> None:
-        """``$H``: run the homing cycle (needs ``$22=1``)."""
-        self.command("$H", timeout=timeout)
+        """``$H``: run the homing cycle (needs ``$22=1``); an abort request ends the wait."""
+        self.command("$H", timeout=timeout, abortable=True)
 
     def soft_reset(self, timeout: float | None = None) -> int | None:
         """Ctrl-X and wait for the banner; returns the alarm code GRBL raised, if any."""
@@ -502,13 +520,30 @@ class GrblDriver:
             raise LaserNotReady(f"The laser is busy ({state}).", "Wait for it to finish or abort the running job.")
 
     # ------------------------------------------------------------ streaming
-    def request_abort(self) -> None:
-        """Ask a running stream to abort (any thread): feed hold now, then reset in the stream."""
+    def request_abort(self, *, reset_now: bool = False) -> None:
+        """Ask for a halt, from any thread; returns at once.
+
+        The feed hold is written now; the running stream (or the caller of
+        :meth:`halt`) then waits for the hold, resets and waits for GRBL's
+        answer. ``reset_now`` (a second request, e.g. a second Ctrl-C) also
+        writes the soft reset now and cuts the wait for the hold short, so the
+        reset is on the wire whatever happens to the waiting thread.
+        """
         self._abort.set()
+        if reset_now:
+            self._reset_now.set()
         try:
             self.feed_hold()
+            if reset_now:
+                self.realtime(Realtime.RESET)
         except ConnectionLost:
-            pass  # the stream reports the lost link itself
+            pass  # the halt reports the lost link itself
+        with self._cond:
+            self._cond.notify_all()
+
+    @property
+    def abort_requested(self) -> bool:
+        return self._abort.is_set()
 
     def stream(
         self,
@@ -549,6 +584,7 @@ class GrblDriver:
     def clear_abort(self) -> None:
         """Forget an abort requested while no stream was running."""
         self._abort.clear()
+        self._reset_now.clear()
 
     def check_pass(self, program: Program, *, mode: StreamMode = StreamMode.CHARACTER_COUNTING,
                    cancel: CancelToken = NEVER) -> StreamResult:
@@ -571,22 +607,17 @@ class GrblDriver:
                 pass  # the stream's result already says what went wrong
         return result
 
-    def halt(self) -> int | None:
-        """Feed hold, wait for the hold to complete, then soft reset; the laser is off after it.
+    def halt(self) -> HaltReport:
+        """Feed hold, wait for the hold, soft reset, wait for GRBL's answer (see :mod:`.halt`).
 
-        Returns the alarm GRBL raised on reset (3 when it was moving), or ``None``.
+        Never raises: the report says whether GRBL confirmed the laser off and,
+        if not, why. Clears any pending abort request.
         """
-        self.feed_hold()
         try:
-            deadline = self.clock() + self.hold_timeout
-            while self.clock() < deadline:
-                report = self.query_status(timeout=0.5)
-                if report.state in ("Idle", "Alarm", "Check") or (report.state == "Hold" and report.substate == 0):
-                    break
-                time.sleep(0.02)
-        except DeviceStalled:
-            pass  # reset anyway: it stops everything, held or not
-        return self.soft_reset()
+            return halt(self)
+        finally:
+            self._abort.clear()
+            self._reset_now.clear()
 
     def frame(
         self,

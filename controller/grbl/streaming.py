@@ -3,8 +3,9 @@
 Character counting keeps the bytes in flight (each line plus its newline) at
 or below the receive buffer; every ``ok`` or ``error:N`` retires the oldest
 line. ``$`` lines go alone, when nothing is in flight and GRBL reports idle.
-The loop also polls status, watches for alarms, a lost link and a mute
-controller, and reports progress. It reads the driver's reply queue and state
+The loop also polls status, watches for alarms, a lost link, a mute
+controller and one that reports ``Run`` without moving, and reports progress;
+every early end goes through the driver's confirmed halt (:mod:`.halt`). It reads the driver's reply queue and state
 under the driver's lock; it is internal to :mod:`controller.grbl`.
 """
 
@@ -17,6 +18,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 from ..errors import ConnectionLost, DeviceError, DeviceStalled, GrblAlarm, GrblError
 from .codes import PLANNER_BLOCKS, Realtime, alarm_meaning, error_meaning
+from .halt import HaltReport
 from .program import Program, ProgramLine
 from .protocol import ErrorReply, StatusReport
 
@@ -73,6 +75,8 @@ class StreamResult:
     alarm: int | None = None
     """``ALARM:N`` seen while halting (3 after a reset during motion)."""
     messages: tuple[str, ...] = field(default=())
+    halt: HaltReport | None = None
+    """How the machine was halted, when the stream ended early (``None`` otherwise)."""
 
 
 class _Stream:
@@ -98,6 +102,11 @@ class _Stream:
         self.last_ack_time = self.start
         self.status_at_ack = driver._status_count
         self.best_fraction = 0.0
+        self.still_at: tuple[float, ...] | None = None
+        """Position of the last status reports while GRBL said ``Run`` or ``Jog``."""
+        self.still_since = self.start
+        """When that position was first reported."""
+        self.overrides: tuple[int, int, int] | None = None
 
     # The loop: acknowledge, feed, poll, watch for faults, report.
     def run(self) -> StreamResult:
@@ -141,6 +150,9 @@ class _Stream:
                 if count != self.report_seen:
                     self.report_seen = count
                     self._report()
+                    stall = self._motion_stall(now)
+                    if stall is not None:
+                        return self._halted(Outcome.FAILED, stall)
                 if now >= next_poll:
                     d.realtime(Realtime.STATUS)
                     next_poll = now + d.poll_interval
@@ -148,8 +160,8 @@ class _Stream:
                     raise DeviceStalled(
                         f"GRBL on {d.transport.name} stopped answering for {d.stall_timeout:g} s "
                         f"(no 'ok', no status report) after {self.acked} of {len(lines)} lines.",
-                        "The job was halted (feed hold and reset sent). Check the machine and the "
-                        "cable; the job was not resumed and nothing was resent.",
+                        "Feed hold and soft reset were sent. Check the machine and the cable; the "
+                        "job was not resumed and nothing was resent.",
                     )
                 if self.sent == len(lines) and not self.pending:
                     if not self.wait_idle:
@@ -170,18 +182,14 @@ class _Stream:
             lost = ConnectionLost(
                 f"Lost the connection to {d.transport.name} after {self.acked} of {len(lines)} "
                 f"lines ({exc.message}); the job is interrupted.",
-                "Nothing was resent. The controller finishes the moves it had buffered, then stops; "
-                "check the machine, reconnect, and re-establish its position before a new run.",
+                "Nothing was resent. Feed hold and soft reset were tried, but without a link the "
+                "controller may finish the moves it had buffered: check the machine, reconnect, and "
+                "re-establish its position before a new run.",
             )
             lost.__cause__ = exc
-            return self._finish(Outcome.INTERRUPTED, lost)
+            return self._halted(Outcome.INTERRUPTED, lost)
         except DeviceStalled as exc:
-            try:
-                d.feed_hold()
-                d.realtime(Realtime.RESET)
-            except ConnectionLost:
-                pass  # nothing more can be sent; the stall is what gets reported
-            return self._finish(Outcome.INTERRUPTED, exc)
+            return self._halted(Outcome.INTERRUPTED, exc)
 
     def _idle_since_ack(self) -> bool:
         report = self.d._status
@@ -221,7 +229,7 @@ class _Stream:
                 return
             elif self.pending and self.pending[-1][0].is_system:
                 return
-            if self.in_flight + size > d.rx_buffer:
+            if self.in_flight + size > d.rx_buffer or d._abort.is_set():
                 return
             d.transport.write(line.text.encode("ascii") + b"\n")
             self.pending.append((line, size))
@@ -259,16 +267,56 @@ class _Stream:
         if self.on_progress is not None:
             self.on_progress(self.progress(done))
 
-    def _halted(self, outcome: Outcome, error: DeviceError | None) -> StreamResult:
-        try:
-            alarm = self.d.halt()
-        except (ConnectionLost, DeviceStalled) as exc:
-            return self._finish(Outcome.INTERRUPTED, error or exc)
-        finally:
-            self.d._abort.clear()  # the abort (if any) is done
-        return self._finish(outcome, error, alarm=alarm)
+    def _motion_stall(self, now: float) -> DeviceStalled | None:
+        """A stall when GRBL has reported ``Run`` at one position for longer than the bound."""
+        report = self.d._status
+        if report is None:
+            return None
+        if report.overrides is not None:
+            self.overrides = report.overrides
+        pos = report.mpos or report.wpos
+        if report.state not in ("Run", "Jog") or pos is None or pos != self.still_at:
+            self.still_at = pos if report.state in ("Run", "Jog") else None
+            self.still_since = now
+            return None
+        still = now - self.still_since
+        bound, longest = self._stall_bound(report)
+        if still <= bound:
+            return None
+        where = " ".join(f"{axis}{value:.3f}" for axis, value in zip("XYZ", pos, strict=False))
+        return DeviceStalled(
+            f"GRBL on {self.d.transport.name} reported {report.state} for {still:.0f} s without moving "
+            f"(position stuck at {where}) after {self.acked} of {len(self.program.lines)} lines; the "
+            f"bound is {bound:.0f} s ({self.d.motion_stall_s:g} s plus {longest:.0f} s for the longest "
+            "move in its planner).",
+            "The machine was halted (feed hold, then soft reset). Check it for a jammed axis, a "
+            "stepper driver without power or a slipping belt, and home it before a new run; "
+            "nothing was resent.",
+        )
 
-    def _finish(self, outcome: Outcome, error: DeviceError | None, alarm: int | None = None) -> StreamResult:
+    def _stall_bound(self, report: StatusReport) -> tuple[float, float]:
+        """``(bound, longest)``: how long GRBL may stand still in ``Run``, and the longest move it may be on.
+
+        The move may be any line acknowledged and still in the planner (its
+        estimated time from the program), slowed by the feed or rapid override.
+        """
+        queued = PLANNER_BLOCKS if report.planner_free is None else max(0, PLANNER_BLOCKS - report.planner_free)
+        lines = self.program.lines[max(0, self.acked - queued - 1):self.acked]
+        longest = max((line.seconds for line in lines), default=0.0)
+        if self.overrides is not None:
+            longest *= 100.0 / max(1, min(self.overrides[0], self.overrides[1]))
+        return self.d.motion_stall_s + longest, longest
+
+    def _halted(self, outcome: Outcome, error: DeviceError | None) -> StreamResult:
+        """Halt the machine (confirmed, see :mod:`.halt`); unconfirmed, the job is interrupted."""
+        halt = self.d.halt()
+        if not halt.laser_off:
+            outcome = Outcome.INTERRUPTED
+            error = error or halt.error
+        return self._finish(outcome, error, halt=halt)
+
+    def _finish(self, outcome: Outcome, error: DeviceError | None, alarm: int | None = None,
+                halt: HaltReport | None = None) -> StreamResult:
         return StreamResult(
             outcome=outcome,
             lines_acked=self.acked,
@@ -277,6 +325,7 @@ class _Stream:
             elapsed_s=self.d.clock() - self.start,
             peak_in_flight=self.peak,
             error=error,
-            alarm=alarm,
+            alarm=halt.alarm if halt is not None else alarm,
             messages=tuple(self.d.messages),
+            halt=halt,
         )

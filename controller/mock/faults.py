@@ -32,6 +32,11 @@ class GrblFaults:
         After this many lines the controller goes mute: no ``ok``, no status
         reports, no banner (a hung USB bridge on the machine's transmit side).
         It still acts on what it receives.
+    freeze_after : int or None
+        After this many lines motion stops advancing while the controller goes
+        on reporting ``Run`` at the same position and the laser stays on (a
+        stuck motion controller). It still answers status queries, feed hold
+        and reset.
     garbage_every : int or None
         After every n-th ``ok``, also send a line of noise.
     split_replies : bool
@@ -47,6 +52,7 @@ class GrblFaults:
     alarm_after: int | None = None
     alarm_code: int = 1
     stall_after: int | None = None
+    freeze_after: int | None = None
     garbage_every: int | None = None
     split_replies: bool = False
     reply_latency: float = 0.0

@@ -163,6 +163,7 @@ class GrblSimulator:
         self._report_pending = False
         self._reports = 0
         self._stalled = False
+        self._frozen = False
         self._replies: collections.deque[tuple[float, bytes]] = collections.deque()
         self._out = bytearray()
         self._last = time.monotonic()
@@ -177,6 +178,8 @@ class GrblSimulator:
         """Every complete line taken from the receive buffer, cleaned, in order."""
         self.realtime_received: list[int] = []
         """Every realtime byte received, in order."""
+        self.realtime_log: list[tuple[float, int]] = []
+        """``(time.monotonic(), byte)`` of every realtime byte, when it was taken off the link."""
         self.alarms: list[int] = []
         self.resets = 0
         self.laser_events: list[tuple[float, bool]] = []
@@ -353,6 +356,7 @@ class GrblSimulator:
         for byte in data:
             if byte in REALTIME_BYTES:
                 self.realtime_received.append(byte)
+                self.realtime_log.append((now, byte))
                 self._realtime(byte, now)
             elif byte > 0x7F:
                 continue  # GRBL throws away unknown extended-ASCII bytes
@@ -532,6 +536,8 @@ class GrblSimulator:
             self._raise_alarm(faults.alarm_code)
         if faults.stall_after is not None and self._acks == faults.stall_after:
             self._stalled = True
+        if faults.freeze_after is not None and self._acks == faults.freeze_after:
+            self._frozen = True
         if faults.disconnect_after is not None and self._acks == faults.disconnect_after:
             self._pump_output(time.monotonic() + 1.0)
             self._close_link()
@@ -637,7 +643,7 @@ class GrblSimulator:
     def _advance(self, now: float) -> None:
         dt = (now - self._last) * self.time_scale
         self._last = now
-        if self._critical or self._hold or self._door or self._homing_end is not None:
+        if self._critical or self._hold or self._door or self._frozen or self._homing_end is not None:
             self._refresh_state()
             return
         while self._planner and dt > 0:

@@ -36,7 +36,13 @@ class ByteTransport(Protocol):
         """Close the link; safe to call twice."""
 
     def write(self, data: bytes) -> None:
-        """Send all of ``data``; thread-safe (realtime bytes come from other threads).
+        """Send all of ``data`` (a line); writes from several threads never interleave.
+
+        Raises :class:`~controller.errors.ConnectionLost` if the link is gone.
+        """
+
+    def write_realtime(self, data: bytes) -> None:
+        """Send realtime bytes now, from any thread, never waiting behind a line write.
 
         Raises :class:`~controller.errors.ConnectionLost` if the link is gone.
         """

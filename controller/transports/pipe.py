@@ -48,16 +48,23 @@ class PipeTransport:
 
     def write(self, data: bytes) -> None:
         with self._lock:
-            fd = self._wfd
-            if fd is None or not self._opened:
-                raise ConnectionLost("The pipe link is closed.", "Connect again.")
-            view = memoryview(data)
-            try:
-                while view:
-                    written = os.write(fd, view)
-                    view = view[written:]
-            except OSError as exc:
-                raise ConnectionLost(f"The pipe link broke while writing: {exc}.", "Connect again.") from exc
+            self._send(data)
+
+    def write_realtime(self, data: bytes) -> None:
+        """Send realtime bytes now, without waiting for a line write in progress."""
+        self._send(data)
+
+    def _send(self, data: bytes) -> None:
+        fd = self._wfd
+        if fd is None or not self._opened:
+            raise ConnectionLost("The pipe link is closed.", "Connect again.")
+        view = memoryview(data)
+        try:
+            while view:
+                written = os.write(fd, view)
+                view = view[written:]
+        except OSError as exc:
+            raise ConnectionLost(f"The pipe link broke while writing: {exc}.", "Connect again.") from exc
 
     def read(self, timeout: float) -> bytes:
         fd = self._rfd

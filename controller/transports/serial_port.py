@@ -110,20 +110,33 @@ class SerialTransport:
         return self._ser
 
     def write(self, data: bytes) -> None:
-        ser = self._port()
+        """Send a line (or any bytes) whole: line writes from different threads never interleave."""
         with self._write_lock:
-            try:
-                ser.write(data)
-            except serial.SerialTimeoutException as exc:
-                raise ConnectionLost(
-                    f"Writing to {self.port} blocked for over {self.write_timeout:g} s; the link is stuck.",
-                    "Check the cable and the machine; the job was halted and nothing was resent.",
-                ) from exc
-            except (serial.SerialException, OSError) as exc:
-                raise ConnectionLost(
-                    f"Lost the connection to {self.port} while writing: {exc}.",
-                    "Check the cable and power; the job was halted and nothing was resent.",
-                ) from exc
+            self._send(data)
+
+    def write_realtime(self, data: bytes) -> None:
+        """Send realtime bytes now, without waiting for a line write in progress.
+
+        They may land between two bytes of a line, which GRBL allows: it picks
+        realtime bytes out of the stream wherever they fall.
+        """
+        self._send(data)
+
+    def _send(self, data: bytes) -> None:
+        ser = self._port()
+        try:
+            ser.write(data)
+        except serial.SerialTimeoutException as exc:
+            raise ConnectionLost(
+                f"Writing to {self.port} blocked for over {self.write_timeout:g} s; the link is stuck.",
+                "Check the cable and the machine; the job was halted and nothing was resent.",
+            ) from exc
+        except (serial.SerialException, OSError, TypeError) as exc:
+            # pyserial raises TypeError when the port is closed under a blocked write
+            raise ConnectionLost(
+                f"Lost the connection to {self.port} while writing: {exc}.",
+                "Check the cable and power; the job was halted and nothing was resent.",
+            ) from exc
 
     def read(self, timeout: float) -> bytes:
         ser = self._port()

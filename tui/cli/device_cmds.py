@@ -2,18 +2,21 @@
 (owner: the device controller issue).
 
 The logic lives in :mod:`controller`; this module parses arguments, prints
-progress, and turns Ctrl-C into a safe abort (feed hold, soft reset: the laser
-is off).
+progress, and turns Ctrl-C and SIGTERM into a confirmed abort (feed hold, soft
+reset, GRBL's answer awaited before it says the laser is off).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import select
 import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 
 from controller.discovery import discover
 from controller.embroidery import deliver
@@ -25,7 +28,7 @@ from controller.status import JobState, LaserStatus
 from controller.transports import SerialTransport
 from embroform.errors import InputError
 
-FAULTS = ("disconnect_after", "error_on_line", "alarm_after", "stall_after", "garbage_every")
+FAULTS = ("disconnect_after", "error_on_line", "alarm_after", "stall_after", "freeze_after", "garbage_every")
 
 
 def _service(args: argparse.Namespace, **kwargs) -> LaserService:
@@ -46,59 +49,133 @@ def _line(s: LaserStatus) -> str:
             f"ETA {_clock(s.eta_s)}  {s.machine}{pos}")
 
 
-def _follow(svc: LaserService, quiet: bool) -> LaserStatus:
-    """Print progress until the job ends; Ctrl-C aborts it safely."""
+class _Signals:
+    """SIGINT and SIGTERM during a laser job, handed to the main loop through a pipe.
+
+    The handlers only write the signal's number to a pipe: no lock is taken
+    inside a handler (one could deadlock the code it interrupts) and no
+    ``KeyboardInterrupt`` cuts through the job's waits. The loop waits on the
+    pipe, so it acts on a signal at once. The previous handlers come back on
+    exit. Off the main thread (where Python cannot install handlers) nothing
+    is installed.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __enter__(self) -> _Signals:
+        self._read, self._write = os.pipe()
+        for fd in (self._read, self._write):
+            os.set_blocking(fd, False)
+        self._previous = {}
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+        return self
+
+    def _handle(self, signum: int, frame: object) -> None:
+        try:
+            os.write(self._write, bytes((signum,)))
+        except BlockingIOError:
+            pass  # the pipe is full of signals not yet read: one more changes nothing
+
+    def wait(self, timeout: float) -> list[signal.Signals]:
+        """Signals received so far, waiting up to ``timeout`` seconds for one."""
+        ready, _, _ = select.select([self._read], [], [], timeout)
+        if not ready:
+            return []
+        return [signal.Signals(n) for n in os.read(self._read, 64)]
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        os.close(self._read)
+        os.close(self._write)
+
+
+ABORT_WAIT_S = 10.0
+"""Longest the command waits, after an abort, for the job to end with GRBL's answer to the halt."""
+
+
+def _follow(svc: LaserService, quiet: bool, signals: _Signals) -> LaserStatus:
+    """Print progress until the job ends; a signal aborts it, a second one resets at once."""
     tty = sys.stdout.isatty()
     last_print = 0.0
-    try:
-        while svc.running:
-            svc.wait(0.2)
-            now = time.monotonic()
-            if not quiet and (tty or now - last_print >= 5.0):
-                last_print = now
-                print(("\r" if tty else "") + _line(svc.status), end="" if tty else "\n", flush=True)
-    except KeyboardInterrupt:
-        print("\nabort requested: feed hold, then soft reset (the laser goes off)", file=sys.stderr)
-        svc.abort()
-        svc.wait(10.0)
+    aborted_at = None
+    while svc.running:
+        got = signals.wait(0.2)
+        now = time.monotonic()
+        if got:
+            if aborted_at is None:
+                aborted_at = now
+                print(f"\n{got[0].name}: abort: feed hold, then soft reset; waiting for GRBL to confirm "
+                      "the laser off", file=sys.stderr, flush=True)
+            else:
+                print(f"{got[-1].name} again: soft reset sent at once", file=sys.stderr, flush=True)
+            svc.abort()
+        if aborted_at is not None:
+            if now - aborted_at > ABORT_WAIT_S:
+                break
+            continue
+        if not quiet and (tty or now - last_print >= 5.0):
+            last_print = now
+            print(("\r" if tty else "") + _line(svc.status), end="" if tty else "\n", flush=True)
     final = svc.status
     if not quiet:
         print(("\r" if tty else "") + _line(final))
     return final
 
 
+def _warn_unconfirmed(text: str) -> None:
+    print(f"!!! {text}\n!!! Switch the laser off at the machine (power switch or emergency stop) NOW.",
+          file=sys.stderr, flush=True)
+
+
 def _finish(svc: LaserService, final: LaserStatus) -> int:
-    result = svc.result
     if final.job is JobState.DONE:
         return 0
+    if not final.job.final:
+        _warn_unconfirmed(f"could NOT confirm the laser off: the job was still {final.job.value} "
+                          f"{ABORT_WAIT_S:g} s after the abort, with no answer from GRBL.")
+        raise DeviceError("The laser job did not end after the abort.", "Check the machine and the cable.")
+    result = svc.result
+    halt = result.halt if result is not None else None
+    if halt is not None and not halt.laser_off:
+        _warn_unconfirmed(halt.describe())
     if final.job is JobState.ABORTED:
-        print(f"aborted after {final.lines_acked} of {final.lines_total} lines; the laser is off. "
-              + (f"GRBL raised ALARM:{final.alarm} on the reset, as expected: check the machine, then "
+        print(f"aborted after {final.lines_acked} of {final.lines_total} lines. "
+              + (halt.describe() if halt is not None else "Nothing had been sent; the laser is off.")
+              + (f" ALARM:{final.alarm} is expected after a reset during motion: check the machine, then "
                  "'embroform laser unlock' or home it." if final.alarm else ""), file=sys.stderr)
         return 130
+    if halt is not None and halt.laser_off:
+        print(halt.describe(), file=sys.stderr)
     if result is not None and result.error is not None:
         raise result.error
     raise DeviceError(f"The job ended {final.job.value}: {final.last_error}", "")
 
 
+def _run(svc: LaserService, signals: _Signals, quiet: bool, start: Callable[[], None]) -> int:
+    """Start the job unless a signal came while connecting, follow it, and say how it ended."""
+    if signals.wait(0):
+        print("interrupted before the job started: nothing was sent to the laser", file=sys.stderr)
+        return 130
+    start()
+    return _finish(svc, _follow(svc, quiet, signals))
+
+
 # ------------------------------------------------------------------ handlers
 def cmd_stream(args: argparse.Namespace) -> int:
-    with _service(args) as svc:
+    with _Signals() as signals, _service(args) as svc:
         info = svc.connect()
         if not args.quiet:
             print(f"GRBL {info.version} on {args.port}: laser mode {'on' if info.laser_mode else 'OFF'}, "
                   f"$30={info.max_power:g}, {info.state}", flush=True)
-        svc.start(args.file, check=args.check, home=args.home)
-        final = _follow(svc, args.quiet)
-        return _finish(svc, final)
+        return _run(svc, signals, args.quiet, lambda: svc.start(args.file, check=args.check, home=args.home))
 
 
 def cmd_frame(args: argparse.Namespace) -> int:
-    with _service(args) as svc:
+    with _Signals() as signals, _service(args) as svc:
         svc.connect()
-        svc.frame(args.file, feed=args.feed)
-        final = _follow(svc, args.quiet)
-        return _finish(svc, final)
+        return _run(svc, signals, args.quiet, lambda: svc.frame(args.file, feed=args.feed))
 
 
 def cmd_status(args: argparse.Namespace) -> int:
@@ -225,8 +302,12 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
         description="Stream a GRBL G-code file with character counting against GRBL's 128-byte\n"
         "receive buffer ('$' lines are sent one at a time). Before anything is sent the machine is\n"
         "checked: laser mode on ($32=1), a full-power scale ($30) that covers the file's S values,\n"
-        "not in alarm. On 'error:N' the job stops, the machine is halted (feed hold, then soft\n"
-        "reset) and the line is named. Ctrl-C aborts the same way: the laser is off.\n\n"
+        "not in alarm. On 'error:N' the job stops, the machine is halted and the line is named.\n"
+        "Ctrl-C or SIGTERM aborts: feed hold at once, soft reset once the hold is in (a second\n"
+        "Ctrl-C resets at once); the command exits non-zero only after GRBL answered the reset,\n"
+        "saying the laser is off, or says loudly that it could NOT confirm it (link gone, no\n"
+        "answer). A controller that stops answering for 5 s, or reports Run without moving for\n"
+        "30 s plus the longest move in its planner, is halted the same way as stalled.\n\n"
         "Examples:\n  embroform laser stream cut.gcode --port /dev/ttyUSB0 --check\n"
         "  embroform laser simulate          # in another terminal; prints e.g. /dev/pts/5\n"
         "  embroform laser stream cut.gcode --port /dev/pts/5",
