@@ -63,10 +63,12 @@ class HaltReport(NamedTuple):
             alarm = f"ALARM:{self.alarm} and its banner" if self.alarm is not None else "its banner"
             return (f"GRBL {held}, then answered the soft reset with {alarm} after {self.seconds:.2f} s: "
                     "the laser is off.")
+        reason = self.error.message.rstrip(".") if self.error is not None else "no answer"
+        if not (self.hold_sent or self.reset_sent):
+            return f"could NOT confirm the laser off: neither feed hold nor soft reset could be written ({reason})."
         sent = " and ".join(name for name, done in (("feed hold", self.hold_sent), ("soft reset", self.reset_sent))
-                            if done) or "neither feed hold nor soft reset"
-        reason = self.error.message if self.error is not None else "no answer"
-        return f"could NOT confirm the laser off: {sent} written, no answer from GRBL ({reason})."
+                            if done)
+        return f"could NOT confirm the laser off: {sent} written, but no answer from GRBL ({reason})."
 
 
 def halt(d: GrblDriver) -> HaltReport:
@@ -74,15 +76,17 @@ def halt(d: GrblDriver) -> HaltReport:
     start = d.clock()
     with d._cond:
         banners, alarms = d._banners, len(d._alarms)
-    error: DeviceError | None = None
-    hold_sent = _write(d, Realtime.HOLD)
+    error = _write(d, Realtime.HOLD)
+    hold_sent = error is None
     held = False
     if hold_sent:
         try:
             held = _wait_hold(d)
         except ConnectionLost as exc:
             error = exc
-    reset_sent = _write(d, Realtime.RESET)
+    reset_error = _write(d, Realtime.RESET)
+    reset_sent = reset_error is None
+    error = reset_error or error
     answered = False
     if reset_sent:
         def answer() -> bool:
@@ -91,11 +95,11 @@ def halt(d: GrblDriver) -> HaltReport:
             answered = d._wait(answer, d.banner_timeout)
             if not answered:
                 error = DeviceStalled(f"GRBL on {d.transport.name} did not answer the soft reset within "
-                                      f"{d.banner_timeout:g} s.", _CHECK_HINT)
+                                      f"{d.banner_timeout:g} s.",
+                                      "Switch the laser off at the machine (its power switch or emergency "
+                                      "stop) now, then check the cable and the controller.")
         except ConnectionLost as exc:
             error = exc
-    elif error is None:
-        error = ConnectionLost(f"Could not write to {d.transport.name}.", _CHECK_HINT)
     seconds = d.clock() - start
     state = None
     if answered:
@@ -109,16 +113,15 @@ def halt(d: GrblDriver) -> HaltReport:
     return HaltReport(hold_sent, held, reset_sent, answered, new[-1] if new else None, error, seconds, state)
 
 
-_CHECK_HINT = ("Switch the laser off at the machine (its power switch or emergency stop) now, then check the "
-               "cable and the controller.")
 
 
-def _write(d: GrblDriver, byte: Realtime) -> bool:
+def _write(d: GrblDriver, byte: Realtime) -> ConnectionLost | None:
+    """Write one realtime byte; the error if the link is gone."""
     try:
         d.realtime(byte)
-    except ConnectionLost:
-        return False
-    return True
+    except ConnectionLost as exc:
+        return exc
+    return None
 
 
 def _wait_hold(d: GrblDriver) -> bool:

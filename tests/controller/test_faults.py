@@ -28,6 +28,7 @@ def test_disconnect_mid_job_interrupts_and_resends_nothing(make_sim, make_driver
     assert isinstance(result.error, ConnectionLost)
     assert "nothing was resent" in result.error.hint.lower()
     assert 50 <= result.lines_acked <= 61
+    assert result.halt is not None and not result.halt.laser_off  # tried, and says it could not confirm
     _sent_once(sim, program, result.lines_acked)
     # the controller finishes what it had queued; laser mode turns the laser off when motion stops
     assert sim.wait_idle(5.0)
@@ -72,6 +73,9 @@ def test_stall_is_detected_and_the_machine_is_reset(make_sim, make_driver):
     assert isinstance(result.error, DeviceStalled)
     assert "stopped answering" in result.error.message
     assert result.lines_acked == 24
+    halt = result.halt  # the same halt as an abort: sent, but a mute controller cannot confirm it
+    assert halt.hold_sent and halt.reset_sent and not halt.laser_off
+    assert "could NOT confirm" in halt.describe()
     deadline = time.monotonic() + 1.0
     while sim.resets == 0 and time.monotonic() < deadline:
         time.sleep(0.01)
