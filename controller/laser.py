@@ -223,7 +223,9 @@ class LaserService:
             try:
                 target()
             except DeviceError as exc:
-                self._end(StreamResult(Outcome.FAILED, 0, 0, 0, 0.0, 0, error=exc))
+                halt = self.driver.halt() if self._stop.is_set() else None  # an abort still halts
+                self._end(StreamResult(Outcome.FAILED, 0, 0, 0, 0.0, 0, error=exc, halt=halt,
+                                       alarm=halt.alarm if halt is not None else None))
             finally:
                 self._done.set()
         return run
@@ -243,9 +245,9 @@ class LaserService:
         if home:
             self._set(job=JobState.HOMING)
             self.driver.home()
+            if self._aborted_early(program, cancel):
+                return
         self.driver.check_ready(program)
-        if self._aborted_early(program, cancel):
-            return
         if check:
             self._set(job=JobState.CHECKING)
             result = self.driver.check_pass(program, mode=self.mode, cancel=cancel)

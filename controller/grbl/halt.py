@@ -7,7 +7,8 @@ ends here, through :meth:`GrblDriver.halt`. The sequence is
    laser mode, the laser goes off at once;
 2. status queries until GRBL reports the hold complete (``Hold:0``, or a
    state with no motion: ``Idle``, ``Alarm``, ``Check``, ``Door``), for at most
-   ``hold_timeout`` seconds, or until a second abort request cuts it short;
+   ``hold_timeout`` seconds, or until a second abort request cuts it short
+   (while homing, ``Home``, GRBL ignores the hold: the reset goes at once);
 3. Ctrl-X (soft reset): GRBL drops everything queued and switches the laser
    output off; it answers with ``ALARM:3`` if motion was under way, then its
    banner; the driver waits ``banner_timeout`` seconds for that answer.
@@ -59,7 +60,7 @@ class HaltReport(NamedTuple):
     def describe(self) -> str:
         """One sentence for the operator: what was sent, what came back."""
         if self.answered:
-            held = "held (Hold:0)" if self.held else "did not report the hold in time"
+            held = "held (Hold:0)" if self.held else "did not report a completed hold"
             alarm = f"ALARM:{self.alarm} and its banner" if self.alarm is not None else "its banner"
             return (f"GRBL {held}, then answered the soft reset with {alarm} after {self.seconds:.2f} s: "
                     "the laser is off.")
@@ -137,5 +138,7 @@ def _wait_hold(d: GrblDriver) -> bool:
             return False
         if report.state in _STOPPED or (report.state == "Hold" and report.substate == 0):
             return True
+        if report.state == "Home":
+            return False  # GRBL ignores a feed hold while homing: only the reset stops the cycle
         d._reset_now.wait(0.02)
     return False

@@ -148,6 +148,21 @@ def test_laser_service_abort_over_a_pty(make_sim, pty_service):
     _laser_left_off(sim)
 
 
+def test_an_abort_while_homing_ends_the_cycle_with_the_same_halt(make_sim, pty_service):
+    sim = make_sim(settings={22: 1}, time_scale=0.25)  # homing takes 4 s
+    svc = pty_service(sim)
+    svc.start(job(5), home=True)
+    assert until(lambda: sim.state == "Home", timeout=5.0)
+    t0 = time.monotonic()
+    svc.abort()
+    final = svc.wait(5.0)
+    assert time.monotonic() - t0 < 3.0
+    _, reset = _hold_then_reset(sim, t0, "abort while homing")
+    assert reset < MARGIN_S  # GRBL ignores a hold while homing: the reset does not wait for one
+    assert final.job is JobState.ABORTED and final.laser_off is True
+    assert sim.state == "Alarm" and not sim.laser_ever_on
+
+
 def test_frozen_motion_while_run_is_halted_as_a_stall(make_sim, pty_service):
     sim = make_sim(baud=115200, time_scale=5.0, faults=GrblFaults(freeze_after=30))
     svc = pty_service(sim, motion_stall_s=0.6)

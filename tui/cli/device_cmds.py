@@ -101,7 +101,7 @@ def _follow(svc: LaserService, quiet: bool, signals: _Signals) -> LaserStatus:
     last_print = 0.0
     aborted_at = None
     while svc.running:
-        got = signals.wait(0.2)
+        got = signals.wait(0.2 if aborted_at is None else 0.02)  # aborting: notice the end at once
         now = time.monotonic()
         if got:
             if aborted_at is None:
