@@ -5,8 +5,9 @@ or below the receive buffer; every ``ok`` or ``error:N`` retires the oldest
 line. ``$`` lines go alone, when nothing is in flight and GRBL reports idle.
 The loop also polls status, watches for alarms, a lost link, a mute
 controller and one that reports ``Run`` without moving, and reports progress;
-every early end goes through the driver's confirmed halt (:mod:`.halt`). It reads the driver's reply queue and state
-under the driver's lock; it is internal to :mod:`controller.grbl`.
+every early end goes through the driver's confirmed halt (:mod:`.halt`). It
+reads the driver's reply queue and state under the driver's lock; it is
+internal to :mod:`controller.grbl`.
 """
 
 from __future__ import annotations
@@ -287,7 +288,7 @@ class _Stream:
         return DeviceStalled(
             f"GRBL on {self.d.transport.name} reported {report.state} for {still:.0f} s without moving "
             f"(position stuck at {where}) after {self.acked} of {len(self.program.lines)} lines; the "
-            f"bound is {bound:.0f} s ({self.d.motion_stall_s:g} s plus {longest:.0f} s for the longest "
+            f"bound is {bound:.1f} s ({self.d.motion_stall_s:g} s plus {longest:.1f} s for the longest "
             "move in its planner).",
             "The machine was halted (feed hold, then soft reset). Check it for a jammed axis, a "
             "stepper driver without power or a slipping belt, and home it before a new run; "

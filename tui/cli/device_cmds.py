@@ -244,9 +244,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             signal.signal(sig, handler)
         sim.stop()
     if not args.quiet:
+        rt = sim.realtime_received
         print(f"stopped: {len(sim.received_lines)} lines received, {sim.rx_dropped} bytes dropped, "
-              f"receive buffer peak {sim.rx_peak}/128, laser {'ON' if sim.laser_on else 'off'}",
-              file=sys.stderr)
+              f"receive buffer peak {sim.rx_peak}/128, {rt.count(0x21)} feed holds and {rt.count(0x18)} "
+              f"soft resets received, laser {'ON' if sim.laser_on else 'off'}, "
+              f"{sim.planner_blocks} moves buffered", file=sys.stderr)
     return 0
 
 
@@ -323,7 +325,8 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     p = lsub.add_parser(
         "frame", formatter_class=formatter, help="trace the job's outline with the laser off",
         description="Move around the bounding rectangle of the file's cutting moves at zero power\n"
-        "(M5, S0), so the operator can check the sheet's placement.",
+        "(M5, S0), so the operator can check the sheet's placement. Ctrl-C or SIGTERM aborts it\n"
+        "as it aborts 'laser stream' (feed hold, soft reset, GRBL's answer awaited).",
     )
     p.add_argument("file", help="G-code file whose outline to trace")
     _port_args(p)
