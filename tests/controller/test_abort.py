@@ -26,6 +26,7 @@ from controller.laser import LaserService
 from controller.mock import GrblFaults
 from controller.status import JobState
 from controller.transports import PseudoTerminal, SerialTransport
+from tui.cli import main
 
 from .conftest import FAST, job, job_text, until
 
@@ -223,3 +224,11 @@ def test_a_realtime_byte_is_not_held_behind_a_blocked_line_write():
         stop.set()
         transport.close()
         pty.close()
+
+
+def test_laser_stream_restores_the_signal_handlers(make_sim, tmp_path):
+    path = tmp_path / "short.gcode"
+    path.write_text(job_text(5))
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    assert main(["-q", "laser", "stream", str(path), "--port", make_sim().attach_pty()]) == 0
+    assert {sig: signal.getsignal(sig) for sig in before} == before
