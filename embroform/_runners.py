@@ -277,6 +277,7 @@ REPORT_PICTURES = (
 
 def _run_export(ctx: RunContext) -> list[Path]:
     from .export import write_machine_files, write_report
+    from .export.lacing_figures import figures_from_files
     from .stitches import draw_stitch_plan
 
     plan = ctx.results["stitches"]
@@ -285,6 +286,7 @@ def _run_export(ctx: RunContext) -> list[Path]:
         progress=ctx.sub_progress("export"), cancel=ctx.cancel,
     )
     ctx.metrics.update(mf.figures)
+    ctx.metrics.update(figures_from_files(ctx.out_dir, ctx.results["route"], mf.figures["recentre_mm"]))
     files = list(mf.paths)
     files += write_picture(ctx, draw_stitch_plan(mf.plan, mf.rings[-1]), "stitches")
     pictures = [(title, ctx.out_dir / f"{name}.png") for title, name in REPORT_PICTURES if (ctx.out_dir / f"{name}.png").exists()]

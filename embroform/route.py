@@ -63,6 +63,7 @@ import numpy as np
 
 from .areas import LacingAreas
 from .draw import LACING, TUNNEL, Canvas
+from .geometry2d import polyline_crossings, segments_cross
 from .params import Params
 from .points import MergeSets, seam_closure
 from .progress import NEVER, CancelToken, Progress, no_progress
@@ -72,6 +73,9 @@ VERTEX_PASS_END = 0
 VERTEX_TUNNEL = 1
 VERTEX_SKIRT = 2
 VERTEX_DETOUR = 3
+
+TRANSIT = -1
+"""Area of a run of the lacing that joins two areas."""
 
 DETOUR_ROUNDS = 8
 """Rounds of re-detouring a connection that still crosses the scanned lacing."""
@@ -94,6 +98,9 @@ class Route:
         tunnel), ``VERTEX_TUNNEL`` (the string under a tunnel, no stitch),
         ``VERTEX_SKIRT`` (stitch routing around skirt boxes) or
         ``VERTEX_DETOUR`` (stitch of a detour).
+    lacing_area : (k,) int64
+        Lacing area of the run from each vertex to the next; ``TRANSIT``
+        (-1) on a connection between two areas and at the last vertex.
     tunnel_xy : (t, 2) float64
         Tunnel centres (on the boundary), mm.
     tunnel_across : (t, 2) float64
@@ -139,6 +146,7 @@ class Route:
     lacing_stitch: np.ndarray
     lacing_tunnel: np.ndarray
     lacing_kind: np.ndarray
+    lacing_area: np.ndarray
     tunnel_xy: np.ndarray
     tunnel_across: np.ndarray
     tunnel_along: np.ndarray
@@ -229,40 +237,6 @@ class _Boxes:
     def corners(self, i: int, grow: float) -> np.ndarray:
         lo_u, hi_u, lo_w, hi_w = self.lim[i] + np.array([-grow, grow, -grow, grow])
         return np.array([self.c[i] + u * self.a[i] + w * self.n[i] for u, w in ((lo_u, lo_w), (hi_u, lo_w), (hi_u, hi_w), (lo_u, hi_w))])
-
-
-def _segments_cross(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Proper crossings between segment p-q and segments a[i]-b[i]."""
-    def orient(x, y, z):
-        return (y[..., 0] - x[..., 0]) * (z[..., 1] - x[..., 1]) - (y[..., 1] - x[..., 1]) * (z[..., 0] - x[..., 0])
-
-    d1 = orient(a, b, p[None])
-    d2 = orient(a, b, q[None])
-    d3 = orient(p[None], q[None], a)
-    d4 = orient(p[None], q[None], b)
-    tol = 1e-9
-    return (d1 * d2 < -tol) & (d3 * d4 < -tol)
-
-
-def _crossings(xy: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
-    """All proper crossings between non-adjacent segments of a polyline."""
-    a, b = xy[:-1], xy[1:]
-    out = []
-    lo = np.minimum(a, b)
-    hi = np.maximum(a, b)
-    for i in range(len(a)):
-        cand = np.flatnonzero(
-            (np.arange(len(a)) > i + 1) & (lo[:, 0] <= hi[i, 0]) & (hi[:, 0] >= lo[i, 0]) & (lo[:, 1] <= hi[i, 1]) & (hi[:, 1] >= lo[i, 1])
-        )
-        if not len(cand):
-            continue
-        hit = cand[_segments_cross(a[i], b[i], a[cand], b[cand])]
-        for j in hit:
-            d1, d2 = b[i] - a[i], b[j] - a[j]
-            den = d1[0] * d2[1] - d1[1] * d2[0]
-            t = ((a[j][0] - a[i][0]) * d2[1] - (a[j][1] - a[i][1]) * d2[0]) / den if den else 0.5
-            out.append((i, int(j), a[i] + t * d1))
-    return out
 
 
 def _shortest_around(
@@ -455,7 +429,7 @@ def route(
     for ai in range(areas.n_areas):
         first = areas.visit_point[(areas.visit_area == ai) & (areas.visit_step == 0)]
         apex[ai] = t_xy[first].mean(axis=0) if len(first) else np.zeros(2)
-    conn_area = [visits[i][2] if visits[i][2] == visits[i + 1][2] else -1 for i in range(len(passes) - 1)]
+    conn_area = [visits[i][2] if visits[i][2] == visits[i + 1][2] else TRANSIT for i in range(len(passes) - 1)]
     order_conn = sorted(range(len(pieces)), key=lambda i: float(np.linalg.norm(passes[i + 1][1] - passes[i][1])))
     for i in order_conn:
         cancel.check()
@@ -493,13 +467,16 @@ def route(
     stitch: list[bool] = []
     tun: list[int] = []
     kind: list[int] = []
+    run_area: list[int] = []
     seg_own: list[set[int]] = []
     for i, (e, c, x) in enumerate(passes):
         p = visits[i][0]
+        after = conn_area[i] if i < len(pieces) else TRANSIT
         xy += [e, c, x]
         stitch += [True, False, True]
         tun += [-1, p, -1]
         kind += [VERTEX_PASS_END, VERTEX_TUNNEL, VERTEX_PASS_END]
+        run_area += [visits[i][2], visits[i][2], after]
         seg_own += [{p}, {p}]
         if i < len(pieces):
             for w in pieces[i]:
@@ -507,6 +484,7 @@ def route(
                 stitch.append(True)
                 tun.append(-1)
                 kind.append(VERTEX_DETOUR if i in detoured else VERTEX_SKIRT)
+                run_area.append(after)
             seg_own += [{p, visits[i + 1][0]}] * (len(pieces[i]) + 1)
     lac = np.array(xy, dtype=np.float64).reshape(-1, 2)
     mask = np.array(stitch, dtype=bool)
@@ -520,7 +498,7 @@ def route(
         h = foot.hits(lac[k], lac[k + 1])
         extra += int(sum(1 for j in np.flatnonzero(h) if j not in seg_own[k]))
     overlaps = _tunnel_overlaps(foot)
-    cx = _crossings(lac) if len(lac) >= 4 else []
+    cx = polyline_crossings(lac) if len(lac) >= 4 else []
     seg_conn = _segment_connection(len(passes), pieces)
     crossing_xy, crossing_reason = [], []
     for i, j, where in cx:
@@ -554,6 +532,7 @@ def route(
         lacing_stitch=freeze(mask),
         lacing_tunnel=freeze(tunnel_of),
         lacing_kind=freeze(np.array(kind, dtype=np.int64)),
+        lacing_area=freeze(np.array(run_area, dtype=np.int64)),
         tunnel_xy=freeze(np.array(t_xy)),
         tunnel_across=freeze(np.array(t_across)),
         tunnel_along=freeze(np.array(t_along)),
@@ -595,7 +574,7 @@ def _segment_connection(n_passes: int, pieces: list[list[np.ndarray]]) -> list[i
 def _path_crosses(path: list[np.ndarray], segs: list[tuple[np.ndarray, np.ndarray]]) -> bool:
     a = np.array([s[0] for s in segs])
     b = np.array([s[1] for s in segs])
-    return any(_segments_cross(p, q, a, b).any() for p, q in zip(path[:-1], path[1:], strict=True))
+    return any(segments_cross(p, q, a, b).any() for p, q in zip(path[:-1], path[1:], strict=True))
 
 
 PASS_TILTS_DEG = (0.0, 5.0, -5.0, 10.0, -10.0, 15.0, -15.0, 20.0, -20.0)
@@ -672,7 +651,7 @@ def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Po
     for _ in range(DETOUR_ROUNDS):
         hit = np.zeros(len(a), dtype=bool)
         for x, y in zip(cur[:-1], cur[1:], strict=True):
-            hit |= _segments_cross(x, y, a, b)
+            hit |= segments_cross(x, y, a, b)
         if not hit.any():
             return cur
         chosen = np.vstack([chosen, a[hit], b[hit]])
