@@ -64,15 +64,18 @@ import numpy as np
 from .areas import LacingAreas
 from .draw import LACING, TUNNEL, Canvas
 from .geometry2d import polyline_crossings, segments_cross
+from .opening import SIMPLIFY_MM, OpeningPaths
 from .params import Params
 from .points import MergeSets, seam_closure
 from .progress import NEVER, CancelToken, Progress, no_progress
 from .results import freeze
+from .seating import tunnel_footprints
 
 VERTEX_PASS_END = 0
 VERTEX_TUNNEL = 1
 VERTEX_SKIRT = 2
 VERTEX_DETOUR = 3
+VERTEX_OPENING = 4
 
 TRANSIT = -1
 """Area of a run of the lacing that joins two areas."""
@@ -97,7 +100,8 @@ class Route:
         What each vertex is: ``VERTEX_PASS_END`` (stitch before or after a
         tunnel), ``VERTEX_TUNNEL`` (the string under a tunnel, no stitch),
         ``VERTEX_SKIRT`` (stitch routing around skirt boxes) or
-        ``VERTEX_DETOUR`` (stitch of a detour).
+        ``VERTEX_DETOUR`` (stitch of a detour) or ``VERTEX_OPENING`` (bend of a
+        path through the opening).
     lacing_area : (k,) int64
         Lacing area of the run from each vertex to the next; ``TRANSIT``
         (-1) on a connection between two areas and at the last vertex.
@@ -360,6 +364,7 @@ def route(
     -------
     Route
     """
+    import shapely
     from shapely.geometry import Point, Polygon
     from shapely.prepared import prep
 
@@ -382,6 +387,14 @@ def route(
     def off_patch(c: np.ndarray) -> bool:
         return not patch_p.contains(Point(*c))
 
+    edge = patch.boundary
+
+    def clearance(q: np.ndarray) -> np.ndarray:
+        """(k,) float64: signed distance of points (k, 2) outside the cut, mm."""
+        dist = shapely.distance(edge, shapely.points(q))
+        return np.where(shapely.contains_xy(patch, q[:, 0], q[:, 1]), -dist, dist)
+
+
     # visits in lacing order
     visits: list[tuple[int, int, int]] = []  # (point, sign, area)
     for ai in areas.order:
@@ -398,24 +411,51 @@ def route(
     for p, sgn, _ in visits:
         cancel.check()
         line = t_xy[p] + t_across[p] * (tp.d_out_mm / 2)
-        ends = _pass_ends(line, sgn * t_along[p], reach, skirt, foot, p)
+        ends = _pass_ends(
+            line, sgn * t_along[p], t_across[p], reach, half, tp.d_out_mm / 2 - FACE_CLEARANCE_MM, skirt, foot, p, clearance
+        )
         if ends is None:
             d = sgn * t_along[p]
             ends = (line - d * reach, line + d * reach)
             skirt_bad += 1
         passes.append((ends[0], line, ends[1]))
 
-    # connections, routed around the footprints
-    pieces: list[list[np.ndarray]] = []  # waypoints between pass i and i+1
-    unrouted = 0
-    for i in range(len(passes) - 1):
+    # connections: the shortest path through the opening, else straight and around the footprints
+    progress("route", 0.3, "paths through the opening")
+
+    def in_opening(q: np.ndarray) -> bool:
+        return bool(clearance(q.reshape(1, 2))[0] >= OPENING_MARGIN_MM)
+
+    def in_skirt(q: np.ndarray) -> bool:
+        return bool(skirt.contains(q).any())
+
+    opening = OpeningPaths(
+        patch,
+        OPENING_MARGIN_MM + SIMPLIFY_MM,
+        tunnel_footprints(t_xy, t_along, tp),
+        np.array([skirt.corners(k, 0.05) for k in range(t)]).reshape(-1, 4, 2),
+        in_skirt,
+        _field(patch, params.hoop),
+    )
+    n_conn = len(passes) - 1
+    ends = [(passes[i][2], passes[i + 1][0]) for i in range(n_conn)]
+    bends = [opening.path(a, b, cancel) for a, b in ends]
+    options: list[list[list[np.ndarray]]] = []
+    for i in range(n_conn):
         cancel.check()
-        a, b = passes[i][2], passes[i + 1][0]
-        way = _shortest_around(a, b, foot, skirt, cancel, own=(visits[i][0], visits[i + 1][0]))
+        if bends[i] == []:  # straight through the opening: nothing to choose
+            options.append([[]])
+            continue
+        own = (visits[i][0], visits[i + 1][0])
+        way = _shortest_around(*ends[i], foot, skirt, cancel, own, in_opening)
         if way is None:
-            unrouted += 1
-            way = []
-        pieces.append(way)
+            way = _shortest_around(*ends[i], foot, skirt, cancel, own)
+        options.append([w for w in (bends[i], way) if w is not None])
+    unrouted = sum(1 for o in options if not o)
+    fixed = [np.array([e, passes[k][1], x]) for k, (e, _, x) in enumerate(passes)]
+    choice = _choose_paths(ends, options, fixed, patch, cancel)
+    pieces = [options[i][choice[i]] if options[i] else [] for i in range(n_conn)]
+    in_open = {i for i in range(n_conn) if bends[i] is not None and choice[i] == 0}
     progress("route", 0.5, "detouring")
 
     # detour inside-out within each area
@@ -439,7 +479,7 @@ def route(
         path = [passes[i][2], *pieces[i], passes[i + 1][0]]
         segs = scanned_segs.setdefault(area, [])
         pts_scanned = scanned_pts.setdefault(area, [])
-        if segs and _path_crosses(path, segs):
+        if i not in in_open and segs and _path_crosses(path, segs):
             new = _detour(path, segs, off, apex[area], patch_p, skirt, Point)
             if not isinstance(new, str):
                 new = _around_all(new, foot, skirt, cancel, (visits[i][0], visits[i + 1][0]), off_patch) or (
@@ -483,7 +523,7 @@ def route(
                 xy.append(w)
                 stitch.append(True)
                 tun.append(-1)
-                kind.append(VERTEX_DETOUR if i in detoured else VERTEX_SKIRT)
+                kind.append(VERTEX_OPENING if i in in_open else VERTEX_DETOUR if i in detoured else VERTEX_SKIRT)
                 run_area.append(after)
             seg_own += [{p, visits[i + 1][0]}] * (len(pieces[i]) + 1)
     lac = np.array(xy, dtype=np.float64).reshape(-1, 2)
@@ -561,6 +601,70 @@ def route(
     )
 
 
+FIELD_MARGIN_MM = 1.0
+"""The lacing stays this far inside the hoop's field."""
+
+
+def _field(patch, hoop):
+    """The hoop's field, shrunk by ``FIELD_MARGIN_MM``, centred on the patch (the export centres the design)."""
+    from shapely.geometry import box
+
+    (x0, y0, x1, y1), m = patch.bounds, FIELD_MARGIN_MM
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    hw, hh = hoop.width_mm / 2 - m, hoop.height_mm / 2 - m
+    return box(cx - hw, cy - hh, cx + hw, cy + hh)
+
+
+CROSSING_COST_MM = 50.0
+"""What one crossing costs when a connection's path is chosen, in mm of string."""
+
+SHEET_COST = 3.0
+"""Extra cost of each mm of string on the sheet when a connection's path is chosen (on top of its length)."""
+
+
+def _choose_paths(ends, options, fixed: list[np.ndarray], patch, cancel: CancelToken, rounds: int = 3) -> list[int]:
+    """Which of its candidate paths each connection takes.
+
+    A path costs its length, plus ``SHEET_COST`` per mm of it on the sheet,
+    plus ``CROSSING_COST_MM`` per crossing with the rest of the lacing (the
+    passes ``fixed`` and the other connections' current paths). Starting
+    from the cheapest path of each connection alone, each connection in turn
+    takes its cheapest path against the others' current ones, for a few
+    rounds or until nothing changes.
+    """
+    import shapely
+
+    legs = [[np.array([a, *w, b]) for w in opts] for (a, b), opts in zip(ends, options, strict=True)]
+    alone = [
+        [float(np.hypot(*np.diff(p, axis=0).T).sum()) + SHEET_COST * float(shapely.intersection(shapely.linestrings(p), patch).length) for p in ps]
+        for ps in legs
+    ]
+    choice = [int(np.argmin(c)) if c else -1 for c in alone]
+    fixed_a = np.vstack([p[:-1] for p in fixed])
+    fixed_b = np.vstack([p[1:] for p in fixed])
+    for _ in range(rounds):
+        changed = False
+        cur_a = [legs[i][c][:-1] if c >= 0 else np.zeros((0, 2)) for i, c in enumerate(choice)]
+        cur_b = [legs[i][c][1:] if c >= 0 else np.zeros((0, 2)) for i, c in enumerate(choice)]
+        for i in range(len(legs)):
+            if len(legs[i]) < 2:
+                continue
+            cancel.check()
+            oa = np.vstack([fixed_a, *cur_a[:i], *cur_a[i + 1 :]])
+            ob = np.vstack([fixed_b, *cur_b[:i], *cur_b[i + 1 :]])
+            cost = [
+                alone[i][k] + CROSSING_COST_MM * sum(int(segments_cross(p, q, oa, ob).sum()) for p, q in zip(path[:-1], path[1:], strict=True))
+                for k, path in enumerate(legs[i])
+            ]
+            best = int(np.argmin(cost))
+            if best != choice[i]:
+                choice[i], changed = best, True
+                cur_a[i], cur_b[i] = legs[i][best][:-1], legs[i][best][1:]
+        if not changed:
+            break
+    return choice
+
+
 def _segment_connection(n_passes: int, pieces: list[list[np.ndarray]]) -> list[int]:
     """For each polyline segment, the connection index it belongs to (-1 inside a pass)."""
     out: list[int] = []
@@ -580,32 +684,72 @@ def _path_crosses(path: list[np.ndarray], segs: list[tuple[np.ndarray, np.ndarra
 PASS_TILTS_DEG = (0.0, 5.0, -5.0, 10.0, -10.0, 15.0, -15.0, 20.0, -20.0)
 """Tilts of the string's line through a tunnel tried when a stitch would fall in a neighbour's skirt box."""
 
+PASS_LIFTS_MM = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
+"""How far an entry or exit stitch may move out into the opening, across the tunnel, where the
+contour curves toward the string (a concave stretch)."""
+
+OPENING_MARGIN_MM = 0.5
+"""Every entry and exit stitch sits at least this far outside the cut contour, in the opening."""
+
+FACE_CLEARANCE_MM = 0.25
+"""The string enters a tunnel through its end at least this far from the tunnel's outer edge."""
+
 
 def _pass_ends(
-    line: np.ndarray, d: np.ndarray, reach: float, skirt: _Boxes, foot: _Boxes, own: int
+    line: np.ndarray,
+    d: np.ndarray,
+    out: np.ndarray,
+    reach: float,
+    half: float,
+    face_room: float,
+    skirt: _Boxes,
+    foot: _Boxes,
+    own: int,
+    clearance,
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """Entry and exit stitch points of a pass, outside every skirt box (None if none found).
+    """Entry and exit stitch points of a pass, outside every skirt box and in the opening (None if none).
 
-    The pass stays straight through the tunnel; each end may move further
-    out (up to 8 mm), and the whole line may tilt a little about the point
-    under the tunnel when one end would fall in a neighbour's box. The pass
-    must cross no other tunnel's footprint.
+    The string runs through the tunnel on ``line`` (the point under it) in
+    direction ``d``; ``out`` points across, into the opening. Each end sits
+    ``reach`` beyond the point under the tunnel, and may move further along
+    (up to 8 mm) and out into the opening (``PASS_LIFTS_MM``, as long as
+    the string still enters through the tunnel's end, ``face_room`` mm of
+    lift at the end face, ``half`` from the centre); the whole pass may tilt
+    a little (``PASS_TILTS_DEG``). An end must lie in no skirt box, its float
+    to the tunnel must cross no other tunnel's footprint, and it must lie
+    ``OPENING_MARGIN_MM`` outside the cut (``clearance`` maps (k, 2) points
+    to their signed distance outside it). Where no pass has both ends that
+    far out, the pass whose nearer end is farthest out is taken.
     """
-    others = np.ones(len(foot.c), dtype=bool)
-    others[own] = False
+    far = reach + 8.0 + max(PASS_LIFTS_MM) + 2.0 * float(np.abs(skirt.lim).max())
+    near = np.flatnonzero(np.hypot(*(foot.c - line).T) <= far)
+    foot, skirt = (_Boxes(b.c[near], b.a[near], b.n[near], b.lim[near]) for b in (foot, skirt))
+    others = near != own
+    steps = [(e, lift) for e in np.arange(0.0, 8.01, 0.4) for lift in PASS_LIFTS_MM if lift * half <= face_room * (reach + e)]
+    steps.sort(key=lambda s: s[0] + s[1])
+    best, best_clear = None, -np.inf
     for tilt in np.radians(PASS_TILTS_DEG):
         c, s = np.cos(tilt), np.sin(tilt)
         dd = np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
-        ends = []
+        nn = np.array([c * out[0] - s * out[1], s * out[0] + c * out[1]])
+        ends, worst = [], np.inf
         for sign in (-1.0, 1.0):
-            for extra in np.arange(0.0, 8.01, 0.4):
-                q = line + sign * dd * (reach + extra)
-                if not skirt.contains(q).any() and not (foot.hits(line, q) & others).any():
-                    ends.append(q)
+            q = np.array([line + sign * dd * (reach + e) + nn * lift for e, lift in steps])
+            clear = clearance(q)
+            good = np.flatnonzero(clear >= OPENING_MARGIN_MM)
+            rest = np.setdiff1d(np.arange(len(q)), good)
+            for k in [*good.tolist(), *rest[np.argsort(-clear[rest], kind="stable")].tolist()]:
+                if not skirt.contains(q[k]).any() and not (foot.hits(line, q[k]) & others).any():
+                    ends.append(q[k])
+                    worst = min(worst, float(clear[k]))
                     break
-        if len(ends) == 2:
+        if len(ends) < 2:
+            continue
+        if worst >= OPENING_MARGIN_MM:
             return ends[0], ends[1]
-    return None
+        if worst > best_clear:
+            best, best_clear = (ends[0], ends[1]), worst
+    return best
 
 
 def _around_all(

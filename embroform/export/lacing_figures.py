@@ -179,6 +179,8 @@ def lacing_figures(
         raise ValueError(f"float_area has shape {area.shape}, expected ({n_float},)")
     seg = np.linalg.norm(np.diff(pen, axis=0), axis=1) if n_float else np.zeros(0)
     total = float(seg.sum())
+    if not sheet.is_valid:  # a contour whose boundary touches itself
+        sheet = shapely.make_valid(sheet)
     shapely.prepare(sheet)
     on_sheet = np.zeros(n_float)
     parts = [None] * n_float
