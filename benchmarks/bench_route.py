@@ -1,20 +1,22 @@
-"""Benchmark of the merge points, lacing areas and route stages (issue 4).
+"""Benchmark of the lacing: its figures read from the machine files (issue 14), and the criteria presets (issue 4).
 
-For each mesh, the pipeline runs once up to the layout (its results are
-loaded back from the run folder), then points + areas + route run for each
-criteria preset of the paper's Figure 13, timed together. Printed: the
-criteria table (merge sets and tunnels per preset), the stage time, and the
-route's figures (crossings, skirt violations, seam closure, unlaced sets,
-lacing length, pull distance).
+Default: for each mesh the whole pipeline runs at the default options and
+the lacing figures of ``metrics.json`` (read from ``design.exp`` and
+``cut.gcode``, ../shared/docs/lacing.md) are printed per mesh with the
+object size, the route's checks and the targets of issue 14; then where the
+string lies on the sheet (the areas with most, and the transits that cross).
+
+``--presets``: the pipeline runs once up to the layout, then points + areas
++ route run for each criteria preset of the paper's Figure 13, timed
+together (target: spot.obj under 5 s at the default criteria).
 
 Usage::
 
-    python benchmarks/bench_route.py [MESH ...] [--out DIR]
+    python benchmarks/bench_route.py [MESH ...] [--out DIR] [--presets]
 
-Default meshes: spot.obj, fandisk.obj, decimated-knight.off from
-../shared/meshes, then the built-in examples (``example:cone``,
-``example:egg``, ``example:pebble``). A mesh whose layout stage fails is
-reported and skipped. Target: points + areas + route for spot.obj under 5 s.
+Default meshes: spot.obj, fandisk.obj, bunny.off, decimated-knight.off from
+../shared/meshes, then ``example:pebble``. A mesh whose pipeline stops is
+reported and skipped.
 """
 
 from __future__ import annotations
@@ -37,8 +39,8 @@ from embroform.results import load_result
 from embroform.route import route
 
 MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
-DEFAULT = ("spot.obj", "fandisk.obj", "decimated-knight.off")
-EXAMPLES = ("example:cone", "example:egg", "example:pebble")
+DEFAULT = ("spot.obj", "fandisk.obj", "bunny.off", "decimated-knight.off")
+EXAMPLES = ("example:pebble",)
 PRESETS = ("top10", "top10-20mm", "top10-10mm")
 
 
@@ -73,10 +75,74 @@ def bench(mesh_path: Path, out: Path) -> list[dict]:
     return rows
 
 
+LACING_COLUMNS = (
+    ("object_mm", "object_max_dim_mm", "{:.1f}"),
+    ("tunnels", "tunnels", "{}"),
+    ("string_m", "lacing_string_mm", "{:.1f}", 1e-3),
+    ("on_sheet", "lacing_over_sheet_fraction", "{:.3f}"),
+    ("cross", "lacing_crossings", "{}"),
+    ("in_areas", "lacing_crossings_in_areas", "{}"),
+    ("transit", "lacing_crossings_transit", "{}"),
+    ("tr_sheet_mm", "transit_over_sheet_mm", "{:.0f}"),
+    ("mm/tunnel", "string_per_tunnel_mm", "{:.1f}"),
+    ("pen_sheet", "lacing_penetrations_in_sheet", "{}"),
+    ("seams", "seams_laced_fraction", "{:.4f}"),
+    ("skirt", "skirt_violations", "{}"),
+    ("xpass", "extra_tunnel_passes", "{}"),
+    ("overlap", "tunnel_overlaps", "{}"),
+    ("route_s", "route_s", "{:.1f}"),
+)
+
+
+def lacing_targets(m: dict) -> list[str]:
+    """The issue 14 targets this run misses, each with its figure."""
+    checks = [
+        ("lacing_over_sheet_fraction <= 0.10", m["lacing_over_sheet_fraction"] <= 0.10, m["lacing_over_sheet_fraction"]),
+        ("lacing_crossings <= tunnels / 10", m["lacing_crossings"] <= m["tunnels"] / 10, f"{m['lacing_crossings']} > {m['tunnels'] / 10:.1f}"),
+        ("lacing_crossings_in_areas = 0", m["lacing_crossings_in_areas"] == 0, m["lacing_crossings_in_areas"]),
+        ("string_per_tunnel_mm <= 45", m["string_per_tunnel_mm"] <= 45, m["string_per_tunnel_mm"]),
+        ("lacing_penetrations_in_sheet = 0", m["lacing_penetrations_in_sheet"] == 0, m["lacing_penetrations_in_sheet"]),
+        ("seams_laced_fraction = 1", m["seams_laced_fraction"] >= 1.0 - 1e-9, m["seams_laced_fraction"]),
+        ("no skirt violation", m["skirt_violations"] == 0, m["skirt_violations"]),
+        ("no extra tunnel pass", m["extra_tunnel_passes"] == 0, m["extra_tunnel_passes"]),
+        ("no tunnel overlap", m["tunnel_overlaps"] == 0, m["tunnel_overlaps"]),
+    ]
+    return [f"{name} ({value})" for name, ok, value in checks if not ok]
+
+
+def bench_lacing(mesh_path: Path, out: Path) -> dict:
+    """The whole pipeline at the default options; its metrics.json."""
+    res = run_pipeline(mesh_path, out, Params())
+    m = dict(res.metrics)
+    m["route_s"] = m["timings_s"]["route"]
+    m["mesh"] = mesh_path.name
+    return m
+
+
+def print_lacing(rows: list[dict]) -> None:
+    print("\nLacing figures read from design.exp and cut.gcode (../shared/docs/lacing.md), default options")
+    print(f"{'mesh':<22}" + "".join(f"{c[0]:>12}" for c in LACING_COLUMNS))
+    for m in rows:
+        vals = [c[2].format(m[c[1]] * (c[3] if len(c) > 3 else 1)) for c in LACING_COLUMNS]
+        print(f"{m['mesh']:<22}" + "".join(f"{v:>12}" for v in vals))
+    print("\nTargets of issue 14 missed, and where the string lies on the sheet")
+    for m in rows:
+        missed = lacing_targets(m)
+        print(f"{m['mesh']}: {'all met' if not missed else 'missed: ' + '; '.join(missed)}")
+        by_area = sorted(m["lacing_over_sheet_by_area"].items(), key=lambda kv: -kv[1])
+        if by_area:
+            print("    on the sheet inside areas (area: mm): " + ", ".join(f"{a}: {v:.0f}" for a, v in by_area[:6]))
+        places = sorted(m["transit_over_sheet_list"], key=lambda p: -p["over_sheet_mm"])
+        if places:
+            print(f"    transits over the sheet: {len(places)}, longest at " + ", ".join(
+                f"({p['x_mm']:.0f}, {p['y_mm']:.0f}) {p['over_sheet_mm']:.0f} mm" for p in places[:4]))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("meshes", nargs="*", default=[*(str(MESHES / m) for m in DEFAULT), *EXAMPLES])
     ap.add_argument("--out", type=Path, default=None, help="keep the run folders here")
+    ap.add_argument("--presets", action="store_true", help="the criteria presets of issue 4 instead")
     args = ap.parse_args(argv)
     base = args.out or Path(tempfile.mkdtemp(prefix="bench_route_"))
     rows: list[dict] = []
@@ -89,11 +155,23 @@ def main(argv: list[str] | None = None) -> int:
             base.mkdir(parents=True, exist_ok=True)
             write_example(m.split(":", 1)[1], path)
         try:
-            rows += bench(path, base / path.stem)
+            if args.presets:
+                rows += bench(path, base / path.stem)
+            else:
+                rows.append(bench_lacing(path, base / path.stem))
+                print_lacing(rows[-1:])
         except EmbroFormError as exc:
-            print(f"{path.name}: the pipeline stopped before the route: {exc}", file=sys.stderr)
+            print(f"{path.name}: the pipeline stopped: {exc}", file=sys.stderr)
     if not rows:
         return 1
+    if args.presets:
+        print_presets(rows)
+    else:
+        print_lacing(rows)
+    return 0
+
+
+def print_presets(rows: list[dict]) -> None:
     print("\nCriteria table (paper Figure 13: the 10 cm bird had 40, 54, 72 tunnels)")
     print(f"{'mesh':<22}{'object mm':>10}" + "".join(f"{p:>14}" for p in PRESETS))
     for mesh in dict.fromkeys(r["mesh"] for r in rows):
@@ -112,7 +190,6 @@ def main(argv: list[str] | None = None) -> int:
     if spot:
         ok = spot[0]["s_total"] < 5.0
         print(f"\nspot.obj points + areas + route at the default criteria: {spot[0]['s_total']:.2f} s (target < 5 s: {'met' if ok else 'NOT met'})")
-    return 0
 
 
 if __name__ == "__main__":

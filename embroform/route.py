@@ -18,30 +18,37 @@ direction the area gives it (the entry-direction rule), on the line
 ``w = d_out / 2`` through the tunnel's hollow part beyond the boundary: it
 enters at a stitch point ``reach`` before the tunnel and leaves at a stitch
 point ``reach`` after it, ``reach = length/2 + skirt_margin + stitch_gap/2``,
-so both stitch points lie just outside the tunnel's own skirt box and the
-string is straight through the tunnel (the point under the tunnel is a
-polyline vertex that is not a stitch point).
+so both stitch points lie just outside the tunnel's own skirt box (the point
+under the tunnel is a polyline vertex that is not a stitch point). Both must
+also lie in the opening, ``OPENING_MARGIN_MM`` outside the cut: where the
+contour curves toward the string they move further along and out across the
+tunnel (:func:`_pass_ends`).
+
+Each connection from one tunnel's exit to the next one's entry is either the
+shortest path through the opening (:class:`embroform.opening.OpeningPaths`:
+off the sheet, clear of every footprint, bending only at valid stitch
+points) or the straight connection routed around the footprints; each takes
+the one that costs least in length, string on the sheet and crossings with
+the rest of the lacing (:func:`_choose_paths`).
 
 Skirting
 --------
-No lacing stitch point may lie inside any skirt box. An entry or exit stitch
-that falls in a neighbour's box is moved further along its tangent (up to
-8 mm), tilting the straight pass by up to 20 degrees if that is not enough; a
-connection between two tunnels that would cross any tunnel's footprint
-(the float would be caught by that tunnel's stitches) is routed around the
-boxes by the shortest path through the corners of the skirt boxes.
+No lacing stitch point may lie inside any skirt box. A straight connection
+that would cross any tunnel's footprint (the float would be caught by that
+tunnel's stitches) is routed around the boxes by the shortest path through
+the corners of the skirt boxes.
 
 Detouring
 ---------
-Each area is scanned inside-out (its connections by increasing length, so
-the pair closest together first). A connection that crosses one scanned
-before is detoured away from the patch so that it becomes the outermost:
-the stitch points of the scanned lacing that lie on the far side of it are
-projected onto it, and the detour's stitch points are placed
-``detour_offset`` beyond them along the projection direction (the upper
-hull of those points, so the detour stays convex). A detour point that would
-fall on the patch or in a skirt box is not used; that crossing is reported
-with its place and reason.
+Straight connections only: each area is scanned inside-out (its connections
+by increasing length, so the pair closest together first). A connection that
+crosses one scanned before is detoured away from the patch so that it
+becomes the outermost: the stitch points of the scanned lacing that lie on
+the far side of it are projected onto it, and the detour's stitch points are
+placed ``detour_offset`` beyond them along the projection direction (the
+upper hull of those points, so the detour stays convex). A detour point that
+would fall on the patch or in a skirt box is not used; that crossing is
+reported with its place and reason.
 
 Figures
 -------
@@ -448,7 +455,7 @@ def route(
             continue
         own = (visits[i][0], visits[i + 1][0])
         way = _shortest_around(*ends[i], foot, skirt, cancel, own, in_opening)
-        if way is None:
+        if way is None and bends[i] is None:  # bends on the sheet only where nothing else is left
             way = _shortest_around(*ends[i], foot, skirt, cancel, own)
         options.append([w for w in (bends[i], way) if w is not None])
     unrouted = sum(1 for o in options if not o)
