@@ -29,3 +29,21 @@ def shared_mesh(name: str) -> Path:
 @pytest.fixture
 def mesh_path():
     return shared_mesh
+
+
+def run_short(name: str, tmp: Path) -> Path:
+    """The whole pipeline on a built-in shape (``example:NAME``) or a shared mesh, short layout schedule.
+
+    Returns the run folder (``tmp / "out"``).
+    """
+    from embroform.examples import write_example
+    from embroform.params import Params
+    from embroform.pipeline import run_pipeline
+
+    if name.startswith("example:"):
+        mesh = tmp / "mesh.obj"
+        write_example(name.split(":")[1], mesh)
+    else:
+        mesh = shared_mesh(name)
+    short = Params().replace(layout={"anneal_max_iter": 300, "spanning_trees": 2, "workers": 1})
+    return run_pipeline(mesh, tmp / "out", short).out_dir

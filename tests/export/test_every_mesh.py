@@ -15,35 +15,26 @@ import json
 import numpy as np
 import pytest
 
-from embroform.examples import write_example
 from embroform.export.decode import decode_dst, decode_exp, decode_jef
 from embroform.export.embroidery import FORMATS, plan_units
 from embroform.params import Params
-from embroform.pipeline import run_pipeline
 from embroform.results import load_result
 from embroform.stitches import StitchKind as K
 from embroform.stitches import StitchPlan
-from tests.conftest import shared_mesh
+from tests.conftest import run_short
 
 from .gcode_check import run_gcode
 
 DECODERS = {"exp": decode_exp, "dst": decode_dst, "jef": decode_jef}
 MESHES = ["example:cone", "example:egg", "example:pebble", "fandisk.obj", "spot.obj"]
-SHORT = Params().replace(layout={"anneal_max_iter": 300, "spanning_trees": 2, "workers": 1})
 
 
 @pytest.fixture(scope="module", params=MESHES)
 def run(request, tmp_path_factory):
-    tmp = tmp_path_factory.mktemp(request.param.replace(":", "_").replace(".", "_"))
-    if request.param.startswith("example:"):
-        mesh = tmp / "mesh.obj"
-        write_example(request.param.split(":")[1], mesh)
-    else:
-        mesh = shared_mesh(request.param)
-    res = run_pipeline(mesh, tmp / "out", SHORT)
-    metrics = json.loads((res.out_dir / "metrics.json").read_text())
-    plan = load_result(StitchPlan, res.out_dir, "stitches").translated(np.array(metrics["recentre_mm"]))
-    return res.out_dir, metrics, plan
+    out = run_short(request.param, tmp_path_factory.mktemp(request.param.replace(":", "_").replace(".", "_")))
+    metrics = json.loads((out / "metrics.json").read_text())
+    plan = load_result(StitchPlan, out, "stitches").translated(np.array(metrics["recentre_mm"]))
+    return out, metrics, plan
 
 
 @pytest.mark.timeout(300)

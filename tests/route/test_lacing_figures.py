@@ -19,7 +19,6 @@ import pytest
 import shapely
 from shapely.geometry import Polygon, box
 
-from embroform.examples import write_example
 from embroform.export import centre_design
 from embroform.export.embroidery import encode_verified
 from embroform.export.errors import DecodeError
@@ -33,11 +32,10 @@ from embroform.export.lacing_figures import (
 from embroform.export.laser import contour_rings, cut_program
 from embroform.layout import Layout
 from embroform.params import Params
-from embroform.pipeline import run_pipeline
 from embroform.results import load_result
 from embroform.route import OPENING_MARGIN_MM, TRANSIT, VERTEX_PASS_END, Route
 from embroform.stitches import StitchPlan
-from tests.conftest import shared_mesh
+from tests.conftest import run_short
 from tests.export.designs import circle_contour, small_plan
 
 SQUARE = box(0.0, 0.0, 10.0, 10.0)
@@ -113,7 +111,6 @@ def test_the_lacing_is_read_from_the_exp_file_up_to_the_colour_change() -> None:
 
 # ------------------------------------------------------------------ whole runs
 
-SHORT = Params().replace(layout={"anneal_max_iter": 300, "spanning_trees": 2, "workers": 1})
 MESHES = ["example:pebble", "example:egg", "example:cone", "fandisk.obj"]
 
 FIGURES = (
@@ -135,14 +132,8 @@ counts them."""
 
 @pytest.fixture(scope="module", params=MESHES)
 def run(request, tmp_path_factory):
-    tmp = tmp_path_factory.mktemp(request.param.replace(":", "_").replace(".", "_"))
-    if request.param.startswith("example:"):
-        mesh = tmp / "mesh.obj"
-        write_example(request.param.split(":")[1], mesh)
-    else:
-        mesh = shared_mesh(request.param)
-    res = run_pipeline(mesh, tmp / "out", SHORT)
-    return request.param, res.out_dir, json.loads((res.out_dir / "metrics.json").read_text())
+    out = run_short(request.param, tmp_path_factory.mktemp(request.param.replace(":", "_").replace(".", "_")))
+    return request.param, out, json.loads((out / "metrics.json").read_text())
 
 
 @pytest.mark.timeout(600)
