@@ -1,11 +1,14 @@
-"""Benchmark of the layout stage (paper section 4.1): speed, object size, objective comparison.
+"""Benchmark of the layout stage (paper section 4.1): speed, object size, lacing, objective comparison.
 
 For each mesh: segment, flatten and build the graph (not timed), then
 
 1. the whole layout stage with the paper's schedule (20 trees x 5000
-   iterations, both cores): wall time, annealing states per second, the
-   object size reached in the hoop, overlap and clearance (with
-   ``--split``, offending patches are split until the shape packs);
+   iterations, both cores), once per objective (``--objectives``, default
+   the box alone and the box with the lacing term): wall time, annealing
+   states per second, the object size reached in the hoop, the lacing cost
+   (``layout_lacing_cost``), the mean and largest distance between matched
+   copies of the open seams, overlap and clearance (with ``--split``,
+   offending patches are split until the shape packs);
 2. the same trees annealed twice, once with the bounding-box objective and
    once with overlap alone (the naive formulation), side by side: the object
    size each reaches (from its best box, and after the exact checks).
@@ -17,6 +20,7 @@ Run from the repository root::
     python benchmarks/bench_layout.py --meshes spot.obj --iterations 1000
     python benchmarks/bench_layout.py --meshes box3 cylinder   # synthetic inputs that pack
     python benchmarks/bench_layout.py --patience 1000 0   # convergence stop against all 5000 iterations
+    python benchmarks/bench_layout.py --meshes example:pebble --objectives lacing --lacing-weight 0.5 1 2
 
 With ``--patience N`` a tree stops early once, in the second half of its
 iterations, N in a row bring no new best state (``layout.anneal_patience``;
@@ -32,12 +36,13 @@ import time
 from pathlib import Path
 
 from embroform.errors import EmbroFormError
+from embroform.examples import example_mesh
 from embroform.flatten import flatten
 from embroform.graph import build_graph
 from embroform.layout import finish, layout, layout_with_splits, prepare
 from embroform.layout_anneal import Schedule, anneal_trees, default_workers, states_per_second
 from embroform.mesh import load_mesh
-from embroform.params import Params, parse_hoop
+from embroform.params import LAYOUT_OBJECTIVES, Params, parse_hoop
 from embroform.progress import NEVER, no_progress
 from embroform.segment import segment
 
@@ -46,7 +51,8 @@ MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--meshes", nargs="*", default=["spot.obj", "fandisk.obj", "decimated-knight.off"])
+    ap.add_argument("--meshes", nargs="*",
+                    default=["spot.obj", "fandisk.obj", "bunny.off", "decimated-knight.off", "example:pebble"])
     ap.add_argument("--mesh-dir", type=Path, default=MESHES)
     ap.add_argument("--hoop", default="bernina-jumbo")
     ap.add_argument("--iterations", type=int, default=5000)
@@ -56,6 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-compare", action="store_true", help="skip the objective comparison")
     ap.add_argument("--patience", type=int, nargs="+", default=[Params().layout.anneal_patience],
                     help="convergence stop(s) to run (0 = every iteration)")
+    ap.add_argument("--objectives", nargs="+", default=list(LAYOUT_OBJECTIVES[::-1]), choices=LAYOUT_OBJECTIVES,
+                    help="layout objectives to run (layout.objective)")
+    ap.add_argument("--lacing-weight", type=float, nargs="+", default=[Params().layout.lacing_weight],
+                    help="lacing term weight(s) for the lacing objective (layout.lacing_weight)")
     args = ap.parse_args(argv)
     params = Params().replace(
         hoop=parse_hoop(args.hoop),
@@ -68,6 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.meshes:
         if name.startswith(("box", "cylinder")):
             mesh = _synthetic(name)
+        elif name.startswith("example:"):
+            mesh = example_mesh(name.split(":", 1)[1])
         else:
             path = args.mesh_dir / name
             if not path.exists():
@@ -80,15 +92,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n== {name}: {seg.n_patches} patches, {len(graph.boundaries)} boundaries")
         if mesh.subdivisions:
             print(f"   intake: {mesh.repairs[-1]}")
-        for patience in args.patience:
-            run_params = params.replace(layout={"anneal_patience": patience})
-            label = f"{name} (patience {patience})" if len(args.patience) > 1 else name
+        for patience, objective, weight in _variants(args):
+            run_params = params.replace(
+                layout={"anneal_patience": patience, "objective": objective, "lacing_weight": weight}
+            )
+            label = f"{name} {objective}"
+            if objective == "lacing" and len(args.lacing_weight) > 1:
+                label += f" w{weight:g}"
+            if len(args.patience) > 1:
+                label += f" (patience {patience})"
             flat2, graph2 = _one_layout(label, flat, graph, mesh, run_params, args.split, rows, seg.n_patches)
         if not args.no_compare:
             compare(flat2, graph2, mesh, params, workers)  # on the split patches if any were split
     print("\nobject size reached in the hoop")
-    head = ("mesh", "object mm", "time s", "states/s", "iter/tree", "overlap mm2", "clearance mm", "fill", "patches",
-            "splits")
+    head = ("mesh objective", "object mm", "lacing cost mm", "open gap mean mm", "open gap max mm", "time s",
+            "states/s", "iter/tree", "overlap mm2", "clearance mm", "fill", "patches", "splits")
     widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(head)]
     print("  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)))
     for r in rows:
@@ -105,12 +123,15 @@ def _one_layout(label, flat, graph, mesh, params, split, rows, n_patches):
         else:
             lay, flat2, graph2 = layout(flat, graph, mesh, params), flat, graph
         wall = time.perf_counter() - t0
-        rows.append((label, f"{lay.object_max_dim_mm:.1f}", f"{wall:.1f}", f"{lay.anneal_states_per_s:.0f}",
+        rows.append((label, f"{lay.object_max_dim_mm:.1f}", f"{lay.lacing_cost_mm:.1f}", f"{lay.seam_gap_mean_mm:.1f}",
+                     f"{lay.seam_gap_max_mm:.1f}", f"{wall:.1f}", f"{lay.anneal_states_per_s:.0f}",
                      f"{lay.anneal_iterations_mean:.0f}", f"{lay.overlap_area_mm2:.3g}", f"{lay.min_clearance_mm:.2f}",
                      f"{lay.hoop_fill:.3f}", str(len(flat2.patches)), str(len(lay.splits))))
         print(f"layout stage {wall:.1f} s, {lay.anneal_states_per_s:.0f} states/s, "
               f"{lay.anneal_iterations_mean:.0f} iterations per tree, "
-              f"object {lay.object_max_dim_mm:.1f} mm (pruned {len(lay.pruned)} boundaries)")
+              f"object {lay.object_max_dim_mm:.1f} mm, lacing cost {lay.lacing_cost_mm:.1f} mm, open seams' copies "
+              f"{lay.seam_gap_mean_mm:.1f} mm apart on average ({lay.seam_gap_max_mm:.1f} at most) "
+              f"(pruned {len(lay.pruned)} boundaries)")
         for s in lay.splits:
             print(f"  split: {s}")
         for n in lay.notes:
@@ -118,9 +139,19 @@ def _one_layout(label, flat, graph, mesh, params, split, rows, n_patches):
     except EmbroFormError as err:
         flat2, graph2 = flat, graph
         wall = time.perf_counter() - t0
-        rows.append((label, "unpackable", f"{wall:.1f}", "-", "-", "-", "-", "-", str(n_patches), "-"))
+        rows.append((label, "unpackable", "-", "-", "-", f"{wall:.1f}", "-", "-", "-", "-", "-", str(n_patches), "-"))
         print(f"layout stage {wall:.1f} s: {err.message}")
     return flat2, graph2
+
+
+def _variants(args: argparse.Namespace) -> list[tuple[int, str, float]]:
+    """(patience, objective, lacing weight) of each layout to run per mesh."""
+    out = []
+    for patience in args.patience:
+        for objective in args.objectives:
+            weights = args.lacing_weight if objective == "lacing" else [Params().layout.lacing_weight]
+            out += [(patience, objective, w) for w in weights]
+    return out
 
 
 def _synthetic(name: str):

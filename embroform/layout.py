@@ -74,6 +74,7 @@ from .layout_geometry import (
     polygon_area,
     rotation,
 )
+from .layout_lacing import fan_tree, lacing_figures, seam_samples
 from .layout_split import Collision, hinge_collisions, pick_collision, split_patch
 from .mesh import Mesh
 from .params import Hoop, Params, tolerances
@@ -163,6 +164,15 @@ class Layout:
     notes : tuple of str
         Anything the result could not achieve (for example a clearance below
         the one asked for); empty when all is well.
+    objective : str
+        The annealing objective that chose this layout (``LayoutParams.objective``).
+    lacing_cost_mm : float
+        The lacing cost of the layout: the length-weighted mean distance
+        between matched points of every seam's two copies, rungs over a patch
+        counting three times (:mod:`embroform.layout_lacing`), in mm.
+    seam_gap_mean_mm, seam_gap_max_mm : float
+        Mean and largest distance between matched copies of the open seams
+        (boundaries not in the spanning tree), mm.
     """
 
     hoop: Hoop
@@ -197,6 +207,10 @@ class Layout:
     splits: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
     anneal_iterations_mean: float = 0.0
+    objective: str = "bbox"
+    lacing_cost_mm: float = 0.0
+    seam_gap_mean_mm: float = 0.0
+    seam_gap_max_mm: float = 0.0
 
     @property
     def n_patches(self) -> int:
@@ -224,6 +238,10 @@ class Layout:
 
 REPAIR_CANDIDATES = 3
 """Best candidates given an exact repair of their overlaps before the next is tried."""
+
+FAN_TREE_SHARE = 0.5
+"""With the lacing objective, the share of the spanning trees drawn in fans around corners
+(:func:`embroform.layout_lacing.fan_tree`) instead of by Wilson's algorithm."""
 
 SAMPLES_PER_PATCH = 64
 """Boundary samples per patch in the annealing (at least one per distance-field cell)."""
@@ -365,7 +383,8 @@ def layout(
         schedule = Schedule(lp.anneal_t0, lp.anneal_cooling, lp.anneal_max_iter, lp.anneal_patience)
         t0 = time.perf_counter()
         results = anneal_trees(
-            prep.problem, prep.trees, prep.seeds, schedule, workers=workers, progress=progress, cancel=cancel
+            prep.problem, prep.trees, prep.seeds, schedule, objective=lp.objective, workers=workers,
+            progress=progress, cancel=cancel,
         )
         rate = states_per_second(results, time.perf_counter() - t0)
         cancel.check()
@@ -439,6 +458,12 @@ def prepare(
     progress("layout", 0.03, f"{len(hinges)} boundaries, {len(pruned)} pruned")
     rng = np.random.default_rng(np.random.SeedSequence([params.seed, 3]))
     kept_sets = draw_trees(n, hinges, graph, lp.spanning_trees, rng, pruned)
+    if lp.objective == "lacing" and len(kept_sets) == lp.spanning_trees:
+        # more trees than asked for exist: give a share of the places to trees grown in fans
+        fans = round(FAN_TREE_SHARE * lp.spanning_trees)
+        fan_rng = np.random.default_rng(np.random.SeedSequence([params.seed, 7]))
+        kept_sets = kept_sets[: lp.spanning_trees - fans]
+        kept_sets += draw_fan_trees(n, hinges, graph, fans, fan_rng, pruned, kept_sets)
     root = int(np.argmax([abs(polygon_area(q)) for q in polys]))
     trees = [rooted_tree(n, root, ks) for ks in kept_sets]
     seeds = [int(np.random.SeedSequence([params.seed, 5, i]).generate_state(1)[0]) for i in range(len(trees))]
@@ -470,6 +495,8 @@ def prepare(
         allowed=[distinct_placements(h, glue_tol) for h in hinges],
         ends=[h.ends for h in hinges],
         pairs=[(h.a, h.b) for h in hinges],
+        seams=seam_samples(hinges, flat, mesh.vertices),
+        lacing_weight=lp.lacing_weight,
     )
     progress("layout", 0.08, f"{len(trees)} spanning trees")
     return Prepared(
@@ -577,6 +604,34 @@ def draw_trees(
             pick = bs[int(rng.choice(len(bs), p=w / w.sum()))] if len(bs) > 1 else bs[0]
             kept.append((pick, a, b))
         out.append(kept)
+    return out
+
+
+def draw_fan_trees(
+    n: int,
+    hinges: list[Hinge],
+    graph: PatchGraph,
+    count: int,
+    rng: np.random.Generator,
+    pruned: tuple[int, ...],
+    taken: list[list[tuple[int, int, int]]],
+) -> list[list[tuple[int, int, int]]]:
+    """Up to ``count`` distinct trees drawn by :func:`embroform.layout_lacing.fan_tree`, none in ``taken``.
+
+    The pruned graph must be connected (:func:`draw_trees` checks it first).
+    """
+    lengths = {b.index: max(float(b.length), 1e-12) for b in graph.boundaries}
+    usable = [h.boundary for h in hinges if h.boundary not in pruned]
+    seen = {frozenset(b for b, _u, _v in kept) for kept in taken}
+    out: list[list[tuple[int, int, int]]] = []
+    for _attempt in range(3 * count):
+        if len(out) == count:
+            break
+        kept = fan_tree(n, hinges, lengths, usable, rng)
+        key = frozenset(b for b, _u, _v in kept)
+        if key not in seen:
+            seen.add(key)
+            out.append(sorted(kept))
     return out
 
 
@@ -803,6 +858,7 @@ def _to_layout(
     for _b, u, v in pl.tree.edges:
         parent[v] = u
     kept = np.asarray([b for b, _u, _v in pl.tree.edges], np.int64)
+    lacing = lacing_figures(prep.problem.seams, t, prep.problem.fields, kept)
     draft = Layout(
         hoop=hoop, scale_mm_per_unit=float(scale), angles=angles, offsets_mm=offsets, parent=parent, kept=kept,
         kept_patches=np.asarray([(u, v) for _b, u, v in pl.tree.edges], np.int64).reshape(-1, 2),
@@ -815,7 +871,9 @@ def _to_layout(
         max_object_dim_mm=float(max_dim), hoop_fill=0.0, spanning_trees=len(prep.trees),
         anneal_states_per_s=float(rate), anneal_states=int(sum(r.states for r in results)),
         anneal_iterations_mean=float(np.mean([r.iterations for r in results])) if results else 0.0,
-        pruned=prep.pruned, best_tree=best_tree,
+        pruned=prep.pruned, best_tree=best_tree, objective=lp.objective,
+        lacing_cost_mm=float(lacing.cost * scale), seam_gap_mean_mm=float(lacing.open_gap_mean * scale),
+        seam_gap_max_mm=float(lacing.open_gap_max * scale),
     )
     c_patch, c_local = merged_contour(prep, flat, pl)
     c_mm = np.vstack([draft.place(int(i), flat.patches[int(i)].uv[[int(k)]]) for i, k in zip(c_patch, c_local, strict=True)])

@@ -19,8 +19,16 @@ sums how deep boundary samples of a patch lie inside a non-adjacent patch
 grows from 1 to ``Problem.penalty`` over the first half of the run. Tree-
 adjacent pairs need no test: their relative placement is fixed by the chosen
 edge, and only edges at which they do not overlap (checked exactly) are
-allowed. ``objective="overlap"`` drops the size term (the naive formulation;
-used for the benchmark comparison).
+allowed. ``objective="lacing"`` adds the lacing term to the size term::
+
+    f = size / size_lb + lacing_weight * lacing_cost / sqrt(area) + w * (...)
+
+``lacing_cost`` is the length-weighted mean distance between the two copies
+of every seam, rungs over a patch surcharged (mesh units;
+:mod:`embroform.layout_lacing`), so the term is that mean gap as a fraction
+of the side of a square as large as all the patches. ``objective="overlap"``
+drops the size term (the naive formulation; used for the benchmark
+comparison).
 
 Each state's numeric work (moving the subtree and its hull extents, the box
 size, re-measuring its pairs, the cost) runs in the compiled kernels of
@@ -46,10 +54,16 @@ import numpy as np
 from . import layout_kernel as kernel
 from .errors import Cancelled
 from .layout_geometry import DistanceFields, invert_rigid
+from .layout_lacing import SHEET_DEPTH, SHEET_PROBES, SHEET_WEIGHT, SeamSamples, seam_gaps
+from .params import LAYOUT_OBJECTIVES
 from .progress import CancelToken, Progress
 
 TOPOLOGY_MOVES = 0.3
 """Fraction of moves that exchange a kept boundary (when the annealer may change the tree)."""
+
+APEX_MOVES = 0.1
+"""Fraction of edge moves that, with the lacing term, jump to the allowed edge nearest one end of
+the boundary (its corner), where every seam ending there can open as a V."""
 
 PENALTY_START = 1.0
 """Penalty weight at the first iteration; it grows geometrically to ``Problem.penalty``."""
@@ -72,6 +86,9 @@ ANGLES = 72
 """Directions (over the full circle) used for the rotated bounding box in the loop."""
 
 BIG = 1e30
+
+OBJECTIVES = (*LAYOUT_OBJECTIVES, "overlap")
+"""Annealing objectives: those a run may choose, and overlap alone (the benchmark's naive formulation)."""
 
 WARM_UP_ITERATIONS = 20
 """Iterations of the throw-away run that loads the compiled kernels before worker processes fork."""
@@ -110,6 +127,10 @@ class Problem:
         ids (K, 2).
     pairs : list of (int, int)
         The two patches of each boundary.
+    seams : SeamSamples
+        Matched sample pairs on the two copies of every seam (the lacing term).
+    lacing_weight : float
+        Weight of the lacing term (``LayoutParams.lacing_weight``).
     """
 
     samples: np.ndarray
@@ -130,6 +151,8 @@ class Problem:
     allowed: list
     ends: list
     pairs: list
+    seams: SeamSamples
+    lacing_weight: float
 
     @property
     def n(self) -> int:
@@ -260,6 +283,8 @@ class Annealer:
     """One tree's annealing state and moves (see the module docstring)."""
 
     def __init__(self, problem: Problem, tree: Tree, objective: str = "bbox", topology: bool = True) -> None:
+        if objective not in OBJECTIVES:
+            raise ValueError(f"unknown annealing objective {objective!r}; use one of {OBJECTIVES}")
         self.p = problem
         self.objective = objective
         self.topology = topology
@@ -284,7 +309,13 @@ class Annealer:
         self.bnd = np.asarray(usable, dtype=np.int64)
         self.bnd_a = np.asarray([problem.pairs[b][0] for b in usable], dtype=np.int64)
         self.bnd_b = np.asarray([problem.pairs[b][1] for b in usable], dtype=np.int64)
-        scalars = [0.0] * 10
+        seams = problem.seams
+        # the lacing term's factor: lacing_weight * (weighted mean gap) / sqrt(area)
+        self.lacing_factor = (
+            problem.lacing_weight / (float(seams.weight.sum()) * np.sqrt(problem.area))
+            if objective == "lacing" and len(seams) else 0.0
+        )
+        scalars = [0.0] * 13
         scalars[kernel.S_WIDTH] = problem.width_mm
         scalars[kernel.S_HEIGHT] = problem.height_mm
         scalars[kernel.S_SIZE_LB] = problem.size_lb
@@ -294,7 +325,14 @@ class Annealer:
         scalars[kernel.S_CAP] = problem.cap
         scalars[kernel.S_FAR] = FAR_SLACK
         scalars[kernel.S_OVERLAP_W] = OVERLAP_WEIGHT
-        scalars[kernel.S_BBOX] = 1.0 if objective == "bbox" else 0.0
+        scalars[kernel.S_BBOX] = 0.0 if objective == "overlap" else 1.0
+        scalars[kernel.S_LACING] = self.lacing_factor
+        scalars[kernel.S_SHEET] = SHEET_WEIGHT
+        scalars[kernel.S_DEPTH] = SHEET_DEPTH
+        self.k_seam_pat = np.ascontiguousarray(seams.patches, dtype=np.int64)
+        self.k_seam_uv = np.ascontiguousarray(seams.uv, dtype=np.float64)
+        self.k_seam_w = np.ascontiguousarray(seams.weight, dtype=np.float64)
+        self.k_probes = np.asarray(SHEET_PROBES, dtype=np.float64)
         (self.k_hulls, self.k_dirs, self.k_fpar, self.k_values, self.k_samples, self.k_srange, self.k_gsafe,
          self.k_box, self.k_scal) = kernel.pack(
             problem.hulls, self.dirs, self.field_par, problem.s_spacing, f.values, problem.samples,
@@ -414,30 +452,16 @@ class Annealer:
         own = np.concatenate([q, r])
         oth = np.concatenate([r, q])
         rel = np.einsum("mij,mjk->mik", invert_rigid(t[own]), t[oth])
-        par = np.concatenate(
-            [rel[:, 0, :], rel[:, 1, :], self.field_par[own], p.s_spacing[oth, None]], axis=1
-        )
         cnt = p.s_count[oth]
         starts = np.cumsum(cnt) - cnt
         pid = np.repeat(np.arange(2 * m), cnt)
         idx = np.arange(int(cnt.sum())) + np.repeat(p.s_start[oth] - starts, cnt)
-        pts = p.samples[idx]
-        g = par[pid]
-        x = g[:, 0] * pts[:, 0] + g[:, 1] * pts[:, 1] + g[:, 2]
-        y = g[:, 3] * pts[:, 0] + g[:, 4] * pts[:, 1] + g[:, 5]
-        fx = (x - g[:, 6]) * g[:, 8]
-        fy = (y - g[:, 7]) * g[:, 8]
-        gx = np.floor(fx)
-        gy = np.floor(fy)
-        wx, wy = fx - gx, fy - gy
-        ok = (gx >= 0) & (gx < g[:, 9] - 1) & (gy >= 0) & (gy < g[:, 10] - 1)
-        flat = np.where(ok, g[:, 11] + gy * g[:, 9] + gx, 0).astype(np.int64)
-        row = np.where(ok, g[:, 9], 0).astype(np.int64)
-        v = p.fields.values
-        d = (1 - wy) * ((1 - wx) * v[flat] + wx * v[flat + 1]) + wy * ((1 - wx) * v[flat + row] + wx * v[flat + row + 1])
-        d = np.where(ok, d, BIG)
+        g = rel[pid]
+        xy = np.einsum("sij,sj->si", g[:, :2, :2], p.samples[idx]) + g[:, :2, 2]
+        d = p.fields.at(own[pid], xy, BIG)
+        tol = OVERLAP_TOL * p.fields.cell[own[pid]]
         dmin = np.minimum.reduceat(d, starts)
-        pen = np.add.reduceat(np.maximum(0.0, -d - g[:, 12]) * g[:, 13], starts)
+        pen = np.add.reduceat(np.maximum(0.0, -d - tol) * p.s_spacing[oth[pid]], starts)
         return np.minimum(dmin[:m], dmin[m:]), pen[:m] + pen[m:]
 
     def clearance_units(self, size: float) -> float:
@@ -507,6 +531,17 @@ class Annealer:
         base = 0.0 if self.objective == "overlap" else size / p.size_lb
         return base, pen
 
+    def rungs(self, t: np.ndarray) -> np.ndarray:
+        """Each seam sample's rung under transforms ``t``: its length, surcharged over the sheet (S,)."""
+        gap, cover = seam_gaps(self.p.seams, t, self.p.fields)
+        return gap * (1 + SHEET_WEIGHT * cover)
+
+    def lacing_term(self, t: np.ndarray) -> float:
+        """The lacing term of a state with transforms ``t`` (0 unless the objective is ``"lacing"``)."""
+        if not self.lacing_factor:
+            return 0.0
+        return self.lacing_factor * float(np.dot(self.p.seams.weight, self.rungs(t)))
+
     # ---------------------------------------------------------------- annealing
     def initial(self) -> np.ndarray:
         return np.asarray([len(al) // 2 for al in self.allowed], dtype=np.int64)
@@ -526,7 +561,7 @@ class Annealer:
         ex = self.exempt(choice)
         size = self.size_of(ext)
         base, pen = self.cost(size, dmin, ov, ex)
-        return t, ext, dmin, ov, ex, size, base, pen
+        return t, ext, dmin, ov, ex, size, base + self.lacing_term(t), pen
 
     def run(self, schedule: Schedule, seed: int, tree_index: int = 0, cancel: CancelToken | None = None) -> TreeResult:
         """Anneal from the middle edges; return the best state seen.
@@ -543,6 +578,8 @@ class Annealer:
         heavy = self.p.penalty
         best = (base + heavy * pen, pen, size, choice.copy(), self.tree)
         t_n, ext_n, dmin_n, ov_n = np.empty_like(t), np.empty_like(ext), np.empty_like(dmin), np.empty_like(ov)
+        rungs = self.rungs(t) if self.lacing_factor else np.zeros(len(self.p.seams))
+        rungs_n = np.empty_like(rungs)
         self.states = 1
         temp = schedule.t0
         n_it = schedule.iterations
@@ -570,8 +607,18 @@ class Annealer:
             self.states += 1
             e, s, delta, new_edge = move
             size_n = kernel.move(t, ext, s, delta, self.k_hulls, self.k_dirs, self.k_box, self.k_scal, t_n, ext_n)
-            if self.objective == "bbox" and size_n / self.p.size_lb > threshold:
+            # a move whose box (and lacing) alone already fails the Metropolis test needs no distances
+            box_n = 0.0 if self.objective == "overlap" else size_n / self.p.size_lb
+            if box_n > threshold:
                 continue
+            lacing_n = 0.0
+            if self.lacing_factor:
+                lacing_n = kernel.lacing(
+                    t_n, self.in_sub[e], rungs, self.k_seam_pat, self.k_seam_uv, self.k_seam_w, self.k_probes,
+                    self.k_fpar, self.k_values, self.k_scal, rungs_n,
+                )
+                if box_n + lacing_n > threshold:
+                    continue
             _b, u, v = self.tree.edges[e]
             if new_edge is None:
                 old = int(choice[e])
@@ -589,10 +636,12 @@ class Annealer:
                 t_n, ext_n, size_n, self.in_sub[e], adj_n, ex_n, dmin, ov, self.k_fpar, self.k_values,
                 self.k_samples, self.k_srange, self.k_gsafe, self.k_scal, dmin_n, ov_n,
             )
+            base_n += lacing_n
             if base_n + weight * pen_n <= threshold:
                 # the candidate's buffers become the state's; the old ones are reused next time
                 t, t_n, ext, ext_n = t_n, t, ext_n, ext
                 dmin, dmin_n, ov, ov_n = dmin_n, dmin, ov_n, ov
+                rungs, rungs_n = rungs_n, rungs
                 ex, size, base, pen = ex_n, size_n, base_n, pen_n
                 f = base + heavy * pen
                 if new_edge is not None:
@@ -601,7 +650,7 @@ class Annealer:
                 kernel.place(self.tree.root, self.k_eu, self.k_ev, self.k_mot, choice, t)
                 # the box size breaks ties only for the box objective: overlap-only keeps
                 # the first overlap-free state, as a naive implementation does
-                tie = size < best[2] if self.objective == "bbox" else False
+                tie = size < best[2] if self.objective != "overlap" else False
                 if f < best[0] or (f == best[0] and tie):
                     best = (f, pen, size, choice.copy(), self.tree)
                     last_best = it
@@ -634,7 +683,12 @@ class Annealer:
         e = int(self.movable[int(r[1] * len(self.movable))])
         al = self.allowed[e]
         old = int(choice[e])
-        if r[2] < 0.5:
+        if self.lacing_factor and r[2] < APEX_MOVES:
+            # touch at one end of the boundary: the opening then starts at the corner there
+            new = 0 if r[3] < 0.5 else len(al) - 1
+            if new == old:
+                new = len(al) - 1 - old
+        elif r[2] < 0.5:
             new = int(r[3] * (len(al) - 1))
             new += new >= old
         else:

@@ -287,6 +287,23 @@ class DistanceFields:
     inv_cell: np.ndarray
     cell: np.ndarray
 
+    def at(self, patch: np.ndarray, xy: np.ndarray, outside: float) -> np.ndarray:
+        """Bilinear field values of patches ``patch`` (m,) int at local points ``xy`` (m, 2).
+
+        Points outside a field's grid (farther than its padding) get ``outside``.
+        """
+        fx = (xy[:, 0] - self.origin[patch, 0]) * self.inv_cell[patch]
+        fy = (xy[:, 1] - self.origin[patch, 1]) * self.inv_cell[patch]
+        gx, gy = np.floor(fx), np.floor(fy)
+        wx, wy = fx - gx, fy - gy
+        nx = self.nx[patch]
+        ok = (gx >= 0) & (gx < nx - 1) & (gy >= 0) & (gy < self.ny[patch] - 1)
+        c = np.where(ok, self.offset[patch] + gy * nx + gx, 0).astype(np.int64)
+        row = np.where(ok, nx, 0)
+        v = self.values
+        d = (1 - wy) * ((1 - wx) * v[c] + wx * v[c + 1]) + wy * ((1 - wx) * v[c + row] + wx * v[c + row + 1])
+        return np.where(ok, d, outside)
+
 
 def distance_fields(flat: FlatPatches, pad: float, cells: int = SDF_CELLS) -> DistanceFields:
     """Sample each patch's signed distance on a grid covering it plus ``pad``."""

@@ -25,7 +25,15 @@ Arrays of a problem (see :func:`pack`)::
     gsafe    (n, n)    float64   extra clearance per pair (field error)
     box      (k // 2, 4) int64   direction indices of the box's width (two)
                                  and height (two) for each of its rotations
-    scal     (10,)     float64   see ``S_*`` below
+    scal     (13,)     float64   see ``S_*`` below
+
+and of the lacing term (:func:`lacing`, :mod:`embroform.layout_lacing`)::
+
+    seam_pat (S, 2)    int64     the two patches of each seam sample
+    seam_uv  (S, 4)    float64   the sample in each patch's own frame
+    seam_w   (S,)      float64   seam length each sample stands for
+    probes   (P,)      float64   fractions along a rung tested for the sheet
+    rungs    (S,)      float64   each sample's rung length, surcharged over the sheet
 """
 
 from __future__ import annotations
@@ -33,10 +41,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-S_WIDTH, S_HEIGHT, S_SIZE_LB, S_AREA, S_CLEAR_MM, S_FIXED, S_CAP, S_FAR, S_OVERLAP_W, S_BBOX = range(10)
+(S_WIDTH, S_HEIGHT, S_SIZE_LB, S_AREA, S_CLEAR_MM, S_FIXED, S_CAP, S_FAR, S_OVERLAP_W, S_BBOX, S_LACING,
+ S_SHEET, S_DEPTH) = range(13)
 """Indices into the scalars array: usable hoop width and height (mm), the area's lower bound
 of the size, total patch area, clearance (mm), requested scale (0: none), box cap (mesh
-units), far-pair slack, overlap weight, 1.0 for the box objective (0.0: overlap only)."""
+units), far-pair slack, overlap weight, 1.0 for the box term (0.0: overlap only), the
+lacing term's factor (``lacing_weight / (sum of seam weights * sqrt(area))``, 0: no lacing
+term), the surcharge of a rung over the sheet, and the probe depth in field cells (see
+:mod:`embroform.layout_lacing`)."""
 
 BIG = 1e30
 
@@ -169,9 +181,6 @@ def _one_way(
     r11 = a10 * t[oth, 0, 1] + a11 * t[oth, 1, 1]
     r02 = a00 * tx + a01 * ty
     r12 = a10 * tx + a11 * ty
-    ox, oy, ic = fpar[own, 0], fpar[own, 1], fpar[own, 2]
-    nx, ny = int(fpar[own, 3]), int(fpar[own, 4])
-    off = int(fpar[own, 5])
     tol = fpar[own, 6]
     spacing = fpar[oth, 7]
     first, count = s_range[oth, 0], s_range[oth, 1]
@@ -179,23 +188,92 @@ def _one_way(
     pen = 0.0
     for q in range(first, first + count):
         px, py = samples[q, 0], samples[q, 1]
-        fx = (r00 * px + r01 * py + r02 - ox) * ic
-        fy = (r10 * px + r11 * py + r12 - oy) * ic
-        gx = np.floor(fx)
-        gy = np.floor(fy)
-        if gx < 0 or gx >= nx - 1 or gy < 0 or gy >= ny - 1:
+        d = _field_at(fpar, values, own, r00 * px + r01 * py + r02, r10 * px + r11 * py + r12)
+        if d == BIG:
             continue  # outside the field: farther than its padding
-        wx, wy = fx - gx, fy - gy
-        c = off + int(gy) * nx + int(gx)
-        d = (1 - wy) * ((1 - wx) * values[c] + wx * values[c + 1]) + wy * (
-            (1 - wx) * values[c + nx] + wx * values[c + nx + 1]
-        )
         if d < dmin:
             dmin = d
         p = -d - tol
         if p > 0:
             pen += p * spacing
     return dmin, pen
+
+
+@_compiled
+def _field_at(fpar: np.ndarray, values: np.ndarray, own: int, x: float, y: float) -> float:
+    """Bilinear value of patch ``own``'s distance field at its local point ``(x, y)``; ``BIG`` off its grid."""
+    ic = fpar[own, 2]
+    fx = (x - fpar[own, 0]) * ic
+    fy = (y - fpar[own, 1]) * ic
+    nx, ny = int(fpar[own, 3]), int(fpar[own, 4])
+    gx = np.floor(fx)
+    gy = np.floor(fy)
+    if gx < 0 or gx >= nx - 1 or gy < 0 or gy >= ny - 1:
+        return BIG
+    wx, wy = fx - gx, fy - gy
+    c = int(fpar[own, 5]) + int(gy) * nx + int(gx)
+    return (1 - wy) * ((1 - wx) * values[c] + wx * values[c + 1]) + wy * (
+        (1 - wx) * values[c + nx] + wx * values[c + nx + 1]
+    )
+
+
+@_compiled
+def _rung(
+    t: np.ndarray, i: int, seam_pat: np.ndarray, seam_uv: np.ndarray, probes: np.ndarray, fpar: np.ndarray,
+    values: np.ndarray, scal: np.ndarray,
+) -> float:
+    """Length of seam sample ``i``'s rung, times ``1 + scal[S_SHEET] * cover`` (see :func:`lacing`)."""
+    a, b = seam_pat[i, 0], seam_pat[i, 1]
+    ax = t[a, 0, 0] * seam_uv[i, 0] + t[a, 0, 1] * seam_uv[i, 1] + t[a, 0, 2]
+    ay = t[a, 1, 0] * seam_uv[i, 0] + t[a, 1, 1] * seam_uv[i, 1] + t[a, 1, 2]
+    dx = t[b, 0, 0] * seam_uv[i, 2] + t[b, 0, 1] * seam_uv[i, 3] + t[b, 0, 2] - ax
+    dy = t[b, 1, 0] * seam_uv[i, 2] + t[b, 1, 1] * seam_uv[i, 3] + t[b, 1, 2] - ay
+    covered = 0
+    for q in probes:
+        px, py = ax + q * dx, ay + q * dy
+        for p in (a, b):
+            # the probe in patch p's frame: R^T (probe - translation)
+            ux, uy = px - t[p, 0, 2], py - t[p, 1, 2]
+            d = _field_at(fpar, values, p, t[p, 0, 0] * ux + t[p, 1, 0] * uy, t[p, 0, 1] * ux + t[p, 1, 1] * uy)
+            if d < -scal[S_DEPTH] / fpar[p, 2]:
+                covered += 1
+                break
+    cover = covered / probes.shape[0] if probes.shape[0] else 0.0
+    return np.sqrt(dx * dx + dy * dy) * (1.0 + scal[S_SHEET] * cover)
+
+
+@_compiled
+def lacing(
+    t: np.ndarray,
+    in_sub: np.ndarray,
+    rungs: np.ndarray,
+    seam_pat: np.ndarray,
+    seam_uv: np.ndarray,
+    seam_w: np.ndarray,
+    probes: np.ndarray,
+    fpar: np.ndarray,
+    values: np.ndarray,
+    scal: np.ndarray,
+    rungs_out: np.ndarray,
+) -> float:
+    """The lacing term after the patches ``in_sub`` moved: ``scal[S_LACING] * sum(seam_w * rungs_out)``.
+
+    ``rungs`` holds each seam sample's rung before the move: its length
+    times ``1 + scal[S_SHEET] * cover``, ``cover`` being the share of the
+    ``probes`` along it that lie deeper than ``scal[S_DEPTH]`` cells inside
+    one of its two patches, as :func:`embroform.layout_lacing.seam_gaps`
+    computes. Only samples with one patch in ``in_sub`` and one outside are
+    re-measured (the others moved rigidly or not at all); ``rungs_out`` gets
+    all of them.
+    """
+    total = 0.0
+    for i in range(seam_w.shape[0]):
+        if in_sub[seam_pat[i, 0]] != in_sub[seam_pat[i, 1]]:
+            rungs_out[i] = _rung(t, i, seam_pat, seam_uv, probes, fpar, values, scal)
+        else:
+            rungs_out[i] = rungs[i]
+        total += seam_w[i] * rungs_out[i]
+    return scal[S_LACING] * total
 
 
 @_compiled

@@ -283,6 +283,10 @@ class FlattenParams:
     polish_iterations: int = 30
 
 
+LAYOUT_OBJECTIVES = ("lacing", "bbox")
+"""The layout objectives a run may choose (``LayoutParams.objective``)."""
+
+
 @dataclass(frozen=True)
 class LayoutParams:
     """Packing the patches into one connected layout (section 4.1).
@@ -329,6 +333,19 @@ class LayoutParams:
         them), and overlap of the two patches within it of those copies is
         not a collision. Converted to mesh units at the largest scale the
         patch area allows, so on the fabric it is at most this wide.
+    objective : str
+        What the annealing minimises: ``"bbox"``, the paper's fixed-aspect
+        bounding box alone, or ``"lacing"``, the box plus the lacing term
+        (the distance between the two copies of every seam, docs/layout.md).
+    lacing_weight : float
+        Weight of the lacing term against the box term (``objective="lacing"``).
+        The term is this weight times the length-weighted mean distance
+        between matched points of a seam's two copies (rungs over a patch
+        count three times), divided by the side of a square as large as all
+        patches together (mesh units over mesh units, dimensionless like the
+        box term ``size / size_lb``, which is about 1.2 to 1.6). At weight 1
+        a mean gap of a tenth of that side costs as much as a box 10 % of
+        ``size_lb`` larger.
     """
 
     spanning_trees: int = 20
@@ -343,6 +360,8 @@ class LayoutParams:
     split_unpackable: bool = False
     workers: int = 0
     glue_band_mm: float = 0.5
+    objective: str = "lacing"
+    lacing_weight: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -525,6 +544,16 @@ class Params:
             raise ParamsError("points.top_fraction must be in (0, 1].")
         if self.layout.size_mm is not None and self.layout.size_mm <= 0:
             raise ParamsError("The requested object size must be positive (mm).")
+        if self.layout.objective not in LAYOUT_OBJECTIVES:
+            raise ParamsError(
+                f"layout.objective must be one of {', '.join(LAYOUT_OBJECTIVES)}; got {self.layout.objective!r}.",
+                "Use --set layout.objective=lacing (box and lacing) or --set layout.objective=bbox (box alone).",
+            )
+        if not self.layout.lacing_weight >= 0:
+            raise ParamsError(
+                f"layout.lacing_weight must be zero or positive; got {self.layout.lacing_weight!r}.",
+                "Use for example --set layout.lacing_weight=1.",
+            )
 
     @property
     def clearance_mm(self) -> float:

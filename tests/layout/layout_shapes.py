@@ -2,7 +2,8 @@
 
 ``box(...)`` is a box mesh whose six sides are the patches, flattened exactly
 by projection; ``polygon_patches(...)`` builds FlatPatches / PatchGraph from
-2D polygons directly (crafted cases such as an unpackable pair).
+2D polygons directly (crafted cases such as an unpackable pair);
+``random_rigid(...)`` draws a rigid motion for random moves.
 """
 
 from __future__ import annotations
@@ -162,3 +163,12 @@ def polygon_patches(polys: list[np.ndarray], ids: list[list[int]]) -> tuple[Mesh
 
 def _length(xyz: np.ndarray, chain: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(xyz[chain], axis=0), axis=1).sum())
+
+
+def random_rigid(rng: np.random.Generator, reach: float) -> np.ndarray:
+    """A random (3, 3) rigid motion: any rotation, a translation of up to ``reach`` per axis."""
+    a = rng.uniform(0, 2 * np.pi)
+    m = np.eye(3)
+    m[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    m[:2, 2] = rng.uniform(-reach, reach, 2)
+    return m

@@ -12,15 +12,7 @@ from embroform.layout import prepare
 from embroform.layout_anneal import BIG, Annealer
 from embroform.params import Params
 
-from .layout_shapes import box
-
-
-def _rigid(rng: np.random.Generator, reach: float) -> np.ndarray:
-    a = rng.uniform(0, 2 * np.pi)
-    m = np.eye(3)
-    m[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
-    m[:2, 2] = rng.uniform(-reach, reach, 2)
-    return m
+from .layout_shapes import box, random_rigid
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +61,7 @@ def test_kernels_match_the_numpy_reference_on_random_moves(problem_case, objecti
         kernel.place(ann.tree.root, ann.k_eu, ann.k_ev, ann.k_mot, choice, t_k)
         assert np.allclose(t_k, t, atol=1e-12)
         e = int(rng.integers(len(ann.tree.edges)))
-        delta = _rigid(rng, side)
+        delta = random_rigid(rng, side)
         adj = ann.adj
         ref = _reference_move(ann, (t, ext, dmin, ov), e, delta, adj, ex)
         t_n, ext_n, dmin_n, ov_n = (np.empty_like(x) for x in (t, ext, dmin, ov))
@@ -94,7 +86,7 @@ def test_kernels_match_the_numpy_reference_on_random_moves(problem_case, objecti
 def test_hinge_delta_is_the_rigid_re_hinging_motion():
     rng = np.random.default_rng(3)
     for _ in range(20):
-        tp, m, tc = _rigid(rng, 5.0), _rigid(rng, 5.0), _rigid(rng, 5.0)
+        tp, m, tc = random_rigid(rng, 5.0), random_rigid(rng, 5.0), random_rigid(rng, 5.0)
         assert np.allclose(kernel.hinge_delta(tp, m, tc), tp @ m @ np.linalg.inv(tc), atol=1e-12)
 
 
