@@ -567,8 +567,9 @@ class Annealer:
         """Anneal from the middle edges; return the best state seen.
 
         Two kinds of move: change one kept boundary's touching edge (the
-        paper's), or -- with ``topology`` -- exchange a kept boundary for
-        another unpruned boundary joining the same two parts of the tree
+        paper's; with the lacing term, ``APEX_MOVES`` of them jump to an end
+        of the boundary), or -- with ``topology`` -- exchange a kept boundary
+        for another unpruned boundary joining the same two parts of the tree
         (the subtree below it is re-hinged elsewhere).
         """
         t_start = time.perf_counter()

@@ -361,7 +361,7 @@ class LayoutParams:
     workers: int = 0
     glue_band_mm: float = 0.5
     objective: str = "lacing"
-    lacing_weight: float = 1.0
+    lacing_weight: float = 2.0
 
 
 @dataclass(frozen=True)
