@@ -167,6 +167,10 @@ def _run_layout(ctx: RunContext) -> list[Path]:
             "layout_lacing_cost": round(lay.lacing_cost_mm, 3),
             "layout_seam_gap_mean_mm": round(lay.seam_gap_mean_mm, 3),
             "layout_seam_gap_max_mm": round(lay.seam_gap_max_mm, 3),
+            "layout_farthest_seams": [
+                {"boundary": int(b), "patches": [int(a), int(c)], "gap_mean_mm": round(float(g), 3)}
+                for b, a, c, g in lay.farthest_seams
+            ],
             "spanning_trees": lay.spanning_trees,
             "anneal_states_per_s": round(lay.anneal_states_per_s, 1),
             "anneal_iterations_mean": round(lay.anneal_iterations_mean, 1),

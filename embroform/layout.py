@@ -173,6 +173,10 @@ class Layout:
     seam_gap_mean_mm, seam_gap_max_mm : float
         Mean and largest distance between matched copies of the open seams
         (boundaries not in the spanning tree), mm.
+    farthest_seams : (k, 4) float64
+        The open seams whose copies lie farthest apart on average (the ones
+        to blame for a long lacing), farthest first: boundary index, its two
+        patches, mean distance in mm.
     """
 
     hoop: Hoop
@@ -211,6 +215,7 @@ class Layout:
     lacing_cost_mm: float = 0.0
     seam_gap_mean_mm: float = 0.0
     seam_gap_max_mm: float = 0.0
+    farthest_seams: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     @property
     def n_patches(self) -> int:
@@ -874,6 +879,7 @@ def _to_layout(
         pruned=prep.pruned, best_tree=best_tree, objective=lp.objective,
         lacing_cost_mm=float(lacing.cost * scale), seam_gap_mean_mm=float(lacing.open_gap_mean * scale),
         seam_gap_max_mm=float(lacing.open_gap_max * scale),
+        farthest_seams=lacing.farthest * np.array([1.0, 1.0, 1.0, scale]),
     )
     c_patch, c_local = merged_contour(prep, flat, pl)
     c_mm = np.vstack([draft.place(int(i), flat.patches[int(i)].uv[[int(k)]]) for i, k in zip(c_patch, c_local, strict=True)])

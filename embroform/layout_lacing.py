@@ -180,11 +180,15 @@ class LacingFigures:
         Mean and largest distance between matched copies over the samples of
         the open seams (boundaries not kept in the spanning tree); 0 when
         every boundary is kept.
+    farthest : (k, 4) float64
+        The ``FARTHEST_SEAMS`` open seams whose copies lie farthest apart on
+        average, farthest first: boundary index, its two patches, mean gap.
     """
 
     cost: float
     open_gap_mean: float
     open_gap_max: float
+    farthest: np.ndarray
 
 
 def lacing_figures(seams: SeamSamples, t: np.ndarray, fields: DistanceFields, kept: np.ndarray) -> LacingFigures:
@@ -192,10 +196,20 @@ def lacing_figures(seams: SeamSamples, t: np.ndarray, fields: DistanceFields, ke
     gap, cover = seam_gaps(seams, t, fields)
     open_ = ~np.isin(seams.boundary, kept)
     g = gap[open_]
+    rows = []
+    for b in np.unique(seams.boundary[open_]):
+        at = seams.boundary == b
+        a, c = seams.patches[at][0]
+        rows.append((float(b), float(a), float(c), float(gap[at].mean())))
+    rows.sort(key=lambda r: -r[3])
     return LacingFigures(
-        lacing_cost(seams, gap, cover), float(g.mean()) if len(g) else 0.0, float(g.max()) if len(g) else 0.0
+        lacing_cost(seams, gap, cover), float(g.mean()) if len(g) else 0.0, float(g.max()) if len(g) else 0.0,
+        np.asarray(rows[:FARTHEST_SEAMS], dtype=np.float64).reshape(-1, 4),
     )
 
+
+FARTHEST_SEAMS = 3
+"""Open seams named in a layout's figures as the ones whose copies lie farthest apart."""
 
 FAN_BIAS = 4.0
 """How much more likely the fan draw (:func:`fan_tree`) takes a boundary that continues a fan."""

@@ -136,6 +136,8 @@ def test_layout_round_trips_and_draws(box_case, tmp_path):
     assert back.hoop == lay.hoop
     assert np.array_equal(back.contour_vertex, lay.contour_vertex)
     assert np.allclose(back.offsets_mm, lay.offsets_mm)
+    assert back.objective == lay.objective and back.lacing_cost_mm == lay.lacing_cost_mm
+    assert np.array_equal(back.farthest_seams, lay.farthest_seams)
     svg = draw_layout(back, flat).to_svg()
     assert svg.count("<polygon") >= len(flat.patches) + 1
     assert "#d62728" in svg  # touching edges marked
@@ -305,6 +307,11 @@ def test_runner_writes_layout_files_and_metrics(box_case, tmp_path):
     assert m["hoop_mm"] == [260.0, 400.0]
     assert 0 < m["hoop_fill"] < 1 and m["spanning_trees"] == 3 and m["anneal_states_per_s"] > 0
     assert m["object_max_dim_mm"] == pytest.approx(2.0 * m["layout_scale_mm_per_unit"], rel=1e-3)
+    assert m["layout_objective"] == "lacing" and m["layout_lacing_cost"] > 0
+    assert 0 < m["layout_seam_gap_mean_mm"] <= m["layout_seam_gap_max_mm"]
+    far = m["layout_farthest_seams"]
+    assert 1 <= len(far) <= 3 and far[0]["gap_mean_mm"] >= far[-1]["gap_mean_mm"]
+    assert far[0]["boundary"] not in _lay.kept.tolist() and len(far[0]["patches"]) == 2
     json.dumps(m)
 
 
