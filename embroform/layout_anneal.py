@@ -536,11 +536,25 @@ class Annealer:
         gap, cover = seam_gaps(self.p.seams, t, self.p.fields)
         return gap * (1 + SHEET_WEIGHT * cover)
 
-    def lacing_term(self, t: np.ndarray) -> float:
-        """The lacing term of a state with transforms ``t`` (0 unless the objective is ``"lacing"``)."""
+    def lacing_term(
+        self, t: np.ndarray, size: float, adj: np.ndarray | None = None, exempt: np.ndarray | None = None
+    ) -> float:
+        """The lacing term of a state (0 unless the objective is ``"lacing"``).
+
+        A rung between two patches that must keep the clearance (neither
+        tree-adjacent nor meeting at a glued corner, ``adj`` and ``exempt``)
+        counts at least the clearance: copies cannot come closer without a
+        collision, so the term does not pull them into one.
+        """
         if not self.lacing_factor:
             return 0.0
-        return self.lacing_factor * float(np.dot(self.p.seams.weight, self.rungs(t)))
+        a, b = self.p.seams.patches[:, 0], self.p.seams.patches[:, 1]
+        apart = ~(self.adj if adj is None else adj)[a, b]
+        if exempt is not None:
+            apart &= ~exempt[a, b]
+        rungs = self.rungs(t)
+        rungs = np.where(apart, np.maximum(rungs, self.clearance_units(size)), rungs)
+        return self.lacing_factor * float(np.dot(self.p.seams.weight, rungs))
 
     # ---------------------------------------------------------------- annealing
     def initial(self) -> np.ndarray:
@@ -561,7 +575,7 @@ class Annealer:
         ex = self.exempt(choice)
         size = self.size_of(ext)
         base, pen = self.cost(size, dmin, ov, ex)
-        return t, ext, dmin, ov, ex, size, base + self.lacing_term(t), pen
+        return t, ext, dmin, ov, ex, size, base + self.lacing_term(t, size, self.adj, ex), pen
 
     def run(self, schedule: Schedule, seed: int, tree_index: int = 0, cancel: CancelToken | None = None) -> TreeResult:
         """Anneal from the middle edges; return the best state seen.
@@ -612,14 +626,6 @@ class Annealer:
             box_n = 0.0 if self.objective == "overlap" else size_n / self.p.size_lb
             if box_n > threshold:
                 continue
-            lacing_n = 0.0
-            if self.lacing_factor:
-                lacing_n = kernel.lacing(
-                    t_n, self.in_sub[e], rungs, self.k_seam_pat, self.k_seam_uv, self.k_seam_w, self.k_probes,
-                    self.k_fpar, self.k_values, self.k_scal, rungs_n,
-                )
-                if box_n + lacing_n > threshold:
-                    continue
             _b, u, v = self.tree.edges[e]
             if new_edge is None:
                 old = int(choice[e])
@@ -633,6 +639,16 @@ class Annealer:
                 adj_n[x, y] = adj_n[y, x] = True
                 _al2, _m2, en2 = self.edge_motions(b2, y)
                 ex_n = self.exempt(choice, extra=(y, x, en2[k2]), drop=e)
+            lacing_n = 0.0
+            if self.lacing_factor:
+                lacing_n = kernel.lacing(
+                    t_n, self.in_sub[e], rungs, self.k_seam_pat, self.k_seam_uv, self.k_seam_w, self.k_probes,
+                    self.k_fpar, self.k_values, self.k_scal, size_n, adj_n, ex_n, rungs_n,
+                )
+                if box_n + lacing_n > threshold:
+                    if new_edge is None:
+                        choice[e] = old
+                    continue
             base_n, pen_n = kernel.pairs_and_cost(
                 t_n, ext_n, size_n, self.in_sub[e], adj_n, ex_n, dmin, ov, self.k_fpar, self.k_values,
                 self.k_samples, self.k_srange, self.k_gsafe, self.k_scal, dmin_n, ov_n,

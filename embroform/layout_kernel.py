@@ -254,6 +254,9 @@ def lacing(
     fpar: np.ndarray,
     values: np.ndarray,
     scal: np.ndarray,
+    size: float,
+    adj: np.ndarray,
+    exempt: np.ndarray,
     rungs_out: np.ndarray,
 ) -> float:
     """The lacing term after the patches ``in_sub`` moved: ``scal[S_LACING] * sum(seam_w * rungs_out)``.
@@ -264,15 +267,22 @@ def lacing(
     one of its two patches, as :func:`embroform.layout_lacing.seam_gaps`
     computes. Only samples with one patch in ``in_sub`` and one outside are
     re-measured (the others moved rigidly or not at all); ``rungs_out`` gets
-    all of them.
+    all of them. In the sum, a rung between patches that are neither
+    ``adj`` nor ``exempt`` counts at least the clearance at box size
+    ``size`` (as :meth:`~embroform.layout_anneal.Annealer.lacing_term`).
     """
+    c_u = scal[S_CLEAR_MM] / scal[S_FIXED] if scal[S_FIXED] > 0 else scal[S_CLEAR_MM] * size
     total = 0.0
     for i in range(seam_w.shape[0]):
-        if in_sub[seam_pat[i, 0]] != in_sub[seam_pat[i, 1]]:
+        a, b = seam_pat[i, 0], seam_pat[i, 1]
+        if in_sub[a] != in_sub[b]:
             rungs_out[i] = _rung(t, i, seam_pat, seam_uv, probes, fpar, values, scal)
         else:
             rungs_out[i] = rungs[i]
-        total += seam_w[i] * rungs_out[i]
+        r = rungs_out[i]
+        if r < c_u and not adj[a, b] and not exempt[a, b]:
+            r = c_u
+        total += seam_w[i] * r
     return scal[S_LACING] * total
 
 

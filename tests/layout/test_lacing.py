@@ -128,7 +128,7 @@ def test_lacing_kernel_matches_the_numpy_reference_on_random_moves(box_prep):
     assert ann.lacing_factor > 0
     rng = np.random.default_rng(5)
     side = float(np.sqrt(prep.problem.area / ann.n))
-    covered = 0
+    covered = floored = 0
     for _ in range(40):
         choice = np.asarray([rng.integers(len(al)) for al in ann.allowed], dtype=np.int64)
         t = ann.place(choice)
@@ -138,23 +138,26 @@ def test_lacing_kernel_matches_the_numpy_reference_on_random_moves(box_prep):
         s = ann.sub[e]
         t_n[s] = np.einsum("ij,sjk->sik", random_rigid(rng, side), t[s])
         out = np.empty_like(rungs)
+        size = float(rng.uniform(0.5, 2.0)) * prep.problem.size_lb
+        ex = ann.exempt(choice)
         got = kernel.lacing(
             t_n, ann.in_sub[e], rungs, ann.k_seam_pat, ann.k_seam_uv, ann.k_seam_w, ann.k_probes, ann.k_fpar,
-            ann.k_values, ann.k_scal, out,
+            ann.k_values, ann.k_scal, size, ann.adj, ex, out,
         )
         ref = ann.rungs(t_n)
         assert np.allclose(out, ref, rtol=1e-12, atol=1e-12)
-        assert got == pytest.approx(ann.lacing_term(t_n), rel=1e-12)
+        assert got == pytest.approx(ann.lacing_term(t_n, size, ann.adj, ex), rel=1e-12)
+        floored += int((ref < ann.clearance_units(size)).any())
         covered += int((ref > seam_gaps(prep.problem.seams, t_n, prep.problem.fields)[0] + 1e-12).any())
-    # some moves did lay a rung over the sheet, so the surcharge was compared too
-    assert covered >= 3
+    # some moves did lay a rung over the sheet, or one shorter than the clearance: both were compared
+    assert covered >= 3 and floored >= 3
 
 
 def test_the_box_objective_has_no_lacing_term(box_prep):
     _mesh, _flat, _graph, prep = box_prep
     ann = Annealer(prep.problem, prep.trees[0], "bbox")
     assert ann.lacing_factor == 0 and ann.k_scal[kernel.S_LACING] == 0
-    assert ann.lacing_term(ann.place(ann.initial())) == 0.0
+    assert ann.lacing_term(ann.place(ann.initial()), prep.problem.size_lb) == 0.0
 
 
 def test_lacing_objective_leaves_a_shorter_lacing_than_the_box_alone(pebble):

@@ -18,7 +18,8 @@ from tests.conftest import shared_mesh
 
 @pytest.mark.timeout(300)
 def test_the_knight_packs_and_every_merge_set_is_laced_cleanly(tmp_path):
-    params = Params().replace(layout={"anneal_max_iter": 500, "spanning_trees": 4})
+    # 2000 iterations: with the lacing term the knight's 4 trees still carry a clearance penalty at 500
+    params = Params().replace(layout={"anneal_max_iter": 2000, "spanning_trees": 4})
     run_pipeline(shared_mesh("decimated-knight.off"), tmp_path, params, until="route")
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["mesh_subdivisions"] == 2 and m["mesh_saddle_fraction"] < 0.05
