@@ -32,7 +32,7 @@ from typing import Any
 from embroform.errors import EmbroFormError, InputError
 from embroform.params import HOOPS
 from jobs import machine as jobs_machine
-from jobs import queue, steps
+from jobs import queue, stations, steps
 from jobs.db import JobDB
 from jobs.states import DEVICE_KIND, STEP_KIND, StepKind, StepName
 
@@ -305,9 +305,34 @@ def mock_machines(data_dir: Path, *, time_scale: float = 20.0, embroidery_time_s
     return [laser, embroidery]
 
 
-def open_backend(data_dir: Path, *, mock: bool, workers: int = 1) -> JobsBackend:
-    """The backend of ``embroform dashboard`` (``mock``: the mock machines)."""
-    if not mock:
-        raise InputError("Real machines are not configured for the dashboard yet.",
-                         "Run 'embroform dashboard --mock' to drive the mock laser and embroidery machine.")
-    return JobsBackend(data_dir, mock_machines(data_dir), workers=workers)
+def station_machines(st: Any) -> list[Any]:
+    """A station's real machines (:mod:`jobs.stations`): its laser on the serial port, behind
+    the real LaserService, and its embroidery volume behind the EmbroideryService (a machine
+    that reports nothing: the operator confirms each wait on the dashboard)."""
+    from controller.embroidery import EmbroideryService
+    from controller.laser import LaserService
+    from controller.transports import SerialTransport
+
+    from .machines import EmbroideryMachine, LaserMachine
+
+    laser = LaserMachine(f"{st.name}-laser", LaserService(SerialTransport(st.laser_port, st.baud)),
+                         model=f"GRBL on {st.laser_port}")
+    volume = stations.find_volume(st.embroidery)
+    embroidery = EmbroideryMachine(f"{st.name}-embroidery", EmbroideryService(volume), model=f"USB volume {volume}")
+    return [laser, embroidery]
+
+
+def open_backend(data_dir: Path, *, mock: bool, workers: int = 1, station: str | None = None) -> JobsBackend:
+    """The backend of ``embroform dashboard``: the mock machines, or a station's real ones."""
+    if mock:
+        return JobsBackend(data_dir, mock_machines(data_dir), workers=workers)
+    if station is None:
+        with JobDB.in_folder(data_dir) as db:
+            known = [s.name for s in stations.stations(db)]
+        raise InputError(
+            "Name the station whose machines the dashboard drives, or use the mock machines.",
+            f"Run 'embroform dashboard --station NAME' (stations: {', '.join(known) or 'none yet; add one with embroform station add'}), "
+            "or 'embroform dashboard --mock'.")
+    with JobDB.in_folder(data_dir) as db:
+        st = stations.station(db, station)
+    return JobsBackend(data_dir, station_machines(st), workers=workers)

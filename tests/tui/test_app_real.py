@@ -78,43 +78,50 @@ async def start_cutting(pilot, app, backend, job_id: int):
     return sim
 
 
+async def drive_to_done(pilot, app) -> list[str]:
+    """Walk the open job through every physical step with keys; returns the embroidery waits seen."""
+    seen: list[str] = []
+    for step in ("laser_cut", "stabiliser", "engrave", "embroider", "wash"):
+        await wait_until(pilot, lambda s=step: app.detail.current.name == s
+                         and app.job_pane.query_one("#checklist").items, what=f"at {step}")
+        await tick_all(pilot, app)
+        if app.detail.current.kind == "machine":
+            await pilot.press("s")
+            await answer_yes(pilot, app)
+            if step == "embroider":
+                # The session waits for the operator: hoop and calibration, start, the colour
+                # stop (thread and bobbin), completion; each is shown and continued with k.
+                while app.detail.step("embroider").state != "done":
+                    await wait_until(pilot, lambda: app.detail.step("embroider").state == "done"
+                                     or any(d.waiting_for for d in app.devices_seen), timeout=20,
+                                     what="the embroidery machine to wait or finish")
+                    dev = next((d for d in app.devices_seen if d.waiting_for), None)
+                    if dev is None:
+                        break
+                    seen.append(dev.state)
+                    banner = str(app.job_pane.query_one("#job-colour-stop").render())
+                    if dev.state == "colour_stop":
+                        assert "COLOUR STOP" in banner and "bobbin" in banner
+                    elif "colour change" in dev.waiting_for:  # a machine that reports nothing
+                        assert "bobbin" in banner and "10 cm" in banner
+                    await pilot.press("k")
+                    await answer_yes(pilot, app)
+                    await wait_until(pilot, lambda d=dev: not any(
+                        e.waiting_for == d.waiting_for for e in app.devices_seen), what="went on")
+        else:
+            await pilot.press("y")
+        await wait_until(pilot, lambda s=step: app.detail.step(s).state == "done", timeout=30,
+                         what=f"{step} done")
+    await wait_until(pilot, lambda: app.detail.job.state == "done")
+    return seen
+
+
 async def test_whole_job_submit_to_done_with_the_colour_stop(make_real, make_app, mesh_file, tmp_path) -> None:
     backend = make_real()
     app = make_app(backend, start_dir=tmp_path)
     async with app.run_test(size=(80, 24)) as pilot:
         job_id = await submit_and_open(pilot, app, backend, mesh_file)
-        for step in ("laser_cut", "stabiliser", "engrave", "embroider", "wash"):
-            await wait_until(pilot, lambda s=step: app.detail.current.name == s
-                             and app.job_pane.query_one("#checklist").items, what=f"at {step}")
-            await tick_all(pilot, app)
-            if app.detail.current.kind == "machine":
-                await pilot.press("s")
-                await answer_yes(pilot, app)
-                if step == "embroider":
-                    # The session waits for the operator: hoop and calibration, start, the colour
-                    # stop (thread and bobbin), completion; each is shown and continued with k.
-                    seen = []
-                    while app.detail.step("embroider").state != "done":
-                        await wait_until(pilot, lambda: app.detail.step("embroider").state == "done"
-                                         or any(d.waiting_for for d in app.devices_seen), timeout=20,
-                                         what="the embroidery machine to wait or finish")
-                        dev = next((d for d in app.devices_seen if d.waiting_for), None)
-                        if dev is None:
-                            break
-                        seen.append(dev.state)
-                        banner = str(app.job_pane.query_one("#job-colour-stop").render())
-                        if dev.state == "colour_stop":
-                            assert "COLOUR STOP" in banner and "bobbin" in banner
-                        await pilot.press("k")
-                        await answer_yes(pilot, app)
-                        await wait_until(pilot, lambda s=dev.state: not any(
-                            d.waiting_for and d.state == s for d in app.devices_seen), what="went on")
-                    assert seen == ["delivered", "ready", "colour_stop", "finished"]
-            else:
-                await pilot.press("y")
-            await wait_until(pilot, lambda s=step: app.detail.step(s).state == "done", timeout=20,
-                             what=f"{step} done")
-        await wait_until(pilot, lambda: app.detail.job.state == "done")
+        assert await drive_to_done(pilot, app) == ["delivered", "ready", "colour_stop", "finished"]
     with JobDB.in_folder(backend.data_dir) as db:
         kinds = [(e["kind"], e["step"]) for e in db.events(job_id)]
         assert ("step_finished", "laser_cut") in kinds and ("step_finished", "embroider") in kinds
@@ -226,3 +233,43 @@ async def test_submit_dialog_takes_the_options_of_run(make_real, make_app, mesh_
     with JobDB.in_folder(backend.data_dir) as db:
         params = db.jobs()[0]["params"]
     assert (params["criteria"], params["size_mm"], params["set"]) == ("top10", 80.0, ["layout.anneal_max_iter=50"])
+
+
+async def test_a_station_s_real_laser_and_volume_driven_to_done(make_app, tmp_path, monkeypatch) -> None:
+    """``dashboard --station``: the laser is the GRBL simulator on a real pseudo-terminal, opened by
+    its name through the real serial transport; the embroidery volume is a folder."""
+    from controller.grbl.program import load
+    from controller.mock import GrblSimulator
+    from embroform.examples import write_example
+    from jobs import queue, stations
+    from tui.adapters import open_backend
+    from tui.cli import main
+
+    sim = GrblSimulator(baud=None, time_scale=200.0)
+    port = sim.attach_pty()
+    data, stick = tmp_path / "data", tmp_path / "stick"
+    stick.mkdir()
+    mesh = tmp_path / "pebble.obj"
+    write_example("pebble", mesh)
+    with JobDB.in_folder(data) as db:
+        stations.add_station(db, stations.Station("S", port, 115200, str(stick), "bernina-jumbo", "felt"))
+        job_id = queue.submit(db, [mesh], roots=[tmp_path], recipe={
+            "set": ["layout.spanning_trees=3", "layout.anneal_max_iter=300"]}).job_ids[0]
+    assert main(["--data-dir", str(data), "-q", "worker", "--burst"]) == 0
+    backend = open_backend(data, mock=False, workers=0, station="S")
+    app = make_app(backend)
+    try:
+        async with app.run_test(size=(80, 24)) as pilot:
+            await open_ready(pilot, app, job_id)
+            seen = await drive_to_done(pilot, app)
+            await pilot.press("3")
+            await wait_until(pilot, lambda: app.query("#dev-S-laser") and app.query("#dev-S-embroidery"),
+                             what="the station's machines on the Devices screen")
+        assert seen == ["delivered", "ready", "stitching", "stitching"]
+    finally:
+        backend.close()
+        sim.stop()
+    out = data / JobDB.in_folder(data).job(job_id)["folder"] / "out"
+    sent = [line.text for name in ("cut.gcode", "engrave.gcode") for line in load(out / name).lines]
+    assert sim.received_lines == sent and not sim.laser_on
+    assert (stick / "design.exp").read_bytes() == (out / "design.exp").read_bytes()

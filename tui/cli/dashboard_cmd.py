@@ -21,6 +21,9 @@ progress, ETA, pause, resume and abort, and the job database's events live.
 Keys: 1-4 switch tabs, ? shows every key, ctrl+p opens the command palette,
 q quits (asking first while a machine is running).
 
+  embroform dashboard --station bench-1
+                                 the real job database with a station's laser
+                                 and embroidery machine (embroform station add)
   embroform dashboard --mock     the real job database with the mock laser and
                                  embroidery machine (try everything safely)
   embroform dashboard --demo     sample jobs in memory, nothing is written
@@ -37,6 +40,8 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     )
     p.add_argument("--mock", action="store_true",
                    help="drive the mock laser and mock embroidery machine instead of real ones")
+    p.add_argument("--station", metavar="NAME", default=None,
+                   help="drive this station's real laser and embroidery machine (see 'embroform station')")
     p.add_argument("--demo", action="store_true",
                    help="show sample jobs held in memory (no database, simulated machines)")
     p.add_argument("--workers", type=int, default=1, metavar="N",
@@ -59,6 +64,6 @@ def handler(args: argparse.Namespace) -> int:
                 f"The dashboard's link to the job system is not available in this build ({exc}).",
                 "Try 'embroform dashboard --demo' to see the dashboard with sample jobs.",
             ) from exc
-        backend = open_backend(data_dir(args), mock=args.mock, workers=args.workers)
+        backend = open_backend(data_dir(args), mock=args.mock, workers=args.workers, station=args.station)
     run_dashboard(backend)
     return 0
