@@ -525,6 +525,14 @@ def plan_figures(
     ccs = int((kinds == StitchKind.COLOR_CHANGE).sum())
     moving = np.isin(kinds, (StitchKind.STITCH, StitchKind.JUMP))
     ext = np.ptp(xy[moving], axis=0)
+    b1 = int(block_starts[1])
+    sewn = is_st[b1:-1] & is_st[b1 + 1:]  # thread lies between two consecutive stitches only
+    tunnel_thread = float(np.hypot(*np.diff(xy[b1:], axis=0)[sewn].T).sum()) if sewn.any() else 0.0
+    per_block = [
+        (int(is_st[a:b].sum()), move_records(units[a:b], kinds[a:b], EXP_MAX_MOVE_UNITS),
+         int((kinds[a:b] == StitchKind.TRIM).sum()))
+        for a, b in ((0, b1), (b1, len(kinds)))
+    ]
     return {
         "stitches": stitches,
         "lacing_stitches": int(lacing.sum()),
@@ -537,6 +545,9 @@ def plan_figures(
         "design_width_mm": round(float(ext[0]), 3),
         "design_height_mm": round(float(ext[1]), 3),
         "embroidery_minutes": round(estimate_minutes(stitches, jumps, trims, ccs, sp), 2),
+        "lacing_minutes": round(estimate_minutes(*per_block[0], 0, sp), 2),
+        "tunnel_minutes": round(estimate_minutes(*per_block[1], 0, sp), 2),
+        "tunnel_thread_mm": round(tunnel_thread, 1),
     }
 
 

@@ -35,6 +35,7 @@ from .laser import (
     cut_program,
     engrave_program,
     frame_program,
+    laser_minutes,
     symmetric_extent,
 )
 from .laserdoc import laser_pdf, pattern_dxf, pattern_svg
@@ -237,6 +238,10 @@ def write_machine_files(
         "design_height_mm",
     ):
         figures[key] = f.get(key)
+    for key in ("lacing_minutes", "tunnel_minutes", "tunnel_thread_mm"):
+        figures[key] = f.get(key)
+    figures["laser_cut_minutes"] = round(laser_minutes(rings, material.cut), 2)
+    figures["laser_engrave_minutes"] = round(laser_minutes(engrave, material.engrave), 2)
     figures["recentre_mm"] = [float(shift[0]), float(shift[1])]
     depths = tie_in_depths(plan, rings)
     figures["tie_in_min_depth_mm"] = round(float(depths.min()), 3) if len(depths) else 0.0

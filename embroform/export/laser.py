@@ -146,6 +146,13 @@ def _paths(paths: Sequence[np.ndarray], setting: LaserSetting, s_max: int) -> li
     return out
 
 
+def laser_minutes(paths: Sequence[np.ndarray], setting: LaserSetting) -> float:
+    """Time the laser spends on ``paths`` (mm) at the setting's feed, every pass (moves between
+    paths and acceleration not counted: a lower bound close to the real time for long cuts)."""
+    length = sum(float(np.hypot(*np.diff(np.asarray(p, float), axis=0).T).sum()) for p in paths)
+    return length * setting.passes / setting.speed_mm_min
+
+
 def _footer() -> list[str]:
     return ["M5 S0", "G0 X0 Y0", "M5", "M2"]
 

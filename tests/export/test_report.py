@@ -16,20 +16,31 @@ def test_report_has_pictures_figures_material_and_checklist(tmp_path):
     plan, contour = small_plan()
     png = draw_stitch_plan(plan, contour).to_png(300)
     (tmp_path / "route.png").write_bytes(draw_stitch_plan(plan).to_png(200))
-    figures = {"tunnels": 6, "embroidery_minutes": 3.5, "stitches": plan.figures["stitches"]}
+    figures = {"tunnels": 6, "embroidery_minutes": 3.5, "stitches": plan.figures["stitches"],
+               "object_max_dim_mm": 120.5, "lacing_length_mm": 2000.0, "tunnel_thread_mm": 500.0,
+               "lacing_minutes": 1.2, "tunnel_minutes": 0.3, "laser_cut_minutes": 2.25,
+               "laser_engrave_minutes": 0.5, "merge_long_gaps": 0}
     data = report_pdf(
-        [("stitch plan", png), ("route", tmp_path / "route.png")], figures, MATERIALS["felt"], HOOPS["bernina-jumbo"]
+        [("Stitch plan", png), ("route", tmp_path / "route.png")], figures, MATERIALS["felt"], HOOPS["bernina-jumbo"]
     )
     assert data.startswith(b"%PDF")
-    assert len(re.findall(rb"/Subtype /Image", data)) == 2
+    assert len(re.findall(rb"/Subtype /Image", data)) >= 2
     for text in (
+        b"At the machine",
+        b"120.50 mm across when pulled up",
+        b"at least 2.6 m",  # 2 m of lacing, 20 % spare, two 10 cm tails
+        b"at least 0.6 m",
+        b"colour 1 1.20 min, colour 2 0.30 min",
+        b"cut 2.25 min, engrave 0.50 min",
         b"Fabrication steps",
-        b"embroidery_minutes",
+        b"Embroidery time",
+        b"merge_long_gaps",
         b"polyester felt",
         b"Peel the excess",
         b"500 Hz",
     ):
         assert text in data, text
+    assert data.index(b"At the machine") < data.index(b"Fabrication steps") < data.index(b"Appendix")
 
 
 def test_checklist_follows_section_5_2():

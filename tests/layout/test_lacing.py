@@ -16,7 +16,7 @@ from embroform.graph import build_graph
 from embroform.layout import layout, prepare
 from embroform.layout_anneal import Annealer
 from embroform.layout_lacing import SHEET_DEPTH, SHEET_PROBES, SHEET_WEIGHT, fan_tree, seam_gaps
-from embroform.params import Params
+from embroform.params import Params, params_from_recipe
 from embroform.segment import segment
 
 from .layout_shapes import box, random_rigid
@@ -225,15 +225,12 @@ def test_objective_is_chosen_by_name_and_checked():
 
 
 def test_set_option_selects_the_objective():
-    import argparse
+    from tui.cli import build_parser
+    from tui.cli.pipeline_cmds import recipe_from_args
 
-    from tui.cli.pipeline_cmds import params_from_args
-
-    args = argparse.Namespace(
-        seed=0, hoop="bernina-jumbo", material=Params().material, criteria="top10-20mm",
-        set=["layout.objective=bbox", "layout.lacing_weight=2.5"], size_mm=None,
-    )
-    p = params_from_args(args)
+    args = build_parser().parse_args(["run", "m.obj", "--out", "o", "--set", "layout.objective=bbox",
+                                      "--set", "layout.lacing_weight=2.5"])
+    p = params_from_recipe(recipe_from_args(args))
     assert p.layout.objective == "bbox" and p.layout.lacing_weight == 2.5
 
 
