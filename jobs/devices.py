@@ -17,6 +17,7 @@ that knows the device services' details.
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -40,8 +41,23 @@ def _pick(files: list[Path], suffixes: tuple[str, ...], step: StepName, what: st
     return found[0]
 
 
+STAND_IN_GCODE = """\
+; stand-in job for the mock laser: a 40 mm square at low power
+G21 G90
+M4 S0
+G0 X0 Y0
+G1 X40 Y0 S50 F1200
+G1 X40 Y40
+G1 X0 Y40
+G1 X0 Y0
+M5 S0
+"""
+"""What a mock laser streams for a step whose pipeline wrote no G-code (it says so in its name)."""
+
+
 class LaserAdapter:
-    """A GRBL laser reached through controller's :class:`~controller.laser.LaserService`.
+    """A GRBL laser reached through controller's :class:`~controller.laser.LaserService`:
+    the one laser adapter of the step machine, the simulator and the dashboard.
 
     Parameters
     ----------
@@ -52,35 +68,47 @@ class LaserAdapter:
     poll_s : float
         How often the job's progress is read while it runs.
     check : bool
-        Run the file through GRBL's check mode (``$C``) before the real pass.
+        Run the file through GRBL's check mode (``$C``) before the real pass, so a
+        line GRBL rejects stops the job before anything moves.
+    stand_in_gcode : str, optional
+        Mocks only: streamed when the step has no G-code file (a pipeline run
+        stopped before its export stage) instead of refusing the step.
     """
 
     kind = "laser"
 
     def __init__(self, service: Any, *, name: str = "laser", model: str = "GRBL 1.1", poll_s: float = 0.05,
-                 check: bool = True) -> None:
+                 check: bool = True, stand_in_gcode: str | None = None) -> None:
         self.service, self.name, self.model, self.poll_s, self.check = service, name, model, poll_s, check
+        self.stand_in_gcode = stand_in_gcode
+
+    def _program(self, step: StepName, files: list[Path]) -> Any:
+        gcode = [f for f in files if f.suffix.lower() in GCODE_SUFFIXES and f.is_file()]
+        if gcode or self.stand_in_gcode is None:
+            return _pick(files, GCODE_SUFFIXES, step, "G-code file")
+        from controller.laser import prepare_text
+
+        return prepare_text(self.stand_in_gcode, name="PLACEHOLDER stand-in job")
 
     def run(self, step: StepName, files: list[Path], settings: dict[str, Any], progress: Progress,
             cancel: CancelToken) -> str:
-        program = _pick(files, GCODE_SUFFIXES, step, "G-code file")
-        # check=True: GRBL's check mode passes over the whole file first, so a line it
-        # rejects stops the job before anything moves.
-        self.service.start(program, check=self.check, cancel=cancel)
-        while True:
-            status = self.service.wait(self.poll_s)
-            if status.job.final:
-                break
-            progress(str(step), float(status.fraction or 0.0), str(status.job))
+        program = self._program(step, files)
+        self.service.start(program, check=self.check, cancel=ThreadToken(cancel))
+        try:
+            while not self.service.wait(self.poll_s).job.final:
+                status = self.service.status
+                progress(str(step), float(status.fraction or 0.0), str(status.machine))
+        finally:
+            self.service.wait(timeout=10.0)
         result = self.service.result
         if result is None:
             raise JobError(f"The laser ended step '{step}' without a result.", "Check the laser and its log.")
         outcome = str(result.outcome)  # controller's Outcome is a StrEnum: done/failed/aborted/interrupted
         if outcome == "done":
-            return f"{program.name}: {result.lines_acked} lines in {result.elapsed_s:.1f} s"
+            return f"{program.name}: {result.lines_acked} lines in {result.elapsed_s:.1f} s on {self.name}"
         if outcome == "aborted":
             raise Cancelled(f"The laser job {program.name} was aborted after {result.lines_acked} of "
-                            f"{result.lines_total} lines.")
+                            f"{result.lines_total} lines; the laser is off.", "Confirm or redo the step.")
         if result.error is not None:
             raise result.error
         raise JobError(f"The laser job {program.name} ended '{outcome}' after {result.lines_acked} of "
@@ -88,6 +116,26 @@ class LaserAdapter:
 
     def close(self) -> None:
         self.service.close()
+
+
+class ThreadToken(CancelToken):
+    """A cancel token for a device's own threads that follows the step machine's token.
+
+    The step machine's token may be one that asks the job database, whose
+    connection belongs to the thread running the step; it is asked only from
+    that thread, and its answer is kept here for every other thread.
+    """
+
+    def __init__(self, inner: CancelToken) -> None:
+        super().__init__()
+        self.inner = inner
+        self.owner = threading.get_ident()
+
+    @property
+    def cancelled(self) -> bool:
+        if threading.get_ident() == self.owner and not self._event.is_set() and self.inner.cancelled:
+            self.cancel(self.inner.reason or "the job was cancelled")
+        return self._event.is_set()
 
 
 def mock_laser(*, time_scale: float = 50.0, faults: Any = None, name: str = "mock-laser") -> LaserAdapter:

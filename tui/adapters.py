@@ -288,11 +288,12 @@ def mock_machines(data_dir: Path, *, time_scale: float = 20.0, embroidery_time_s
     from controller.laser import LaserService
     from controller.mock.embroidery_machine import MockEmbroideryMachine
     from controller.mock.grbl_sim import GrblSimulator
+    from jobs.devices import STAND_IN_GCODE
 
-    from .machines import STAND_IN_GCODE, EmbroideryMachine, LaserMachine
+    from .machines import EmbroideryMachine, LaserMachine
 
     sim = GrblSimulator(time_scale=time_scale)
-    laser = LaserMachine("laser", LaserService(sim.attach_pipe()), model="GRBL simulator", stand_in=True,
+    laser = LaserMachine("laser", LaserService(sim.attach_pipe()), model="GRBL simulator",
                          stand_in_gcode=stand_in_gcode or STAND_IN_GCODE)
     laser.simulator = sim
     volume = Path(data_dir) / "mock-embroidery-usb"

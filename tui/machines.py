@@ -1,11 +1,12 @@
 """The dashboard's machines: each one a ``jobs`` machine adapter with live state.
 
-:class:`LaserMachine` wraps ``controller``'s :class:`~controller.laser.LaserService`
-(real laser or the GRBL simulator): :meth:`run` is what
-:func:`jobs.machine.run_machine_step` calls once the step is recorded as
-started; pause, resume and abort go straight to the service (realtime bytes,
-any thread). :meth:`info` turns the service's status into the dashboard's
-:class:`~tui.backend.DeviceInfo`.
+:class:`LaserMachine` is ``jobs``' one laser adapter
+(:class:`~jobs.devices.LaserAdapter`: GRBL's check pass, then the stream, on
+controller's :class:`~controller.laser.LaserService`, real laser or simulator)
+with live state: :meth:`run` is what :func:`jobs.machine.run_machine_step`
+calls once the step is recorded as started; pause, resume and abort go
+straight to the service (realtime bytes, any thread). :meth:`info` turns the
+service's status into the dashboard's :class:`~tui.backend.DeviceInfo`.
 
 :class:`EmbroideryMachine` runs ``jobs``' :class:`~jobs.devices.EmbroideryAdapter`
 (verified delivery through controller's ``EmbroideryService``, then the
@@ -24,58 +25,33 @@ import time
 from pathlib import Path
 from typing import Any
 
-from controller.errors import ConnectionLost, DeviceError
-from controller.laser import LaserService, prepare_text
+from controller.errors import DeviceError
+from controller.laser import LaserService
 from controller.status import JobState as MachineJob
 from controller.status import LaserStatus
 from embroform.errors import Cancelled, EmbroFormError
 from embroform.progress import CancelToken, Progress
-from jobs.devices import DESIGN_SUFFIXES, GCODE_SUFFIXES, EmbroideryAdapter, placeholder_design
+from jobs.devices import (
+    DESIGN_SUFFIXES,
+    GCODE_SUFFIXES,
+    EmbroideryAdapter,
+    LaserAdapter,
+    ThreadToken,
+    placeholder_design,
+)
 
 from .backend import DeviceInfo
 
 RX_BUFFER = 128
 """GRBL's receive buffer, bytes (for the fill shown)."""
 
-STAND_IN_GCODE = """\
-; stand-in job for the mock laser: a 40 mm square at low power
-G21 G90
-M4 S0
-G0 X0 Y0
-G1 X40 Y0 S50 F1200
-G1 X40 Y40
-G1 X0 Y40
-G1 X0 Y0
-M5 S0
-"""
-
-
-class ThreadToken(CancelToken):
-    """A cancel token for a device's own threads that follows the step machine's token.
-
-    ``jobs``' token may ask the job database, whose connection belongs to the
-    thread running the step; it is asked only from that thread, and its answer
-    is kept here for every other thread.
-    """
-
-    def __init__(self, inner: CancelToken) -> None:
-        super().__init__()
-        self.inner = inner
-        self.owner = threading.get_ident()
-
-    @property
-    def cancelled(self) -> bool:
-        if threading.get_ident() == self.owner and not self._event.is_set() and self.inner.cancelled:
-            self.cancel(self.inner.reason or "the job was cancelled")
-        return self._event.is_set()
-
 
 def _log_line(text: str) -> str:
     return time.strftime("%H:%M:%S ") + text
 
 
-class LaserMachine:
-    """A laser for the step machine and the dashboard.
+class LaserMachine(LaserAdapter):
+    """A laser for the step machine and the dashboard: ``jobs``' laser adapter with live state.
 
     Parameters
     ----------
@@ -83,21 +59,16 @@ class LaserMachine:
     service : LaserService
         The device service (its transport unopened or open).
     model : str
-    stand_in : bool
-        When the step has no G-code file (a pipeline without the export stage),
-        stream :data:`STAND_IN_GCODE` instead of refusing. Only for mocks.
+    stand_in_gcode : str, optional
+        Mocks only: streamed when the step has no G-code file (a pipeline
+        without the export stage) instead of refusing (:data:`jobs.devices.STAND_IN_GCODE`).
     poll_s : float
         How often :meth:`run` looks at the service's status.
-    stand_in_gcode : str
-        The stand-in job's G-code (benchmarks stream a long one).
     """
 
-    kind = "laser"
-
     def __init__(self, name: str, service: LaserService, *, model: str = "GRBL 1.1",
-                 stand_in: bool = False, poll_s: float = 0.02, stand_in_gcode: str = STAND_IN_GCODE) -> None:
-        self.name, self.service, self.model = name, service, model
-        self.stand_in, self.poll_s, self.stand_in_gcode = stand_in, poll_s, stand_in_gcode
+                 stand_in_gcode: str | None = None, poll_s: float = 0.02) -> None:
+        super().__init__(service, name=name, model=model, poll_s=poll_s, stand_in_gcode=stand_in_gcode)
         self.log: collections.deque[str] = collections.deque(maxlen=200)
         self.job_id: int | None = None
         self.step: str | None = None
@@ -133,40 +104,19 @@ class LaserMachine:
     # ----------------------------------------------------------- step machine
     def run(self, step: Any, files: list[Path], settings: dict[str, Any], progress: Progress,
             cancel: CancelToken) -> str:
-        """Stream the step's G-code and wait for the end (see ``jobs.machine.MachineAdapter``)."""
-        gcode = [f for f in files if f.suffix.lower() in GCODE_SUFFIXES and f.is_file()]
-        if gcode:
-            program: Any = gcode[0]
-        elif self.stand_in:
-            program = prepare_text(self.stand_in_gcode, name="PLACEHOLDER stand-in job")
+        """Stream the step's G-code after GRBL's check pass (see ``jobs.devices.LaserAdapter``)."""
+        if self.stand_in_gcode is not None and not any(f.suffix.lower() in GCODE_SUFFIXES for f in files):
             self.log.append(_log_line("no G-code file from the pipeline: streaming the mock's stand-in job"))
-        else:
-            raise DeviceError(f"Step '{step}' has no G-code file to send to the laser.",
-                              "Recompute the job with the export stage.")
         self.message = ""
-        own = ThreadToken(cancel)  # the service's thread must not touch the step's database connection
-        self.service.start(program, cancel=own)
         self.connected = True
         try:
-            while self.service.running:
-                if own.cancelled:
-                    self.log.append(_log_line("job cancelled: aborting (laser off)"))
-                status = self.service.status
-                progress(str(step), status.fraction, status.machine)
-                time.sleep(self.poll_s)
-        finally:
-            self.service.wait(timeout=10.0)
-        status = self.service.status
-        if status.job is MachineJob.DONE:
-            return f"streamed {status.lines_acked} lines to {self.name}"
-        if status.job is MachineJob.ABORTED:
+            return super().run(step, files, settings, progress, cancel)
+        except Cancelled:
             self.message = "Aborted. The laser is off."
-            raise Cancelled(f"aborted on {self.name}; the laser is off", "Confirm or redo the step.")
-        if status.job is MachineJob.INTERRUPTED:
-            raise ConnectionLost(f"The link to {self.name} was lost mid-job; nothing was resent.",
-                                 "Reconnect, check the work, then confirm or redo the step.")
-        self.message = status.last_error or "The laser job failed."
-        raise DeviceError(f"The laser job on {self.name} failed: {status.last_error}", "See the device log.")
+            raise
+        except EmbroFormError as exc:
+            self.message = self.message or str(exc)
+            raise
 
     # --------------------------------------------------------------- controls
     def pause(self) -> None:
