@@ -260,7 +260,7 @@ class EmbroideryMachine:
     def info(self) -> DeviceInfo:
         st = self.service.status
         running = self._running.is_set()
-        state = st.stage if running or st.stage not in ("done",) else "idle"
+        state = st.stage if running or st.stage not in ("new", "done") else "idle"
         if running and state in ("new", "done"):
             state = "delivering"
         waiting = self._waiting if running else None

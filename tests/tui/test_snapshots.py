@@ -115,3 +115,27 @@ def test_submit_dialog_with_the_file_picker(snap_compare, demo, tmp_path, monkey
         await pilot.pause()
 
     assert snap_compare(app, run_before=open_dialog)
+
+
+def test_devices_of_a_station(snap_compare, tmp_path, monkeypatch) -> None:
+    """``dashboard --station S``: the station's laser (the GRBL simulator on a real pseudo-terminal)
+    and its embroidery volume (a folder), connected and idle."""
+    from controller.mock import GrblSimulator
+    from jobs import stations
+    from jobs.db import JobDB
+    from tui.adapters import open_backend
+
+    monkeypatch.setattr("tui.machines._log_line", lambda text: "12:00:00 " + text)
+    sim = GrblSimulator(baud=None)
+    port = sim.attach_pty()
+    (tmp_path / "stick").mkdir()
+    with JobDB.in_folder(tmp_path / "data") as db:
+        stations.add_station(db, stations.Station("bench-1", port, 115200, str(tmp_path / "stick"),
+                                                  "bernina-jumbo", "felt"))
+    backend = open_backend(tmp_path / "data", mock=False, workers=0, station="bench-1")
+    try:
+        app, ready = app_for(backend, tab="devices")
+        assert snap_compare(app, run_before=ready)
+    finally:
+        backend.close()
+        sim.stop()
