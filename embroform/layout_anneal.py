@@ -36,15 +36,15 @@ gives the same answer as one process.
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
 from . import layout_kernel as kernel
-from .errors import Cancelled
+from . import procpool
 from .layout_geometry import DistanceFields, invert_rigid
 from .progress import CancelToken, Progress
 
@@ -664,18 +664,9 @@ class Annealer:
 
 # ------------------------------------------------------------------ running trees
 
-_WORKER_PROBLEM: Problem | None = None
-
-
-def _init_worker(problem: Problem) -> None:
-    global _WORKER_PROBLEM
-    _WORKER_PROBLEM = problem
-
-
-def _anneal_job(job: tuple[int, Tree, int, Schedule, str]) -> TreeResult:
+def _anneal_job(problem: Problem, job: tuple[int, Tree, int, Schedule, str]) -> TreeResult:
     index, tree, seed, schedule, objective = job
-    assert _WORKER_PROBLEM is not None
-    return Annealer(_WORKER_PROBLEM, tree, objective).run(schedule, seed, index)
+    return Annealer(problem, tree, objective).run(schedule, seed, index)
 
 
 def default_workers() -> int:
@@ -703,7 +694,9 @@ def anneal_trees(
     Raises
     ------
     Cancelled
-        If the token is set; worker processes are terminated.
+        If the token is set; the worker processes are stopped.
+    embroform.procpool.ProcessDied
+        If a worker process ends before it returned its tree (never a wait for ever).
     """
     jobs = [(i, tr, sd, schedule, objective) for i, (tr, sd) in enumerate(zip(trees, seeds, strict=True))]
     results: list[TreeResult] = []
@@ -714,33 +707,17 @@ def anneal_trees(
             results.append(Annealer(problem, tree, obj).run(sch, seed, index, cancel))
             progress("layout", 0.1 + 0.8 * (k + 1) / len(jobs), f"tree {k + 1}/{len(jobs)} annealed")
         return results
-    # fork: workers start at once and need no importable __main__ (scripts,
-    # notebooks); they only run numpy and compiled code, so the parent's threads do not matter.
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    if method == "fork":
+    if procpool.START_METHOD == "fork":
         # compile the kernels (first run on a machine) or load them from the cache once, here,
         # so that the forked workers inherit them instead of each doing it again
         progress("layout", 0.1, "loading the annealing kernels (compiled on a machine's first run)")
         Annealer(problem, trees[0], objective).run(Schedule(schedule.t0, schedule.cooling, WARM_UP_ITERATIONS), 0)
-    ctx = multiprocessing.get_context(method)
-    pool = ctx.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(problem,))
-    try:
-        pending = [pool.apply_async(_anneal_job, (job,)) for job in jobs]
-        done = 0
-        while done < len(pending):
-            if cancel.cancelled:
-                pool.terminate()
-                raise Cancelled(cancel.reason or "Cancelled by request.")
-            pending[done].wait(0.05)
-            while done < len(pending) and pending[done].ready():
-                done += 1
-                progress("layout", 0.1 + 0.8 * done / len(pending), f"tree {done}/{len(pending)} annealed")
-        results = [r.get() for r in pending]
-        pool.close()
-    finally:
-        pool.terminate()
-        pool.join()
-    return results
+
+    def annealed(done: int, total: int) -> None:
+        progress("layout", 0.1 + 0.8 * done / total, f"tree {done}/{total} annealed")
+
+    with procpool.ProcessPool(partial(_anneal_job, problem), min(workers, len(jobs)), name="embroform-anneal") as pool:
+        return pool.map(jobs, cancel=cancel, on_result=annealed)
 
 
 def states_per_second(results: list[TreeResult], wall_seconds: float) -> float:

@@ -5,7 +5,8 @@ Layout of a data folder::
     DATA/jobs.db                      the database
     DATA/jobs/000012-3f2a9c1b04de/    one job: id and the mesh's content hash
         input/mesh.obj                the submitted mesh (copied; extension from a whitelist)
-        out/                          the pipeline's files
+        out/                          the pipeline's files (published by the lease holder)
+        attempts/7/                   where the computation of claim (fencing token) 7 writes
     DATA/objects/ab/abcdef…           a copy of every artifact, by SHA-256
 
 No file or folder name is built from user text: job folders are named by id
@@ -99,6 +100,31 @@ def store_object(data_dir: Path, path: Path, sha: str) -> str:
         shutil.copyfile(path, tmp)
         os.replace(tmp, target)
     return rel.as_posix()
+
+
+def attempt_folder(job_folder: Path, token: int) -> Path:
+    """``JOB/attempts/TOKEN/``: where the computation of one claim writes (fresh, created).
+
+    Folders of older claims are removed: their compute processes are gone,
+    and nothing of them was ever published from there.
+    """
+    root = job_folder / "attempts"
+    if root.is_dir():
+        for old in root.iterdir():
+            if old.name.isdigit() and int(old.name) < token:
+                shutil.rmtree(old, ignore_errors=True)
+    folder = root / str(int(token))
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    return folder
+
+
+def staging_copy(src: Path, final: Path, token: int) -> Path:
+    """A copy of ``src`` beside ``final`` under a hidden temporary name (rename it into place)."""
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = final.with_name(f".{final.name}.{int(token)}.tmp")
+    shutil.copyfile(src, tmp)
+    return tmp
 
 
 def relative_to_data(data_dir: Path, path: Path) -> str:

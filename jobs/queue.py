@@ -34,12 +34,16 @@ from .files import (
     mesh_extension,
     relative_to_data,
     sha256_file,
+    staging_copy,
     store_object,
 )
 from .instructions import step_instructions
 from .states import ALL_STEPS, STEP_KIND, JobState, StepName
 
 DEFAULT_LEASE_S = 30.0
+
+GIVE_BACK_LIMIT = 3
+"""Computations of a job that may stall or crash (see :func:`give_back`): the last one fails the job."""
 
 
 @dataclass(frozen=True)
@@ -390,40 +394,69 @@ def still_held(db: JobDB, lease: Lease) -> bool:
     return bool(rows) and rows[0]["state"] == "computing" and int(rows[0]["token"]) == lease.token
 
 
-def record_artifacts(db: JobDB, lease: Lease, stage: str, paths: Iterable[Path]) -> tuple[int, int]:
+def record_artifacts(db: JobDB, lease: Lease, stage: str, paths: Iterable[Path],
+                     publish: tuple[Path, Path] | None = None) -> tuple[int, int]:
     """Record a stage's files, content-addressed, under the lease.
 
     A file whose path and bytes are already recorded for the job (a re-run that
     gave the same result) is recognised and not added again.
 
+    Parameters
+    ----------
+    publish : (attempt folder, out folder), optional
+        The files lie in the attempt's own folder: each is copied beside its
+        place in the out folder and renamed into place inside the transaction
+        that checks the lease, so only the lease holder's files ever land
+        there, each whole. The recorded path is the published one.
+
     Returns
     -------
     (new, unchanged) : tuple of int
     """
-    found = []
-    for p in paths:
-        p = Path(p)
-        if not p.is_file():
-            continue
-        sha = sha256_file(p)
-        found.append((relative_to_data(db.data_dir, p), sha, p.stat().st_size, artifact_kind(p),
-                      store_object(db.data_dir, p, sha)))
-    new = unchanged = 0
-    with db.write("record artifacts") as conn:
-        _fence(db, lease)
-        for rel, sha, size, kind, obj in found:
-            cur = conn.execute(
-                "INSERT OR IGNORE INTO artifacts (job_id, stage, kind, path, sha256, size, object, attempt, created_at) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (lease.job_id, stage, kind, rel, sha, size, obj, lease.attempt, now()),
-            )
-            if cur.rowcount:
-                new += 1
+    found, staged = [], []
+    try:
+        for p in paths:
+            p = Path(p)
+            if not p.is_file():
+                continue
+            if publish is not None:
+                final = publish[1] / _inside(p, publish[0])
+                staged.append((staging_copy(p, final, lease.token), final))
+                p, read = final, staged[-1][0]
             else:
-                unchanged += 1
-        db.event(lease.job_id, "stage_done", step="compute", actor=lease.owner, stage=stage,
-                 new=new, unchanged=unchanged, files=[f[0] for f in found])
+                read = p
+            sha = sha256_file(read)
+            found.append((relative_to_data(db.data_dir, p), sha, read.stat().st_size, artifact_kind(p),
+                          store_object(db.data_dir, read, sha)))
+        new = unchanged = 0
+        with db.write("record artifacts") as conn:
+            _fence(db, lease)
+            for tmp, final in staged:
+                os.replace(tmp, final)
+            for rel, sha, size, kind, obj in found:
+                cur = conn.execute(
+                    "INSERT OR IGNORE INTO artifacts (job_id, stage, kind, path, sha256, size, object, attempt, "
+                    "created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (lease.job_id, stage, kind, rel, sha, size, obj, lease.attempt, now()),
+                )
+                if cur.rowcount:
+                    new += 1
+                else:
+                    unchanged += 1
+            db.event(lease.job_id, "stage_done", step="compute", actor=lease.owner, stage=stage,
+                     new=new, unchanged=unchanged, files=[f[0] for f in found])
+    finally:
+        for tmp, _final in staged:
+            tmp.unlink(missing_ok=True)
     return new, unchanged
+
+
+def _inside(path: Path, folder: Path) -> Path:
+    try:
+        return path.resolve().relative_to(folder.resolve())
+    except ValueError:
+        raise JobError(f"The pipeline reported the file '{path}', which is outside its attempt folder '{folder}'.",
+                       "A pipeline writes only into the folder it is given; this is a bug of the runner.") from None
 
 
 def current_artifacts(db: JobDB, job_id: int) -> list[dict[str, Any]]:
@@ -467,28 +500,66 @@ def _small(metrics: dict[str, Any]) -> dict[str, Any]:
 
 def fail(db: JobDB, lease: Lease, stage: str | None, message: str, traceback_text: str) -> None:
     """Mark the job failed with the stage, message and traceback; files are kept."""
-    t = now()
-    with db.write("record a failure") as conn:
+    with db.write("record a failure"):
         _fence(db, lease)
-        conn.execute("UPDATE jobs SET state = 'failed', lease_owner = NULL, lease_expires = NULL, error_stage = ?, "
-                     "error_message = ?, error_traceback = ?, updated_at = ?, finished_at = ? WHERE id = ?",
-                     (stage, message, traceback_text, t, t, lease.job_id))
-        conn.execute("UPDATE steps SET state = 'failed', finished_at = ?, message = ?, lease_owner = NULL, "
-                     "lease_expires = NULL WHERE job_id = ? AND name = 'compute'", (t, message, lease.job_id))
-        db.event(lease.job_id, "failed", step="compute", actor=lease.owner, from_state="computing",
-                 to_state="failed", stage=stage, message=message)
+        _failed(db, lease, stage, message, traceback_text)
+
+
+def _failed(db: JobDB, lease: Lease, stage: str | None, message: str, traceback_text: str) -> None:
+    """Inside a fenced write: the job and its compute step become ``failed``."""
+    t = now()
+    db.conn.execute("UPDATE jobs SET state = 'failed', lease_owner = NULL, lease_expires = NULL, error_stage = ?, "
+                    "error_message = ?, error_traceback = ?, updated_at = ?, finished_at = ? WHERE id = ?",
+                    (stage, message, traceback_text, t, t, lease.job_id))
+    db.conn.execute("UPDATE steps SET state = 'failed', finished_at = ?, message = ?, lease_owner = NULL, "
+                    "lease_expires = NULL WHERE job_id = ? AND name = 'compute'", (t, message, lease.job_id))
+    db.event(lease.job_id, "failed", step="compute", actor=lease.owner, from_state="computing",
+             to_state="failed", stage=stage, message=message)
+
+
+def _queued_again(db: JobDB, lease: Lease, note: str | None = None) -> None:
+    """Inside a fenced write: the job goes back to ``queued``, its compute step to ``pending``."""
+    db.conn.execute("UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_expires = NULL, updated_at = ? "
+                    "WHERE id = ?", (now(), lease.job_id))
+    db.conn.execute("UPDATE steps SET state = 'pending', lease_owner = NULL, lease_expires = NULL, message = ? "
+                    "WHERE job_id = ? AND name = 'compute'", (note, lease.job_id))
 
 
 def release(db: JobDB, lease: Lease, reason: str) -> None:
-    """Give the job back to the queue (a worker shutting down cleanly)."""
-    with db.write("release a job") as conn:
+    """Give the job back to the queue (a worker shutting down cleanly); does not count as an attempt."""
+    with db.write("release a job"):
         _fence(db, lease)
-        conn.execute("UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_expires = NULL, updated_at = ? "
-                     "WHERE id = ?", (now(), lease.job_id))
-        conn.execute("UPDATE steps SET state = 'pending', lease_owner = NULL, lease_expires = NULL "
-                     "WHERE job_id = ? AND name = 'compute'", (lease.job_id,))
+        _queued_again(db, lease)
         db.event(lease.job_id, "released", step="compute", actor=lease.owner, from_state="computing",
                  to_state="queued", reason=reason)
+
+
+def give_back(db: JobDB, lease: Lease, stage: str | None, reason: str, traceback_text: str = "",
+              *, limit: int = GIVE_BACK_LIMIT) -> str:
+    """Give back a computation that stalled or crashed; the ``limit``-th such one fails the job.
+
+    Counted since the job was submitted or last requeued (``retry``).
+
+    Returns
+    -------
+    str
+        ``given_back`` (queued again, the reason on the compute step and in the
+        event) or ``failed`` (the reason in the job's error message).
+    """
+    with db.write("give a job back") as conn:
+        _fence(db, lease)
+        count = 1 + int(conn.execute(
+            "SELECT COUNT(*) FROM events WHERE job_id = ? AND kind = 'given_back' AND id > "
+            "(SELECT COALESCE(MAX(id), 0) FROM events WHERE job_id = ? AND kind = 'requeued')",
+            (lease.job_id, lease.job_id)).fetchone()[0])
+        if count >= limit:
+            _failed(db, lease, stage, f"{reason} Attempt {count} of {limit} that stalled or crashed: "
+                    "not retried again.", traceback_text)
+            return "failed"
+        _queued_again(db, lease, reason)
+        db.event(lease.job_id, "given_back", step="compute", actor=lease.owner, from_state="computing",
+                 to_state="queued", stage=stage, reason=reason, count=count, limit=limit)
+    return "given_back"
 
 
 # ------------------------------------------------------------ operator actions

@@ -1,39 +1,66 @@
-"""Worker processes: claim a job, run the pipeline under a lease, record the outcome.
+"""Worker processes: claim a job, supervise its computation under a lease, record the outcome.
 
 :func:`work` is one worker's loop; :func:`run_workers` starts N of them as
 processes (``embroform worker -j N``). A worker:
 
 1. flags expired machine steps (:func:`jobs.steps.recover`), then claims a job;
-2. runs :func:`embroform.pipeline.run_pipeline` into the job's ``out/`` folder,
-   with a heartbeat thread renewing the lease and a cancel token that stops
-   the pipeline when the job was cancelled or the lease lost;
-3. records each stage's files as content-addressed artifacts, then marks the job
-   ``ready``, or ``failed`` with the stage, message and traceback.
+2. runs :func:`embroform.pipeline.run_pipeline` in a compute process of its
+   own (:mod:`jobs.compute`) that writes into the claim's attempt folder; the
+   worker relays its progress, publishes each stage's files into ``out/`` and
+   records them as content-addressed artifacts, while a heartbeat thread
+   renews the lease as long as the computation makes progress;
+3. marks the job ``ready``, or ``failed`` with the stage, message and
+   traceback; a computation that stalled (the watchdog) or whose process
+   died is given back to the queue, and fails the job after
+   :data:`jobs.queue.GIVE_BACK_LIMIT` such attempts.
 
 The compute step is idempotent (same inputs, same files), so a job whose worker
 died is simply run again by whoever reclaims it after the lease expired.
+
+Stopping is bounded: the first SIGTERM or SIGINT makes a worker kill its
+compute process group and give its job back; a second one (more than
+:data:`REPEAT_S` later: one stop sent to a whole process group reaches a
+process more than once) ends it at once. :func:`run_workers` forwards each
+stop to its workers and SIGKILLs those still alive :data:`STOP_BOUND_S` later.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import shutil
 import signal
 import socket
 import threading
 import time
 import traceback
 from collections.abc import Callable
+from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
 
-from embroform.errors import Cancelled, EmbroFormError
 from embroform.params import MATERIALS, LaserSetting, Material, Params, parse_hoop
+from embroform.procpool import describe_exit
 from embroform.progress import CancelToken
 
-from . import queue
+from . import compute, queue
+from .compute import (
+    CRASHED,
+    DIED,
+    DONE,
+    FACES,
+    FAILED,
+    FINAL,
+    PROGRESS,
+    STAGE,
+    Compute,
+    StallBound,
+    Watch,
+    describe,
+)
 from .db import JobDB
-from .errors import JobError, LeaseLost
+from .errors import DatabaseError, JobError, LeaseLost
+from .files import attempt_folder
 from .queue import Lease
 from .steps import recover
 
@@ -45,6 +72,14 @@ PROGRESS_S = 1.0
 
 CLAIM_RETRIES = 5
 """Consecutive database errors a worker loop waits out before it gives up."""
+
+STOP_BOUND_S = 9.0
+"""Seconds :func:`run_workers` gives its workers after the first stop signal before it SIGKILLs them."""
+
+REPEAT_S = 0.5
+"""A stop signal this soon after the previous one is the same stop (a group's signal, forwarded)."""
+
+DEFAULT_STALL = StallBound()
 
 Runner = Callable[..., Any]
 """A callable with the signature of :func:`embroform.pipeline.run_pipeline`."""
@@ -79,18 +114,15 @@ def job_params(db: JobDB, job: dict[str, Any]) -> Params:
 
 
 class _Heartbeat(threading.Thread):
-    """Renews a lease every ``lease_s / 3`` on its own connection, and cancels the
-    pipeline's token when the job was cancelled or the lease lost (looked at every
-    :data:`WATCH_S`). The token itself never touches the database, so stages may
-    poll it from any thread."""
+    """Renews a lease every ``lease_s / 3`` on its own connection while the computation
+    makes progress (:meth:`jobs.compute.Watch.stalled` is ``None``), writes that progress
+    about once per :data:`PROGRESS_S`, and cancels ``token`` when the job was cancelled
+    or the lease lost (looked at every :data:`WATCH_S`)."""
 
-    def __init__(self, db_path: Path, lease: Lease, lease_s: float, token: CancelToken,
-                 shutdown: threading.Event | None = None) -> None:
+    def __init__(self, db_path: Path, lease: Lease, lease_s: float, token: CancelToken, watch: Watch) -> None:
         super().__init__(daemon=True, name=f"heartbeat-{lease.job_id}")
-        self.db_path, self.lease, self.lease_s, self.token = db_path, lease, lease_s, token
-        self.shutdown = shutdown
+        self.db_path, self.lease, self.lease_s, self.token, self.watch = db_path, lease, lease_s, token, watch
         self.stop = threading.Event()
-        self.progress: tuple[str, float] | None = None
 
     def run(self) -> None:
         try:
@@ -103,17 +135,17 @@ class _Heartbeat(threading.Thread):
         written: tuple[str, float] | None = None
         try:
             while not self.stop.wait(min(WATCH_S, self.lease_s / 3.0)):
-                if self.shutdown is not None and self.shutdown.is_set():
-                    self.token.cancel("worker shutting down")
-                    return
                 try:
                     if not queue.still_held(db, self.lease):
                         self.token.cancel("The job was cancelled or reclaimed.")
                         return
+                    if self.watch.stalled() is not None:
+                        continue  # no renewal: the worker gives the job back, or the lease runs out
                     t = time.monotonic()
-                    fresh = self.progress is not None and self.progress != written and t >= progress_at
+                    last = self.watch.last
+                    sent = (last[0], last[1]) if last else None
+                    fresh = sent is not None and sent != written and t >= progress_at
                     if t >= renew_at or fresh:
-                        sent = self.progress
                         self.lease = queue.renew(db, self.lease, lease_s=self.lease_s, progress=sent)
                         renew_at, progress_at, written = t + self.lease_s / 3.0, t + PROGRESS_S, sent
                 except LeaseLost as exc:
@@ -126,69 +158,118 @@ class _Heartbeat(threading.Thread):
 
 
 def run_job(db: JobDB, lease: Lease, *, runner: Runner | None = None, lease_s: float = queue.DEFAULT_LEASE_S,
-            shutdown: threading.Event | None = None) -> str:
-    """Run the pipeline of a claimed job and record the outcome.
+            shutdown: threading.Event | None = None, stall: StallBound = DEFAULT_STALL,
+            give_back_limit: int = queue.GIVE_BACK_LIMIT) -> str:
+    """Run the pipeline of a claimed job in a compute process and record the outcome.
+
+    The compute process writes into the claim's attempt folder; this process
+    holds the lease, publishes each stage's files into ``out/``, enforces the
+    watchdog (``stall``) and kills the compute process group when the job is
+    cancelled, the lease lost, the worker stopped, or progress stalled.
 
     Returns
     -------
     str
-        What happened: ``ready``, ``failed``, ``cancelled``, ``released`` or ``lost``.
+        What happened: ``ready``, ``failed``, ``cancelled``, ``released``,
+        ``given_back`` (stalled or crashed; queued again) or ``lost``.
     """
     if runner is None:
         from embroform.pipeline import run_pipeline as runner
     job = db.job(lease.job_id)
     folder = db.data_dir / job["folder"]
+    publish = (attempt_folder(folder, lease.token), folder / "out")
+    watch = Watch(stall)
     token = CancelToken()
-    beat = _Heartbeat(db.path, lease, lease_s, token, shutdown)
-    current = {"stage": None}
-
-    def progress(stage: str, fraction: float, message: str = "") -> None:
-        current["stage"] = stage
-        beat.progress = (stage, fraction)
-        if shutdown is not None and shutdown.is_set():
-            token.cancel("worker shutting down")
-
-    def stage_done(stage: str, files: list[Path]) -> None:
-        queue.record_artifacts(db, lease, stage, files)
-
-    beat.start()
+    beat = _Heartbeat(db.path, lease, lease_s, token, watch)
+    compute = None
     try:
         params = job_params(db, job)
-        result = runner(db.data_dir / job["mesh_file"], folder / "out", params,
-                        until=job["params"].get("until"), repair=bool(job["params"].get("repair")),
-                        progress=progress, cancel=token, on_stage_done=stage_done)
-        metrics = getattr(result, "metrics", {}) or {}
-        files = [Path(f) for f in getattr(result, "files", ())]
-        if files:
-            queue.record_artifacts(db, lease, "metrics", [f for f in files if f.name == "metrics.json"])
-        queue.complete(db, lease, metrics)
-        return "ready"
+        compute = Compute(runner, db.data_dir / job["mesh_file"], publish[0], params,
+                          {"until": job["params"].get("until"), "repair": bool(job["params"].get("repair"))})
+        beat.start()
+        end = _supervise(db, lease, compute, watch, token, shutdown, publish)
+        compute.kill()
+        if shutdown is not None and shutdown.is_set() and end[0] not in (DONE, FAILED):
+            end = ("stopped", "worker stopped")  # a compute that died with its worker's stop is no crash
+        return _record_end(db, lease, end, watch, publish, give_back_limit)
     except LeaseLost:
         return "lost"
-    except Cancelled as exc:
-        if shutdown is not None and shutdown.is_set() and queue.still_held(db, lease):
-            try:
-                queue.release(db, lease, "worker stopped")
-            except LeaseLost:
-                return "lost"
-            return "released"
-        if queue.still_held(db, lease):  # cancelled by its own token for another reason
-            return _fail(db, lease, current["stage"], exc)
-        return "cancelled" if db.job(lease.job_id)["state"] == "cancelled" else "lost"
-    except Exception as exc:  # noqa: BLE001 - any pipeline failure is recorded on the job
-        return _fail(db, lease, current["stage"], exc)
+    except DatabaseError:
+        raise
+    except JobError as exc:  # the job's own data cannot be used (say, an unreadable material)
+        return _fail(db, lease, watch.stage, describe(exc), traceback.format_exc())
     finally:
+        if compute is not None:
+            compute.kill()
         beat.stop.set()
-        beat.join(timeout=5)
+        if beat.is_alive():
+            beat.join(timeout=5)
+        shutil.rmtree(publish[0], ignore_errors=True)
+        try:
+            publish[0].parent.rmdir()  # attempts/, once no attempt is left in it
+        except OSError:
+            pass
 
 
-def _fail(db: JobDB, lease: Lease, stage: str | None, exc: BaseException) -> str:
-    message = exc.message if isinstance(exc, EmbroFormError) else f"{type(exc).__name__}: {exc}"
-    if isinstance(exc, EmbroFormError) and exc.hint:
-        message = f"{message} {exc.hint}"
-    stage = getattr(exc, "stage", None) if stage is None else stage
+def _supervise(db: JobDB, lease: Lease, compute: Compute, watch: Watch, token: CancelToken,
+               shutdown: threading.Event | None, publish: tuple[Path, Path]) -> tuple:
+    """Relay the compute process's messages until it ends or must be stopped; returns the last word.
+
+    Besides the compute's own final messages (``done``, ``failed``, ``crashed``,
+    ``died``), ends with ``("stopped", reason)`` (worker shutting down),
+    ``("cancelled", reason)`` (the token) or ``("stalled", reason)``.
+    """
+    while True:
+        for message in compute.receive(WATCH_S):
+            kind = message[0]
+            if kind == FACES:
+                watch.faces = int(message[1])
+            elif kind == PROGRESS:
+                watch.update(*message[1:])
+            elif kind == STAGE:
+                queue.record_artifacts(db, lease, message[1], [Path(f) for f in message[2]], publish=publish)
+            elif kind in FINAL:
+                return message
+        if shutdown is not None and shutdown.is_set():
+            return ("stopped", "worker stopped")
+        if token.cancelled:
+            return ("cancelled", token.reason)
+        reason = watch.stalled()
+        if reason is not None:
+            return ("stalled", reason)
+
+
+def _record_end(db: JobDB, lease: Lease, end: tuple, watch: Watch, publish: tuple[Path, Path],
+                give_back_limit: int) -> str:
+    """Record the outcome of a supervised computation (the compute process is dead by now)."""
+    kind = end[0]
+    if kind == DONE:
+        metrics, files = end[1], [Path(f) for f in end[2]]
+        queue.record_artifacts(db, lease, "metrics", [f for f in files if f.name == "metrics.json"], publish=publish)
+        queue.complete(db, lease, metrics)
+        return "ready"
+    if kind == FAILED:
+        queue.record_artifacts(db, lease, "metrics", [publish[0] / "metrics.json"], publish=publish)
+        return _fail(db, lease, end[1], end[2], end[3])
+    if kind == "stopped":
+        queue.release(db, lease, end[1])
+        return "released"
+    if kind == "cancelled":
+        if queue.still_held(db, lease):  # cancelled by its own token for another reason
+            return _fail(db, lease, watch.stage, end[1], "")
+        return "cancelled" if db.job(lease.job_id)["state"] == "cancelled" else "lost"
+    if kind == DIED:
+        reason, text = f"The compute process ended with {describe_exit(end[1])} before it finished.", ""
+    elif kind == CRASHED:
+        reason, text = end[2], end[3]
+    else:
+        reason, text = end[1], ""
+    return queue.give_back(db, lease, watch.stage, reason, text, limit=give_back_limit)
+
+
+def _fail(db: JobDB, lease: Lease, stage: str | None, message: str, traceback_text: str) -> str:
     try:
-        queue.fail(db, lease, stage, message, "".join(traceback.format_exception(exc)))
+        queue.fail(db, lease, stage, message, traceback_text)
     except LeaseLost:
         return "lost"
     return "failed"
@@ -197,10 +278,12 @@ def _fail(db: JobDB, lease: Lease, stage: str | None, exc: BaseException) -> str
 def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: float = queue.DEFAULT_LEASE_S,
          poll_s: float = 1.0, runner: Runner | None = None, shutdown: threading.Event | None = None,
          max_jobs: int | None = None, log: Callable[[str], None] | None = None,
-         job_id: int | None = None) -> int:
+         job_id: int | None = None, stall: StallBound = DEFAULT_STALL,
+         give_back_limit: int = queue.GIVE_BACK_LIMIT) -> int:
     """One worker's loop: claim and run jobs until stopped (or, with ``burst``, until none is left).
 
-    ``job_id`` restricts the worker to that one job (the simulator uses it).
+    ``job_id`` restricts the worker to that one job (the simulator uses it);
+    ``stall`` and ``give_back_limit`` are the watchdog's (see :func:`run_job`).
 
     Returns
     -------
@@ -233,7 +316,8 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
                 continue
             t0 = time.perf_counter()
             try:
-                outcome = run_job(db, lease, runner=runner, lease_s=lease_s, shutdown=shutdown)
+                outcome = run_job(db, lease, runner=runner, lease_s=lease_s, shutdown=shutdown, stall=stall,
+                                  give_back_limit=give_back_limit)
             except JobError as exc:
                 # The outcome could not be written (say the database stayed locked): the job
                 # keeps its expired lease and is reclaimed and recomputed, which is safe.
@@ -249,25 +333,38 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
-def _block_stop_signals() -> None:
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+class _Stops:
+    """Counts stop signals; one that comes within :data:`REPEAT_S` of the previous is the same stop."""
 
+    def __init__(self) -> None:
+        self.count = 0
+        self.last = -float("inf")
 
-def _unblock_stop_signals() -> None:
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+    def note(self) -> bool:
+        """Record a signal; whether it is a new stop."""
+        t = time.monotonic()
+        new = t - self.last > REPEAT_S
+        self.last = t
+        self.count += new
+        return new
 
 
 def _child(data_dir: str, index: int, burst: bool, lease_s: float, poll_s: float, quiet: bool) -> None:
     shutdown = threading.Event()
+    stops = _Stops()
 
     def stop(signum: int, frame: object) -> None:
-        shutdown.set()
+        if not stops.note():
+            return
+        if stops.count == 1:
+            shutdown.set()  # the loop kills the compute process group and gives the job back
+            return
+        compute.kill_all()
+        os._exit(128 + signum)
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    _unblock_stop_signals()  # a stop signal that came during start-up is delivered to stop() now
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # a signal that came during start-up is taken now
     work(data_dir, index=index, burst=burst, lease_s=lease_s, poll_s=poll_s, shutdown=shutdown,
          log=None if quiet else lambda m: print(m, flush=True))
 
@@ -276,8 +373,9 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
                 poll_s: float = 1.0, quiet: bool = False) -> int:
     """Run ``n`` worker processes until they exit (``burst``) or a signal stops them.
 
-    On SIGINT or SIGTERM every worker finishes its current pipeline check,
-    gives its job back to the queue, and exits.
+    On SIGINT or SIGTERM every worker stops its computation, gives its job
+    back to the queue, and exits; a worker still alive :data:`STOP_BOUND_S`
+    later is killed. A second signal ends the workers at once.
 
     Returns
     -------
@@ -287,10 +385,13 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
     JobDB.in_folder(data_dir).close()  # create and migrate once, before the children race
     ctx = multiprocessing.get_context("fork" if hasattr(os, "fork") else "spawn")
     procs: list[Any] = []
-    stopping = threading.Event()
+    stops = _Stops()
+    deadline = [float("inf")]
 
     def forward(signum: int, frame: object) -> None:
-        stopping.set()
+        if not stops.note():
+            return
+        deadline[0] = time.monotonic() + (STOP_BOUND_S if stops.count == 1 else 1.0)
         for p in procs:
             if p.is_alive() and p.pid:
                 os.kill(p.pid, signal.SIGTERM)
@@ -302,22 +403,34 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
         import embroform.pipeline  # noqa: F401 - import once so forked workers start warm
 
         for i in range(max(1, n)):
-            if stopping.is_set():
+            if stops.count:
                 break
             p = ctx.Process(target=_child, args=(str(data_dir), i, burst, lease_s, poll_s, quiet),
                             name=f"embroform-worker-{i}")
             # The stop signals stay blocked across the fork: the child inherits the
             # mask and takes a pending signal once its own handlers are in place
             # (_child), so a signal that arrives while it starts is never lost.
-            _block_stop_signals()
+            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
             try:
                 p.start()
                 procs.append(p)
             finally:
-                _unblock_stop_signals()
-        for p in procs:
-            p.join()
+                signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        _join_bounded(procs, deadline)
     finally:
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
     return 0 if all(p.exitcode == 0 for p in procs) else 1
+
+
+def _join_bounded(procs: list[Any], deadline: list[float]) -> None:
+    """Wait for the workers; SIGKILL those alive after ``deadline[0]`` (set by the first stop signal)."""
+    while any(p.exitcode is None for p in procs):
+        if time.monotonic() >= deadline[0]:
+            for p in procs:
+                if p.exitcode is None:
+                    p.kill()
+            for p in procs:
+                p.join(1.0)
+            return
+        wait([p.sentinel for p in procs if p.exitcode is None], timeout=0.2)
