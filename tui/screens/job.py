@@ -64,7 +64,11 @@ def guide_text(detail: JobDetail, step: StepInfo | None) -> str:
     """What to do now, for the step the job is at."""
     job = detail.job
     if job.state in ("queued", "computing"):
-        return "Computing the pattern. The steps at the machines start when the job is ready."
+        text = "Computing the pattern. The steps at the machines start when the job is ready."
+        compute = detail.step("compute")
+        if compute is not None and compute.message:
+            text += f"\nThe last attempt was given back: {compute.message}"
+        return text
     if job.state == "failed":
         return f"The pipeline failed: {job.error or 'see the log'}.\nRedo (r) recomputes it."
     if job.state == "done":
