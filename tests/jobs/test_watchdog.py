@@ -16,7 +16,7 @@ from jobs.db import JobDB
 
 pytestmark = pytest.mark.timeout(120)
 
-TINY = StallBound(floor_s=0.6, per_kface_s={})
+TINY = StallBound(floor_s=2.0, per_kface_s={})
 
 
 def _alive(pid: int) -> bool:
