@@ -105,14 +105,20 @@ def store_object(data_dir: Path, path: Path, sha: str) -> str:
 def attempt_folder(job_folder: Path, token: int) -> Path:
     """``JOB/attempts/TOKEN/``: where the computation of one claim writes (fresh, created).
 
-    Folders of older claims are removed: their compute processes are gone,
-    and nothing of them was ever published from there.
+    What older claims left is removed: their attempt folders (their compute
+    processes are gone, and nothing was ever published from there) and the
+    staging copies in ``out/`` of a worker killed while it published.
     """
     root = job_folder / "attempts"
     if root.is_dir():
         for old in root.iterdir():
             if old.name.isdigit() and int(old.name) < token:
                 shutil.rmtree(old, ignore_errors=True)
+    out = job_folder / "out"
+    for tmp in out.rglob(".*.tmp") if out.is_dir() else ():
+        older = tmp.name.rsplit(".", 2)[-2]
+        if older.isdigit() and int(older) < token:
+            tmp.unlink(missing_ok=True)
     folder = root / str(int(token))
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
