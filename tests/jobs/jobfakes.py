@@ -12,6 +12,16 @@ from jobs.db import JobDB
 from jobs.states import StepName
 
 
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, waiting only for its parent to reap it, does not)."""
+    try:
+        os.kill(pid, 0)
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (ProcessLookupError, FileNotFoundError):
+        return False
+
+
 def fake_runner(delay: float = 0.0, fail_at: str | None = None, stages=("mesh", "segment")):
     """A stand-in for run_pipeline: writes one file per stage, polls the cancel token."""
 

@@ -13,18 +13,11 @@ import pytest
 from jobs import queue, worker
 from jobs.compute import StallBound, Watch
 from jobs.db import JobDB
+from tests.jobs.jobfakes import alive
 
 pytestmark = pytest.mark.timeout(120)
 
 TINY = StallBound(floor_s=2.0, per_kface_s={})
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def stuck_runner(pids: Path, how: str):
@@ -58,7 +51,7 @@ def test_stuck_compute_is_given_back_then_failed_with_the_reason(db, submitted, 
     back = [e for e in db.events(submitted) if e["kind"] == "given_back"]
     assert len(back) == 1 and "no progress for" in back[0]["detail"]["reason"]
     assert back[0]["to_state"] == "queued" and back[0]["detail"]["stage"] == "segment"
-    assert not any(_alive(int(p)) for p in pids.read_text().split())  # both compute processes are gone
+    assert not any(alive(int(p)) for p in pids.read_text().split())  # both compute processes are gone
     # retry starts the count again
     queue.requeue(db, submitted, reason="try again")
     assert worker.work(data_dir, burst=True, runner=stuck_runner(pids, how), stall=TINY, give_back_limit=2,
@@ -128,9 +121,9 @@ def test_compute_of_a_killed_worker_exits_and_writes_nothing_more_into_out(db, s
     proc.join()
     compute_pid = int(pids.read_text().split()[0])
     end = time.monotonic() + 5
-    while _alive(compute_pid) and time.monotonic() < end:
+    while alive(compute_pid) and time.monotonic() < end:
         time.sleep(0.02)
-    assert not _alive(compute_pid)
+    assert not alive(compute_pid)
     published = (out / "layout.json").read_text()
     time.sleep(0.3)
     assert (out / "layout.json").read_text() == published

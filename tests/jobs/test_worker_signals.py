@@ -14,6 +14,7 @@ import pytest
 
 from embroform.examples import write_example
 from jobs import queue
+from tests.jobs.jobfakes import alive
 
 pytestmark = [pytest.mark.timeout(240), pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")]
 
@@ -29,11 +30,9 @@ def _ours(data_dir: Path) -> list[int]:
         try:
             with open(f"/proc/{entry}/cmdline", "rb") as fh:
                 cmd = fh.read()
-            with open(f"/proc/{entry}/stat") as fh:
-                zombie = fh.read().rsplit(")", 1)[1].split()[0] == "Z"
         except OSError:
             continue
-        if str(data_dir).encode() in cmd and not zombie:
+        if str(data_dir).encode() in cmd and alive(int(entry)):
             found.append(int(entry))
     return found
 

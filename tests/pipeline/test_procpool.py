@@ -16,6 +16,7 @@ from embroform.layout_anneal import Schedule, anneal_trees
 from embroform.params import Params
 from embroform.procpool import ProcessDied, ProcessPool
 from embroform.progress import NEVER, CancelToken
+from tests.jobs.jobfakes import alive
 from tests.layout.layout_shapes import box
 
 pytestmark = pytest.mark.timeout(120)
@@ -123,15 +124,6 @@ def _pool_then_wait(pids_file: str) -> None:
         pool.map([60.0, 60.0], cancel=NEVER)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    with open(f"/proc/{pid}/stat") as fh:  # a zombie waits for its reaper only
-        return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-
-
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
 def test_children_exit_when_their_parent_is_killed(tmp_path):
     pids_file = tmp_path / "pids"
@@ -143,7 +135,7 @@ def test_children_exit_when_their_parent_is_killed(tmp_path):
     os.kill(parent.pid, signal.SIGKILL)
     parent.join(5)
     end = time.monotonic() + 10
-    while any(_alive(p) for p in children) and time.monotonic() < end:
+    while any(alive(p) for p in children) and time.monotonic() < end:
         time.sleep(0.05)
-    assert not any(_alive(p) for p in children)
+    assert not any(alive(p) for p in children)
     procpool.reap([parent])
