@@ -7,10 +7,9 @@ Usage::
 
 Submits ``--jobs`` jobs cycling over the built-in shapes and the small shared
 meshes, starts ``embroform worker -j W`` (restarted whenever it ends) and,
-for ``--seconds``, every 1–4 s does one of: SIGKILL a worker process, SIGKILL
-a compute process or one of its pool's children, SIGTERM the whole worker
-process group (choosing among the kinds of process that exist at that
-moment). Then it stops the chaos, runs ``embroform worker --burst``
+for ``--seconds``, every 1–4 s does one of: SIGTERM the whole worker process
+group (one action in eight), else SIGKILL a worker process, a compute process
+or one of its pool's children (among the kinds that exist at that moment). Then it stops the chaos, runs ``embroform worker --burst``
 until the queue is empty, and checks that every job is ``ready`` or
 ``failed`` with a reason, none ``computing``, every file in a job's ``out/``
 is whole and is the newest recorded version of that path, no temporary file
@@ -42,6 +41,9 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("EMBROFORM_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
 SHAPES = ("egg", "pebble", "cone")
 SMALL_SHARED = ("decimated-knight.off", "fandisk.obj")
+GROUP_TERM_SHARE = 0.125
+"""Share of the actions that SIGTERM the whole worker group (a restart: jobs begin again)."""
+
 DRAIN_S = 900.0
 """Longest wait for the final burst worker to empty the queue."""
 
@@ -107,7 +109,8 @@ def chaos(data_dir: Path, workers: int, seconds: float, lease_s: float, rng: ran
                 proc = _start_workers(data_dir, workers, lease_s)
                 continue
             tree = _tree(proc.pid)
-            action = rng.choice([role for role, pids in tree.items() if pids] + ["group_term"])
+            present = [role for role, pids in tree.items() if pids]
+            action = "group_term" if not present or rng.random() < GROUP_TERM_SHARE else rng.choice(present)
             if action == "group_term":
                 os.killpg(proc.pid, signal.SIGTERM)
                 proc.wait(timeout=15)
