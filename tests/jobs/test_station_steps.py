@@ -81,3 +81,53 @@ def test_a_missing_laser_refuses_before_anything_is_recorded(tmp_path, monkeypat
     assert "Cannot open serial port" in capsys.readouterr().err
     with JobDB.in_folder(data) as db:
         assert db.step(job, "laser_cut")["state"] == "pending" and db.job(job)["state"] == "ready"
+
+
+def _ready_job_with_a_cut(data: Path, tmp_path: Path, lines: int) -> int:
+    """A ready job whose laser_cut step names a long cut.gcode (no pipeline run)."""
+    from jobs import queue
+    from jobs.db import JobDB
+
+    mesh = tmp_path / "pebble.obj"
+    write_example("pebble", mesh)
+    with JobDB.in_folder(data) as db:
+        job = queue.submit(db, [mesh], roots=[tmp_path]).job_ids[0]
+        lease = queue.claim(db, "test")
+        out = data / db.job(job)["folder"] / "out"
+        out.mkdir(parents=True, exist_ok=True)
+        moves = [f"G1 X{10 + (i % 2) * 30} Y{10 + i * 0.05:.2f} F600" for i in range(lines)]
+        (out / "cut.gcode").write_text("\n".join(["G21", "G90", "M4 S300", *moves, "M5", ""]))
+        queue.record_artifacts(db, lease, "export", [out / "cut.gcode"])
+        queue.complete(db, lease, {})
+    return job
+
+
+@pytest.mark.timeout(120)
+def test_the_laser_unplugged_mid_step_leaves_the_step_needing_attention(tmp_path, capsys):
+    import threading
+    import time
+
+    from jobs.db import JobDB
+
+    sim = GrblSimulator(baud=None, time_scale=1.0)
+    port = sim.attach_pty()
+    data = tmp_path / "data"
+    job = _ready_job_with_a_cut(data, tmp_path, 400)
+    cli(data, "station", "add", "S", "--laser", port, "--embroidery", str(tmp_path))
+
+    def unplug() -> None:
+        end = time.monotonic() + 60
+        while not sim.laser_on and time.monotonic() < end:
+            time.sleep(0.02)
+        time.sleep(0.3)
+        sim.stop()  # the link drops mid-cut, as when the cable is pulled
+
+    threading.Thread(target=unplug, daemon=True).start()
+    code = cli(data, "step", str(job), "start", "laser_cut", "--station", "S")
+    err = capsys.readouterr().err
+    assert code == 1, err
+    with JobDB.in_folder(data) as db:
+        step = db.step(job, "laser_cut")
+        assert step["state"] == "needs_attention" and db.job(job)["state"] == "needs_attention"
+        assert "lost" in step["message"].lower() or "connection" in step["message"].lower(), step["message"]
+    assert "needs_attention" in err and "could NOT confirm the laser off" in err

@@ -124,7 +124,7 @@ def _follow(svc: LaserService, quiet: bool, signals: _Signals) -> LaserStatus:
     return final
 
 
-def _warn_unconfirmed(text: str) -> None:
+def warn_unconfirmed(text: str) -> None:
     print(f"!!! {text}\n!!! Switch the laser off at the machine (power switch or emergency stop) NOW.",
           file=sys.stderr, flush=True)
 
@@ -133,13 +133,13 @@ def _finish(svc: LaserService, final: LaserStatus) -> int:
     if final.job is JobState.DONE:
         return 0
     if not final.job.final:
-        _warn_unconfirmed(f"could NOT confirm the laser off: the job was still {final.job.value} "
+        warn_unconfirmed(f"could NOT confirm the laser off: the job was still {final.job.value} "
                           f"{ABORT_WAIT_S:g} s after the abort, with no answer from GRBL.")
         raise DeviceError("The laser job did not end after the abort.", "Check the machine and the cable.")
     result = svc.result
     halt = result.halt if result is not None else None
     if halt is not None and not halt.laser_off:
-        _warn_unconfirmed(halt.describe())
+        warn_unconfirmed(halt.describe())
     if final.job is JobState.ABORTED:
         print(f"aborted after {final.lines_acked} of {final.lines_total} lines. "
               + (halt.describe() if halt is not None else "Nothing had been sent; the laser is off.")

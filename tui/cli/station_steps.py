@@ -27,6 +27,8 @@ from jobs.db import JobDB
 from jobs.machine import run_machine_step
 from jobs.states import DEVICE_KIND, StepName
 
+from .device_cmds import warn_unconfirmed
+
 
 @contextmanager
 def _stop_on_signals(token: CancelToken) -> Iterator[None]:
@@ -125,6 +127,10 @@ def run_on_station(db: JobDB, job_id: int, step: str, station_name: str, *, oper
     row = db.step(job_id, name)
     if not quiet:
         print()
+    result = getattr(getattr(machine, "service", None), "result", None)
+    halt = getattr(result, "halt", None)
+    if state != "done" and halt is not None and not halt.laser_off:
+        warn_unconfirmed(halt.describe())
     print(f"job {job_id}: {step} on {st.name} → {state}" + (f": {row['message']}" if row["message"] else ""),
           file=sys.stdout if state == "done" else sys.stderr)
     if state == "done":
