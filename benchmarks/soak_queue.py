@@ -93,7 +93,7 @@ def submit_jobs(db: JobDB, folder: Path, n: int, until: str | None) -> list[int]
         if (SHARED / name).exists():
             shutil.copyfile(SHARED / name, folder / name)
             meshes.append(folder / name)
-    return [queue.submit(db, [meshes[i % len(meshes)]], roots=[folder], until=until, seed=i).job_ids[0]
+    return [queue.submit(db, [meshes[i % len(meshes)]], roots=[folder], until=until, recipe={"seed": i}).job_ids[0]
             for i in range(n)]
 
 

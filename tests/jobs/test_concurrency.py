@@ -66,5 +66,5 @@ def test_processes_opening_a_fresh_folder_migrate_it_once(data_dir):
     assert all(p.exitcode == 0 for p in procs)
     with JobDB.in_folder(data_dir) as db:
         names = [r["name"] for r in db.query("SELECT name FROM _sqlite_migrations")]
-        assert names == ["0001_initial", "0002_lease_index"]
+        assert names == ["0001_initial", "0002_lease_index", "0003_stations"]
         assert len(db.materials()) == 5

@@ -25,6 +25,12 @@ from tui.cli import main
 FAST = ["--set", "layout.spanning_trees=3", "--set", "layout.anneal_max_iter=300"]
 
 
+def streamed_whole(received: list[str], lines: list[str]) -> int:
+    """How many times ``lines`` reached the simulator whole and in order (GRBL's check pass counts)."""
+    n = len(lines)
+    return sum(received[i:i + n] == lines for i in range(len(received) - n + 1))
+
+
 def cli(data: Path, *args: str) -> int:
     return main(["--data-dir", str(data), "-q", *args])
 
@@ -55,8 +61,9 @@ def test_a_job_made_on_a_station(tmp_path, monkeypatch, capsys):
         assert cli(data, "job", "1", "--json") == 0
         report = json.loads(capsys.readouterr().out)
         assert report["state"] == "done"
-        sent = [line.text for name in ("cut.gcode", "engrave.gcode") for line in load(out / name).lines]
-        assert sim.received_lines == sent
+        for name in ("cut.gcode", "engrave.gcode"):
+            lines = [line.text for line in load(out / name).lines]
+            assert streamed_whole(sim.received_lines, lines) == 2, name  # the check pass, then the job
         assert not sim.laser_on
         delivered = volume / "design.exp"
         assert hashlib.sha256(delivered.read_bytes()).hexdigest() == hashlib.sha256(

@@ -242,6 +242,7 @@ async def test_a_station_s_real_laser_and_volume_driven_to_done(make_app, tmp_pa
     from controller.mock import GrblSimulator
     from embroform.examples import write_example
     from jobs import queue, stations
+    from tests.jobs.test_station_steps import streamed_whole
     from tui.adapters import open_backend
     from tui.cli import main
 
@@ -270,6 +271,8 @@ async def test_a_station_s_real_laser_and_volume_driven_to_done(make_app, tmp_pa
         backend.close()
         sim.stop()
     out = data / JobDB.in_folder(data).job(job_id)["folder"] / "out"
-    sent = [line.text for name in ("cut.gcode", "engrave.gcode") for line in load(out / name).lines]
-    assert sim.received_lines == sent and not sim.laser_on
+    for name in ("cut.gcode", "engrave.gcode"):
+        lines = [line.text for line in load(out / name).lines]
+        assert streamed_whole(sim.received_lines, lines) == 2, name  # the check pass, then the job
+    assert not sim.laser_on
     assert (stick / "design.exp").read_bytes() == (out / "design.exp").read_bytes()
