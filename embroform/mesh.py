@@ -546,9 +546,8 @@ def genus(faces: np.ndarray) -> int:
         Triangles of a closed manifold surface (unreferenced vertices are not counted).
     """
     f = np.asarray(faces, dtype=np.int64)
-    n_vertices = len(np.unique(f))
-    n_edges = len(np.unique(np.sort(f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0))
-    return (2 - (n_vertices - n_edges + len(f))) // 2
+    n_edges = len(_edge_table(f)[1])
+    return (2 - (len(np.unique(f)) - n_edges + len(f))) // 2
 
 
 def _check_genus(tm: trimesh.Trimesh, name: str) -> None:
