@@ -25,13 +25,14 @@ from embroform.errors import EmbroFormError, InputError
 from embroform.params import MATERIALS, parse_hoop
 
 from .db import JobDB, now
+from .devices import DESIGN_SUFFIXES
 from .errors import JobError, JobNotFound
 
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,39}$")
 """A station's name: letters, digits, ``_ . -``, at most 40 characters."""
 
-DESIGN_SUFFIXES = (".exp", ".dst", ".pes", ".jef", ".vp3", ".inf")
-"""Files that make a volume look like an embroidery machine's stick."""
+STICK_SUFFIXES = (*DESIGN_SUFFIXES, ".inf")
+"""Files that make a volume look like an embroidery machine's stick: designs and their INF."""
 
 MIN_FREE_BYTES = 2 * 2**20
 """Free space below which a volume is called full (a design and its INF are far smaller)."""
@@ -119,7 +120,7 @@ def looks_like_a_stick(path: Path) -> bool:
         entries += [e for d in entries if d.is_dir() for e in d.iterdir()]
     except OSError:
         return False
-    return any(e.suffix.lower() in DESIGN_SUFFIXES for e in entries)
+    return any(e.suffix.lower() in STICK_SUFFIXES for e in entries)
 
 
 def find_volume(spec: str, volumes: Callable[[], list[str]] | None = None) -> Path:
