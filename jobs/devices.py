@@ -82,9 +82,13 @@ class LaserAdapter:
         self.service, self.name, self.model, self.poll_s, self.check = service, name, model, poll_s, check
         self.stand_in_gcode = stand_in_gcode
 
+    def uses_stand_in(self, files: list[Path]) -> bool:
+        """Whether a step with ``files`` streams the mock's stand-in job (it has no G-code file)."""
+        return self.stand_in_gcode is not None and not any(
+            f.suffix.lower() in GCODE_SUFFIXES and f.is_file() for f in files)
+
     def _program(self, step: StepName, files: list[Path]) -> Any:
-        gcode = [f for f in files if f.suffix.lower() in GCODE_SUFFIXES and f.is_file()]
-        if gcode or self.stand_in_gcode is None:
+        if not self.uses_stand_in(files):
             return _pick(files, GCODE_SUFFIXES, step, "G-code file")
         from controller.laser import prepare_text
 

@@ -33,7 +33,6 @@ from embroform.errors import Cancelled, EmbroFormError
 from embroform.progress import CancelToken, Progress
 from jobs.devices import (
     DESIGN_SUFFIXES,
-    GCODE_SUFFIXES,
     EmbroideryAdapter,
     LaserAdapter,
     ThreadToken,
@@ -105,7 +104,7 @@ class LaserMachine(LaserAdapter):
     def run(self, step: Any, files: list[Path], settings: dict[str, Any], progress: Progress,
             cancel: CancelToken) -> str:
         """Stream the step's G-code after GRBL's check pass (see ``jobs.devices.LaserAdapter``)."""
-        if self.stand_in_gcode is not None and not any(f.suffix.lower() in GCODE_SUFFIXES for f in files):
+        if self.uses_stand_in(files):
             self.log.append(_log_line("no G-code file from the pipeline: streaming the mock's stand-in job"))
         self.message = ""
         self.connected = True
