@@ -36,7 +36,7 @@ def _service(args: argparse.Namespace, **kwargs) -> LaserService:
     return LaserService(SerialTransport(args.port, args.baud), mode=mode, **kwargs)
 
 
-def _clock(seconds: float | None) -> str:
+def clock_text(seconds: float | None) -> str:
     if seconds is None:
         return "--:--"
     seconds = int(round(seconds))
@@ -46,10 +46,10 @@ def _clock(seconds: float | None) -> str:
 def _line(s: LaserStatus) -> str:
     pos = "" if s.position is None else f"  X{s.position[0]:.2f} Y{s.position[1]:.2f}"
     return (f"{s.job.value:<11} {100 * s.fraction:5.1f}%  {s.lines_acked}/{s.lines_total} lines  "
-            f"ETA {_clock(s.eta_s)}  {s.machine}{pos}")
+            f"ETA {clock_text(s.eta_s)}  {s.machine}{pos}")
 
 
-class _Signals:
+class StopSignals:
     """SIGINT and SIGTERM during a laser job, handed to the main loop through a pipe.
 
     The handlers only write the signal's number to a pipe: no lock is taken
@@ -62,7 +62,7 @@ class _Signals:
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    def __enter__(self) -> _Signals:
+    def __enter__(self) -> StopSignals:
         self._read, self._write = os.pipe()
         for fd in (self._read, self._write):
             os.set_blocking(fd, False)
@@ -95,7 +95,7 @@ ABORT_WAIT_S = 10.0
 """Longest the command waits, after an abort, for the job to end with GRBL's answer to the halt."""
 
 
-def _follow(svc: LaserService, quiet: bool, signals: _Signals) -> LaserStatus:
+def _follow(svc: LaserService, quiet: bool, signals: StopSignals) -> LaserStatus:
     """Print progress until the job ends; a signal aborts it, a second one resets at once."""
     tty = sys.stdout.isatty()
     last_print = 0.0
@@ -153,7 +153,7 @@ def _finish(svc: LaserService, final: LaserStatus) -> int:
     raise DeviceError(f"The job ended {final.job.value}: {final.last_error}", "")
 
 
-def _run(svc: LaserService, signals: _Signals, quiet: bool, start: Callable[[], None]) -> int:
+def _run(svc: LaserService, signals: StopSignals, quiet: bool, start: Callable[[], None]) -> int:
     """Start the job unless a signal came while connecting, follow it, and say how it ended."""
     if signals.wait(0):
         print("interrupted before the job started: nothing was sent to the laser", file=sys.stderr)
@@ -164,7 +164,7 @@ def _run(svc: LaserService, signals: _Signals, quiet: bool, start: Callable[[], 
 
 # ------------------------------------------------------------------ handlers
 def cmd_stream(args: argparse.Namespace) -> int:
-    with _Signals() as signals, _service(args) as svc:
+    with StopSignals() as signals, _service(args) as svc:
         info = svc.connect()
         if not args.quiet:
             print(f"GRBL {info.version} on {args.port}: laser mode {'on' if info.laser_mode else 'OFF'}, "
@@ -173,7 +173,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
 
 
 def cmd_frame(args: argparse.Namespace) -> int:
-    with _Signals() as signals, _service(args) as svc:
+    with StopSignals() as signals, _service(args) as svc:
         svc.connect()
         return _run(svc, signals, args.quiet, lambda: svc.frame(args.file, feed=args.feed))
 

@@ -13,8 +13,9 @@ and soft reset on the laser, a stop on the embroidery session.
 
 from __future__ import annotations
 
-import signal
+import select
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -27,30 +28,34 @@ from jobs.db import JobDB
 from jobs.machine import run_machine_step
 from jobs.states import DEVICE_KIND, StepName
 
-from .device_cmds import warn_unconfirmed
+from .device_cmds import StopSignals, clock_text, warn_unconfirmed
 
 
 @contextmanager
 def _stop_on_signals(token: CancelToken) -> Iterator[None]:
-    """SIGINT and SIGTERM cancel ``token`` (the machine is then stopped safely); restored afterwards."""
-    def handler(signum: int, frame: object) -> None:
-        if not token.cancelled:
-            print(f"\n{signal.Signals(signum).name}: stopping the machine safely", file=sys.stderr, flush=True)
-        token.cancel(f"stopped by {signal.Signals(signum).name}")
+    """SIGINT and SIGTERM cancel ``token`` (the machine is then stopped safely).
 
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
+    The handlers only write to :class:`StopSignals`' pipe; a watcher thread
+    reads it and cancels the token, so nothing takes a lock or prints inside a
+    handler. The previous handlers come back afterwards.
+    """
+    done = threading.Event()
 
+    def watch(signals: StopSignals) -> None:
+        while not done.is_set():
+            for sig in signals.wait(0.1):
+                if not token.cancelled:
+                    print(f"\n{sig.name}: stopping the machine safely", file=sys.stderr, flush=True)
+                token.cancel(f"stopped by {sig.name}")
 
-def _clock(seconds: float | None) -> str:
-    if seconds is None:
-        return "--:--"
-    seconds = int(round(seconds))
-    return f"{seconds // 60}:{seconds % 60:02d}"
+    with StopSignals() as signals:
+        watcher = threading.Thread(target=watch, args=(signals,), name="stop-signals", daemon=True)
+        watcher.start()
+        try:
+            yield
+        finally:
+            done.set()
+            watcher.join()
 
 
 def _progress_printer(machine: Any, quiet: bool) -> Callable[[str, float, str], None]:
@@ -63,17 +68,30 @@ def _progress_printer(machine: Any, quiet: bool) -> Callable[[str, float, str], 
             return
         last[0] = now
         eta = machine.info().eta_s
-        line = f"{stage:<10} {100 * fraction:5.1f}%  ETA {_clock(eta)}  {message}"
+        line = f"{stage:<10} {100 * fraction:5.1f}%  ETA {clock_text(eta)}  {message}"
         print(("\r" if tty else "") + line[:100], end="" if tty else "\n", flush=True)
 
     return show
+
+
+def _read_answer(token: CancelToken) -> str:
+    """A line of the operator's input, or ``""`` as soon as ``token`` is cancelled (a signal
+    must not wait for Enter). Input that is no file (a test's text) is read at once."""
+    try:
+        fd = sys.stdin.fileno()
+    except (AttributeError, OSError, ValueError):
+        return sys.stdin.readline()
+    while not token.cancelled:
+        if select.select([fd], [], [], 0.1)[0]:
+            return sys.stdin.readline()
+    return ""
 
 
 def _terminal_operator(token: CancelToken) -> Callable[[str, str], None]:
     """The embroidery session's waits, answered at the terminal (Enter: done; end of input: stop)."""
     def ask(stage: str, text: str) -> None:
         print(f"\n[{stage}] {text}\n  Press Enter when done (Ctrl-C stops the machine).", flush=True)
-        line = sys.stdin.readline()
+        line = _read_answer(token)
         if token.cancelled:
             raise Cancelled(token.reason or "stopped")
         if not line:
