@@ -27,16 +27,16 @@ import tempfile
 import time
 from pathlib import Path
 
-from embroform.areas import lacing_areas
 from embroform.errors import EmbroFormError
 from embroform.graph import PatchGraph
+from embroform.lacing.areas import lacing_areas
+from embroform.lacing.points import merge_points
+from embroform.lacing.route import route
 from embroform.layout import Layout
 from embroform.mesh import Mesh
 from embroform.params import CRITERIA, Params
 from embroform.pipeline import run_pipeline
-from embroform.points import merge_points
 from embroform.results import load_result
-from embroform.route import route
 
 MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
 DEFAULT = ("spot.obj", "fandisk.obj", "bunny.off", "decimated-knight.off")

@@ -186,7 +186,7 @@ def _run_layout(ctx: RunContext) -> list[Path]:
 
 
 def _run_points(ctx: RunContext) -> list[Path]:
-    from .points import KIND_NAMES, draw_points, merge_points
+    from .lacing.points import KIND_NAMES, draw_points, merge_points
 
     ms = merge_points(
         ctx.results["layout"], ctx.results["graph"], ctx.results["mesh"], ctx.params,
@@ -213,7 +213,7 @@ def _run_points(ctx: RunContext) -> list[Path]:
 
 
 def _run_areas(ctx: RunContext) -> list[Path]:
-    from .areas import draw_areas, lacing_areas
+    from .lacing.areas import draw_areas, lacing_areas
 
     ms = ctx.results["points"]
     la = lacing_areas(ms, ctx.results["layout"], ctx.params, seed=ctx.params.seed, progress=ctx.sub_progress("areas"), cancel=ctx.cancel)
@@ -236,7 +236,7 @@ def _run_areas(ctx: RunContext) -> list[Path]:
 
 
 def _run_route(ctx: RunContext) -> list[Path]:
-    from .route import draw_route, route
+    from .lacing.route import draw_route, route
 
     rt = route(ctx.results["areas"], ctx.results["points"], ctx.results["layout"], ctx.params, progress=ctx.sub_progress("route"), cancel=ctx.cancel)
     ctx.results["route"] = rt

@@ -2,7 +2,7 @@
 
 Each patch (a topological disk) is laid flat near-isometrically: LSCM gives a
 start that is exact for developable patches, then flip-free ARAP
-(:mod:`embroform._geometry_arap`) removes the remaining conformal scale
+(:mod:`embroform.segment.arap`) removes the remaining conformal scale
 distortion, and a few local/global iterations on the edge lengths themselves
 lower the edge-length error that ARAP's Jacobian energy only approximates. The result is at true scale (ARAP fits rotations, not
 similarities, and a final least-squares scale matches the edge lengths), face
@@ -24,11 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._geometry_arap import edge_errors, flatten_disk, signed_areas
-from ._geometry_mesh import Topology, build_topology, chart_shape, local_mesh
 from .errors import FlattenError
 from .params import FlattenParams
 from .progress import NEVER, CancelToken, Progress, no_progress
+from .segment.arap import edge_errors, flatten_disk, signed_areas
+from .segment.topology import Topology, build_topology, chart_shape, local_mesh
 
 
 @dataclass(frozen=True)

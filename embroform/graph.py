@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._geometry_mesh import boundary_chains, build_topology
+from .segment.topology import boundary_chains, build_topology
 
 
 @dataclass(frozen=True)

@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from ._geometry_mesh import vertex_angle_sums
 from .errors import MeshError
 from .params import MeshParams
 from .results import freeze
+from .segment.topology import vertex_angle_sums
 
 FORMATS = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 MAX_COORDINATE = 1e9

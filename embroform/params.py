@@ -443,7 +443,7 @@ class TunnelParams:
     seat_shift_mm : float
         How far a tunnel may slide along the contour from its merge point to
         find material under its tie-ins at a sharp corner (not in the paper;
-        see ``embroform.seating``).
+        see ``embroform.lacing.seating``).
     seat_turn_deg : float
         How far a tunnel may turn off the contour's local direction for the
         same reason.

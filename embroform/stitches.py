@@ -416,7 +416,7 @@ def tunnels_from_arrays(
 def plan_from_route(
     route: Any, params: Params, *, progress: Progress = no_progress, cancel: CancelToken = NEVER
 ):
-    """:func:`build_stitch_plan` from a route-stage result (``embroform.route.Route``).
+    """:func:`build_stitch_plan` from a route-stage result (``embroform.lacing.route.Route``).
 
     Uses its ``lacing_xy``, ``lacing_stitch``, ``tunnel_xy``, ``tunnel_across``,
     ``tunnel_along`` and ``tunnel_set``.

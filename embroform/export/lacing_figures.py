@@ -34,7 +34,7 @@ import shapely
 import shapely.geometry as sg
 
 from ..geometry2d import polyline_crossings
-from ..route import TRANSIT
+from ..lacing.route import TRANSIT
 from ..stitches import StitchKind
 from .decode import decode_exp
 from .errors import DecodeError
@@ -224,7 +224,7 @@ def figures_from_files(out_dir: str | Path, route: Any, shift_mm: np.ndarray) ->
     ----------
     out_dir : path
         The run folder.
-    route : embroform.route.Route
+    route : embroform.lacing.route.Route
         Gives the tunnel count and, through its stitch points moved by
         ``shift_mm``, the area of each float (:func:`float_areas`).
     shift_mm : (2,) float

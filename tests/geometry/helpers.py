@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from embroform._geometry_mesh import build_topology, chart_shape
 from embroform.mesh import Mesh, mesh_from_arrays
+from embroform.segment.topology import build_topology, chart_shape
 
 
 def primitive(kind: str, **kw) -> Mesh:

@@ -20,7 +20,7 @@ def _run(mesh):
 
 
 def _planar(mesh, seg, r):
-    from embroform._geometry_mesh import build_topology
+    from embroform.segment.topology import build_topology
 
     n = build_topology(mesh.vertices, mesh.faces).normals[seg.labels == r]
     return bool(np.all(n @ n[0] > 1 - 1e-9))
@@ -83,7 +83,7 @@ def test_box_sides_are_seen_from_outside():
     """uv is the side seen from outside: a rotation of (x, y) on top, a reflection underneath."""
     mesh = primitive("box")
     seg, flat = _run(mesh)
-    from embroform._geometry_mesh import build_topology
+    from embroform.segment.topology import build_topology
 
     normals = build_topology(mesh.vertices, mesh.faces).normals
     checked = 0

@@ -16,7 +16,7 @@ from .helpers import primitive
 
 def _box_face_labels(mesh):
     # one label per box side, from the face normal, with arbitrary gapped values
-    from embroform._geometry_mesh import build_topology
+    from embroform.segment.topology import build_topology
 
     n = build_topology(mesh.vertices, mesh.faces).normals
     axis = np.argmax(np.abs(n), axis=1)
@@ -92,7 +92,7 @@ def test_patch_in_two_pieces_is_named():
     labels = _box_face_labels(mesh)
     first = labels[0]
     # give one face of the opposite side the label of the first side
-    from embroform._geometry_mesh import build_topology
+    from embroform.segment.topology import build_topology
 
     n = build_topology(mesh.vertices, mesh.faces).normals
     opposite = int(np.flatnonzero(n @ n[0] < -0.5)[0])
@@ -109,7 +109,7 @@ def test_whole_closed_mesh_as_one_patch_is_refused():
 
 def test_ring_patch_is_refused():
     mesh = primitive("cylinder", sections=16)
-    from embroform._geometry_mesh import build_topology
+    from embroform.segment.topology import build_topology
 
     n = build_topology(mesh.vertices, mesh.faces).normals
     labels = np.where(n[:, 2] > 0.5, 0, np.where(n[:, 2] < -0.5, 1, 2))

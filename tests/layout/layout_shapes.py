@@ -14,7 +14,7 @@ import numpy as np
 
 from embroform.flatten import FlatPatch, FlatPatches
 from embroform.graph import Boundary, PatchGraph
-from embroform.layout_split import boundary_loop
+from embroform.layout.split import boundary_loop
 from embroform.mesh import Mesh
 
 

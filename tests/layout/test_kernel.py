@@ -7,9 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from embroform import layout_kernel as kernel
-from embroform.layout import prepare
-from embroform.layout_anneal import BIG, Annealer
+from embroform.layout import kernel, prepare
+from embroform.layout.anneal import BIG, Annealer
 from embroform.params import Params
 
 from .layout_shapes import box, random_rigid

@@ -8,14 +8,13 @@ import numpy as np
 import pytest
 import shapely
 
-from embroform import layout_kernel as kernel
 from embroform.errors import ParamsError
 from embroform.examples import example_mesh
 from embroform.flatten import flatten
 from embroform.graph import build_graph
-from embroform.layout import layout, prepare
-from embroform.layout_anneal import Annealer
-from embroform.layout_lacing import SHEET_DEPTH, SHEET_PROBES, SHEET_WEIGHT, fan_tree, seam_gaps
+from embroform.layout import kernel, layout, prepare
+from embroform.layout.anneal import Annealer
+from embroform.layout.lacing import SHEET_DEPTH, SHEET_PROBES, SHEET_WEIGHT, fan_tree, seam_gaps
 from embroform.params import Params, params_from_recipe
 from embroform.segment import segment
 

@@ -12,7 +12,7 @@ import shapely
 from embroform.errors import LayoutError
 from embroform.graph import Boundary, PatchGraph
 from embroform.layout import Layout, draw_layout, draw_trees, fit_scale, layout, prepare
-from embroform.layout_geometry import (
+from embroform.layout.geometry import (
     Hinge,
     build_hinges,
     pair_overlaps,
@@ -319,7 +319,7 @@ def test_runner_writes_layout_files_and_metrics(box_case, tmp_path):
 
 
 def test_split_patch_cuts_a_patch_into_flat_disks_and_rebuilds_the_graph():
-    from embroform.layout_split import Collision, split_patch
+    from embroform.layout.split import Collision, split_patch
 
     mesh, _labels, flat, graph = box((1.0, 1.0, 1.0), cells=4)
     p = flat.patches[0]
@@ -339,7 +339,7 @@ def test_split_patch_cuts_a_patch_into_flat_disks_and_rebuilds_the_graph():
 
 
 def test_split_refuses_a_cut_that_leaves_nothing():
-    from embroform.layout_split import Collision, split_patch
+    from embroform.layout.split import Collision, split_patch
 
     mesh, _labels, flat, _graph = box((1.0, 1.0, 1.0), cells=1)  # two triangles per side: too small to cut
     with pytest.raises(LayoutError):
@@ -358,7 +358,7 @@ def test_cancel_stops_the_layout(box_case):
 
 
 def test_annealing_distance_terms_see_gaps_and_penetration(box_case):
-    from embroform.layout_anneal import Annealer
+    from embroform.layout.anneal import Annealer
 
     mesh, flat, graph, _lay = box_case
     prep = prepare(flat, graph, mesh, fast_params())
@@ -388,7 +388,7 @@ def test_a_patch_whose_outline_crosses_itself_is_refused_by_name(box_case):
 
 
 def test_far_pairs_are_bounded_not_sampled_and_the_cost_is_unchanged(box_case):
-    from embroform.layout_anneal import FAR_SLACK, Annealer
+    from embroform.layout.anneal import FAR_SLACK, Annealer
 
     mesh, flat, graph, _lay = box_case
     prep = prepare(flat, graph, mesh, fast_params())

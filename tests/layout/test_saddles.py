@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from embroform._geometry_mesh import vertex_angle_sums
 from embroform.errors import LayoutError, MeshError, ParamsError
 from embroform.mesh import load_mesh, mesh_from_arrays, saddle_advice, saddle_fraction
 from embroform.params import MeshParams, Params
+from embroform.segment.topology import vertex_angle_sums
 from tests.conftest import shared_mesh
 
 

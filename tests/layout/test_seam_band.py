@@ -7,7 +7,7 @@ import pytest
 import shapely
 
 from embroform.layout import UnpackableError, layout, prepare
-from embroform.layout_geometry import polygon_area, seam_overlap_area
+from embroform.layout.geometry import polygon_area, seam_overlap_area
 from embroform.params import Params
 
 from .layout_shapes import polygon_patches

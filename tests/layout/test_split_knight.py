@@ -9,8 +9,8 @@ import shapely
 from embroform.flatten import flatten
 from embroform.graph import build_graph
 from embroform.layout import UnpackableError, layout, layout_with_splits
-from embroform.layout_geometry import polygon_area
-from embroform.layout_split import (
+from embroform.layout.geometry import polygon_area
+from embroform.layout.split import (
     MIN_PART_FACES,
     _Dual,
     best_cut,

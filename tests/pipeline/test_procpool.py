@@ -12,7 +12,7 @@ import pytest
 from embroform import procpool
 from embroform.errors import Cancelled
 from embroform.layout import prepare
-from embroform.layout_anneal import Schedule, anneal_trees
+from embroform.layout.anneal import Schedule, anneal_trees
 from embroform.params import Params
 from embroform.procpool import ProcessDied, ProcessPool
 from embroform.progress import NEVER, CancelToken

@@ -7,10 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from embroform.areas import anneal_order, exact_order, lacing_areas
 from embroform.errors import Cancelled
+from embroform.lacing.areas import anneal_order, exact_order, lacing_areas
+from embroform.lacing.points import MergeSets, merge_points
 from embroform.params import Params
-from embroform.points import MergeSets, merge_points
 from embroform.progress import CancelToken
 from embroform.results import load_result, save_result
 from tests.route.layouts import cube_case, cylinder_case

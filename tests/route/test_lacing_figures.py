@@ -30,10 +30,10 @@ from embroform.export.lacing_figures import (
     lacing_from_exp,
 )
 from embroform.export.laser import contour_rings, cut_program
+from embroform.lacing.route import OPENING_MARGIN_MM, TRANSIT, VERTEX_PASS_END, Route
 from embroform.layout import Layout
 from embroform.params import Params
 from embroform.results import load_result
-from embroform.route import OPENING_MARGIN_MM, TRANSIT, VERTEX_PASS_END, Route
 from embroform.stitches import StitchPlan
 from tests.conftest import run_short
 from tests.export.designs import circle_contour, small_plan

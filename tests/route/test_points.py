@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from embroform.params import CRITERIA, Params
-from embroform.points import (
+from embroform.lacing.points import (
     KIND_CORNER,
     KIND_CURVATURE,
     PointsError,
@@ -16,6 +15,7 @@ from embroform.points import (
     seam_closure,
     turning_angles,
 )
+from embroform.params import CRITERIA, Params
 from embroform.results import load_result, save_result
 from tests.route.layouts import cube_case, cylinder_case
 

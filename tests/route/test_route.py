@@ -8,13 +8,20 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, Polygon
 
-from embroform.areas import lacing_areas
 from embroform.errors import Cancelled
+from embroform.lacing.areas import lacing_areas
+from embroform.lacing.points import merge_points
+from embroform.lacing.route import (
+    PASS_TILTS_DEG,
+    VERTEX_DETOUR,
+    VERTEX_TUNNEL,
+    Route,
+    draw_route,
+    route,
+)
 from embroform.params import CRITERIA, Params
-from embroform.points import merge_points
 from embroform.progress import CancelToken
 from embroform.results import load_result, save_result
-from embroform.route import PASS_TILTS_DEG, VERTEX_DETOUR, VERTEX_TUNNEL, Route, draw_route, route
 from tests.route.layouts import cube_case, cylinder_case
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from embroform.lacing.seating import seat_tunnels, tunnel_room
 from embroform.params import Params
-from embroform.seating import seat_tunnels, tunnel_room
 
 TP = Params().tunnel
 
@@ -98,7 +98,7 @@ def test_neighbouring_seats_keep_their_order_and_a_tunnel_apart():
 
 
 def test_footprint_meeting_is_detected():
-    from embroform.seating import _footprints_meet
+    from embroform.lacing.seating import _footprints_meet
 
     c = np.array([[0.0, 0.0], [10.0, 0.0]])
     t = np.array([[1.0, 0.0], [1.0, 0.0]])
@@ -119,11 +119,11 @@ def test_seat_limits_are_parameters():
 def test_pipeline_seats_every_tunnel_on_the_examples(tmp_path):
     """On a built-in shape, the route stitches every tunnel at its seat, with room."""
     from embroform.examples import write_example
+    from embroform.lacing.points import MergeSets
+    from embroform.lacing.route import Route
     from embroform.layout import Layout
     from embroform.pipeline import run_pipeline
-    from embroform.points import MergeSets
     from embroform.results import load_result
-    from embroform.route import Route
 
     mesh = tmp_path / "pebble.obj"
     write_example("pebble", mesh)
@@ -141,7 +141,7 @@ def test_pipeline_seats_every_tunnel_on_the_examples(tmp_path):
 
 
 def test_a_string_meeting_a_neighbours_skirt_box_is_seen():
-    from embroform.seating import _passes_blocked
+    from embroform.lacing.seating import _passes_blocked
 
     along = np.array([[1.0, 0.0]])
     # in line along the contour: 7 mm apart the end stitches clear the neighbour's skirt box, 5 mm apart not

@@ -23,12 +23,12 @@ import scipy.sparse
 import scipy.sparse.csgraph
 import shapely
 
-from .errors import LayoutError
-from .flatten import FlatPatch, FlatPatches, edge_figures, pooled_rms
-from .graph import PatchGraph, build_graph
-from .layout_geometry import Hinge, polygon_area
-from .mesh import Mesh
-from .segment import Segmentation
+from ..errors import LayoutError
+from ..flatten import FlatPatch, FlatPatches, edge_figures, pooled_rms
+from ..graph import PatchGraph, build_graph
+from ..mesh import Mesh
+from ..segment import Segmentation
+from .geometry import Hinge, polygon_area
 
 MIN_PART_FACES = 4
 MIN_PART_FRACTION = 0.15

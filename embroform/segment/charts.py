@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._geometry_grow import (
+from ..errors import SegmentationError
+from ..flatten import FlatPatch, flatten_faces
+from ..params import SegmentParams
+from ..progress import CancelToken, Progress
+from .grow import (
     DualGraph,
     cone_factors,
     distances_from,
@@ -15,11 +19,7 @@ from ._geometry_grow import (
     shortest_path,
     smooth_boundaries,
 )
-from ._geometry_mesh import Topology, boundary_chains, chart_shape, face_components
-from .errors import SegmentationError
-from .flatten import FlatPatch, flatten_faces
-from .params import SegmentParams
-from .progress import CancelToken, Progress
+from .topology import Topology, boundary_chains, chart_shape, face_components
 
 _INVALID = 1e30
 _INVALID_RMS = 0.1
@@ -611,7 +611,7 @@ class Segmenter:
 
 
 def _face_errors(topo: Topology, flat: FlatPatch) -> np.ndarray:
-    from ._geometry_arap import edge_errors
+    from .arap import edge_errors
 
     pts = topo.vertices[flat.vertices]
     return np.mean(edge_errors(pts, flat.uv, flat.triangles) ** 2, axis=1)

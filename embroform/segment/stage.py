@@ -34,11 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._geometry_grow import DualGraph
-from ._geometry_mesh import build_topology, chart_shape
-from .errors import LabelsError, SegmentationError
-from .params import SegmentParams
-from .progress import NEVER, CancelToken, Progress, no_progress
+from ..errors import LabelsError, SegmentationError
+from ..params import SegmentParams
+from ..progress import NEVER, CancelToken, Progress, no_progress
+from .grow import DualGraph
+from .topology import build_topology, chart_shape
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ def segment(mesh, params: SegmentParams, seed: int = 0, progress: Progress = no_
     Segmentation
         ``method == "dcharts"``; every patch a connected topological disk.
     """
-    from ._geometry_segment import Segmenter
+    from .charts import Segmenter
 
     topo = build_topology(mesh.vertices, mesh.faces)
     seg = Segmenter(topo, DualGraph(topo), params, seed, progress, cancel)

@@ -21,7 +21,7 @@ import heapq
 import numpy as np
 import shapely
 
-from .progress import NEVER, CancelToken
+from ..progress import NEVER, CancelToken
 
 __all__ = ["OpeningPaths"]
 

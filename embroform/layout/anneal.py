@@ -25,14 +25,14 @@ allowed. ``objective="lacing"`` adds the lacing term to the size term::
 
 ``lacing_cost`` is the length-weighted mean distance between the two copies
 of every seam, rungs over a patch surcharged (mesh units;
-:mod:`embroform.layout_lacing`), so the term is that mean gap as a fraction
+:mod:`embroform.layout.lacing`), so the term is that mean gap as a fraction
 of the side of a square as large as all the patches. ``objective="overlap"``
 drops the size term (the naive formulation; used for the benchmark
 comparison).
 
 Each state's numeric work (moving the subtree and its hull extents, the box
 size, re-measuring its pairs, the cost) runs in the compiled kernels of
-:mod:`embroform.layout_kernel`, one call each; the vectorised methods here
+:mod:`embroform.layout.kernel`, one call each; the vectorised methods here
 (``extents``, ``size_of``, ``pair_terms``, ``near_pair_terms``,
 ``candidates``, ``cost``, ``place``) compute the same terms with numpy: they
 evaluate the first state and are the reference the kernels are tested against.
@@ -51,12 +51,12 @@ from functools import partial
 
 import numpy as np
 
-from . import layout_kernel as kernel
-from . import procpool
-from .layout_geometry import DistanceFields, invert_rigid
-from .layout_lacing import SHEET_DEPTH, SHEET_PROBES, SHEET_WEIGHT, SeamSamples, seam_gaps
-from .params import LAYOUT_OBJECTIVES
-from .progress import CancelToken, Progress
+from .. import procpool
+from ..params import LAYOUT_OBJECTIVES
+from ..progress import CancelToken, Progress
+from . import kernel
+from .geometry import DistanceFields, invert_rigid
+from .lacing import SHEET_DEPTH, SHEET_PROBES, SHEET_WEIGHT, SeamSamples, seam_gaps
 
 TOPOLOGY_MOVES = 0.3
 """Fraction of moves that exchange a kept boundary (when the annealer may change the tree)."""

@@ -62,11 +62,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .draw import TUNNEL, Canvas, colour
-from .params import Params
+from ..draw import TUNNEL, Canvas, colour
+from ..params import Params
+from ..progress import NEVER, CancelToken, Progress, no_progress
+from ..results import freeze
 from .points import MergeSets
-from .progress import NEVER, CancelToken, Progress, no_progress
-from .results import freeze
 
 
 @dataclass(frozen=True)

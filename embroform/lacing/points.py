@@ -46,11 +46,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .draw import TUNNEL, Canvas, colour
-from .errors import StageError
-from .params import Params
-from .progress import NEVER, CancelToken, Progress, no_progress
-from .results import freeze
+from ..draw import TUNNEL, Canvas, colour
+from ..errors import StageError
+from ..params import Params
+from ..progress import NEVER, CancelToken, Progress, no_progress
+from ..results import freeze
 from .seating import seat_tunnels, tunnel_footprints
 
 KIND_CURVATURE = 0
@@ -125,7 +125,7 @@ class MergeSets:
         boundary: on the contour, at most ``params.tunnel.seat_shift_mm``
         along it from the point and ``seat_turn_deg`` off its direction, moved
         only where a sharp corner leaves too little fabric under the tie-ins
-        (see ``embroform.seating``). None means at the point itself; use
+        (see ``embroform.lacing.seating``). None means at the point itself; use
         :attr:`tunnel_xy`, :attr:`tunnel_tangent`, :attr:`tunnel_normal`.
     seat_room_mm : (p,) float64 or None
         The seat's room: the smallest depth of an inner tunnel stitch inside

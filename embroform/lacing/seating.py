@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .params import TunnelParams
+from ..params import TunnelParams
 
 __all__ = ["seat_tunnels", "tunnel_footprints", "tunnel_room"]
 

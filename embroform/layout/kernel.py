@@ -4,7 +4,7 @@ The annealing evaluates tens of thousands of states per tree, each touching
 only a few hundred boundary samples: with numpy, the time goes into the
 overhead of some 25 small array calls per state, not into arithmetic. These
 kernels do one state's work in one call each, with the same formulas as the
-vectorised reference methods of :class:`embroform.layout_anneal.Annealer`
+vectorised reference methods of :class:`embroform.layout.anneal.Annealer`
 (``extents``, ``size_of``, ``near_pair_terms``, ``pair_terms``, ``cost``),
 which tests compare them against.
 
@@ -27,7 +27,7 @@ Arrays of a problem (see :func:`pack`)::
                                  and height (two) for each of its rotations
     scal     (13,)     float64   see ``S_*`` below
 
-and of the lacing term (:func:`lacing`, :mod:`embroform.layout_lacing`)::
+and of the lacing term (:func:`lacing`, :mod:`embroform.layout.lacing`)::
 
     seam_pat (S, 2)    int64     the two patches of each seam sample
     seam_uv  (S, 4)    float64   the sample in each patch's own frame
@@ -48,7 +48,7 @@ of the size, total patch area, clearance (mm), requested scale (0: none), box ca
 units), far-pair slack, overlap weight, 1.0 for the box term (0.0: overlap only), the
 lacing term's factor (``lacing_weight / (sum of seam weights * sqrt(area))``, 0: no lacing
 term), the surcharge of a rung over the sheet, and the probe depth in field cells (see
-:mod:`embroform.layout_lacing`)."""
+:mod:`embroform.layout.lacing`)."""
 
 BIG = 1e30
 
@@ -264,12 +264,12 @@ def lacing(
     ``rungs`` holds each seam sample's rung before the move: its length
     times ``1 + scal[S_SHEET] * cover``, ``cover`` being the share of the
     ``probes`` along it that lie deeper than ``scal[S_DEPTH]`` cells inside
-    one of its two patches, as :func:`embroform.layout_lacing.seam_gaps`
+    one of its two patches, as :func:`embroform.layout.lacing.seam_gaps`
     computes. Only samples with one patch in ``in_sub`` and one outside are
     re-measured (the others moved rigidly or not at all); ``rungs_out`` gets
     all of them. In the sum, a rung between patches that are neither
     ``adj`` nor ``exempt`` counts at least the clearance at box size
-    ``size`` (as :meth:`~embroform.layout_anneal.Annealer.lacing_term`).
+    ``size`` (as :meth:`~embroform.layout.anneal.Annealer.lacing_term`).
     """
     c_u = scal[S_CLEAR_MM] / scal[S_FIXED] if scal[S_FIXED] > 0 else scal[S_CLEAR_MM] * size
     total = 0.0
@@ -321,7 +321,7 @@ def pairs_and_cost(
     the far-pair slack are sampled; farther ones keep their gap as a bound
     and no overlap; tree-adjacent pairs are not measured. Writes the new
     pair matrices to ``dmin_out`` and ``ov_out`` and returns ``(base,
-    penalty)`` as :meth:`~embroform.layout_anneal.Annealer.cost` does.
+    penalty)`` as :meth:`~embroform.layout.anneal.Annealer.cost` does.
     """
     n, k_n = ext.shape
     for i in range(n):

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
-from .errors import LayoutError
-from .flatten import FlatPatches
-from .graph import PatchGraph
+from ..errors import LayoutError
+from ..flatten import FlatPatches
+from ..graph import PatchGraph
 
 SDF_CELLS = 56
 """Distance-field nodes across the longest side of a patch (annealing accuracy)."""

@@ -9,14 +9,14 @@ import networkx as nx
 import numpy as np
 import shapely
 
-from .draw import TUNNEL, Canvas, colour
-from .errors import LayoutError
-from .flatten import FlatPatches
-from .layout_anneal import Tree, edge_motions
-from .layout_geometry import apply, convex_hull, pair_distances, pair_overlaps, seam_overlap_area
+from ..draw import TUNNEL, Canvas, colour
+from ..errors import LayoutError
+from ..flatten import FlatPatches
+from .anneal import Tree, edge_motions
+from .geometry import apply, convex_hull, pair_distances, pair_overlaps, seam_overlap_area
 
 if TYPE_CHECKING:
-    from .layout import Layout, Prepared
+    from .stage import Layout, Prepared
 
 FIT_ANGLES = 1440
 """Rotations of the whole layout tried (over 180 degrees) when fitting the hoop."""

@@ -28,7 +28,7 @@ placements only, so a move of the annealing re-measures only the samples of
 seams between the moved subtree and the rest. A rung across a third patch is
 not surcharged: it is long, and its length counts. :func:`seam_gaps`
 computes the terms with numpy (the reference for the compiled kernel
-:func:`embroform.layout_kernel.lacing`).
+:func:`embroform.layout.kernel.lacing`).
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .flatten import FlatPatches
-from .layout_geometry import DistanceFields, Hinge, invert_rigid
+from ..flatten import FlatPatches
+from .geometry import DistanceFields, Hinge, invert_rigid
 
 LACING_SAMPLES = 256
 """Matched sample pairs over all seams together (spread in proportion to the seams' lengths)."""

@@ -44,10 +44,14 @@ import networkx as nx
 import numpy as np
 import shapely
 
-from .errors import LayoutError
-from .flatten import FlatPatches, boundary_is_simple
-from .graph import PatchGraph
-from .layout_anneal import (
+from ..errors import LayoutError
+from ..flatten import FlatPatches, boundary_is_simple
+from ..graph import PatchGraph
+from ..mesh import Mesh
+from ..params import Hoop, Params, tolerances
+from ..progress import NEVER, CancelToken, Progress, no_progress
+from ..segment import Segmentation
+from .anneal import (
     Problem,
     Schedule,
     TreeResult,
@@ -56,7 +60,7 @@ from .layout_anneal import (
     rooted_tree,
     states_per_second,
 )
-from .layout_contour import (
+from .contour import (
     Placed,
     draw_layout,
     fit_scale,
@@ -65,7 +69,7 @@ from .layout_contour import (
     repair,
     touch_vertices,
 )
-from .layout_geometry import (
+from .geometry import (
     Hinge,
     boundary_samples,
     build_hinges,
@@ -74,12 +78,8 @@ from .layout_geometry import (
     polygon_area,
     rotation,
 )
-from .layout_lacing import fan_tree, lacing_figures, seam_samples
-from .layout_split import Collision, hinge_collisions, pick_collision, split_patch
-from .mesh import Mesh
-from .params import Hoop, Params, tolerances
-from .progress import NEVER, CancelToken, Progress, no_progress
-from .segment import Segmentation
+from .lacing import fan_tree, lacing_figures, seam_samples
+from .split import Collision, hinge_collisions, pick_collision, split_patch
 
 
 @dataclass(frozen=True)
@@ -169,7 +169,7 @@ class Layout:
     lacing_cost_mm : float
         The lacing cost of the layout: the length-weighted mean distance
         between matched points of every seam's two copies, rungs over a patch
-        counting three times (:mod:`embroform.layout_lacing`), in mm.
+        counting three times (:mod:`embroform.layout.lacing`), in mm.
     seam_gap_mean_mm, seam_gap_max_mm : float
         Mean and largest distance between matched copies of the open seams
         (boundaries not in the spanning tree), mm.
@@ -246,7 +246,7 @@ REPAIR_CANDIDATES = 3
 
 FAN_TREE_SHARE = 0.5
 """With the lacing objective, the share of the spanning trees drawn in fans around corners
-(:func:`embroform.layout_lacing.fan_tree`) instead of by Wilson's algorithm."""
+(:func:`embroform.layout.lacing.fan_tree`) instead of by Wilson's algorithm."""
 
 SAMPLES_PER_PATCH = 64
 """Boundary samples per patch in the annealing (at least one per distance-field cell)."""
@@ -332,7 +332,7 @@ class UnpackableError(LayoutError):
 
 def with_mesh_advice(err: UnpackableError, mesh: Mesh) -> UnpackableError:
     """``err`` with a sentence added to its hint when the mesh itself is why (mostly saddles)."""
-    from .mesh import saddle_advice
+    from ..mesh import saddle_advice
 
     advice = saddle_advice(mesh)
     if not advice or advice in err.hint:
@@ -621,7 +621,7 @@ def draw_fan_trees(
     pruned: tuple[int, ...],
     taken: list[list[tuple[int, int, int]]],
 ) -> list[list[tuple[int, int, int]]]:
-    """Up to ``count`` distinct trees drawn by :func:`embroform.layout_lacing.fan_tree`, none in ``taken``.
+    """Up to ``count`` distinct trees drawn by :func:`embroform.layout.lacing.fan_tree`, none in ``taken``.
 
     The pruned graph must be connected (:func:`draw_trees` checks it first).
     """
@@ -772,11 +772,11 @@ def layout_with_splits(
     """:func:`layout`, splitting offending patches until the shape packs (the paper's remedy).
 
     Each time the patches cannot be packed, one of the two colliding patches
-    is cut in two (:func:`embroform.layout_split.split_patch`) and the layout
+    is cut in two (:func:`embroform.layout.split.split_patch`) and the layout
     is tried again, at most ``max_splits`` times. For a pruned boundary every
     touching edge and both patches are candidates; the one cut is the one
     whose best chord frees the touching edge of the overlap at least cost
-    (:func:`embroform.layout_split.pick_collision`).
+    (:func:`embroform.layout.split.pick_collision`).
 
     Returns
     -------

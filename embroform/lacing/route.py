@@ -11,7 +11,7 @@ unit tangent). Its footprint in its own frame (``u`` along, ``w`` across) is
 
 Connecting
 ----------
-The areas are visited in the order chosen by :mod:`embroform.areas`, each
+The areas are visited in the order chosen by :mod:`embroform.lacing.areas`, each
 from its chosen entry endpoint, zig-zagging step by step between its two
 sides. The lacing runs through each tunnel along the boundary in the
 direction the area gives it (the entry-direction rule), on the line
@@ -25,7 +25,7 @@ contour curves toward the string they move further along and out across the
 tunnel (:func:`_pass_ends`).
 
 Each connection from one tunnel's exit to the next one's entry is either the
-shortest path through the opening (:class:`embroform.opening.OpeningPaths`:
+shortest path through the opening (:class:`embroform.lacing.opening.OpeningPaths`:
 off the sheet, clear of every footprint, bending only at valid stitch
 points) or the straight connection routed around the footprints; each takes
 the one that costs least in length, string on the sheet and crossings with
@@ -68,14 +68,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..draw import LACING, TUNNEL, Canvas
+from ..geometry2d import polyline_crossings, segments_cross
+from ..params import Params
+from ..progress import NEVER, CancelToken, Progress, no_progress
+from ..results import freeze
 from .areas import LacingAreas
-from .draw import LACING, TUNNEL, Canvas
-from .geometry2d import polyline_crossings, segments_cross
 from .opening import SIMPLIFY_MM, OpeningPaths
-from .params import Params
 from .points import MergeSets, seam_closure
-from .progress import NEVER, CancelToken, Progress, no_progress
-from .results import freeze
 from .seating import tunnel_footprints
 
 VERTEX_PASS_END = 0
@@ -194,7 +194,7 @@ class Route:
 
     def tunnel_specs(self) -> list:
         """The tunnels as :class:`embroform.stitches.TunnelSpec`, in lacing order."""
-        from .stitches import TunnelSpec
+        from ..stitches import TunnelSpec
 
         return [
             TunnelSpec(self.tunnel_xy[i], self.tunnel_across[i], self.tunnel_along[i], int(self.tunnel_set[i]))

@@ -15,7 +15,7 @@ import heapq
 
 import numpy as np
 
-from ._geometry_mesh import Topology
+from .topology import Topology
 
 
 class DualGraph:
@@ -182,7 +182,7 @@ def grow(graph: DualGraph, allowed: np.ndarray, seeds: list[tuple[int, int]], fa
 
 def reconnect(topo: Topology, labels: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     """Give pieces of the seeds' regions that hold no seed to the neighbouring region they touch most."""
-    from ._geometry_mesh import face_components
+    from .topology import face_components
 
     labels = labels.copy()
     seed_set = set(seeds.tolist())
