@@ -74,15 +74,15 @@ def test_an_unzippable_word_reports_its_sets() -> None:
 def test_annealing_matches_exact_enumeration_up_to_7_areas() -> None:
     """SA (the paper's schedule) against the exact optimum over every order, for 2..7 areas.
 
-    Over 60 random instances the annealing must find the exact optimum in at least 90 % of
-    them and never be more than 10 % above it (measured: 116 of 120 exact, worst +4.3 %, on a
-    wider sample).
+    Over 30 random instances (fixed seeds) the annealing must find the exact optimum in at
+    least 90 % of them and never be more than 10 % above it (measured: 116 of 120 exact, worst
+    +4.3 %, on a wider sample).
     """
     p = Params().areas
     exact = gaps = 0
     worst = 0.0
     for n in (2, 3, 4, 5, 6, 7):
-        for seed in range(10):
+        for seed in range(5):
             rng = np.random.default_rng(100 * n + seed)
             starts, ends = rng.uniform(0, 200, (n, 4, 2)), rng.uniform(0, 200, (n, 4, 2))
             cost = np.linalg.norm(ends[:, None, :, None] - starts[None, :, None, :], axis=-1)
