@@ -13,9 +13,11 @@ from __future__ import annotations
 import dataclasses
 import os
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 from .errors import ParamsError
+from .tunnel import TunnelGeometry
 
 # --------------------------------------------------------------------------- hoops
 
@@ -424,6 +426,10 @@ class AreasParams:
 class TunnelParams:
     """Hollow edge tunnels and the lacing route (sections 3.2, 3.3, 6.2).
 
+    The box, skirt and reach derived from these are :attr:`geometry`, built
+    and checked once when the parameters are made (the length must be an
+    even multiple of the stitch gap).
+
     Attributes
     ----------
     width_mm : float
@@ -458,6 +464,21 @@ class TunnelParams:
     detour_offset_mm: float = 0.8
     seat_shift_mm: float = 6.0
     seat_turn_deg: float = 25.0
+
+    def __post_init__(self) -> None:
+        self.geometry  # noqa: B018 -- derives and checks the tunnel's geometry once, here
+
+    @cached_property
+    def geometry(self) -> TunnelGeometry:
+        """The tunnel's box, skirt and reach (:class:`embroform.tunnel.TunnelGeometry`), checked on construction.
+
+        Raises
+        ------
+        ParamsError
+            If a dimension is not positive or the length is not an even
+            multiple of the stitch gap.
+        """
+        return TunnelGeometry.from_params(self)
 
     @property
     def spacing_mm(self) -> float:
@@ -560,7 +581,7 @@ class Params:
         """Gap between non-touching contour parts (derived if not set)."""
         if self.layout.clearance_mm is not None:
             return self.layout.clearance_mm
-        return 2.0 * (self.tunnel.d_out_mm + self.tunnel.skirt_margin_mm)
+        return self.tunnel.geometry.clearance_mm
 
     @property
     def material_preset(self) -> Material:

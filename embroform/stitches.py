@@ -365,18 +365,18 @@ def lacing_stitch_points(
 def in_skirt_boxes(points: np.ndarray, tunnels, tp: TunnelParams) -> np.ndarray:
     """(n,) bool: which points (n, 2) mm lie in any tunnel's skirt box.
 
-    The box is the tunnel's footprint (``length_mm`` along, ``d_in_mm`` inside
-    to ``d_out_mm`` outside) grown by ``skirt_margin_mm`` on every side.
+    The box is the tunnel's footprint grown by ``skirt_margin_mm`` on every
+    side (``tp.geometry.box``), boundary included.
     """
     pts = np.asarray(points, float).reshape(-1, 2)
     out = np.zeros(len(pts), dtype=bool)
-    m = tp.skirt_margin_mm
+    geo = tp.geometry
     for t in tunnels:
         rel = pts - t.position
         s = rel @ t.along
         c = rel @ t.across
-        inner, outer = (tp.d_in_mm, tp.d_out_mm) if t.edge else (tp.width_mm / 2, tp.width_mm / 2)
-        out |= (np.abs(s) <= tp.length_mm / 2 + m) & (c >= -inner - m) & (c <= outer + m)
+        _, u_hi, w_lo, w_hi = geo.box(geo.skirt_margin_mm, t.edge)
+        out |= (np.abs(s) <= u_hi) & (c >= w_lo) & (c <= w_hi)
     return out
 
 
@@ -440,18 +440,9 @@ def tunnel_local_points(tp: TunnelParams, edge: bool = True) -> np.ndarray:
     (15, 2) float64
         ``(s, c)``: ``s`` along the boundary, ``c`` across it (positive outward).
     """
-    stations = round(tp.length_mm / tp.stitch_gap_mm)
-    if stations < 2 or abs(stations * tp.stitch_gap_mm - tp.length_mm) > 1e-6:
-        raise StitchPlanError(
-            f"The tunnel length {tp.length_mm} mm must be an even multiple (>= 2) of the stitch gap {tp.stitch_gap_mm} mm.",
-            "The paper's values are 3.2 mm and 0.8 mm (four gaps).",
-        )
-    if stations % 2:
-        raise StitchPlanError(
-            f"The tunnel length {tp.length_mm} mm over the gap {tp.stitch_gap_mm} mm gives {stations} gaps; it must be even."
-        )
-    inner, outer = (-tp.d_in_mm, tp.d_out_mm) if edge else (-tp.width_mm / 2, tp.width_mm / 2)
-    s = -tp.length_mm / 2 + tp.stitch_gap_mm * np.arange(stations + 1)
+    geo = tp.geometry
+    stations, s = geo.gaps, geo.stations_mm
+    inner, outer = geo.box(edge=edge)[2:]
     seq: list[tuple[float, float]] = [(s[0], inner), (s[1], inner), (s[0], inner)]
     seq += [(s[k], outer if k % 2 else inner) for k in range(1, stations + 1)]
     seq += [(s[stations], outer)]
@@ -605,7 +596,7 @@ def build_stitch_plan(
     Raises
     ------
     StitchPlanError
-        For a malformed route, no tunnels, or inconsistent tunnel parameters.
+        For a malformed route or no tunnels.
     """
     tunnels = list(tunnels)
     if not tunnels:
