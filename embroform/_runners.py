@@ -261,7 +261,7 @@ def _run_route(ctx: RunContext) -> list[Path]:
         }
     )
     files = save_result(rt, ctx.out_dir, "route")
-    files += write_picture(ctx, draw_route(rt, ctx.results["layout"]), "route")
+    files += write_picture(ctx, draw_route(rt, ctx.results["layout"], ctx.params.tunnel.geometry), "route")
     return files
 
 

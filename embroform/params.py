@@ -480,11 +480,6 @@ class TunnelParams:
         """
         return TunnelGeometry.from_params(self)
 
-    @property
-    def spacing_mm(self) -> float:
-        """Closest two tunnels may sit along a boundary: a tunnel length, two skirt margins and a stitch gap (7 mm)."""
-        return self.length_mm + 2 * self.skirt_margin_mm + self.stitch_gap_mm
-
 
 @dataclass(frozen=True)
 class StitchParams:

@@ -245,7 +245,7 @@ def write_machine_files(
     figures["recentre_mm"] = [float(shift[0]), float(shift[1])]
     depths = tie_in_depths(plan, rings)
     figures["tie_in_min_depth_mm"] = round(float(depths.min()), 3) if len(depths) else 0.0
-    figures["tunnels_shallow_tie_in"] = int((depths < 0.5 * params.tunnel.d_in_mm).sum())
+    figures["tunnels_shallow_tie_in"] = int((depths < params.tunnel.geometry.shallow_tie_in_mm).sum())
     figures["formats_written"] = ["exp", *[n for n in formats if n != "exp" and n not in refused]]
     figures["formats_refused"] = sorted(refused)
     return MachineFiles(tuple(paths), figures, refused, plan, tuple(rings))

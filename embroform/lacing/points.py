@@ -51,7 +51,7 @@ from ..errors import StageError
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
-from .seating import seat_tunnels, tunnel_footprints
+from .seating import seat_tunnels
 
 KIND_CURVATURE = 0
 KIND_CORNER = 1
@@ -378,7 +378,7 @@ def _footprints_touch(cm: ContourMap, st: _Set, tp) -> bool:
     """Whether the tunnel footprints of a set's copies would overlap (the copies nearly meet)."""
     centres = np.array([cm.at(e, t) for e, t, _ in st.copies])
     tangents = np.array([_tangent(cm, e, t) for e, t, _ in st.copies])
-    polys = tunnel_footprints(centres, tangents, tp)
+    polys = tp.geometry.footprints(centres, tangents)
     return any(polys[i].intersects(polys[j]) for i in range(len(polys)) for j in range(i + 1, len(polys)))
 
 
@@ -424,9 +424,9 @@ def merge_points(
         If the contour does not match the patch graph.
     """
     pp, tp = params.points, params.tunnel
-    tunnel_spacing = tp.spacing_mm
+    tunnel_spacing = tp.geometry.spacing_mm
     min_spacing = pp.min_spacing_mm if pp.min_spacing_mm is not None else tunnel_spacing
-    min_gap = pp.min_gap_mm if pp.min_gap_mm is not None else 2 * tp.d_out_mm
+    min_gap = pp.min_gap_mm if pp.min_gap_mm is not None else tp.geometry.facing_gap_mm
     glue_tol = 1e-6 * max(1.0, float(np.ptp(np.asarray(layout.contour_mm), axis=0).max()))
     cm = contour_map(layout, graph)
     progress("points", 0.1, "turning angles")

@@ -5,9 +5,9 @@ Tunnels
 Every merge point carries one hollow edge tunnel, centred on the point,
 oriented across the contour (``across`` = outward unit normal, ``along`` =
 unit tangent). Its footprint in its own frame (``u`` along, ``w`` across) is
-``|u| <= length/2`` and ``-d_in <= w <= d_out`` (the stitch plan's
-``tunnel_local_points``); its *skirt box* is the footprint grown by
-``skirt_margin`` on every side.
+``|u| <= length/2`` and ``-d_in <= w <= d_out``; its *skirt box* is the
+footprint grown by ``skirt_margin`` on every side (both from
+``params.tunnel.geometry``, :class:`embroform.tunnel.TunnelGeometry`).
 
 Connecting
 ----------
@@ -73,10 +73,10 @@ from ..geometry2d import polyline_crossings, segments_cross
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
+from ..tunnel import TunnelGeometry
 from .areas import LacingAreas
 from .opening import SIMPLIFY_MM, OpeningPaths
 from .points import MergeSets, seam_closure
-from .seating import tunnel_footprints
 
 VERTEX_PASS_END = 0
 VERTEX_TUNNEL = 1
@@ -126,8 +126,6 @@ class Route:
         Merge point of each tunnel (tunnel i is merge point i).
     tunnel_order : (t,) int64
         Tunnels in the order the lacing passes them.
-    width_mm, length_mm, d_in_mm, d_out_mm, skirt_margin_mm : float
-        Tunnel dimensions used (from ``params.tunnel``).
     crossing_xy : (x, 2) float64
         Where the lacing still crosses itself after detouring.
     crossing_reason : tuple of str
@@ -165,11 +163,6 @@ class Route:
     tunnel_set: np.ndarray
     tunnel_point: np.ndarray
     tunnel_order: np.ndarray
-    width_mm: float
-    length_mm: float
-    d_in_mm: float
-    d_out_mm: float
-    skirt_margin_mm: float
     crossing_xy: np.ndarray
     crossing_reason: tuple[str, ...]
     skirt_violations: int
@@ -200,12 +193,6 @@ class Route:
             TunnelSpec(self.tunnel_xy[i], self.tunnel_across[i], self.tunnel_along[i], int(self.tunnel_set[i]))
             for i in self.tunnel_order
         ]
-
-    def boxes(self, grow: float = 0.0) -> np.ndarray:
-        """(t, 4) float64: each tunnel's box in its frame, ``[u_lo, u_hi, w_lo, w_hi]``, grown by ``grow``."""
-        h = self.length_mm / 2
-        row = np.array([-h - grow, h + grow, -self.d_in_mm - grow, self.d_out_mm + grow])
-        return np.tile(row, (self.n_tunnels, 1))
 
 
 # ------------------------------------------------------------------ geometry
@@ -363,7 +350,7 @@ def route(
     layout : Layout
         The contour (for the detour's patch test) and the scale.
     params : Params
-        ``params.tunnel`` gives every dimension.
+        ``params.tunnel.geometry`` gives every dimension.
     progress, cancel
         Progress callback (stage ``"route"``) and cancel token.
 
@@ -375,17 +362,13 @@ def route(
     from shapely.geometry import Point, Polygon
     from shapely.prepared import prep
 
-    ms, tp = merge_sets, params.tunnel
+    ms, geo = merge_sets, params.tunnel.geometry
     t = ms.n_points
-    half = tp.length_mm / 2
-    reach = half + tp.skirt_margin_mm + tp.stitch_gap_mm / 2
-    foot_lim = np.tile([-half, half, -tp.d_in_mm, tp.d_out_mm], (t, 1))
-    g = tp.skirt_margin_mm
-    skirt_lim = foot_lim + np.array([-g, g, -g, g])
+    half, reach = geo.half_length_mm, geo.reach_mm
     # the seats, read once (MergeSets.tunnel_normal is derived on every access)
     t_xy, t_along, t_across = ms.tunnel_xy, ms.tunnel_tangent, ms.tunnel_normal
-    foot = _Boxes(t_xy, t_along, t_across, foot_lim)
-    skirt = _Boxes(t_xy, t_along, t_across, skirt_lim)
+    foot = _Boxes(t_xy, t_along, t_across, np.tile(geo.box(), (t, 1)))
+    skirt = _Boxes(t_xy, t_along, t_across, np.tile(geo.skirt_box, (t, 1)))
     patch = Polygon(np.asarray(layout.contour_mm))
     if not patch.is_valid:
         patch = patch.buffer(0)
@@ -417,9 +400,9 @@ def route(
     skirt_bad = 0
     for p, sgn, _ in visits:
         cancel.check()
-        line = t_xy[p] + t_across[p] * (tp.d_out_mm / 2)
+        line = t_xy[p] + t_across[p] * geo.pass_offset_mm
         ends = _pass_ends(
-            line, sgn * t_along[p], t_across[p], reach, half, tp.d_out_mm / 2 - FACE_CLEARANCE_MM, skirt, foot, p, clearance
+            line, sgn * t_along[p], t_across[p], reach, half, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, p, clearance
         )
         if ends is None:
             d = sgn * t_along[p]
@@ -439,7 +422,7 @@ def route(
     opening = OpeningPaths(
         patch,
         OPENING_MARGIN_MM + SIMPLIFY_MM,
-        tunnel_footprints(t_xy, t_along, tp),
+        geo.footprints(t_xy, t_along),
         np.array([skirt.corners(k, 0.05) for k in range(t)]).reshape(-1, 4, 2),
         in_skirt,
         _field(patch, params.hoop),
@@ -469,7 +452,7 @@ def route(
     detours = 0
     detoured: set[int] = set()
     reasons: dict[int, str] = {}
-    off = tp.detour_offset_mm
+    off = geo.detour_offset_mm
     scanned_pts: dict[int, list[np.ndarray]] = {}
     scanned_segs: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
     apex = {}
@@ -587,11 +570,6 @@ def route(
         tunnel_set=freeze(np.array(ms.point_set)),
         tunnel_point=freeze(np.arange(t, dtype=np.int64)),
         tunnel_order=freeze(np.array([p for p, _, _ in visits], dtype=np.int64)),
-        width_mm=float(tp.width_mm),
-        length_mm=float(tp.length_mm),
-        d_in_mm=float(tp.d_in_mm),
-        d_out_mm=float(tp.d_out_mm),
-        skirt_margin_mm=float(tp.skirt_margin_mm),
         crossing_xy=freeze(np.array(crossing_xy, dtype=np.float64).reshape(-1, 2)),
         crossing_reason=tuple(crossing_reason),
         skirt_violations=skirt_viol,
@@ -881,14 +859,11 @@ def direction_violations(ms: MergeSets, sign: np.ndarray) -> int:
 # ------------------------------------------------------------------ picture
 
 
-def draw_route(rt: Route, layout, title: str = "") -> Canvas:
-    """The contour, the tunnels (red) and the lacing (purple), as in the paper's Figure 5."""
+def draw_route(rt: Route, layout, tunnel: TunnelGeometry, title: str = "") -> Canvas:
+    """The contour, the tunnels (red, ``tunnel``'s footprints) and the lacing (purple), as in the paper's Figure 5."""
     c = Canvas(title=title or f"lacing {rt.lacing_length_mm:.0f} mm through {rt.n_tunnels} tunnels")
     c.polygon(layout.contour_mm, fill="#f4f1ea", stroke="#333333", width=1.0)
-    h = rt.length_mm / 2
-    for i in range(rt.n_tunnels):
-        p, a, n = rt.tunnel_xy[i], rt.tunnel_along[i], rt.tunnel_across[i]
-        box = [p + u * a + w * n for u, w in ((-h, -rt.d_in_mm), (h, -rt.d_in_mm), (h, rt.d_out_mm), (-h, rt.d_out_mm))]
+    for box in tunnel.corners(rt.tunnel_xy, rt.tunnel_along, across=rt.tunnel_across):
         c.polygon(box, fill=TUNNEL, stroke=TUNNEL, width=0.5)
     if len(rt.lacing_xy) >= 2:
         c.polyline(rt.lacing_xy, stroke=LACING, width=1.2)

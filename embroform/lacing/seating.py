@@ -35,7 +35,7 @@ import numpy as np
 
 from ..params import TunnelParams
 
-__all__ = ["seat_tunnels", "tunnel_footprints", "tunnel_room"]
+__all__ = ["seat_tunnels", "tunnel_room"]
 
 SETTLED = 0.9
 """A tunnel with this fraction of its full reach where it is stays there unsearched."""
@@ -70,13 +70,6 @@ def _signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, poly
     return np.where(inside, dist, -dist)
 
 
-def _local_frame(tp: TunnelParams) -> tuple[np.ndarray, np.ndarray]:
-    """Along-boundary stations of a tunnel's stitches and the inner/outer offsets."""
-    k = max(2, round(tp.length_mm / tp.stitch_gap_mm))
-    s = np.linspace(-tp.length_mm / 2, tp.length_mm / 2, k + 1)
-    return s, np.array([-tp.d_in_mm, tp.d_out_mm])
-
-
 def tunnel_room(
     centre: np.ndarray, tangent: np.ndarray, contour_mm: np.ndarray, tp: TunnelParams, polygon=None
 ) -> np.ndarray:
@@ -103,12 +96,13 @@ def _room(
     c: np.ndarray, a: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, poly, tp: TunnelParams
 ) -> np.ndarray:
     """Room (see :func:`tunnel_room`) of candidate frames ``c`` (k, 2) with tangents ``a`` (k, 2)."""
-    s, (inner, outer) = _local_frame(tp)
+    geo = tp.geometry
+    s, (inner, outer) = geo.stations_mm, geo.box()[2:]
     nrm = np.stack([a[:, 1], -a[:, 0]], axis=1)
     base = c[:, None, :] + s[None, :, None] * a[:, None, :]
     pin = (base + inner * nrm[:, None, :]).reshape(-1, 2)
     pout = (base + outer * nrm[:, None, :]).reshape(-1, 2)
-    reach = tp.length_mm / 2 + max(tp.d_in_mm, tp.d_out_mm) + 1.0
+    reach = geo.half_length_mm + max(geo.d_in_mm, geo.d_out_mm) + 1.0
     lo = np.minimum(pin.min(axis=0), pout.min(axis=0)) - reach
     hi = np.maximum(pin.max(axis=0), pout.max(axis=0)) + reach
     keep = ~(
@@ -118,37 +112,21 @@ def _room(
         | (np.minimum(seg_a[:, 1], seg_b[:, 1]) > hi[1])
     )
     sa, sb = seg_a[keep], seg_b[keep]
-    unit = min(tp.d_in_mm, tp.d_out_mm)
+    unit = geo.full_room_mm
     k = len(c)
-    din = np.minimum(_signed_depth(pin, sa, sb, poly) / tp.d_in_mm, 1.0).reshape(k, -1).min(axis=1)
+    din = np.minimum(_signed_depth(pin, sa, sb, poly) / geo.d_in_mm, 1.0).reshape(k, -1).min(axis=1)
     dout = (
-        np.minimum(-_signed_depth(pout, sa, sb, poly) / tp.d_out_mm, 1.0).reshape(k, -1).min(axis=1)
+        np.minimum(-_signed_depth(pout, sa, sb, poly) / geo.d_out_mm, 1.0).reshape(k, -1).min(axis=1)
     )
     return unit * np.minimum(din, dout)
-
-
-def tunnel_footprints(c: np.ndarray, t: np.ndarray, tp: TunnelParams, grow: float = 0.0) -> np.ndarray:
-    """(k,) shapely Polygons: the footprints of tunnels centred at ``c`` (k, 2) along ``t`` (k, 2).
-
-    A footprint is the tunnel's bar: ``length_mm`` along the boundary, from
-    ``d_in`` inside the patch to ``d_out`` beyond it; ``grow`` (mm) widens it
-    on all four sides (``skirt_margin_mm`` gives the skirt box).
-    """
-    import shapely
-
-    h = tp.length_mm / 2 + grow
-    lo, hi = tp.d_in_mm + grow, tp.d_out_mm + grow
-    n = np.stack([t[:, 1], -t[:, 0]], axis=1)
-    corners = np.stack([c - h * t - lo * n, c + h * t - lo * n, c + h * t + hi * n, c - h * t + hi * n], axis=1)
-    return shapely.polygons(corners)
 
 
 def _footprints_meet(c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarray, tp: TunnelParams) -> np.ndarray:
     """(k,) bool: whether each candidate footprint meets any of the other tunnels' footprints."""
     import shapely
 
-    others = shapely.union_all(tunnel_footprints(oc, ot, tp))
-    return shapely.intersects(tunnel_footprints(c, t, tp), others)
+    others = shapely.union_all(tp.geometry.footprints(oc, ot))
+    return shapely.intersects(tp.geometry.footprints(c, t), others)
 
 
 def _skirts_and_passes(c: np.ndarray, t: np.ndarray, tp: TunnelParams) -> tuple[np.ndarray, np.ndarray]:
@@ -160,10 +138,11 @@ def _skirts_and_passes(c: np.ndarray, t: np.ndarray, tp: TunnelParams) -> tuple[
     """
     import shapely
 
-    skirts = tunnel_footprints(c, t, tp, grow=tp.skirt_margin_mm)
+    geo = tp.geometry
+    skirts = geo.footprints(c, t, grow=geo.skirt_margin_mm)
     n = np.stack([t[:, 1], -t[:, 0]], axis=1)
-    reach = tp.length_mm / 2 + tp.skirt_margin_mm + tp.stitch_gap_mm / 2
-    mid = c + n * (tp.d_out_mm / 2)
+    reach = geo.reach_mm
+    mid = c + n * geo.pass_offset_mm
     passes = shapely.linestrings(np.stack([mid - reach * t, mid + reach * t], axis=1))
     return skirts, passes
 
@@ -199,7 +178,7 @@ def seat_tunnels(
         Dimensions, ``seat_shift_mm`` and ``seat_turn_deg``.
     keep_apart_mm : float, optional
         Closest two seats may come along the contour; default the merge
-        points' own spacing rule (``TunnelParams.spacing_mm``, 7 mm), so that
+        points' own spacing rule (``TunnelGeometry.spacing_mm``, 7 mm), so that
         each pass's end stitches stay out of the neighbouring tunnel's skirt
         box.
 
@@ -243,10 +222,11 @@ def seat_tunnels(
             return total
         return float((parc[b] + offset[b] - parc[a] - offset[a]) % total)
 
+    geo = tp.geometry
     max_turn = np.deg2rad(max(tp.seat_turn_deg, 0.0))
-    half = tp.length_mm / 2
-    keep_apart = keep_apart_mm if keep_apart_mm is not None else tp.spacing_mm
-    full = min(tp.d_in_mm, tp.d_out_mm)
+    half = geo.half_length_mm
+    keep_apart = keep_apart_mm if keep_apart_mm is not None else geo.spacing_mm
+    full = geo.full_room_mm
 
     def frames(s0: float, shifts: np.ndarray, turns: np.ndarray, fallback: np.ndarray):
         """Candidate centres, tangents, signed shifts and signed turns for shifts x turns around arc ``s0``."""
@@ -292,7 +272,7 @@ def seat_tunnels(
         # full room is full room: then prefer the smallest move and turn
         score = np.round(r_all, 2) - 1e-3 * np.abs(cand_shift) - 1e-4 * np.degrees(np.abs(cand_turn))
         # never onto another tunnel: a seat whose footprint meets a neighbour's (across a notch) is out
-        near = np.flatnonzero(np.linalg.norm(centre - pxy[i], axis=1) < tp.seat_shift_mm + 3 * tp.length_mm)
+        near = np.flatnonzero(np.linalg.norm(centre - pxy[i], axis=1) < tp.seat_shift_mm + 3 * geo.length_mm)
         near = near[near != i]
         if len(near):
             hits = _footprints_meet(cand_c, cand_t, centre[near], tangent[near], tp)

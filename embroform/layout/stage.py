@@ -422,7 +422,7 @@ def prepare(
     n = len(flat.patches)
     if n == 0:
         raise LayoutError("There are no patches to lay out.", "Run the segmentation first.")
-    allowance = tun.d_out_mm + tun.skirt_margin_mm + tun.detour_offset_mm
+    allowance = tun.geometry.allowance_mm
     usable = (hoop.width_mm - 2 * (lp.margin_mm + allowance), hoop.height_mm - 2 * (lp.margin_mm + allowance))
     if min(usable) <= 0:
         raise LayoutError(

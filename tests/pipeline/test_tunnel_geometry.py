@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 from shapely.geometry import Point
@@ -85,3 +88,18 @@ def test_other_even_multiples_reach_the_stitches() -> None:
     local = tunnel_local_points(tp)
     assert len(local) == 3 + 6 + 1 + 6 + 3
     assert np.allclose(np.unique(local[:, 0]), tp.geometry.stations_mm)
+
+
+TUNNEL_DIMENSION = re.compile(r"\b(?:tp|tun|tunnel|tunnel_params)\.(?:width|stitch_gap|length|d_in|d_out|skirt_margin|detour_offset)_mm\b")
+
+
+def test_stages_read_tunnel_dimensions_through_the_geometry() -> None:
+    root = Path(__file__).resolve().parents[2] / "embroform"
+    found = [
+        f"{path.relative_to(root)}:{k}: {line.strip()}"
+        for path in sorted(root.rglob("*.py"))
+        if path.name not in ("tunnel.py", "params.py")
+        for k, line in enumerate(path.read_text("utf-8").splitlines(), 1)
+        if TUNNEL_DIMENSION.search(line)
+    ]
+    assert not found, "tunnel dimensions read beside embroform.tunnel.TunnelGeometry:\n" + "\n".join(found)

@@ -24,6 +24,8 @@ from embroform.progress import CancelToken
 from embroform.results import load_result, save_result
 from tests.route.layouts import cube_case, cylinder_case
 
+TP = Params().tunnel
+
 
 def run(case, params: Params | None = None, seed: int = 0):
     params = params or Params()
@@ -33,11 +35,11 @@ def run(case, params: Params | None = None, seed: int = 0):
 
 
 def footprints(rt: Route, grow: float = 0.0) -> list[Polygon]:
-    """Tunnel boxes built independently of the route module."""
-    h = rt.length_mm / 2 + grow
+    """Tunnel boxes built independently of the route module and the tunnel geometry."""
+    h = TP.length_mm / 2 + grow
     out = []
     for p, a, n in zip(rt.tunnel_xy, rt.tunnel_along, rt.tunnel_across, strict=True):
-        lo, hi = -rt.d_in_mm - grow, rt.d_out_mm + grow
+        lo, hi = -TP.d_in_mm - grow, TP.d_out_mm + grow
         out.append(Polygon([p - h * a + lo * n, p + h * a + lo * n, p + h * a + hi * n, p - h * a + hi * n]))
     return out
 
@@ -59,7 +61,7 @@ def check_invariants(case, ms, la, rt: Route) -> None:
         for j in range(i + 1, len(boxes)):
             assert boxes[i].intersection(boxes[j]).area < 1e-9, f"tunnels {i} and {j} overlap"
     # no lacing stitch point inside any skirt box
-    skirts = footprints(rt, rt.skirt_margin_mm)
+    skirts = footprints(rt, TP.skirt_margin_mm)
     for q in xy[mask]:
         pt = Point(*q)
         assert not any(b.buffer(-1e-7).contains(pt) for b in skirts)
@@ -146,7 +148,7 @@ def test_route_feeds_the_stitch_plan(tmp_path) -> None:
     save_result(rt, tmp_path, "route")
     back = load_result(Route, tmp_path, "route")
     assert np.array_equal(back.lacing_xy, rt.lacing_xy) and back.crossing_reason == rt.crossing_reason
-    svg = draw_route(rt, case.layout).to_svg()
+    svg = draw_route(rt, case.layout, TP.geometry).to_svg()
     assert "#8e44ad" in svg and "#d62728" in svg
 
 
