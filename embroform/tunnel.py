@@ -20,7 +20,7 @@ stage that places, skirts, stitches or measures a tunnel reads them here.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -34,6 +34,9 @@ __all__ = ["TunnelGeometry"]
 
 _MULTIPLE_TOLERANCE_MM = 1e-6
 """How far the tunnel length may be from a whole number of stitch gaps."""
+
+_POSITIVE = ("width_mm", "stitch_gap_mm", "length_mm", "d_in_mm", "d_out_mm")
+"""Dimensions that must be more than zero (the margins may be zero)."""
 
 
 @dataclass(frozen=True)
@@ -71,20 +74,15 @@ class TunnelGeometry:
     detour_offset_mm: float
 
     def __post_init__(self) -> None:
-        for name in ("width_mm", "stitch_gap_mm", "length_mm", "d_in_mm", "d_out_mm"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        for f in fields(self):
+            value, positive = getattr(self, f.name), f.name in _POSITIVE
+            number = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+            if not (number and (value > 0 if positive else value >= 0)):
                 raise ParamsError(
-                    f"tunnel.{name} must be a positive number of mm; got {value!r}.",
-                    "The paper's tunnel is 3.2 mm long with a 0.8 mm stitch gap, 3 mm wide, "
-                    "reaching 2 mm inside (d_in) and 2 mm beyond the boundary (d_out).",
-                )
-        for name in ("skirt_margin_mm", "detour_offset_mm"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ParamsError(
-                    f"tunnel.{name} must be zero or a positive number of mm; got {value!r}.",
-                    "The paper's values are skirt_margin_mm=1.5 and detour_offset_mm=0.8.",
+                    f"tunnel.{f.name} must be {'a positive' if positive else 'zero or a positive'} number of mm; "
+                    f"got {value!r}.",
+                    "The paper's tunnel: length_mm=3.2, stitch_gap_mm=0.8, width_mm=3, d_in_mm=2, d_out_mm=2, "
+                    "skirt_margin_mm=1.5, detour_offset_mm=0.8.",
                 )
         length, gap = self.length_mm, self.stitch_gap_mm
         gaps = round(length / gap)

@@ -80,6 +80,15 @@ def test_refusal_suggests_a_gap_that_works() -> None:
 def test_dimensions_must_be_positive(field) -> None:
     with pytest.raises(ParamsError, match=f"tunnel.{field} must be a positive number"):
         Params().replace(tunnel={field: 0.0})
+    with pytest.raises(ParamsError, match=f"tunnel.{field} must be a positive number"):
+        Params().replace(tunnel={field: "wide"})
+
+
+@pytest.mark.parametrize("field", ["skirt_margin_mm", "detour_offset_mm"])
+def test_margins_may_be_zero_but_not_negative(field) -> None:
+    assert getattr(Params().replace(tunnel={field: 0.0}).tunnel.geometry, field) == 0.0
+    with pytest.raises(ParamsError, match=f"tunnel.{field} must be zero or a positive number"):
+        Params().replace(tunnel={field: -0.5})
 
 
 def test_other_even_multiples_reach_the_stitches() -> None:
