@@ -17,6 +17,9 @@ from typing import Any
 
 from .params import Hoop, LaserSetting, Material
 
+TAIL_MM = 100.0
+"""Length of each tail of a pull-up string, to grip it by (the colour stop's 10 cm)."""
+
 COLOUR_STOP_INSTRUCTION = (
     "Colour stop after the lacing: cut the lacing top thread by hand, leaving a "
     "tail of at least 10 cm (it is the pull string; do not let the machine trim "

@@ -491,6 +491,50 @@ class StitchParams:
     jump_s: float = 0.15
 
 
+STRING_MODES = ("one", "areas")
+"""Named ways to lay the pull-up string; a whole number N asks for N strings (``StringsParams.mode``)."""
+
+
+def strings_mode(value: Any) -> str | int:
+    """``"one"``, ``"areas"`` or a whole number of strings (at least 1) from a ``--strings`` value.
+
+    Raises
+    ------
+    ParamsError
+        For anything else (``0``, ``-2``, ``x``, ``1.5``).
+    """
+    text = str(value).strip().lower()
+    if text in STRING_MODES:
+        return text
+    if not isinstance(value, bool) and text.isdigit() and int(text) >= 1:
+        return int(text)
+    raise ParamsError(
+        f"--strings must be one, areas or a whole number of strings (1 or more); got {value!r}.",
+        "Use --strings one (a single string, the default), --strings areas (one per lacing area) "
+        "or for example --strings 3.",
+    )
+
+
+@dataclass(frozen=True)
+class StringsParams:
+    """How many pull-up strings the lacing is split into (paper section 8.2; docs/route.md).
+
+    Attributes
+    ----------
+    mode : str or int
+        ``"one"`` (the paper's single string), ``"areas"`` (one string per
+        lacing area, small areas joined to a neighbour) or N (N strings of
+        about equal pull distance, split between areas only).
+    min_area_tunnels : int
+        With ``"areas"``, an area with fewer tunnels than this gets no string
+        of its own: it joins the neighbouring string (before or after it in
+        the lacing order) whose pull is shorter.
+    """
+
+    mode: str | int = "one"
+    min_area_tunnels: int = 6
+
+
 # ---------------------------------------------------------------------- Params
 
 
@@ -515,6 +559,7 @@ class Params:
     areas: AreasParams = field(default_factory=AreasParams)
     tunnel: TunnelParams = field(default_factory=TunnelParams)
     stitch: StitchParams = field(default_factory=StitchParams)
+    strings: StringsParams = field(default_factory=StringsParams)
     material_settings: Material | None = None
 
     def __post_init__(self) -> None:
@@ -533,6 +578,13 @@ class Params:
                         "Power and speed are percentages (power 0-100, speed 1-100), the feed and the "
                         "frequency positive and the passes at least 1; fix the material's settings.",
                     )
+        object.__setattr__(self, "strings", dataclasses.replace(self.strings, mode=strings_mode(self.strings.mode)))
+        if isinstance(self.strings.min_area_tunnels, bool) or not isinstance(self.strings.min_area_tunnels, int) \
+                or self.strings.min_area_tunnels < 1:
+            raise ParamsError(
+                f"strings.min_area_tunnels must be a whole number of tunnels (1 or more); got {self.strings.min_area_tunnels!r}.",
+                "Use for example --set strings.min_area_tunnels=6.",
+            )
         sub = self.mesh.subdivide
         if sub is not None and (isinstance(sub, bool) or not isinstance(sub, int) or not 0 <= sub <= 4):
             raise ParamsError(
@@ -633,11 +685,12 @@ def tolerances() -> Tolerances:
 
 # --------------------------------------------------------------------- recipes
 
-RECIPE_KEYS = ("seed", "criteria", "size_mm", "subdivide", "split_unpackable", "workers", "set")
+RECIPE_KEYS = ("seed", "criteria", "size_mm", "subdivide", "split_unpackable", "workers", "strings", "set")
 """What a designer may ask of a run, as ``embroform run`` and ``embroform submit`` accept it:
 ``seed`` (int), ``criteria`` (a :data:`CRITERIA` name), ``size_mm`` (float or None),
 ``subdivide`` (levels 0-4, or None for automatic), ``split_unpackable`` (bool), ``workers``
-(layout processes, or None for the default) and ``set`` (a list of ``GROUP.KEY=VALUE`` overrides)."""
+(layout processes, or None for the default), ``strings`` (``one``, ``areas`` or a number of
+strings, see :class:`StringsParams`; None for one) and ``set`` (a list of ``GROUP.KEY=VALUE`` overrides)."""
 
 
 def _parse_value(text: str) -> Any:
@@ -687,6 +740,8 @@ def params_from_recipe(
         layout["workers"] = int(recipe["workers"])
     if recipe.get("subdivide") is not None:
         groups.setdefault("mesh", {})["subdivide"] = int(recipe["subdivide"])
+    if recipe.get("strings") is not None:
+        groups.setdefault("strings", {})["mode"] = strings_mode(recipe["strings"])
     params = Params(seed=int(recipe.get("seed") or 0), hoop=parse_hoop(hoop), material=material,
                     points=CRITERIA[criteria], material_settings=material_settings)
     return params.replace(**{g: v for g, v in groups.items() if v})

@@ -8,7 +8,11 @@ colour blocks:
    of the route, with the top thread floating in between (several centimetres
    is normal, section 3.1). The float is one ``STITCH`` record; the encoder of
    each file format turns a move longer than the format allows into jump
-   records ending in that one penetration (see ``embroform.export``).
+   records ending in that one penetration (see ``embroform.export``). A
+   lacing of several pull-up strings (:mod:`embroform.lacing.strings`) is
+   one run of stitches per string, each string's last penetration the end
+   of its tail, then a ``TRIM`` and a ``JUMP`` to the next string's first
+   penetration: the only trims in the block.
 2. **tunnels** (red), after one colour change whose instruction tells the
    operator to change the top thread and to swap the removable (or
    water-soluble) lacing bobbin for normal bobbin thread.
@@ -418,14 +422,15 @@ def plan_from_route(
 ):
     """:func:`build_stitch_plan` from a route-stage result (``embroform.lacing.route.Route``).
 
-    Uses its ``lacing_xy``, ``lacing_stitch``, ``tunnel_xy``, ``tunnel_across``,
-    ``tunnel_along`` and ``tunnel_set``.
+    Uses its ``lacing_xy``, ``lacing_stitch``, ``lacing_string``, ``tunnel_xy``,
+    ``tunnel_across``, ``tunnel_along`` and ``tunnel_set``.
     """
     tunnels = tunnels_from_arrays(
         route.tunnel_xy, route.tunnel_across, route.tunnel_along, route.tunnel_set
     )
     return build_stitch_plan(
-        route.lacing_xy, route.lacing_stitch, tunnels, params, progress=progress, cancel=cancel
+        route.lacing_xy, route.lacing_stitch, tunnels, params, progress=progress, cancel=cancel,
+        lacing_string=getattr(route, "lacing_string", None),
     )
 
 
@@ -510,6 +515,22 @@ def estimate_minutes(
     return seconds / 60.0
 
 
+def lacing_float_ends(kinds: np.ndarray, block_starts: np.ndarray) -> np.ndarray:
+    """(f,) int64: the record ending each lacing float (it starts at the record before).
+
+    A float joins two consecutive lacing penetrations of one string; the
+    move from one string to the next (a trim and a jump) is none.
+    """
+    b1 = int(block_starts[1])
+    return np.flatnonzero((kinds[1:b1] == StitchKind.STITCH) & (kinds[: b1 - 1] == StitchKind.STITCH)) + 1
+
+
+def lacing_floats(xy: np.ndarray, kinds: np.ndarray, block_starts: np.ndarray) -> np.ndarray:
+    """(f,) float64: length of every lacing float (:func:`lacing_float_ends`), mm."""
+    k = lacing_float_ends(kinds, block_starts)
+    return np.hypot(*(xy[k] - xy[k - 1]).T)
+
+
 def plan_figures(
     xy: np.ndarray, kinds: np.ndarray, block_starts: np.ndarray, sp: StitchParams
 ) -> dict[str, Any]:
@@ -517,8 +538,8 @@ def plan_figures(
     units = np.rint(xy * 10).astype(np.int64)
     is_st = kinds == StitchKind.STITCH
     lacing = is_st[: block_starts[1]]
-    lace_pts = xy[: block_starts[1]][lacing]
-    floats = np.hypot(*np.diff(lace_pts, axis=0).T) if len(lace_pts) > 1 else np.zeros(1)
+    floats = lacing_floats(xy, kinds, block_starts)
+    floats = floats if len(floats) else np.zeros(1)
     stitches = int(is_st.sum())
     jumps = move_records(units, kinds, EXP_MAX_MOVE_UNITS)
     trims = int((kinds == StitchKind.TRIM).sum())
@@ -583,13 +604,15 @@ def build_stitch_plan(
     *,
     progress: Progress = no_progress,
     cancel: CancelToken = NEVER,
+    lacing_string: np.ndarray | None = None,
 ) -> StitchPlan:
     """Turn the lacing route and the tunnel placements into a stitch plan.
 
     Parameters
     ----------
     lacing_xy : (k, 2) float
-        The one continuous lacing polyline, mm, hoop frame.
+        The lacing polyline, mm, hoop frame (several strings one after
+        another when ``lacing_string`` is given).
     lacing_stitch_mask : (k,) bool
         Which vertices are stitch points (first and last must be).
     tunnels : sequence of TunnelSpec
@@ -597,6 +620,10 @@ def build_stitch_plan(
         starting from the end of the lacing.
     params : Params
         ``params.tunnel`` and ``params.stitch`` are used.
+    lacing_string : (k,) int, optional
+        The string of each vertex when the lacing is several strings: each
+        string is its own run of lacing stitches, with a trim and a jump
+        between two strings (docs/machine-files.md). Default: one string.
 
     Returns
     -------
@@ -614,16 +641,28 @@ def build_stitch_plan(
             "The route stage placed no tunnels; check the merge sets.",
         )
     sp = params.stitch
-    lace = lacing_stitch_points(
-        lacing_xy, lacing_stitch_mask, sp.curve_stitch_spacing_mm, tunnels, params.tunnel
-    )
-    progress("stitches", 0.1, f"{len(lace)} lacing stitches")
-    xy: list[np.ndarray] = [lace[:1], lace]
-    kinds: list[np.ndarray] = [np.array([StitchKind.JUMP]), np.full(len(lace), StitchKind.STITCH)]
+    pts = np.asarray(lacing_xy, dtype=np.float64)
+    mask = np.asarray(lacing_stitch_mask, dtype=bool)
+    which = np.zeros(len(pts), np.int64) if lacing_string is None else np.asarray(lacing_string, np.int64)
+    if which.shape != mask.shape:
+        raise StitchPlanError(f"The lacing's string numbers have shape {which.shape}, expected {mask.shape}.")
+    xy: list[np.ndarray] = []
+    kinds: list[np.ndarray] = []
+    laces = []
+    for k, part in enumerate(np.split(np.arange(len(pts)), np.flatnonzero(np.diff(which)) + 1)):
+        lace = lacing_stitch_points(pts[part], mask[part], sp.curve_stitch_spacing_mm, tunnels, params.tunnel)
+        if k:  # the next string: the machine cuts the thread at the end of the last one's tail
+            xy.append(xy[-1][-1:])
+            kinds.append(np.array([StitchKind.TRIM]))
+        xy += [lace[:1], lace]
+        kinds += [np.array([StitchKind.JUMP]), np.full(len(lace), StitchKind.STITCH)]
+        laces.append(lace)
+    lace = np.vstack(laces)
+    progress("stitches", 0.1, f"{len(lace)} lacing stitches in {len(laces)} string(s)")
     here = lace[-1]
     xy.append(here[None])
     kinds.append(np.array([StitchKind.COLOR_CHANGE]))
-    block_start = len(lace) + 2
+    block_start = sum(len(x) for x in xy)
 
     shapes = [tunnel_points(t, params.tunnel, False) for t in tunnels]
     ends = np.stack(
@@ -663,6 +702,7 @@ def build_stitch_plan(
     starts = np.array([0, block_start], dtype=np.int64)
     figures = plan_figures(all_xy, all_kinds, starts, sp)
     figures["tunnels"] = len(tunnels)
+    figures["strings"] = len(laces)
     figures["lacing_stitches_in_skirts"] = int(in_skirt_boxes(lace, tunnels, params.tunnel).sum())
     progress(
         "stitches", 1.0, f"{figures['stitches']} stitches, {figures['embroidery_minutes']} min"

@@ -40,7 +40,7 @@ import pyembroidery
 from pyembroidery import EmbPattern, EmbThread
 
 from ..params import Hoop
-from ..stitches import StitchKind, StitchPlan
+from ..stitches import StitchKind, StitchPlan, lacing_float_ends
 from .decode import Decoded, decode_dst, decode_exp, decode_jef
 from .errors import FormatRefused, VerificationError
 from .laser import check_in_hoop
@@ -166,11 +166,22 @@ def _encode(writer: object, pattern: EmbPattern) -> bytes:
 
 
 def lacing_float_jumps(plan: StitchPlan, max_move_units: int) -> np.ndarray:
-    """(f,) int64: jump records each lacing float needs at ``max_move_units``."""
+    """(f,) int64: jump records each lacing float needs at ``max_move_units`` (moves between strings are no float)."""
     units = plan_units(plan)
-    lace = units[: plan.block_starts[1]][plan.kinds[: plan.block_starts[1]] == StitchKind.STITCH]
-    steps = np.abs(np.diff(lace, axis=0)).max(axis=1) if len(lace) > 1 else np.zeros(0, np.int64)
+    k = lacing_float_ends(plan.kinds, plan.block_starts)
+    steps = np.abs(units[k] - units[k - 1]).max(axis=1) if len(k) else np.zeros(0, np.int64)
     return np.maximum(np.ceil(steps / max_move_units).astype(np.int64) - 1, 0)
+
+
+def string_starts(plan: StitchPlan) -> np.ndarray:
+    """(s - 1,) int64: for each string after the first, the index of its first lacing penetration.
+
+    A plan's lacing block has a trim only where one string ends and the next begins.
+    """
+    b1 = int(plan.block_starts[1])
+    kinds = plan.kinds[:b1]
+    before = np.cumsum(kinds == StitchKind.STITCH)
+    return before[np.flatnonzero(kinds == StitchKind.TRIM)].astype(np.int64)
 
 
 def refusal(spec: FormatSpec, plan: StitchPlan) -> str | None:
@@ -217,8 +228,8 @@ def verify(decoded: Decoded, plan: StitchPlan, spec: FormatSpec, hoop: Hoop) -> 
     Checks: every delta within the format's limit; the penetrations exactly
     where the plan puts them (0.1 mm grid, same order); exactly one colour
     change, between the lacing and the tunnels; no trim, stated or implied
-    (a jump run the machine reads as a trim), between the first and the last
-    lacing penetration; every position inside the hoop; the design's bounding
+    (a jump run the machine reads as a trim), inside a lacing string, and one
+    between two strings (:func:`_lacing_cut_problems`); every position inside the hoop; the design's bounding
     box centred on the hoop centre.
 
     Raises
@@ -251,19 +262,7 @@ def verify(decoded: Decoded, plan: StitchPlan, spec: FormatSpec, hoop: Hoop) -> 
     elif len(st_idx) > n_lace and not (st_idx[n_lace - 1] < ccs[0] < st_idx[n_lace]):
         problems.append("the colour change is not between the lacing and the tunnels")
     if n_lace >= 2 and len(st_idx) >= n_lace:
-        lo, hi = int(st_idx[0]), int(st_idx[n_lace - 1])
-        trims = int((k[lo:hi] == StitchKind.TRIM).sum())
-        if trims:
-            problems.append(f"{trims} trims inside the lacing block")
-        for start, count, travel in _jump_runs(k, d, lo, hi):
-            if spec.trim_jump_run is not None and count >= spec.trim_jump_run:
-                problems.append(
-                    f"{count} jumps in a row at record {start} inside the lacing (read as a trim)"
-                )
-            if spec.trim_jump_units is not None and travel > spec.trim_jump_units:
-                problems.append(
-                    f"a {travel / 10:.1f} mm jump at record {start} inside the lacing (read as a trim)"
-                )
+        problems += _lacing_cut_problems(k, d, st_idx[:n_lace], string_starts(plan), spec)
     pos = xy[moving]
     half = np.array([hoop.width_mm, hoop.height_mm]) * 5.0
     if len(pos) and np.any(np.abs(pos) > half):
@@ -284,6 +283,39 @@ def verify(decoded: Decoded, plan: StitchPlan, spec: FormatSpec, hoop: Hoop) -> 
             "The file was not written. This is a defect of the export; report it with the design.",
         )
     return file_figures(decoded, spec)
+
+
+def _lacing_cut_problems(
+    k: np.ndarray, d: np.ndarray, lace_idx: np.ndarray, starts: np.ndarray, spec: FormatSpec
+) -> list[str]:
+    """Trims, stated or implied, inside a string of the lacing, and string ends without their trim.
+
+    Between two consecutive lacing penetrations of one string there must be
+    no trim record and no jump run the format's machines read as a trim;
+    between the last penetration of a string and the first of the next
+    (``starts``: index of that first penetration) there must be a trim.
+    """
+    problems = []
+    between = set(starts.tolist())
+    for m in range(1, len(lace_idx)):
+        lo, hi = int(lace_idx[m - 1]), int(lace_idx[m])
+        trims = int((k[lo:hi] == StitchKind.TRIM).sum())
+        implied = [
+            (start, count, travel) for start, count, travel in _jump_runs(k, d, lo, hi)
+            if (spec.trim_jump_run is not None and count >= spec.trim_jump_run)
+            or (spec.trim_jump_units is not None and travel > spec.trim_jump_units)
+        ]
+        if m in between:
+            if not trims and not implied:
+                problems.append(f"no trim between two strings before lacing penetration {m}")
+            continue
+        if trims:
+            problems.append(f"{trims} trims inside a lacing string before lacing penetration {m}")
+        for start, count, travel in implied:
+            problems.append(
+                f"a jump run of {count} records ({travel / 10:.1f} mm) at record {start} inside the lacing (read as a trim)"
+            )
+    return problems
 
 
 def _dst_header_problems(header: dict, pos: np.ndarray) -> list[str]:

@@ -27,7 +27,7 @@ from reportlab.platypus import (
     TableStyle,
 )
 
-from ..fabrication import COLOUR_STOP_INSTRUCTION, StepContext, physical_steps
+from ..fabrication import COLOUR_STOP_INSTRUCTION, TAIL_MM, StepContext, physical_steps
 from ..params import Hoop, Material
 from .laserdoc import settings_note
 
@@ -42,9 +42,6 @@ def fabrication_steps(
 
 THREAD_SPARE = 0.2
 """Extra thread to have on the spool beyond what the design uses (rethreading, the pull)."""
-
-TAIL_MM = 100.0
-"""The lacing string's tail left at each end (the colour stop's 10 cm)."""
 
 LABELS: dict[str, tuple[str, str]] = {
     "object_max_dim_mm": ("Object size (largest dimension)", "mm"),

@@ -83,6 +83,7 @@ VERTEX_TUNNEL = 1
 VERTEX_SKIRT = 2
 VERTEX_DETOUR = 3
 VERTEX_OPENING = 4
+VERTEX_TAIL = 5
 
 TRANSIT = -1
 """Area of a run of the lacing that joins two areas."""
@@ -108,7 +109,8 @@ class Route:
         tunnel), ``VERTEX_TUNNEL`` (the string under a tunnel, no stitch),
         ``VERTEX_SKIRT`` (stitch routing around skirt boxes) or
         ``VERTEX_DETOUR`` (stitch of a detour) or ``VERTEX_OPENING`` (bend of a
-        path through the opening).
+        path through the opening), ``VERTEX_TAIL`` (stitch of a string's tail,
+        :mod:`embroform.lacing.strings`).
     lacing_area : (k,) int64
         Lacing area of the run from each vertex to the next; ``TRANSIT``
         (-1) on a connection between two areas and at the last vertex.
@@ -151,6 +153,10 @@ class Route:
         Longest seam piece between neighbouring closure points.
     merge_sets_unlaced : int
         Merge sets with at least one point the lacing does not pass.
+    lacing_string : (k,) int64 or None
+        String of each vertex when the lacing is several strings
+        (:func:`embroform.lacing.strings.split_strings`); the polyline's
+        segment between two strings is no thread. None: one string.
     """
 
     lacing_xy: np.ndarray
@@ -183,6 +189,7 @@ class Route:
     seams_laced_fraction: float
     max_laced_gap_mm: float
     merge_sets_unlaced: int
+    lacing_string: np.ndarray | None = None
 
     @property
     def n_tunnels(self) -> int:
@@ -878,6 +885,15 @@ def direction_violations(ms: MergeSets, sign: np.ndarray) -> int:
     return bad
 
 
+def string_parts(rt: Route) -> list[np.ndarray]:
+    """Vertex indices of each string of the lacing, in order (one part for one string)."""
+    k = len(rt.lacing_xy)
+    if rt.lacing_string is None:
+        return [np.arange(k)]
+    cuts = np.flatnonzero(np.diff(rt.lacing_string)) + 1
+    return np.split(np.arange(k), cuts)
+
+
 # ------------------------------------------------------------------ picture
 
 
@@ -890,8 +906,10 @@ def draw_route(rt: Route, layout, title: str = "") -> Canvas:
         p, a, n = rt.tunnel_xy[i], rt.tunnel_along[i], rt.tunnel_across[i]
         box = [p + u * a + w * n for u, w in ((-h, -rt.d_in_mm), (h, -rt.d_in_mm), (h, rt.d_out_mm), (-h, rt.d_out_mm))]
         c.polygon(box, fill=TUNNEL, stroke=TUNNEL, width=0.5)
+    for part in string_parts(rt):
+        if len(part) >= 2:
+            c.polyline(rt.lacing_xy[part], stroke=LACING, width=1.2)
     if len(rt.lacing_xy) >= 2:
-        c.polyline(rt.lacing_xy, stroke=LACING, width=1.2)
         for q in rt.lacing_xy[rt.lacing_stitch]:
             c.dot(q, radius_px=1.2, fill=LACING)
     for q in rt.crossing_xy:

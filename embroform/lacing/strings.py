@@ -1,0 +1,543 @@
+"""Several pull-up strings (paper section 8.2): the lacing split between areas, each with two tails.
+
+The route lays one string through every tunnel. On request
+(``params.strings.mode``) this post-route step cuts it into several strings,
+only where the route passes from one lacing area to the next (never inside an
+area), so each string closes whole areas:
+
+- ``"one"``: the route as it is;
+- ``"areas"``: one string per lacing area; an area with fewer than
+  ``params.strings.min_area_tunnels`` tunnels joins the string before or after
+  it in the lacing order, whichever pulls less, so no string is a stub;
+- ``N``: N strings of consecutive areas whose longest pull is as short as
+  possible (an exact partition of the lacing order).
+
+Where the route is cut, the connection between the two areas (the transit) is
+dropped, and each string gets a *tail* at both ends: from the string's
+outermost stitch beside its first (last) tunnel, a straight float to a
+serpentine of floats on the stabiliser, together at least
+:data:`embroform.fabrication.TAIL_MM` (10 cm) long. A tail lies wholly off
+the sheet (``TAIL_SHEET_MARGIN_MM`` outside the cut), clear of every tunnel's
+skirt box, inside the hoop's field, and its serpentine clear of every other
+float; its straight float may cross other floats (fewest crossings first),
+and those crossings are counted. After washing, the serpentine's holding
+stitches unravel and the tail is free thread to grip.
+
+Pull distance
+-------------
+The pull of a string is the route's figure (docs/route.md) restricted to it:
+its length on the flat design from its first to its last tunnel centre minus
+the length of the same string on the closed object (straight from tunnel to
+tunnel at the merge points' 3D positions, times the scale): the string that
+comes out when its seams close. Dropping the transits between strings drops
+their share of the one-string pull, so the strings' pulls add up to the
+one-string pull less those transits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..errors import StageError
+from ..fabrication import TAIL_MM
+from ..geometry2d import polyline_crossings
+from ..params import Params
+from ..progress import NEVER, CancelToken
+from ..results import freeze
+from .opening import SIMPLIFY_MM, OpeningPaths
+from .route import OPENING_MARGIN_MM, TRANSIT, VERTEX_TAIL, Route, _field
+from .seating import tunnel_footprints
+
+TAIL_SHEET_MARGIN_MM = 1.0
+"""Every tail penetration and float stays this far outside the cut."""
+
+TAIL_PITCH_MM = 2.0
+"""Distance between the rungs of a tail's serpentine."""
+
+TAIL_RUNGS_MM = (12.0, 8.0, 5.0, 3.0)
+"""Rung lengths of a tail's serpentine, tried together (12 mm fits one EXP record; 3 mm fits between rungs)."""
+
+TAIL_CLEAR_MM = 0.6
+"""A tail's serpentine keeps this far from every other float."""
+
+TAIL_REACH_MM = 100.0
+"""Farthest a tail's serpentine may start from the string's end stitch."""
+
+TAIL_FAR_MM = 300.0
+"""Where no serpentine fits within ``TAIL_REACH_MM``, how far it is looked for."""
+
+TAIL_ALONG_STEP_MM = 4.0
+"""Step along a dropped transit at which a tail's serpentine is looked for."""
+
+TAIL_ALONG_REACH_MM = 25.0
+"""Farthest a serpentine may sit from the dropped transit a tail follows."""
+
+EDGE_TOUCH_MM = 0.05
+"""A tail's float may touch the sheet or a skirt box for this length at most (where it leaves a stitch)."""
+
+TAIL_CANDIDATES = 12
+"""Nearest free serpentines to which a way through the opening is sought, per tail."""
+
+TAIL_CROSSING_COST_MM = 5.0
+"""What one crossing of a tail's way with another float costs, in mm of float."""
+
+
+class StringsError(StageError):
+    """The lacing cannot be split into the strings asked for."""
+
+    stage = "route"
+
+
+@dataclass(frozen=True)
+class Strings:
+    """The strings of a lacing, in embroidery (and pull) order.
+
+    Attributes
+    ----------
+    mode : str
+        What was asked (``one``, ``areas`` or the number).
+    areas : tuple of tuple of int
+        The lacing areas each string closes, in lacing order.
+    tunnels : (s,) int64
+        Tunnels each string runs through.
+    pull_mm : (s,) float64
+        Pull distance of each string (module docstring), mm.
+    length_mm : (s,) float64
+        Length of each string on the design, tails included, mm.
+    tail_xy : (s, 2, 2) float64
+        Free end of each string's start and end tail, mm, hoop frame.
+    tail_length_mm : (s, 2) float64
+        Length of each tail from the string's end stitch to its free end, mm.
+    tail_patch : (s, 2) int64
+        Patch of the cut contour nearest each tail's free end.
+    tail_crossings : int
+        Crossings of the tails' straight floats with other floats.
+    tails_short : int
+        Tails that found no room for their full length off the sheet (0 expected).
+    one_string_pull_mm : float
+        The route's pull distance as one string.
+    """
+
+    mode: str
+    areas: tuple[tuple[int, ...], ...]
+    tunnels: np.ndarray
+    pull_mm: np.ndarray
+    length_mm: np.ndarray
+    tail_xy: np.ndarray
+    tail_length_mm: np.ndarray
+    tail_patch: np.ndarray
+    tail_crossings: int
+    tails_short: int
+    one_string_pull_mm: float
+
+    @property
+    def n_strings(self) -> int:
+        return len(self.areas)
+
+
+# ------------------------------------------------------------------ grouping
+
+
+def _area_spans(route: Route) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
+    """The areas in lacing order: each one's number, first and last tunnel-centre vertex, tunnels."""
+    centres = np.flatnonzero(route.lacing_tunnel >= 0)
+    area = np.asarray(route.lacing_area)[centres]
+    starts = np.flatnonzero(np.r_[True, area[1:] != area[:-1]])
+    ends = np.r_[starts[1:] - 1, len(centres) - 1]
+    return [int(a) for a in area[starts]], centres[starts], centres[ends], ends - starts + 1
+
+
+def _pull_table(route: Route, point_xyz: np.ndarray, scale: float):
+    """A function ``pull(i, j)``: pull of the string from centre vertex ``i`` to centre vertex ``j``."""
+    xy = np.asarray(route.lacing_xy)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    centres = np.flatnonzero(route.lacing_tunnel >= 0)
+    x3 = np.asarray(point_xyz)[route.lacing_tunnel[centres]] * scale
+    chain = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(x3, axis=0), axis=1))])
+    rank = {int(c): k for k, c in enumerate(centres)}
+
+    def pull(i: int, j: int) -> float:
+        return max(0.0, float(arc[j] - arc[i]) - float(chain[rank[j]] - chain[rank[i]]))
+
+    return pull
+
+
+def _balanced_groups(costs, n_areas: int, n: int) -> list[list[int]]:
+    """Split areas ``0..n_areas-1`` into ``n`` consecutive groups minimising the longest pull.
+
+    ``costs(i, j)`` is the pull of the group of areas ``i..j`` (inclusive).
+    """
+    inf = math.inf
+    best = np.full((n + 1, n_areas + 1), inf)
+    cut = np.zeros((n + 1, n_areas + 1), np.int64)
+    best[0, 0] = 0.0
+    for g in range(1, n + 1):
+        for j in range(g, n_areas + 1):
+            for i in range(g - 1, j):
+                v = max(best[g - 1, i], costs(i, j - 1))
+                if v < best[g, j]:
+                    best[g, j], cut[g, j] = v, i
+    groups, j = [], n_areas
+    for g in range(n, 0, -1):
+        i = int(cut[g, j])
+        groups.append(list(range(i, j)))
+        j = i
+    return groups[::-1]
+
+
+def _area_groups(mode: str | int, tunnels: np.ndarray, costs, min_tunnels: int) -> list[list[int]]:
+    """Positions (in lacing order) of the areas of each string."""
+    a = len(tunnels)
+    if mode == "one":
+        return [list(range(a))]
+    if mode == "areas":
+        return _join_small([[i] for i in range(a)], tunnels, costs, min_tunnels)
+    if int(mode) > a:
+        raise StringsError(
+            f"--strings {mode} asks for more strings than the lacing has areas ({a}); a string is "
+            "never split inside an area.",
+            f"Use at most --strings {a}, or --strings areas.",
+        )
+    return _balanced_groups(costs, a, int(mode))
+
+
+def _join_small(groups: list[list[int]], tunnels: np.ndarray, costs, min_tunnels: int) -> list[list[int]]:
+    """Join every group with fewer than ``min_tunnels`` tunnels to the neighbour that pulls less.
+
+    The smallest group is joined first; ``costs(i, j)`` is the pull of areas ``i..j``.
+    """
+    while len(groups) > 1:
+        size = [int(tunnels[g].sum()) for g in groups]
+        small = [k for k in range(len(groups)) if size[k] < min_tunnels]
+        if not small:
+            break
+        k = min(small, key=lambda k: size[k])
+        sides = [s for s in (k - 1, k + 1) if 0 <= s < len(groups)]
+        s = min(sides, key=lambda s: costs(groups[s][0], groups[s][-1]))
+        lo, hi = min(k, s), max(k, s)
+        groups[lo:hi + 1] = [groups[lo] + groups[hi]]
+    return groups
+
+
+# ------------------------------------------------------------------ tails
+
+
+def _serpentine(rung: float, length: float) -> np.ndarray:
+    """(2n, 2) float64: a serpentine of ``rung`` mm rungs, ``TAIL_PITCH_MM`` apart, in its frame.
+
+    ``u`` (column 0) grows away from the string, ``v`` (column 1) across;
+    the thread along it is at least ``length`` mm.
+    """
+    n = max(1, math.ceil((length + TAIL_PITCH_MM) / (rung + TAIL_PITCH_MM)))
+    pts = []
+    for k in range(n):
+        lo, hi = (-rung / 2, rung / 2) if k % 2 == 0 else (rung / 2, -rung / 2)
+        pts += [(k * TAIL_PITCH_MM, lo), (k * TAIL_PITCH_MM, hi)]
+    return np.asarray(pts, np.float64)
+
+
+class _Room:
+    """Where tails may go: off the sheet, out of the skirt boxes, inside the field, clear of floats.
+
+    ``opening`` (:class:`embroform.lacing.opening.OpeningPaths`) finds each
+    tail's way from the string's end stitch out to its serpentine.
+    """
+
+    def __init__(self, sheet, boxes, field, opening, floats: list[np.ndarray]) -> None:
+        import shapely
+
+        self.keep_off = shapely.union_all([sheet.buffer(TAIL_SHEET_MARGIN_MM), *boxes])
+        self.sheet_and_boxes = shapely.union_all([sheet, *boxes])
+        for g in (self.keep_off, self.sheet_and_boxes, field):
+            shapely.prepare(g)
+        self.field = field
+        self.opening = opening
+        self.floats = [np.asarray(f, np.float64) for f in floats if len(f) >= 2]
+        self.taken: list = []
+
+    def _obstacles(self):
+        import shapely
+
+        segs = np.concatenate([np.stack([f[:-1], f[1:]], axis=1) for f in self.floats])
+        return shapely.STRtree([*shapely.linestrings(segs), *self.taken])
+
+    def _places(self, end: np.ndarray, length: float, tree, reach: float) -> list[tuple[float, np.ndarray, object]]:
+        """Free serpentines up to ``reach`` from ``end``: per rung length and direction the nearest.
+
+        Each as (distance, points, hull), nearest first.
+        """
+        import shapely
+
+        out = []
+        dists = np.arange(0.5, reach, max(1.0, reach / 100.0))
+        for rung in TAIL_RUNGS_MM:
+            local = _serpentine(rung, length)
+            depth = float(local[:, 0].max())
+            box = np.array([[0.0, -rung / 2], [depth, -rung / 2], [depth, rung / 2], [0.0, rung / 2], [0.0, -rung / 2]])
+            for th in np.radians(np.arange(0.0, 360.0, 11.25)):
+                u = np.array([math.cos(th), math.sin(th)])
+                v = np.array([-u[1], u[0]])
+
+                def place(q: np.ndarray) -> np.ndarray:
+                    return end + (q[None, :, :1] + dists[:, None, None]) * u + q[None, :, 1:] * v
+
+                pts, hulls = place(local), shapely.polygons(place(box))
+                ok = shapely.contains(self.field, hulls) & ~shapely.intersects(self.keep_off, hulls)
+                ok[tree.query(hulls, predicate="dwithin", distance=TAIL_CLEAR_MM)[0]] = False
+                if ok.any():
+                    k = int(np.argmax(ok))
+                    out.append((float(np.hypot(*(pts[k, 0] - end))), pts[k], hulls[k]))
+        out.sort(key=lambda c: c[0])
+        return out
+
+    def tail(self, end: np.ndarray, length: float, cancel: CancelToken) -> tuple[np.ndarray, int] | None:
+        """The cheapest tail from ``end``: its points after ``end`` and its way's crossings (None: no room).
+
+        Cheapest: the shortest way through the opening to a free serpentine,
+        each crossing of it with another float counting ``TAIL_CROSSING_COST_MM``.
+        """
+        import shapely
+
+        tree = self._obstacles()
+        best, best_cost, best_hull = None, math.inf, None
+        places = self._places(end, length, tree, TAIL_REACH_MM) or self._places(end, length, tree, TAIL_FAR_MM)
+        for dist, pts, hull in places[:TAIL_CANDIDATES]:
+            if dist >= best_cost:
+                break
+            cancel.check()
+            bends = self.opening.path(end, pts[0], cancel)
+            if bends is None:
+                continue
+            way = np.vstack([end, *bends, pts[0]])
+            crossings = len(tree.query(shapely.linestrings(way), predicate="crosses"))
+            cost = _length(way) + TAIL_CROSSING_COST_MM * crossings
+            if cost < best_cost:
+                best, best_cost, best_hull = (np.vstack([*bends, pts]).reshape(-1, 2), crossings), cost, hull
+        return self._take(end, best, best_hull)
+
+    def _take(self, end: np.ndarray, best, hull):
+        if best is not None:
+            self.floats.append(np.vstack([end, best[0]]))
+            self.taken.append(hull)
+        return best
+
+    def along(self, way: np.ndarray, length: float, cancel: CancelToken) -> tuple[np.ndarray, int] | None:
+        """A tail that follows ``way`` (the dropped transit, from the string's end stitch on) to a free serpentine.
+
+        The serpentine sits a straight float away from a point of ``way``
+        (tried every ``TAIL_ALONG_STEP_MM``, nearest first); the tail runs
+        along ``way`` to that point, so it crosses only what the transit
+        crossed. None if no point of ``way`` has a serpentine near it.
+        """
+        import shapely
+
+        tree = self._obstacles()
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(way, axis=0).T))])
+        for t in np.arange(0.0, arc[-1], TAIL_ALONG_STEP_MM):
+            cancel.check()
+            k = int(np.searchsorted(arc, t, side="right")) - 1
+            k = min(k, len(way) - 2)
+            f = (t - arc[k]) / max(arc[k + 1] - arc[k], 1e-12)
+            at = way[k] + f * (way[k + 1] - way[k])
+            lead = np.vstack([way[1:k + 1], at]) if t > 0 else np.zeros((0, 2))
+            for dist, pts, hull in self._places(at, length, tree, TAIL_ALONG_REACH_MM):
+                conn = shapely.linestrings(np.vstack([at, pts[0]]))
+                if shapely.length(shapely.intersection(conn, self.sheet_and_boxes)) >= EDGE_TOUCH_MM:
+                    continue
+                crossings = len(tree.query(conn, predicate="crosses")) + len(
+                    tree.query(shapely.linestrings(np.vstack([way[0], lead])), predicate="crosses")) if len(lead) else \
+                    len(tree.query(conn, predicate="crosses"))
+                return self._take(way[0], (np.vstack([lead, pts]).reshape(-1, 2), crossings), hull)
+        return None
+
+
+# ------------------------------------------------------------------ split
+
+
+def split_strings(
+    route: Route, merge_sets, layout, params: Params, cancel: CancelToken = NEVER
+) -> tuple[Route, Strings]:
+    """The route as the strings ``params.strings.mode`` asks for, and what each string is.
+
+    Parameters
+    ----------
+    route : Route
+        One continuous lacing (the route stage's result).
+    merge_sets : MergeSets
+        The merge points' 3D positions (for the pull distance).
+    layout : Layout
+        The cut contour, its patches and the scale.
+    params : Params
+        ``params.strings``, ``params.tunnel`` and ``params.hoop`` are used.
+
+    Returns
+    -------
+    route : Route
+        With ``"one"`` the route itself; else the strings one after another,
+        ``lacing_string`` giving each vertex's string, their tails' vertices
+        ``VERTEX_TAIL`` stitch points of no area (``TRANSIT``), the transits
+        between strings dropped, and ``lacing_length_mm``,
+        ``pull_distance_mm`` (the sum over the strings) and the crossings
+        of the strings as laid.
+    strings : Strings
+
+    Raises
+    ------
+    StringsError
+        If more strings are asked for than the lacing has areas.
+    """
+    mode = params.strings.mode
+    order, first, last, tunnels = _area_spans(route)
+    pull = _pull_table(route, merge_sets.point_xyz, float(layout.scale_mm_per_unit))
+
+    def costs(i: int, j: int) -> float:
+        return pull(int(first[i]), int(last[j]))
+
+    groups = _area_groups(mode, tunnels, costs, params.strings.min_area_tunnels)
+    one = float(route.pull_distance_mm)
+    if len(groups) == 1 and mode == "one":
+        return route, _one_string(route, order, tunnels, one)
+    return _laid(route, layout, params, groups, order, first, last, tunnels, costs, one, str(mode), cancel)
+
+
+def _one_string(route: Route, order: list[int], tunnels: np.ndarray, one: float) -> Strings:
+    xy = np.asarray(route.lacing_xy)
+    return Strings(
+        mode="one", areas=(tuple(order),), tunnels=freeze(np.array([int(tunnels.sum())])),
+        pull_mm=freeze(np.array([one])), length_mm=freeze(np.array([float(route.lacing_length_mm)])),
+        tail_xy=freeze(np.stack([xy[0], xy[-1]])[None]), tail_length_mm=freeze(np.zeros((1, 2))),
+        tail_patch=freeze(np.full((1, 2), -1, np.int64)), tail_crossings=0, tails_short=0, one_string_pull_mm=one,
+    )
+
+
+def _laid(route, layout, params, groups, order, first, last, tunnels, costs, one, mode, cancel) -> tuple[Route, Strings]:
+    """Cut the route into ``groups`` of areas and give every string its two tails."""
+    import shapely
+    from shapely.geometry import Polygon
+
+    tp = params.tunnel
+    sheet = shapely.make_valid(Polygon(np.asarray(layout.contour_mm)))
+    boxes = list(tunnel_footprints(np.asarray(route.tunnel_xy), np.asarray(route.tunnel_along), tp, tp.skirt_margin_mm))
+    spans = [(int(first[g[0]]) - 1, int(last[g[-1]]) + 1) for g in groups]  # the strings' outer stitches
+    xy = np.asarray(route.lacing_xy)
+    feet = tunnel_footprints(np.asarray(route.tunnel_xy), np.asarray(route.tunnel_along), tp)
+    corners = np.stack([np.asarray(b.exterior.coords)[:4] for b in tunnel_footprints(
+        np.asarray(route.tunnel_xy), np.asarray(route.tunnel_along), tp, tp.skirt_margin_mm + 0.05)])
+    field = _field(sheet, params.hoop)
+    inside_boxes = shapely.union_all(boxes)
+    shapely.prepare(inside_boxes)
+    opening = OpeningPaths(sheet, OPENING_MARGIN_MM + SIMPLIFY_MM, feet, corners,
+                           lambda q: bool(shapely.contains_xy(inside_boxes, q[0], q[1])), field)
+    room = _Room(sheet, boxes, field, opening, [xy[a:b + 1] for a, b in spans])
+    cols = {name: [] for name in ("xy", "stitch", "tunnel", "kind", "area", "string")}
+    tail_xy = np.zeros((len(groups), 2, 2))
+    tail_len = np.zeros((len(groups), 2))
+    crossings = short = 0
+    tails: list[list[np.ndarray]] = [[np.zeros((0, 2)), np.zeros((0, 2))] for _ in spans]
+    ways = {}
+    for s in range(len(spans) - 1):  # the dropped transit between two strings, halved: one half per tail
+        way = xy[spans[s][1]:spans[s + 1][0] + 1]
+        arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(way, axis=0).T))])
+        mid = int(np.searchsorted(arc, arc[-1] / 2))
+        ways[(s, 1)] = way[:max(mid, 1) + 1]
+        ways[(s + 1, 0)] = way[::-1][:max(len(way) - mid, 1) + 1]
+    for s, (a, b) in enumerate(spans):
+        for k, end in enumerate((xy[a], xy[b])):
+            got = room.along(ways[(s, k)], TAIL_MM, cancel) if (s, k) in ways else None
+            got = got or room.tail(end, TAIL_MM, cancel)
+            if got is None:
+                short += 1
+            else:
+                tails[s][k] = got[0]
+                crossings += got[1]
+    for s, ((a, b), (head, foot)) in enumerate(zip(spans, tails, strict=True)):
+        body = slice(a, b + 1)
+        parts = [
+            (head[::-1], np.ones(len(head), bool), np.full(len(head), -1), np.full(len(head), VERTEX_TAIL), np.full(len(head), TRANSIT)),
+            (xy[body], route.lacing_stitch[body], route.lacing_tunnel[body], route.lacing_kind[body], route.lacing_area[body]),
+            (foot, np.ones(len(foot), bool), np.full(len(foot), -1), np.full(len(foot), VERTEX_TAIL), np.full(len(foot), TRANSIT)),
+        ]
+        for p_xy, p_st, p_tu, p_ki, p_ar in parts:
+            cols["xy"].append(np.asarray(p_xy, np.float64).reshape(-1, 2))
+            cols["stitch"].append(np.asarray(p_st, bool))
+            cols["tunnel"].append(np.asarray(p_tu, np.int64))
+            cols["kind"].append(np.asarray(p_ki, np.int64))
+            cols["area"].append(np.asarray(p_ar, np.int64))
+            cols["string"].append(np.full(len(p_xy), s, np.int64))
+        cols["area"][-2] = cols["area"][-2].copy()
+        cols["area"][-2][-1] = TRANSIT  # the run after the string's last stitch is its tail (or nothing)
+        for k, t in enumerate((head, foot)):
+            if len(t):
+                tail_xy[s, k] = t[-1]
+                tail_len[s, k] = float(np.hypot(*np.diff(np.vstack([xy[(a, b)[k]], t]), axis=0).T).sum())
+            else:
+                tail_xy[s, k] = xy[(a, b)[k]]
+    out = {k: np.concatenate(v) for k, v in cols.items()}
+    strings = out["string"]
+    lengths = np.array([_length(out["xy"][strings == s]) for s in range(len(groups))])
+    pulls = np.array([costs(g[0], g[-1]) for g in groups])
+    laid = replace(
+        route,
+        lacing_xy=freeze(out["xy"]), lacing_stitch=freeze(out["stitch"]), lacing_tunnel=freeze(out["tunnel"]),
+        lacing_kind=freeze(out["kind"]), lacing_area=freeze(out["area"]), lacing_string=freeze(strings),
+        lacing_length_mm=float(lengths.sum()), pull_distance_mm=float(pulls.sum()),
+        **_crossings(route, out["xy"], strings, out["kind"]),
+    )
+    info = Strings(
+        mode=mode,
+        areas=tuple(tuple(order[i] for i in g) for g in groups),
+        tunnels=freeze(np.array([int(tunnels[g].sum()) for g in groups], np.int64)),
+        pull_mm=freeze(pulls), length_mm=freeze(lengths), tail_xy=freeze(tail_xy), tail_length_mm=freeze(tail_len),
+        tail_patch=freeze(_nearest_patch(layout, tail_xy.reshape(-1, 2)).reshape(-1, 2)),
+        tail_crossings=int(crossings), tails_short=int(short), one_string_pull_mm=one,
+    )
+    return laid, info
+
+
+def _length(xy: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
+
+
+def _crossings(route: Route, xy: np.ndarray, strings: np.ndarray, kind: np.ndarray) -> dict:
+    """The crossings of the strings as laid, with the route's reason where the route had the crossing."""
+    fake = np.flatnonzero(strings[1:] != strings[:-1])
+    tail = (kind[:-1] == VERTEX_TAIL) | (kind[1:] == VERTEX_TAIL)
+    old = np.asarray(route.crossing_xy).reshape(-1, 2)
+    where, why = [], []
+    for i, j, at in polyline_crossings(xy) if len(xy) >= 4 else []:
+        if i in fake or j in fake:
+            continue
+        where.append(at)
+        if tail[i] or tail[j]:
+            why.append("a string's tail crosses the lacing")
+            continue
+        near = np.flatnonzero(np.hypot(*(old - at).T) < 1e-6) if len(old) else []
+        why.append(route.crossing_reason[int(near[0])] if len(near) else "between lacing of different areas")
+    return {"crossing_xy": freeze(np.asarray(where, np.float64).reshape(-1, 2)), "crossing_reason": tuple(why)}
+
+
+def _nearest_patch(layout, points: np.ndarray) -> np.ndarray:
+    """(k,) int64: the patch owning the contour edge nearest each point."""
+    c = np.asarray(layout.contour_mm)
+    a, b = c, np.roll(c, -1, axis=0)
+    d = b - a
+    out = np.empty(len(points), np.int64)
+    for k, q in enumerate(points):
+        t = np.clip(((q - a) * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-12), 0.0, 1.0)
+        out[k] = int(np.asarray(layout.contour_patch)[int(np.argmin(np.hypot(*(a + t[:, None] * d - q).T)))])
+    return out
+
+
+def where_words(layout, point: np.ndarray, patch: int) -> str:
+    """Where a tail's free end is, for the operator: the side of the design and the nearest patch."""
+    x0, y0 = np.asarray(layout.contour_mm).min(axis=0)
+    x1, y1 = np.asarray(layout.contour_mm).max(axis=0)
+    fx = (point[0] - x0) / max(x1 - x0, 1e-9)
+    fy = (point[1] - y0) / max(y1 - y0, 1e-9)
+    row = "top" if fy > 2 / 3 else "bottom" if fy < 1 / 3 else ""
+    col = "right" if fx > 2 / 3 else "left" if fx < 1 / 3 else ""
+    side = f"{row} {col}".strip() or "middle"
+    return f"{side}, near patch {patch}" if patch >= 0 else side
