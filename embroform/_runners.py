@@ -236,10 +236,14 @@ def _run_areas(ctx: RunContext) -> list[Path]:
 
 
 def _run_route(ctx: RunContext) -> list[Path]:
-    from .lacing.route import draw_route, route
+    from .lacing.route import route
+    from .lacing.strings import draw_strings, split_strings, string_metrics
 
-    rt = route(ctx.results["areas"], ctx.results["points"], ctx.results["layout"], ctx.params, progress=ctx.sub_progress("route"), cancel=ctx.cancel)
+    layout = ctx.results["layout"]
+    rt = route(ctx.results["areas"], ctx.results["points"], layout, ctx.params, progress=ctx.sub_progress("route"), cancel=ctx.cancel)
+    rt, strings = split_strings(rt, ctx.results["points"], layout, ctx.params, cancel=ctx.cancel)
     ctx.results["route"] = rt
+    ctx.results["strings"] = strings
     ctx.metrics.update(
         {
             "tunnels": rt.n_tunnels,
@@ -260,8 +264,10 @@ def _run_route(ctx: RunContext) -> list[Path]:
             "merge_sets_unlaced": rt.merge_sets_unlaced,
         }
     )
+    ctx.metrics.update(string_metrics(strings, layout))
     files = save_result(rt, ctx.out_dir, "route")
-    files += write_picture(ctx, draw_route(rt, ctx.results["layout"]), "route")
+    files += save_result(strings, ctx.out_dir, "strings")
+    files += write_picture(ctx, draw_strings(rt, strings, layout), "route")
     return files
 
 
@@ -294,7 +300,7 @@ def _run_export(ctx: RunContext) -> list[Path]:
         progress=ctx.sub_progress("export"), cancel=ctx.cancel,
     )
     ctx.metrics.update(mf.figures)
-    ctx.metrics.update(figures_from_files(ctx.out_dir, ctx.results["route"], mf.figures["recentre_mm"]))
+    ctx.metrics.update(figures_from_files(ctx.out_dir, ctx.results["route"], mf.figures["recentre_mm"], ctx.results["strings"]))
     files = list(mf.paths)
     files += write_picture(ctx, draw_stitch_plan(mf.plan, mf.rings[-1]), "stitches")
     pictures = [(title, ctx.out_dir / f"{name}.png") for title, name in REPORT_PICTURES if (ctx.out_dir / f"{name}.png").exists()]

@@ -43,11 +43,31 @@ class StepKind(StrEnum):
 
 @dataclass(frozen=True)
 class StepContext:
-    """What a step's texts are written from: the job's material, hoop and colour stop."""
+    """What a step's texts are written from: the job's material, hoop, colour stop and pull-up strings."""
 
     material: Material
     hoop: Hoop
     colour_stop: str = COLOUR_STOP_INSTRUCTION
+    strings: tuple[str, ...] = ()
+    """With several pull-up strings, one line per string in pull order (:func:`string_lines`); empty for one."""
+
+
+def string_lines(string_list: Any) -> tuple[str, ...]:
+    """Each pull-up string in pull order, with where its two tails are, from ``metrics.json``'s ``string_list``.
+
+    Empty for a lacing of one string (its tails are the colour stop's and the start's).
+    """
+    rows = list(string_list or ())
+    if len(rows) < 2:
+        return ()
+    out = []
+    for r in rows:
+        tails = {t["end"]: t["where"] for t in r.get("tails", ())}
+        areas = ", ".join(str(a) for a in r["areas"])
+        out.append(f"string {r['string']} (lacing area{'s' if len(r['areas']) > 1 else ''} {areas}, "
+                   f"{r['tunnels']} tunnels, about {r['pull_distance_mm'] / 10:.0f} cm to pull): tails at the "
+                   f"{tails.get('start', '?')} and at the {tails.get('end', '?')}")
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -180,6 +200,9 @@ def _embroider(ctx: StepContext):
             "Switch off the machine's automatic cutting of jump stitches and its securing "
             "stitches at jumps, so every lacing float stays one uncut thread.",
             "Embroider colour 1, the lacing (purple), from design.exp.",
+            *((f"The lacing is {len(ctx.strings)} pull-up strings: the machine trims the thread at the end "
+               "of each string's tail (the trims of the file, not jump-stitch cutting) and starts the next "
+               "string at its tail.",) if ctx.strings else ()),
             f"At the colour stop: {ctx.colour_stop}",
             "Embroider colour 2, the tunnels (red).",
         ),
@@ -199,9 +222,21 @@ def _wash(ctx: StepContext):
             "Soak and rinse in lukewarm water until both stabiliser layers and the water-soluble "
             "lacing bobbin thread are gone (or cut the lacing bobbin thread once and pull it out).",
             "Dry flat.",
-            "Pull the lacing string by its tail to form the object; pull long seams segment by segment.",
+            *(_pull_lines(ctx.strings) or (
+                "Pull the lacing string by its tail to form the object; pull long seams segment by segment.",)),
         ),
         (("Water", "lukewarm"),),
+    )
+
+
+def _pull_lines(strings: tuple[str, ...]) -> tuple[str, ...]:
+    """The wash step's pull-up lines for several strings, one per string in pull order."""
+    if not strings:
+        return ()
+    return (
+        f"Pull up the object string by string, in this order; each string has a {TAIL_MM / 10:g} cm tail at "
+        "both ends (purple, off the sheet): hold one tail and pull the other until that string's seams close.",
+        *(f"{line[0].upper()}{line[1:]}." for line in strings),
     )
 
 

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import shapely
 import shapely.geometry as sg
+import shapely.ops
 
 from ..geometry2d import polyline_crossings
 from ..lacing.route import TRANSIT
@@ -55,6 +56,22 @@ def lacing_from_exp(data: bytes) -> np.ndarray:
     DecodeError
         If the file does not decode, or has not exactly one colour change.
     """
+    return np.vstack(strings_from_exp(data))
+
+
+def strings_from_exp(data: bytes) -> list[np.ndarray]:
+    """Each pull-up string's needle penetrations ((p_i, 2) float64, mm, hoop frame) in an EXP file.
+
+    The lacing block runs up to the one colour change; a trim record in it
+    ends one string and the next begins at the following penetration
+    (docs/machine-files.md).
+
+    Raises
+    ------
+    DecodeError
+        If the file does not decode, has not exactly one colour change, or
+        a string has fewer than two penetrations.
+    """
     dec = decode_exp(data)
     stops = np.flatnonzero(dec.kinds == StitchKind.COLOR_CHANGE)
     if len(stops) != 1:
@@ -62,8 +79,18 @@ def lacing_from_exp(data: bytes) -> np.ndarray:
             f"design.exp has {len(stops)} colour changes; the lacing ends at the one colour change.",
             "Measure a design written by this project's export (lacing, colour stop, tunnels).",
         )
-    head = slice(0, int(stops[0]))
-    return dec.xy[head][dec.kinds[head] == StitchKind.STITCH].astype(np.float64) / 10.0
+    kinds, xy = dec.kinds[: int(stops[0])], dec.xy[: int(stops[0])].astype(np.float64) / 10.0
+    out = []
+    for part in np.split(np.arange(len(kinds)), np.flatnonzero(kinds == StitchKind.TRIM)):
+        pen = xy[part][kinds[part] == StitchKind.STITCH]
+        if len(pen):
+            out.append(pen)
+    if not out or min(len(p) for p in out) < 2:
+        raise DecodeError(
+            "design.exp has a lacing string with fewer than two penetrations.",
+            "Measure a design written by this project's export (lacing strings, colour stop, tunnels).",
+        )
+    return out
 
 
 _WORD = re.compile(r"([GMXYSF])(-?\d+(?:\.\d*)?)")
@@ -150,6 +177,7 @@ def lacing_figures(
     sheet: sg.Polygon | sg.MultiPolygon,
     n_tunnels: int,
     float_area: np.ndarray | None = None,
+    string_starts: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """The figures of a lacing (module docstring) and where its string lies on the sheet.
 
@@ -163,6 +191,10 @@ def lacing_figures(
     float_area : (p - 1,) int, optional
         Area of each float (:func:`float_areas`); without it every float is
         one of ``TRANSIT``.
+    string_starts : (s - 1,) int, optional
+        With several strings (``penetrations`` one string after another),
+        the index of each later string's first penetration: the step from
+        the string before is no thread and counts nowhere.
 
     Returns
     -------
@@ -178,6 +210,9 @@ def lacing_figures(
     if area.shape != (n_float,):
         raise ValueError(f"float_area has shape {area.shape}, expected ({n_float},)")
     seg = np.linalg.norm(np.diff(pen, axis=0), axis=1) if n_float else np.zeros(0)
+    thread = np.ones(n_float, bool)
+    thread[np.asarray([] if string_starts is None else string_starts, np.int64) - 1] = False
+    seg = np.where(thread, seg, 0.0)
     total = float(seg.sum())
     if not sheet.is_valid:  # a contour whose boundary touches itself
         sheet = shapely.make_valid(sheet)
@@ -193,9 +228,9 @@ def lacing_figures(
             parts[k] = g
     deep = sheet.buffer(-INSIDE_MM)
     in_sheet = int(shapely.contains_xy(deep, pen[:, 0], pen[:, 1]).sum()) if len(pen) else 0
-    cross = polyline_crossings(pen) if len(pen) >= 4 else []
+    cross = [c for c in (polyline_crossings(pen) if len(pen) >= 4 else []) if thread[c[0]] and thread[c[1]]]
     in_areas = sum(1 for i, j, _ in cross if area[i] != TRANSIT and area[i] == area[j])
-    transit = area == TRANSIT
+    transit = (area == TRANSIT) & thread
     by_area: dict[str, float] = {}
     for a in np.unique(area[(~transit) & (on_sheet > 0)]):
         by_area[str(int(a))] = round(float(on_sheet[area == a].sum()), 3)
@@ -217,7 +252,61 @@ def lacing_figures(
     }
 
 
-def figures_from_files(out_dir: str | Path, route: Any, shift_mm: np.ndarray) -> dict[str, Any]:
+def string_figures(
+    strings: list[np.ndarray], sheet: sg.Polygon | sg.MultiPolygon, centres: list[np.ndarray], closed_mm: np.ndarray
+) -> list[dict[str, Any]]:
+    """Per pull-up string, its figures read from the files: length, pull distance and tails.
+
+    Parameters
+    ----------
+    strings : list of (p_i, 2) float
+        Each string's penetrations (:func:`strings_from_exp`).
+    sheet : shapely Polygon or MultiPolygon
+        Inside the cut contour.
+    centres : list of (t_i, 2) float
+        Each string's tunnel centres, in lacing order, in the files' frame
+        (from the route; the files place the tunnels but do not say which
+        string runs through which).
+    closed_mm : (s,) float
+        Each string's length on the closed object between its first and
+        last tunnel (from the route and the 3D merge points).
+
+    Returns
+    -------
+    list of dict
+        ``string`` (1, 2, ...), ``length_mm``; ``pull_distance_mm``: the
+        string's length along the file's penetrations between the points
+        nearest its first and last tunnel centre, less ``closed_mm``;
+        ``tail_start_mm``, ``tail_end_mm``: the length from the string's
+        first (last) penetration to there; ``tail_outside_mm``: how far the
+        nearer of its two end penetrations lies outside the cut (negative
+        inside); ``tails_over_sheet_mm``: length of both tails inside the cut.
+    """
+    if len(strings) != len(centres):
+        raise ValueError(f"{len(strings)} strings in the file, {len(centres)} in the route")
+    if not sheet.is_valid:
+        sheet = shapely.make_valid(sheet)
+    edge = sheet.boundary
+    out = []
+    for k, (pen, c) in enumerate(zip(strings, centres, strict=True)):
+        line = sg.LineString(pen)
+        a, b = sorted(line.project(sg.Point(*p)) for p in (c[0], c[-1]))
+        ends = shapely.points(pen[[0, -1]])
+        outside = shapely.distance(edge, ends) * np.where(shapely.contains(sheet, ends), -1.0, 1.0)
+        tails = [shapely.ops.substring(line, 0.0, a), shapely.ops.substring(line, b, line.length)]
+        out.append({
+            "string": k + 1,
+            "length_mm": round(line.length, 3),
+            "pull_distance_mm": round(max(0.0, b - a - float(closed_mm[k])), 3),
+            "tail_start_mm": round(a, 3),
+            "tail_end_mm": round(line.length - b, 3),
+            "tail_outside_mm": round(float(outside.min()), 3),
+            "tails_over_sheet_mm": round(float(sum(t.intersection(sheet).length for t in tails)), 3),
+        })
+    return out
+
+
+def figures_from_files(out_dir: str | Path, route: Any, shift_mm: np.ndarray, strings: Any = None) -> dict[str, Any]:
     """:func:`lacing_figures` of the ``design.exp`` and ``cut.gcode`` written in ``out_dir``.
 
     Parameters
@@ -229,11 +318,25 @@ def figures_from_files(out_dir: str | Path, route: Any, shift_mm: np.ndarray) ->
         ``shift_mm``, the area of each float (:func:`float_areas`).
     shift_mm : (2,) float
         The export's recentring (``recentre_mm``).
+    strings : embroform.lacing.strings.Strings, optional
+        With it, ``strings_in_file`` (strings read from the file) and
+        ``string_figures`` (:func:`string_figures`) are added.
     """
     out = Path(out_dir)
-    pen = lacing_from_exp((out / "design.exp").read_bytes())
+    parts = strings_from_exp((out / "design.exp").read_bytes())
+    pen = np.vstack(parts)
+    starts = np.cumsum([len(p) for p in parts])[:-1]
     sheet = cut_from_gcode((out / "cut.gcode").read_text(encoding="ascii"))
+    shift = np.asarray(shift_mm, float).reshape(1, 2)
     mask = np.asarray(route.lacing_stitch, bool)
-    stitch_xy = np.asarray(route.lacing_xy)[mask] + np.asarray(shift_mm, float).reshape(1, 2)
+    stitch_xy = np.asarray(route.lacing_xy)[mask] + shift
     areas = float_areas(pen, stitch_xy, np.asarray(route.lacing_area)[mask])
-    return lacing_figures(pen, sheet, route.n_tunnels, areas)
+    figures = lacing_figures(pen, sheet, route.n_tunnels, areas, starts)
+    if strings is not None:
+        from ..lacing.route import string_parts
+
+        tunnel = np.asarray(route.lacing_tunnel)
+        centres = [np.asarray(route.lacing_xy)[part[tunnel[part] >= 0]] + shift for part in string_parts(route)]
+        figures["strings_in_file"] = len(parts)
+        figures["string_figures"] = string_figures(parts, sheet, centres, np.asarray(strings.closed_mm))
+    return figures

@@ -27,16 +27,20 @@ from reportlab.platypus import (
     TableStyle,
 )
 
-from ..fabrication import COLOUR_STOP_INSTRUCTION, TAIL_MM, StepContext, physical_steps
+from ..fabrication import COLOUR_STOP_INSTRUCTION, TAIL_MM, StepContext, physical_steps, string_lines
 from ..params import Hoop, Material
 from .laserdoc import settings_note
 
 
 def fabrication_steps(
-    material: Material, hoop: Hoop, colour_stop_instruction: str = COLOUR_STOP_INSTRUCTION
+    material: Material, hoop: Hoop, colour_stop_instruction: str = COLOUR_STOP_INSTRUCTION,
+    strings: tuple[str, ...] = (),
 ) -> list[tuple[str, tuple[str, ...]]]:
-    """The physical steps of the fabrication catalogue as (title, checklist lines)."""
-    ctx = StepContext(material, hoop, colour_stop_instruction)
+    """The physical steps of the fabrication catalogue as (title, checklist lines).
+
+    ``strings``: the pull-up strings in pull order (:func:`embroform.fabrication.string_lines`).
+    """
+    ctx = StepContext(material, hoop, colour_stop_instruction, strings)
     return [(t.title, t.checklist) for t in (s.texts(ctx) for s in physical_steps())]
 
 
@@ -84,7 +88,13 @@ def operator_summary(figures: Mapping[str, Any], material: Material, hoop: Hoop)
             ("Material", f"{material.name}, {material.thickness_mm:g} mm"),
             ("Hoop", f"{hoop.name} ({hoop.width_mm:g} x {hoop.height_mm:g} mm)")]
     lacing = float(figures.get("lacing_length_mm") or 0.0)
-    if lacing:
+    strings = string_lines(figures.get("string_list"))
+    if lacing and strings:
+        rows.append(("Colour 1, lacing: silk top thread", f"at least {_metres(lacing * (1 + THREAD_SPARE))} "
+                     f"({_metres(lacing)} on the design with the tails of its {len(strings)} strings, "
+                     f"{THREAD_SPARE:.0%} spare); removable or water-soluble bobbin"))
+        rows.append(("Pull-up strings, in pull order", "<br/>".join(f"{line[0].upper()}{line[1:]}" for line in strings)))
+    elif lacing:
         need = lacing * (1 + THREAD_SPARE) + 2 * TAIL_MM
         rows.append(("Colour 1, lacing: silk top thread", f"at least {_metres(need)} ({_metres(lacing)} on the "
                      f"design, {THREAD_SPARE:.0%} spare and two {TAIL_MM / 10:g} cm tails); removable or "
@@ -181,7 +191,7 @@ def report_pdf(
     )  # fmt: skip
     styles = getSampleStyleSheet()
     body = styles["BodyText"]
-    steps = fabrication_steps(material, hoop, colour_stop_instruction)
+    steps = fabrication_steps(material, hoop, colour_stop_instruction, string_lines(figures.get("string_list")))
     story: list[Any] = [Paragraph(title, styles["Title"])]
     story += _operator_page(pictures, figures, material, hoop, steps, styles)
 

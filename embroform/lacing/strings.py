@@ -48,7 +48,7 @@ from ..params import Params
 from ..progress import NEVER, CancelToken
 from ..results import freeze
 from .opening import SIMPLIFY_MM, OpeningPaths
-from .route import OPENING_MARGIN_MM, TRANSIT, VERTEX_TAIL, Route, _field
+from .route import OPENING_MARGIN_MM, TRANSIT, VERTEX_TAIL, Route, _field, string_parts
 from .seating import tunnel_footprints
 
 TAIL_SHEET_MARGIN_MM = 1.0
@@ -69,7 +69,10 @@ TAIL_REACH_MM = 100.0
 TAIL_FAR_MM = 300.0
 """Where no serpentine fits within ``TAIL_REACH_MM``, how far it is looked for."""
 
-TAIL_ALONG_STEP_MM = 4.0
+TAIL_DIRECTIONS = 24
+"""Directions from a tail's start in which its serpentine is looked for."""
+
+TAIL_ALONG_STEP_MM = 6.0
 """Step along a dropped transit at which a tail's serpentine is looked for."""
 
 TAIL_ALONG_REACH_MM = 25.0
@@ -119,6 +122,10 @@ class Strings:
         Tails that found no room for their full length off the sheet (0 expected).
     one_string_pull_mm : float
         The route's pull distance as one string.
+    closed_mm : (s,) float64
+        Length of each string on the closed object between its first and
+        last tunnel (straight from tunnel to tunnel), mm: its pull is its
+        length on the design between the same tunnels less this.
     """
 
     mode: str
@@ -132,6 +139,7 @@ class Strings:
     tail_crossings: int
     tails_short: int
     one_string_pull_mm: float
+    closed_mm: np.ndarray
 
     @property
     def n_strings(self) -> int:
@@ -151,7 +159,7 @@ def _area_spans(route: Route) -> tuple[list[int], np.ndarray, np.ndarray, np.nda
 
 
 def _pull_table(route: Route, point_xyz: np.ndarray, scale: float):
-    """A function ``pull(i, j)``: pull of the string from centre vertex ``i`` to centre vertex ``j``."""
+    """A function of two tunnel-centre vertices ``i``, ``j``: the string's (flat, closed) length between them, mm."""
     xy = np.asarray(route.lacing_xy)
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
     centres = np.flatnonzero(route.lacing_tunnel >= 0)
@@ -159,10 +167,10 @@ def _pull_table(route: Route, point_xyz: np.ndarray, scale: float):
     chain = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(x3, axis=0), axis=1))])
     rank = {int(c): k for k, c in enumerate(centres)}
 
-    def pull(i: int, j: int) -> float:
-        return max(0.0, float(arc[j] - arc[i]) - float(chain[rank[j]] - chain[rank[i]]))
+    def lengths(i: int, j: int) -> tuple[float, float]:
+        return float(arc[j] - arc[i]), float(chain[rank[j]] - chain[rank[i]])
 
-    return pull
+    return lengths
 
 
 def _balanced_groups(costs, n_areas: int, n: int) -> list[list[int]]:
@@ -273,23 +281,28 @@ class _Room:
 
         out = []
         dists = np.arange(0.5, reach, max(1.0, reach / 100.0))
+        th = np.radians(np.arange(0.0, 360.0, 360.0 / TAIL_DIRECTIONS))
+        u = np.stack([np.cos(th), np.sin(th)], axis=1)[:, None, None, :]  # (a, 1, 1, 2)
+        v = np.stack([-np.sin(th), np.cos(th)], axis=1)[:, None, None, :]
         for rung in TAIL_RUNGS_MM:
             local = _serpentine(rung, length)
             depth = float(local[:, 0].max())
             box = np.array([[0.0, -rung / 2], [depth, -rung / 2], [depth, rung / 2], [0.0, rung / 2], [0.0, -rung / 2]])
-            for th in np.radians(np.arange(0.0, 360.0, 11.25)):
-                u = np.array([math.cos(th), math.sin(th)])
-                v = np.array([-u[1], u[0]])
 
-                def place(q: np.ndarray) -> np.ndarray:
-                    return end + (q[None, :, :1] + dists[:, None, None]) * u + q[None, :, 1:] * v
+            def place(q: np.ndarray) -> np.ndarray:  # (a, d, len(q), 2)
+                return end + (q[None, None, :, :1] + dists[None, :, None, None]) * u + q[None, None, :, 1:] * v
 
-                pts, hulls = place(local), shapely.polygons(place(box))
-                ok = shapely.contains(self.field, hulls) & ~shapely.intersects(self.keep_off, hulls)
-                ok[tree.query(hulls, predicate="dwithin", distance=TAIL_CLEAR_MM)[0]] = False
-                if ok.any():
-                    k = int(np.argmax(ok))
-                    out.append((float(np.hypot(*(pts[k, 0] - end))), pts[k], hulls[k]))
+            corners = place(box)
+            hulls = shapely.polygons(corners.reshape(-1, 5, 2))
+            ok = shapely.contains(self.field, hulls) & ~shapely.intersects(self.keep_off, hulls)
+            cand = np.flatnonzero(ok)
+            near = tree.query(hulls[cand], predicate="dwithin", distance=TAIL_CLEAR_MM)[0]
+            ok[cand[near]] = False
+            ok = ok.reshape(len(th), len(dists))
+            for a in np.flatnonzero(ok.any(axis=1)):
+                k = int(np.argmax(ok[a]))
+                pts = end + (local[:, :1] + dists[k]) * u[a, 0, 0] + local[:, 1:] * v[a, 0, 0]
+                out.append((float(np.hypot(*(pts[0] - end))), pts, hulls[a * len(dists) + k]))
         out.sort(key=lambda c: c[0])
         return out
 
@@ -379,9 +392,9 @@ def split_strings(
         With ``"one"`` the route itself; else the strings one after another,
         ``lacing_string`` giving each vertex's string, their tails' vertices
         ``VERTEX_TAIL`` stitch points of no area (``TRANSIT``), the transits
-        between strings dropped, and ``lacing_length_mm``,
-        ``pull_distance_mm`` (the sum over the strings) and the crossings
-        of the strings as laid.
+        between strings dropped, ``lacing_length_mm`` the strings' length
+        and the crossings of the strings as laid (``pull_distance_mm`` stays
+        the one-string figure; each string's is in ``Strings.pull_mm``).
     strings : Strings
 
     Raises
@@ -391,59 +404,72 @@ def split_strings(
     """
     mode = params.strings.mode
     order, first, last, tunnels = _area_spans(route)
-    pull = _pull_table(route, merge_sets.point_xyz, float(layout.scale_mm_per_unit))
+    lengths = _pull_table(route, merge_sets.point_xyz, float(layout.scale_mm_per_unit))
+
+    def closed(i: int, j: int) -> float:
+        return lengths(int(first[i]), int(last[j]))[1]
 
     def costs(i: int, j: int) -> float:
-        return pull(int(first[i]), int(last[j]))
+        flat, shut = lengths(int(first[i]), int(last[j]))
+        return max(0.0, flat - shut)
 
     groups = _area_groups(mode, tunnels, costs, params.strings.min_area_tunnels)
     one = float(route.pull_distance_mm)
     if len(groups) == 1 and mode == "one":
-        return route, _one_string(route, order, tunnels, one)
-    return _laid(route, layout, params, groups, order, first, last, tunnels, costs, one, str(mode), cancel)
+        return route, _one_string(route, order, tunnels, one, closed(0, len(order) - 1))
+    spans = [(int(first[g[0]]) - 1, int(last[g[-1]]) + 1) for g in groups]  # the strings' outer stitches
+    laid, tails = _laid(route, layout, params, spans, cancel)
+    return laid, Strings(
+        mode=str(mode),
+        areas=tuple(tuple(order[i] for i in g) for g in groups),
+        tunnels=freeze(np.array([int(tunnels[g].sum()) for g in groups], np.int64)),
+        pull_mm=freeze(np.array([costs(g[0], g[-1]) for g in groups])),
+        length_mm=freeze(np.array([_length(laid.lacing_xy[part]) for part in string_parts(laid)])),
+        one_string_pull_mm=one, closed_mm=freeze(np.array([closed(g[0], g[-1]) for g in groups])), **tails,
+    )
 
 
-def _one_string(route: Route, order: list[int], tunnels: np.ndarray, one: float) -> Strings:
+def _one_string(route: Route, order: list[int], tunnels: np.ndarray, one: float, shut: float) -> Strings:
     xy = np.asarray(route.lacing_xy)
     return Strings(
         mode="one", areas=(tuple(order),), tunnels=freeze(np.array([int(tunnels.sum())])),
         pull_mm=freeze(np.array([one])), length_mm=freeze(np.array([float(route.lacing_length_mm)])),
         tail_xy=freeze(np.stack([xy[0], xy[-1]])[None]), tail_length_mm=freeze(np.zeros((1, 2))),
         tail_patch=freeze(np.full((1, 2), -1, np.int64)), tail_crossings=0, tails_short=0, one_string_pull_mm=one,
+        closed_mm=freeze(np.array([shut])),
     )
 
 
-def _laid(route, layout, params, groups, order, first, last, tunnels, costs, one, mode, cancel) -> tuple[Route, Strings]:
-    """Cut the route into ``groups`` of areas and give every string its two tails."""
+def _laid(route: Route, layout, params: Params, spans: list[tuple[int, int]], cancel: CancelToken) -> tuple[Route, dict]:
+    """Cut the route to the strings' ``spans`` (first and last vertex of each) and give each string its two tails.
+
+    Returns the route of the strings and the tails' fields of :class:`Strings`.
+    """
     import shapely
     from shapely.geometry import Polygon
 
     tp = params.tunnel
-    sheet = shapely.make_valid(Polygon(np.asarray(layout.contour_mm)))
-    boxes = list(tunnel_footprints(np.asarray(route.tunnel_xy), np.asarray(route.tunnel_along), tp, tp.skirt_margin_mm))
-    spans = [(int(first[g[0]]) - 1, int(last[g[-1]]) + 1) for g in groups]  # the strings' outer stitches
     xy = np.asarray(route.lacing_xy)
-    feet = tunnel_footprints(np.asarray(route.tunnel_xy), np.asarray(route.tunnel_along), tp)
-    corners = np.stack([np.asarray(b.exterior.coords)[:4] for b in tunnel_footprints(
-        np.asarray(route.tunnel_xy), np.asarray(route.tunnel_along), tp, tp.skirt_margin_mm + 0.05)])
+    sheet = shapely.make_valid(Polygon(np.asarray(layout.contour_mm)))
+    t_xy, t_along = np.asarray(route.tunnel_xy), np.asarray(route.tunnel_along)
+    boxes = list(tunnel_footprints(t_xy, t_along, tp, tp.skirt_margin_mm))
+    corners = np.stack([np.asarray(b.exterior.coords)[:4] for b in tunnel_footprints(t_xy, t_along, tp, tp.skirt_margin_mm + 0.05)])
     field = _field(sheet, params.hoop)
-    inside_boxes = shapely.union_all(boxes)
-    shapely.prepare(inside_boxes)
-    opening = OpeningPaths(sheet, OPENING_MARGIN_MM + SIMPLIFY_MM, feet, corners,
-                           lambda q: bool(shapely.contains_xy(inside_boxes, q[0], q[1])), field)
+    in_boxes = shapely.union_all(boxes)
+    shapely.prepare(in_boxes)
+    opening = OpeningPaths(sheet, OPENING_MARGIN_MM + SIMPLIFY_MM, tunnel_footprints(t_xy, t_along, tp), corners,
+                           lambda q: bool(shapely.contains_xy(in_boxes, q[0], q[1])), field)
     room = _Room(sheet, boxes, field, opening, [xy[a:b + 1] for a, b in spans])
-    cols = {name: [] for name in ("xy", "stitch", "tunnel", "kind", "area", "string")}
-    tail_xy = np.zeros((len(groups), 2, 2))
-    tail_len = np.zeros((len(groups), 2))
-    crossings = short = 0
+    n = len(spans)
     tails: list[list[np.ndarray]] = [[np.zeros((0, 2)), np.zeros((0, 2))] for _ in spans]
     ways = {}
-    for s in range(len(spans) - 1):  # the dropped transit between two strings, halved: one half per tail
+    for s in range(n - 1):  # the dropped transit between two strings, halved: one half per tail
         way = xy[spans[s][1]:spans[s + 1][0] + 1]
         arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(way, axis=0).T))])
         mid = int(np.searchsorted(arc, arc[-1] / 2))
         ways[(s, 1)] = way[:max(mid, 1) + 1]
         ways[(s + 1, 0)] = way[::-1][:max(len(way) - mid, 1) + 1]
+    crossings = short = 0
     for s, (a, b) in enumerate(spans):
         for k, end in enumerate((xy[a], xy[b])):
             got = room.along(ways[(s, k)], TAIL_MM, cancel) if (s, k) in ways else None
@@ -453,48 +479,44 @@ def _laid(route, layout, params, groups, order, first, last, tunnels, costs, one
             else:
                 tails[s][k] = got[0]
                 crossings += got[1]
+    cols: dict[str, list[np.ndarray]] = {name: [] for name in ("xy", "stitch", "tunnel", "kind", "area", "string")}
+
+    def add(s: int, p_xy, p_st, p_tu, p_ki, p_ar) -> None:
+        for name, v in zip(cols, (np.asarray(p_xy, np.float64).reshape(-1, 2), p_st, p_tu, p_ki, p_ar,
+                                   np.full(len(p_xy), s)), strict=True):
+            cols[name].append(np.asarray(v))
+
+    def add_tail(s: int, t: np.ndarray) -> None:
+        m = len(t)
+        add(s, t, np.ones(m, bool), np.full(m, -1), np.full(m, VERTEX_TAIL), np.full(m, TRANSIT))
+
+    tail_xy = np.zeros((n, 2, 2))
+    tail_len = np.zeros((n, 2))
     for s, ((a, b), (head, foot)) in enumerate(zip(spans, tails, strict=True)):
-        body = slice(a, b + 1)
-        parts = [
-            (head[::-1], np.ones(len(head), bool), np.full(len(head), -1), np.full(len(head), VERTEX_TAIL), np.full(len(head), TRANSIT)),
-            (xy[body], route.lacing_stitch[body], route.lacing_tunnel[body], route.lacing_kind[body], route.lacing_area[body]),
-            (foot, np.ones(len(foot), bool), np.full(len(foot), -1), np.full(len(foot), VERTEX_TAIL), np.full(len(foot), TRANSIT)),
-        ]
-        for p_xy, p_st, p_tu, p_ki, p_ar in parts:
-            cols["xy"].append(np.asarray(p_xy, np.float64).reshape(-1, 2))
-            cols["stitch"].append(np.asarray(p_st, bool))
-            cols["tunnel"].append(np.asarray(p_tu, np.int64))
-            cols["kind"].append(np.asarray(p_ki, np.int64))
-            cols["area"].append(np.asarray(p_ar, np.int64))
-            cols["string"].append(np.full(len(p_xy), s, np.int64))
-        cols["area"][-2] = cols["area"][-2].copy()
-        cols["area"][-2][-1] = TRANSIT  # the run after the string's last stitch is its tail (or nothing)
-        for k, t in enumerate((head, foot)):
-            if len(t):
-                tail_xy[s, k] = t[-1]
-                tail_len[s, k] = float(np.hypot(*np.diff(np.vstack([xy[(a, b)[k]], t]), axis=0).T).sum())
-            else:
-                tail_xy[s, k] = xy[(a, b)[k]]
-    out = {k: np.concatenate(v) for k, v in cols.items()}
-    strings = out["string"]
-    lengths = np.array([_length(out["xy"][strings == s]) for s in range(len(groups))])
-    pulls = np.array([costs(g[0], g[-1]) for g in groups])
+        add_tail(s, head[::-1])
+        area = np.array(route.lacing_area[a:b + 1])
+        area[-1] = TRANSIT  # the run after the string's last stitch is its tail
+        add(s, xy[a:b + 1], route.lacing_stitch[a:b + 1], route.lacing_tunnel[a:b + 1], route.lacing_kind[a:b + 1], area)
+        add_tail(s, foot)
+        for k, (end, t) in enumerate(((xy[a], head), (xy[b], foot))):
+            tail_xy[s, k] = t[-1] if len(t) else end
+            tail_len[s, k] = _length(np.vstack([end, t]))
+    out = {name: np.concatenate(v) for name, v in cols.items()}
+    string = out["string"].astype(np.int64)
+    lengths = [_length(out["xy"][string == s]) for s in range(n)]
     laid = replace(
         route,
-        lacing_xy=freeze(out["xy"]), lacing_stitch=freeze(out["stitch"]), lacing_tunnel=freeze(out["tunnel"]),
-        lacing_kind=freeze(out["kind"]), lacing_area=freeze(out["area"]), lacing_string=freeze(strings),
-        lacing_length_mm=float(lengths.sum()), pull_distance_mm=float(pulls.sum()),
-        **_crossings(route, out["xy"], strings, out["kind"]),
+        lacing_xy=freeze(out["xy"]), lacing_stitch=freeze(out["stitch"].astype(bool)),
+        lacing_tunnel=freeze(out["tunnel"].astype(np.int64)), lacing_kind=freeze(out["kind"].astype(np.int64)),
+        lacing_area=freeze(out["area"].astype(np.int64)), lacing_string=freeze(string),
+        lacing_length_mm=float(sum(lengths)),
+        **_crossings(route, out["xy"], string, out["kind"]),
     )
-    info = Strings(
-        mode=mode,
-        areas=tuple(tuple(order[i] for i in g) for g in groups),
-        tunnels=freeze(np.array([int(tunnels[g].sum()) for g in groups], np.int64)),
-        pull_mm=freeze(pulls), length_mm=freeze(lengths), tail_xy=freeze(tail_xy), tail_length_mm=freeze(tail_len),
-        tail_patch=freeze(_nearest_patch(layout, tail_xy.reshape(-1, 2)).reshape(-1, 2)),
-        tail_crossings=int(crossings), tails_short=int(short), one_string_pull_mm=one,
-    )
-    return laid, info
+    return laid, {
+        "tail_xy": freeze(tail_xy), "tail_length_mm": freeze(tail_len),
+        "tail_patch": freeze(_nearest_patch(layout, tail_xy.reshape(-1, 2)).reshape(-1, 2)),
+        "tail_crossings": int(crossings), "tails_short": int(short),
+    }
 
 
 def _length(xy: np.ndarray) -> float:
@@ -541,3 +563,43 @@ def where_words(layout, point: np.ndarray, patch: int) -> str:
     col = "right" if fx > 2 / 3 else "left" if fx < 1 / 3 else ""
     side = f"{row} {col}".strip() or "middle"
     return f"{side}, near patch {patch}" if patch >= 0 else side
+
+
+def string_metrics(strings: Strings, layout) -> dict:
+    """The strings' figures for ``metrics.json`` (docs/metrics.md, route)."""
+    rows = []
+    for s in range(strings.n_strings):
+        tails = [] if strings.mode == "one" else [
+            {"end": end, "x_mm": round(float(strings.tail_xy[s, k, 0]), 3), "y_mm": round(float(strings.tail_xy[s, k, 1]), 3),
+             "length_mm": round(float(strings.tail_length_mm[s, k]), 3),
+             "where": where_words(layout, strings.tail_xy[s, k], int(strings.tail_patch[s, k]))}
+            for k, end in enumerate(("start", "end"))
+        ]
+        rows.append({"string": s + 1, "areas": list(strings.areas[s]), "tunnels": int(strings.tunnels[s]),
+                     "pull_distance_mm": round(float(strings.pull_mm[s]), 3),
+                     "length_mm": round(float(strings.length_mm[s]), 3), "tails": tails})
+    return {
+        "strings": strings.n_strings,
+        "strings_mode": strings.mode,
+        "string_pull_distance_mm": [r["pull_distance_mm"] for r in rows],
+        "pull_distance_max_mm": round(float(np.max(strings.pull_mm)), 3),
+        "string_list": rows,
+        "string_tail_crossings": strings.tail_crossings,
+        "string_tails_short": strings.tails_short,
+    }
+
+
+def draw_strings(route: Route, strings: Strings, layout):
+    """The route's picture (:func:`embroform.lacing.route.draw_route`) with each tail's free end numbered by its string."""
+    from .route import draw_route
+
+    title = "" if strings.mode == "one" else (
+        f"{strings.n_strings} strings, {route.lacing_length_mm:.0f} mm through {route.n_tunnels} tunnels; "
+        f"longest pull {float(np.max(strings.pull_mm)):.0f} mm")
+    c = draw_route(route, layout, title)
+    if strings.mode != "one":
+        for s in range(strings.n_strings):
+            for k in range(2):
+                c.dot(strings.tail_xy[s, k], radius_px=3.0, fill="#1f77b4")
+                c.label(strings.tail_xy[s, k], str(s + 1), size_px=14, fill="#1f77b4")
+    return c

@@ -8,8 +8,8 @@ import shlex
 import sys
 from pathlib import Path
 
-from embroform.errors import InputError
-from embroform.params import CRITERIA, DEFAULT_CRITERIA, HOOPS, MATERIALS, params_from_recipe
+from embroform.errors import InputError, ParamsError
+from embroform.params import CRITERIA, DEFAULT_CRITERIA, HOOPS, MATERIALS, params_from_recipe, strings_mode
 from embroform.pipeline import STAGES
 from embroform.progress import no_progress
 
@@ -69,7 +69,18 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split-unpackable", action="store_true", help="if the patches cannot be packed without overlap, split the offending patch along the collision and pack again (reports what it split)")
     p.add_argument("-j", "--workers", type=int, default=None, metavar="N", help="processes for the layout annealing (default: one per core, at most 2)")
     p.add_argument("--criteria", default=DEFAULT_CRITERIA, choices=sorted(CRITERIA), help="merge-point criteria of the paper's Figure 13 (default top10-20mm)")
+    p.add_argument("--strings", default="one", type=_strings_arg, metavar="one|areas|N",
+                   help="pull-up strings: one (default, the paper's single string), areas (one per lacing area, "
+                   "small areas joined to a neighbour) or N strings of about equal pull, split between areas; "
+                   "each string has two 10 cm tails off the sheet (docs/route.md)")
     p.add_argument("--set", action="append", default=[], metavar="GROUP.KEY=VALUE", help="override any parameter, e.g. --set layout.anneal_max_iter=500 (repeatable)")
+
+
+def _strings_arg(text: str) -> str:
+    try:
+        return str(strings_mode(text))
+    except ParamsError as exc:
+        raise argparse.ArgumentTypeError(f"{exc.message} {exc.hint}") from exc
 
 
 class _OptionsParser(argparse.ArgumentParser):
@@ -102,7 +113,8 @@ def recipe_from_args(args: argparse.Namespace) -> dict:
     return {
         "seed": args.seed, "criteria": args.criteria, "size_mm": args.size_mm,
         "subdivide": None if args.subdivide == "auto" else int(args.subdivide),
-        "split_unpackable": bool(args.split_unpackable), "workers": args.workers, "set": list(args.set),
+        "split_unpackable": bool(args.split_unpackable), "workers": args.workers, "strings": args.strings,
+        "set": list(args.set),
     }
 
 
