@@ -62,7 +62,8 @@ def string_lines(string_list: Any) -> tuple[str, ...]:
         return ()
     out = []
     for r in rows:
-        tails = {t["end"]: t["where"] for t in r.get("tails", ())}
+        tails = {t["end"]: t["where"] + (f" (the thread's end, leave {TAIL_MM / 10:g} cm by hand)" if t.get("by_hand") else "")
+                 for t in r.get("tails", ())}
         areas = ", ".join(str(a) for a in r["areas"])
         out.append(f"string {r['string']} (lacing area{'s' if len(r['areas']) > 1 else ''} {areas}, "
                    f"{r['tunnels']} tunnels, about {r['pull_distance_mm'] / 10:.0f} cm to pull): tails at the "

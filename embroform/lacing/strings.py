@@ -72,7 +72,7 @@ TAIL_FAR_MM = 300.0
 TAIL_DIRECTIONS = 24
 """Directions from a tail's start in which its serpentine is looked for."""
 
-TAIL_ALONG_STEP_MM = 6.0
+TAIL_ALONG_STEP_MM = 10.0
 """Step along a dropped transit at which a tail's serpentine is looked for."""
 
 TAIL_ALONG_REACH_MM = 25.0
@@ -118,8 +118,14 @@ class Strings:
         Patch of the cut contour nearest each tail's free end.
     tail_crossings : int
         Crossings of the tails' straight floats with other floats.
-    tails_short : int
-        Tails that found no room for their full length off the sheet (0 expected).
+    joined : tuple of int
+        Areas before which the lacing was not cut, although asked to, because
+        a tail there found no room off the sheet (the two strings are one).
+    tail_by_hand : (s, 2) bool
+        Tails left to the operator, as with one string: where the design's
+        first or last lacing stitch has no room for a tail, the top thread's
+        end held at the machine's start, or the thread cut by hand at the
+        colour stop, is the tail (:data:`embroform.fabrication.COLOUR_STOP_INSTRUCTION`).
     one_string_pull_mm : float
         The route's pull distance as one string.
     closed_mm : (s,) float64
@@ -137,9 +143,10 @@ class Strings:
     tail_length_mm: np.ndarray
     tail_patch: np.ndarray
     tail_crossings: int
-    tails_short: int
+    tail_by_hand: np.ndarray
     one_string_pull_mm: float
     closed_mm: np.ndarray
+    joined: tuple[int, ...] = ()
 
     @property
     def n_strings(self) -> int:
@@ -173,10 +180,12 @@ def _pull_table(route: Route, point_xyz: np.ndarray, scale: float):
     return lengths
 
 
-def _balanced_groups(costs, n_areas: int, n: int) -> list[list[int]]:
+def _balanced_groups(costs, n_areas: int, n: int, shut: frozenset[int] = frozenset()) -> list[list[int]]:
     """Split areas ``0..n_areas-1`` into ``n`` consecutive groups minimising the longest pull.
 
-    ``costs(i, j)`` is the pull of the group of areas ``i..j`` (inclusive).
+    ``costs(i, j)`` is the pull of the group of areas ``i..j`` (inclusive);
+    no group starts at an area in ``shut`` (no string may be cut before it).
+    There must be at least ``n - 1`` other places to cut.
     """
     inf = math.inf
     best = np.full((n + 1, n_areas + 1), inf)
@@ -185,6 +194,8 @@ def _balanced_groups(costs, n_areas: int, n: int) -> list[list[int]]:
     for g in range(1, n + 1):
         for j in range(g, n_areas + 1):
             for i in range(g - 1, j):
+                if i in shut:
+                    continue
                 v = max(best[g - 1, i], costs(i, j - 1))
                 if v < best[g, j]:
                     best[g, j], cut[g, j] = v, i
@@ -196,20 +207,27 @@ def _balanced_groups(costs, n_areas: int, n: int) -> list[list[int]]:
     return groups[::-1]
 
 
-def _area_groups(mode: str | int, tunnels: np.ndarray, costs, min_tunnels: int) -> list[list[int]]:
-    """Positions (in lacing order) of the areas of each string."""
+def _area_groups(mode: str | int, tunnels: np.ndarray, costs, min_tunnels: int,
+                 shut: frozenset[int] = frozenset()) -> list[list[int]]:
+    """Positions (in lacing order) of the areas of each string; never a cut before an area in ``shut``."""
     a = len(tunnels)
     if mode == "one":
         return [list(range(a))]
     if mode == "areas":
-        return _join_small([[i] for i in range(a)], tunnels, costs, min_tunnels)
+        groups: list[list[int]] = []
+        for i in range(a):
+            if groups and i in shut:
+                groups[-1].append(i)
+            else:
+                groups.append([i])
+        return _join_small(groups, tunnels, costs, min_tunnels)
     if int(mode) > a:
         raise StringsError(
             f"--strings {mode} asks for more strings than the lacing has areas ({a}); a string is "
             "never split inside an area.",
             f"Use at most --strings {a}, or --strings areas.",
         )
-    return _balanced_groups(costs, a, int(mode))
+    return _balanced_groups(costs, a, min(int(mode), a - len(shut - {0})), shut - {0})
 
 
 def _join_small(groups: list[list[int]], tunnels: np.ndarray, costs, min_tunnels: int) -> list[list[int]]:
@@ -272,8 +290,9 @@ class _Room:
         segs = np.concatenate([np.stack([f[:-1], f[1:]], axis=1) for f in self.floats])
         return shapely.STRtree([*shapely.linestrings(segs), *self.taken])
 
-    def _places(self, end: np.ndarray, length: float, tree, reach: float) -> list[tuple[float, np.ndarray, object]]:
-        """Free serpentines up to ``reach`` from ``end``: per rung length and direction the nearest.
+    def _places(self, end: np.ndarray, length: float, tree, reach: float,
+                directions: int = TAIL_DIRECTIONS) -> list[tuple[float, np.ndarray, object]]:
+        """Free serpentines up to ``reach`` from ``end``: per rung length and one of ``directions`` the nearest.
 
         Each as (distance, points, hull), nearest first.
         """
@@ -281,7 +300,7 @@ class _Room:
 
         out = []
         dists = np.arange(0.5, reach, max(1.0, reach / 100.0))
-        th = np.radians(np.arange(0.0, 360.0, 360.0 / TAIL_DIRECTIONS))
+        th = np.radians(np.arange(0.0, 360.0, 360.0 / directions))
         u = np.stack([np.cos(th), np.sin(th)], axis=1)[:, None, None, :]  # (a, 1, 1, 2)
         v = np.stack([-np.sin(th), np.cos(th)], axis=1)[:, None, None, :]
         for rung in TAIL_RUNGS_MM:
@@ -322,8 +341,11 @@ class _Room:
                 break
             cancel.check()
             bends = self.opening.path(end, pts[0], cancel)
-            if bends is None:
-                continue
+            if bends is None:  # an end stitch in a pocket the opening's grown sheet closes: straight, if off the sheet
+                straight = shapely.linestrings(np.vstack([end, pts[0]]))
+                if shapely.length(shapely.intersection(straight, self.sheet_and_boxes)) >= EDGE_TOUCH_MM:
+                    continue
+                bends = []
             way = np.vstack([end, *bends, pts[0]])
             crossings = len(tree.query(shapely.linestrings(way), predicate="crosses"))
             cost = _length(way) + TAIL_CROSSING_COST_MM * crossings
@@ -356,7 +378,10 @@ class _Room:
             f = (t - arc[k]) / max(arc[k + 1] - arc[k], 1e-12)
             at = way[k] + f * (way[k + 1] - way[k])
             lead = np.vstack([way[1:k + 1], at]) if t > 0 else np.zeros((0, 2))
-            for dist, pts, hull in self._places(at, length, tree, TAIL_ALONG_REACH_MM):
+            if len(lead) and shapely.length(shapely.intersection(
+                    shapely.linestrings(np.vstack([way[0], lead])), self.sheet_and_boxes)) >= EDGE_TOUCH_MM:
+                return None  # the transit runs onto the sheet here: no tail follows it farther
+            for dist, pts, hull in self._places(at, length, tree, TAIL_ALONG_REACH_MM, TAIL_DIRECTIONS // 2):
                 conn = shapely.linestrings(np.vstack([at, pts[0]]))
                 if shapely.length(shapely.intersection(conn, self.sheet_and_boxes)) >= EDGE_TOUCH_MM:
                     continue
@@ -413,19 +438,26 @@ def split_strings(
         flat, shut = lengths(int(first[i]), int(last[j]))
         return max(0.0, flat - shut)
 
-    groups = _area_groups(mode, tunnels, costs, params.strings.min_area_tunnels)
     one = float(route.pull_distance_mm)
-    if len(groups) == 1 and mode == "one":
+    if mode == "one":
         return route, _one_string(route, order, tunnels, one, closed(0, len(order) - 1))
-    spans = [(int(first[g[0]]) - 1, int(last[g[-1]]) + 1) for g in groups]  # the strings' outer stitches
-    laid, tails = _laid(route, layout, params, spans, cancel)
+    shut: frozenset[int] = frozenset()
+    while True:  # a cut where a tail finds no room off the sheet is no cut: join those two strings
+        groups = _area_groups(mode, tunnels, costs, params.strings.min_area_tunnels, shut)
+        spans = [(int(first[g[0]]) - 1, int(last[g[-1]]) + 1) for g in groups]  # the strings' outer stitches
+        laid, tails = _laid(route, layout, params, spans, cancel)
+        short = tails.pop("short")
+        if not short:
+            break
+        shut |= {groups[s + k][0] for s, k in short}
     return laid, Strings(
         mode=str(mode),
         areas=tuple(tuple(order[i] for i in g) for g in groups),
         tunnels=freeze(np.array([int(tunnels[g].sum()) for g in groups], np.int64)),
         pull_mm=freeze(np.array([costs(g[0], g[-1]) for g in groups])),
         length_mm=freeze(np.array([_length(laid.lacing_xy[part]) for part in string_parts(laid)])),
-        one_string_pull_mm=one, closed_mm=freeze(np.array([closed(g[0], g[-1]) for g in groups])), **tails,
+        one_string_pull_mm=one, closed_mm=freeze(np.array([closed(g[0], g[-1]) for g in groups])),
+        joined=tuple(sorted(order[i] for i in shut)), **tails,
     )
 
 
@@ -435,7 +467,8 @@ def _one_string(route: Route, order: list[int], tunnels: np.ndarray, one: float,
         mode="one", areas=(tuple(order),), tunnels=freeze(np.array([int(tunnels.sum())])),
         pull_mm=freeze(np.array([one])), length_mm=freeze(np.array([float(route.lacing_length_mm)])),
         tail_xy=freeze(np.stack([xy[0], xy[-1]])[None]), tail_length_mm=freeze(np.zeros((1, 2))),
-        tail_patch=freeze(np.full((1, 2), -1, np.int64)), tail_crossings=0, tails_short=0, one_string_pull_mm=one,
+        tail_patch=freeze(np.full((1, 2), -1, np.int64)), tail_crossings=0,
+        tail_by_hand=freeze(np.ones((1, 2), bool)), one_string_pull_mm=one,
         closed_mm=freeze(np.array([shut])),
     )
 
@@ -443,7 +476,10 @@ def _one_string(route: Route, order: list[int], tunnels: np.ndarray, one: float,
 def _laid(route: Route, layout, params: Params, spans: list[tuple[int, int]], cancel: CancelToken) -> tuple[Route, dict]:
     """Cut the route to the strings' ``spans`` (first and last vertex of each) and give each string its two tails.
 
-    Returns the route of the strings and the tails' fields of :class:`Strings`.
+    Returns the route of the strings and the tails' fields of :class:`Strings`, with
+    ``short``: (string, 0 start / 1 end) of each tail that found no room (the
+    design's first and last lacing stitch excepted: their tails are the
+    thread's own ends, ``tail_by_hand``).
     """
     import shapely
     from shapely.geometry import Polygon
@@ -469,13 +505,18 @@ def _laid(route: Route, layout, params: Params, spans: list[tuple[int, int]], ca
         mid = int(np.searchsorted(arc, arc[-1] / 2))
         ways[(s, 1)] = way[:max(mid, 1) + 1]
         ways[(s + 1, 0)] = way[::-1][:max(len(way) - mid, 1) + 1]
-    crossings = short = 0
+    crossings = 0
+    short: list[tuple[int, int]] = []
+    by_hand = np.zeros((n, 2), bool)
     for s, (a, b) in enumerate(spans):
         for k, end in enumerate((xy[a], xy[b])):
             got = room.along(ways[(s, k)], TAIL_MM, cancel) if (s, k) in ways else None
             got = got or room.tail(end, TAIL_MM, cancel)
             if got is None:
-                short += 1
+                outer = (s, k) in ((0, 0), (n - 1, 1))  # the design's first and last lacing stitch
+                by_hand[s, k] = outer
+                if not outer:
+                    short.append((s, k))
             else:
                 tails[s][k] = got[0]
                 crossings += got[1]
@@ -515,7 +556,7 @@ def _laid(route: Route, layout, params: Params, spans: list[tuple[int, int]], ca
     return laid, {
         "tail_xy": freeze(tail_xy), "tail_length_mm": freeze(tail_len),
         "tail_patch": freeze(_nearest_patch(layout, tail_xy.reshape(-1, 2)).reshape(-1, 2)),
-        "tail_crossings": int(crossings), "tails_short": int(short),
+        "tail_crossings": int(crossings), "short": short, "tail_by_hand": freeze(by_hand),
     }
 
 
@@ -571,7 +612,7 @@ def string_metrics(strings: Strings, layout) -> dict:
     for s in range(strings.n_strings):
         tails = [] if strings.mode == "one" else [
             {"end": end, "x_mm": round(float(strings.tail_xy[s, k, 0]), 3), "y_mm": round(float(strings.tail_xy[s, k, 1]), 3),
-             "length_mm": round(float(strings.tail_length_mm[s, k]), 3),
+             "length_mm": round(float(strings.tail_length_mm[s, k]), 3), "by_hand": bool(strings.tail_by_hand[s, k]),
              "where": where_words(layout, strings.tail_xy[s, k], int(strings.tail_patch[s, k]))}
             for k, end in enumerate(("start", "end"))
         ]
@@ -585,7 +626,7 @@ def string_metrics(strings: Strings, layout) -> dict:
         "pull_distance_max_mm": round(float(np.max(strings.pull_mm)), 3),
         "string_list": rows,
         "string_tail_crossings": strings.tail_crossings,
-        "string_tails_short": strings.tails_short,
+        "strings_joined_at_areas": list(strings.joined),
     }
 
 

@@ -211,11 +211,14 @@ def run(request, tmp_path_factory):
 def test_the_run_has_the_strings_asked_for_in_the_file(run) -> None:
     mode, out, m = run
     strings = load_result(Strings, out, "strings")
-    if mode == "3":
-        assert m["strings"] == 3
+    if mode == "3":  # unless a cut had no room for its tails (then said so)
+        assert m["strings"] == 3 or (m["strings"] < 3 and m["strings_joined_at_areas"])
     else:  # one per area, small areas joined to a neighbour
         assert 1 < m["strings"] <= m["lacing_areas"]
         assert all(t >= Params().strings.min_area_tunnels for t in strings.tunnels)
+    # a string boundary is an area boundary, and one was left out only where a tail had no room
+    starts = {s["areas"][0] for s in m["string_list"]}
+    assert not starts & set(m["strings_joined_at_areas"])
     assert m["strings"] == len(m["string_list"]) == m["strings_in_file"] == len(m["string_figures"])
     assert sorted(a for s in m["string_list"] for a in s["areas"]) == list(range(m["lacing_areas"]))
     assert sum(s["tunnels"] for s in m["string_list"]) == m["tunnels"]
@@ -232,10 +235,14 @@ def test_every_tail_lies_off_the_sheet_and_is_long_enough_to_grip(run) -> None:
     for f in m["string_figures"]:
         assert f["tail_outside_mm"] > 0.5, f
         assert f["tails_over_sheet_mm"] == 0.0, f
-    short = [t for s in m["string_list"] for t in s["tails"] if t["length_mm"] < TAIL_MM]
-    assert len(short) == m["string_tails_short"] <= 1  # the pebble's first string starts in a pocket
+    tails = [t for s in m["string_list"] for t in s["tails"]]
+    assert len(tails) == 2 * m["strings"]
+    # only the design's first or last lacing stitch may leave its tail to the operator's hands
+    by_hand = [t for t in tails if t["by_hand"]]
+    assert all(t in (tails[0], tails[-1]) for t in by_hand)
     read = [f[k] for f in m["string_figures"] for k in ("tail_start_mm", "tail_end_mm")]
-    assert sum(r < TAIL_MM for r in read) == m["string_tails_short"]
+    for r, t in zip(read, tails, strict=True):
+        assert t["by_hand"] or r >= TAIL_MM, (r, t)
 
 
 @pytest.mark.timeout(900)
