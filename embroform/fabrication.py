@@ -236,7 +236,8 @@ def _pull_lines(strings: tuple[str, ...]) -> tuple[str, ...]:
         return ()
     return (
         f"Pull up the object string by string, in this order; each string has a {TAIL_MM / 10:g} cm tail at "
-        "both ends (purple, off the sheet): hold one tail and pull the other until that string's seams close.",
+        "both ends (purple, off the sheet; the report's lacing-route picture numbers each tail's end by its "
+        "string): hold one tail and pull the other until that string's seams close.",
         *(f"{line[0].upper()}{line[1:]}." for line in strings),
     )
 
