@@ -27,7 +27,13 @@ from reportlab.platypus import (
     TableStyle,
 )
 
-from ..fabrication import COLOUR_STOP_INSTRUCTION, TAIL_MM, StepContext, physical_steps, string_lines
+from ..fabrication import (
+    COLOUR_STOP_INSTRUCTION,
+    TAIL_MM,
+    StepContext,
+    physical_steps,
+    string_lines,
+)
 from ..params import Hoop, Material
 from .laserdoc import settings_note
 

@@ -13,15 +13,19 @@ area), so each string closes whole areas:
   possible (an exact partition of the lacing order).
 
 Where the route is cut, the connection between the two areas (the transit) is
-dropped, and each string gets a *tail* at both ends: from the string's
-outermost stitch beside its first (last) tunnel, a straight float to a
-serpentine of floats on the stabiliser, together at least
-:data:`embroform.fabrication.TAIL_MM` (10 cm) long. A tail lies wholly off
-the sheet (``TAIL_SHEET_MARGIN_MM`` outside the cut), clear of every tunnel's
-skirt box, inside the hoop's field, and its serpentine clear of every other
-float; its straight float may cross other floats (fewest crossings first),
-and those crossings are counted. After washing, the serpentine's holding
-stitches unravel and the tail is free thread to grip.
+dropped, and each string gets a *tail* at both ends, at least
+:data:`embroform.fabrication.TAIL_MM` (10 cm) from the string's outermost
+stitch beside its first (last) tunnel: a way to a serpentine of floats on the
+stabiliser (:class:`_Room`). The serpentine lies wholly
+``TAIL_SHEET_MARGIN_MM`` outside the cut, clear of every tunnel's skirt box,
+inside the hoop's field and ``TAIL_CLEAR_MM`` clear of every other float; its
+way follows the dropped transit (its half of it) while that stays off the
+sheet, else it is the shortest path through the opening, and its crossings
+with other floats are counted (a tail has a free end and lifts off them).
+Where a tail finds no room, the lacing is not cut there after all and the
+strings are chosen again; only the design's very first and last stitch may
+keep the thread's own end as their tail, as with one string. After washing,
+the serpentine's holding stitches unravel and the tail is free thread to grip.
 
 Pull distance
 -------------
@@ -52,7 +56,7 @@ from .route import OPENING_MARGIN_MM, TRANSIT, VERTEX_TAIL, Route, _field, strin
 from .seating import tunnel_footprints
 
 TAIL_SHEET_MARGIN_MM = 1.0
-"""Every tail penetration and float stays this far outside the cut."""
+"""A tail's serpentine stays this far outside the cut (its way only off the sheet)."""
 
 TAIL_PITCH_MM = 2.0
 """Distance between the rungs of a tail's serpentine."""
@@ -381,13 +385,11 @@ class _Room:
             if len(lead) and shapely.length(shapely.intersection(
                     shapely.linestrings(np.vstack([way[0], lead])), self.sheet_and_boxes)) >= EDGE_TOUCH_MM:
                 return None  # the transit runs onto the sheet here: no tail follows it farther
-            for dist, pts, hull in self._places(at, length, tree, TAIL_ALONG_REACH_MM, TAIL_DIRECTIONS // 2):
+            for _, pts, hull in self._places(at, length, tree, TAIL_ALONG_REACH_MM, TAIL_DIRECTIONS // 2):
                 conn = shapely.linestrings(np.vstack([at, pts[0]]))
                 if shapely.length(shapely.intersection(conn, self.sheet_and_boxes)) >= EDGE_TOUCH_MM:
                     continue
-                crossings = len(tree.query(conn, predicate="crosses")) + len(
-                    tree.query(shapely.linestrings(np.vstack([way[0], lead])), predicate="crosses")) if len(lead) else \
-                    len(tree.query(conn, predicate="crosses"))
+                crossings = len(tree.query(shapely.linestrings(np.vstack([way[0], lead, pts[0]])), predicate="crosses"))
                 return self._take(way[0], (np.vstack([lead, pts]).reshape(-1, 2), crossings), hull)
         return None
 

@@ -19,13 +19,13 @@ import pytest
 from embroform.errors import ParamsError
 from embroform.export import centre_design
 from embroform.export.decode import decode_exp
-from embroform.export.embroidery import FORMATS, encode_verified, to_pattern, verify, _encode
+from embroform.export.embroidery import FORMATS, _encode, encode_verified, to_pattern, verify
 from embroform.export.errors import VerificationError
 from embroform.export.lacing_figures import lacing_figures, strings_from_exp
 from embroform.export.laser import contour_rings
 from embroform.fabrication import TAIL_MM, StepContext, step, string_lines
 from embroform.lacing.route import Route, string_parts
-from embroform.lacing.strings import StringsError, Strings, _area_groups, _balanced_groups
+from embroform.lacing.strings import Strings, StringsError, _area_groups, _balanced_groups
 from embroform.params import Params, StringsParams, params_from_recipe, strings_mode
 from embroform.results import load_result
 from embroform.stitches import StitchKind, build_stitch_plan

@@ -9,7 +9,14 @@ import sys
 from pathlib import Path
 
 from embroform.errors import InputError, ParamsError
-from embroform.params import CRITERIA, DEFAULT_CRITERIA, HOOPS, MATERIALS, params_from_recipe, strings_mode
+from embroform.params import (
+    CRITERIA,
+    DEFAULT_CRITERIA,
+    HOOPS,
+    MATERIALS,
+    params_from_recipe,
+    strings_mode,
+)
 from embroform.pipeline import STAGES
 from embroform.progress import no_progress
 
