@@ -158,6 +158,9 @@ def test_metrics_are_the_figures_of_the_files_and_agree_with_the_plan(run) -> No
     for key in FIGURES:
         assert again[key] == pytest.approx(m[key], rel=2e-3, abs=0.05), key
     assert m["lacing_crossings_in_areas"] + m["lacing_crossings_transit"] == m["lacing_crossings"]
+    # one string by default: no trim in the lacing, and its pull read from the files is the route's
+    assert m["strings"] == m["strings_in_file"] == 1 and m["string_list"][0]["tails"] == []
+    assert m["string_figures"][0]["pull_distance_mm"] == pytest.approx(m["pull_distance_mm"], abs=10.0)
 
 
 @pytest.mark.timeout(600)
