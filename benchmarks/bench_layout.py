@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--iterations", type=int, default=5000)
     ap.add_argument("--trees", type=int, default=20)
     ap.add_argument("--workers", type=int, default=0)
-    ap.add_argument("--split", action="store_true", help="split unpackable shapes (--split-unpackable)")
+    ap.add_argument("--split", action="store_true", help="split unpackable shapes (as the pipeline does by default, --split auto)")
     ap.add_argument("--no-compare", action="store_true", help="skip the objective comparison")
     ap.add_argument("--patience", type=int, nargs="+", default=[Params().layout.anneal_patience],
                     help="convergence stop(s) to run (0 = every iteration)")

@@ -142,7 +142,7 @@ def _run_layout(ctx: RunContext) -> list[Path]:
 
     files: list[Path] = []
     args = (ctx.results["flatten"], ctx.results["graph"], ctx.results["mesh"], ctx.params)
-    if ctx.params.layout.split_unpackable:
+    if ctx.params.layout.split == "auto":
         lay, flat, graph, seg = layout_with_splits(*args, progress=ctx.sub_progress("layout"), cancel=ctx.cancel)
         if seg is not None:
             # later stages work on the split patches: replace and re-save the earlier results

@@ -286,6 +286,9 @@ class FlattenParams:
 LAYOUT_OBJECTIVES = ("lacing", "bbox")
 """The layout objectives a run may choose (``LayoutParams.objective``)."""
 
+SPLIT_MODES = ("auto", "never")
+"""What the layout does with unpackable patches (``LayoutParams.split``): split them, or refuse."""
+
 
 @dataclass(frozen=True)
 class LayoutParams:
@@ -322,9 +325,11 @@ class LayoutParams:
     size_mm : float or None
         Requested largest dimension of the finished object; ``None`` = as
         large as the hoop allows.
-    split_unpackable : bool
-        If no tree packs without overlap, split the offending patch along the
-        collision and pack again (the paper's remedy), reporting the split.
+    split : str
+        What to do when no tree packs without overlap: ``"auto"`` (the
+        default) splits the offending patch along the collision and packs
+        again (the paper's remedy), reporting each split; ``"never"`` stops
+        with the collision (:data:`SPLIT_MODES`).
     workers : int
         Processes annealing the trees in parallel; 0 = the usable cores (at most 2).
     glue_band_mm : float
@@ -357,7 +362,7 @@ class LayoutParams:
     clearance_mm: float | None = None
     margin_mm: float = 10.0
     size_mm: float | None = None
-    split_unpackable: bool = False
+    split: str = "auto"
     workers: int = 0
     glue_band_mm: float = 0.5
     objective: str = "lacing"
@@ -549,6 +554,11 @@ class Params:
                 f"layout.objective must be one of {', '.join(LAYOUT_OBJECTIVES)}; got {self.layout.objective!r}.",
                 "Use --set layout.objective=lacing (box and lacing) or --set layout.objective=bbox (box alone).",
             )
+        if self.layout.split not in SPLIT_MODES:
+            raise ParamsError(
+                f"layout.split must be one of {', '.join(SPLIT_MODES)}; got {self.layout.split!r}.",
+                "Use --split auto (split unpackable patches, the default) or --split never (refuse them).",
+            )
         if not self.layout.lacing_weight >= 0:
             raise ParamsError(
                 f"layout.lacing_weight must be zero or positive; got {self.layout.lacing_weight!r}.",
@@ -633,10 +643,11 @@ def tolerances() -> Tolerances:
 
 # --------------------------------------------------------------------- recipes
 
-RECIPE_KEYS = ("seed", "criteria", "size_mm", "subdivide", "split_unpackable", "workers", "set")
+RECIPE_KEYS = ("seed", "criteria", "size_mm", "subdivide", "split", "workers", "set")
 """What a designer may ask of a run, as ``embroform run`` and ``embroform submit`` accept it:
 ``seed`` (int), ``criteria`` (a :data:`CRITERIA` name), ``size_mm`` (float or None),
-``subdivide`` (levels 0-4, or None for automatic), ``split_unpackable`` (bool), ``workers``
+``subdivide`` (levels 0-4, or None for automatic), ``split`` (a :data:`SPLIT_MODES` name, or None
+for ``"auto"``), ``workers``
 (layout processes, or None for the default) and ``set`` (a list of ``GROUP.KEY=VALUE`` overrides)."""
 
 
@@ -681,8 +692,8 @@ def params_from_recipe(
     layout = groups.setdefault("layout", {})
     if recipe.get("size_mm") is not None:
         layout["size_mm"] = float(recipe["size_mm"])
-    if recipe.get("split_unpackable"):
-        layout["split_unpackable"] = True
+    if recipe.get("split") is not None:
+        layout["split"] = str(recipe["split"])
     if recipe.get("workers") is not None:
         layout["workers"] = int(recipe["workers"])
     if recipe.get("subdivide") is not None:

@@ -343,8 +343,13 @@ def with_mesh_advice(err: UnpackableError, mesh: Mesh) -> UnpackableError:
 
 
 SPLIT_HINT = (
-    "Use the split option (--split-unpackable) to cut the offending patch, or segment the mesh again "
+    "Let the layout cut the offending patch (--split auto, the default), or segment the mesh again "
     "with more patches."
+)
+
+RESEGMENT_HINT = (
+    "Segment the mesh into more, smaller patches (for example --set segment.max_rms_edge_error=0.012 "
+    "--set segment.max_patches=40) or with an external segmentation (--labels FILE)."
 )
 
 
@@ -378,7 +383,8 @@ def layout(
     ------
     LayoutError
         If the patches cannot be connected or packed without overlap (the
-        message names the colliding pair; see ``params.layout.split_unpackable``),
+        message names the colliding pair; :func:`layout_with_splits` is the
+        remedy that ``params.layout.split == "auto"`` runs),
         or if the requested object size does not fit the hoop.
     """
     try:
@@ -810,9 +816,7 @@ def layout_with_splits(
             if len(splits) == max_splits:
                 raise with_mesh_advice(UnpackableError(
                     f"{err.message} (after {len(splits)} splits: {'; '.join(splits)})",
-                    "Splitting did not make the shape packable. Segment it into more, smaller patches "
-                    "(for example --set segment.max_rms_edge_error=0.012 --set segment.max_patches=40) "
-                    "or with an external segmentation (--labels FILE).",
+                    f"Splitting did not make the shape packable. {RESEGMENT_HINT}",
                     err.hinge, err.collisions, err.part,
                 ), mesh) from err
             if err.collisions:
@@ -820,13 +824,15 @@ def layout_with_splits(
             elif err.hinge is not None:
                 cols = hinge_collisions(flat, err.hinge, err.hinge.a) + hinge_collisions(flat, err.hinge, err.hinge.b)
             else:
-                raise
+                raise with_mesh_advice(UnpackableError(
+                    err.message, f"Splitting cannot help: no boundary of the patches collides. {RESEGMENT_HINT}",
+                    err.hinge, err.collisions, err.part,
+                ), mesh) from err
             col = pick_collision(flat, cols)
             if col is None:
                 done = f" (after {len(splits)} splits: {'; '.join(splits)})" if splits else ""
                 raise with_mesh_advice(UnpackableError(
-                    f"{err.message}{done} Neither patch of the collision can be cut further.",
-                    "Segment the mesh into more, smaller patches or with an external segmentation (--labels FILE).",
+                    f"{err.message}{done} Neither patch of the collision can be cut further.", RESEGMENT_HINT,
                     err.hinge, err.collisions, err.part,
                 ), mesh) from err
             flat, graph, seg, report = split_patch(mesh, flat, col)

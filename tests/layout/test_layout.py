@@ -195,7 +195,7 @@ def test_unpackable_pair_is_reported_by_name():
     with pytest.raises(LayoutError) as err:
         layout(flat, graph, mesh, fast_params())
     assert "0-1" in err.value.message and "boundary 0" in err.value.message
-    assert "--split-unpackable" in err.value.hint
+    assert "--split auto" in err.value.hint
 
 
 def test_a_bar_as_wide_as_the_notch_touches_without_overlap():

@@ -88,10 +88,10 @@ def test_a_labels_file_keeps_the_file_faces(tmp_path):
 def test_the_unpackable_knight_says_why(tmp_path):
     from embroform.pipeline import run_pipeline
 
-    params = Params().replace(mesh={"subdivide": 0}, layout={"anneal_max_iter": 100, "spanning_trees": 2, "workers": 1})
+    params = Params().replace(mesh={"subdivide": 0}, layout={"anneal_max_iter": 100, "spanning_trees": 2, "workers": 1, "split": "never"})
     with pytest.raises(LayoutError) as err:
         run_pipeline(shared_mesh("decimated-knight.off"), tmp_path / "out", params, until="layout")
-    assert "saddles" in err.value.hint and "--split-unpackable" in err.value.hint
+    assert "saddles" in err.value.hint and "--split auto" in err.value.hint
     assert "--subdivide 2" in err.value.hint
     # the failed run leaves its figures and why it stopped
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())

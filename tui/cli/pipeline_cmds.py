@@ -9,7 +9,14 @@ import sys
 from pathlib import Path
 
 from embroform.errors import InputError
-from embroform.params import CRITERIA, DEFAULT_CRITERIA, HOOPS, MATERIALS, params_from_recipe
+from embroform.params import (
+    CRITERIA,
+    DEFAULT_CRITERIA,
+    HOOPS,
+    MATERIALS,
+    SPLIT_MODES,
+    params_from_recipe,
+)
 from embroform.pipeline import STAGES
 from embroform.progress import no_progress
 
@@ -66,7 +73,13 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
         "0 keeps the mesh as it is",
     )
     p.add_argument("--size-mm", type=float, metavar="N", help="requested largest dimension of the finished object in mm (default: as large as the hoop allows)")
-    p.add_argument("--split-unpackable", action="store_true", help="if the patches cannot be packed without overlap, split the offending patch along the collision and pack again (reports what it split)")
+    p.add_argument(
+        "--split", default="auto", choices=SPLIT_MODES,
+        help="when the patches cannot be packed without overlap: auto (default) splits the offending patch along "
+        "the collision and packs again, reporting each split; never stops with the collision",
+    )
+    # the flag this option replaced: splitting is now the default, so it only restates it
+    p.add_argument("--split-unpackable", dest="split", action="store_const", const="auto", help=argparse.SUPPRESS)
     p.add_argument("-j", "--workers", type=int, default=None, metavar="N", help="processes for the layout annealing (default: one per core, at most 2)")
     p.add_argument("--criteria", default=DEFAULT_CRITERIA, choices=sorted(CRITERIA), help="merge-point criteria of the paper's Figure 13 (default top10-20mm)")
     p.add_argument("--set", action="append", default=[], metavar="GROUP.KEY=VALUE", help="override any parameter, e.g. --set layout.anneal_max_iter=500 (repeatable)")
@@ -102,7 +115,7 @@ def recipe_from_args(args: argparse.Namespace) -> dict:
     return {
         "seed": args.seed, "criteria": args.criteria, "size_mm": args.size_mm,
         "subdivide": None if args.subdivide == "auto" else int(args.subdivide),
-        "split_unpackable": bool(args.split_unpackable), "workers": args.workers, "set": list(args.set),
+        "split": args.split, "workers": args.workers, "set": list(args.set),
     }
 
 
@@ -177,6 +190,9 @@ def _summary(result) -> None:
     for key, label in keys:
         if key in m:
             print(f"  {label:<24} {m[key]}")
+    for report in m.get("layout_splits", ()):
+        # the layout changed the segmentation to make it pack: say what it cut
+        print(f"  split: {report}")
     print(f"Results are in {result.out_dir.resolve()}/ (figures in metrics.json)")
 
 
