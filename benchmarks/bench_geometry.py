@@ -7,9 +7,14 @@ runs in a fresh Python process, so the figure is that mesh's own peak), and
 the figures the issue asks for: patches, pooled area-weighted RMS and maximum
 edge-length error, flipped triangles and self-crossing boundaries.
 
+``--sizes MESH`` runs one mesh as published and Loop-subdivided once and twice
+(spot: 5 856, 23 424 and 93 696 faces), side by side: how the cost grows with
+the mesh.
+
 Usage::
 
     python benchmarks/bench_geometry.py [--meshes DIR] [--seed N] [MESH ...]
+    python benchmarks/bench_geometry.py --sizes spot.obj
 
 The meshes are read in place from ``../shared/meshes`` (or ``--meshes``).
 """
@@ -27,19 +32,20 @@ from pathlib import Path
 DEFAULT_MESHES = ("spot.obj", "bunny.off", "decimated-knight.off", "fandisk.obj")
 
 
-def run_one(path: Path, seed: int) -> dict:
+def run_one(path: Path, seed: int, subdivide: int | None) -> dict:
     from embroform.flatten import flatten
     from embroform.graph import build_graph
     from embroform.mesh import load_mesh
     from embroform.params import Params
 
-    params = Params()
+    params = Params().replace(mesh={"subdivide": subdivide}) if subdivide is not None else Params()
     c0 = time.process_time()
     t0 = time.perf_counter()
     mesh = load_mesh(path)
     t1 = time.perf_counter()
     seg = segment_mesh(mesh, params, seed)
     t2 = time.perf_counter()
+    peak_segment_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     flat = flatten(mesh, seg, params.flatten)
     t3 = time.perf_counter()
     c3 = time.process_time()
@@ -56,6 +62,7 @@ def run_one(path: Path, seed: int) -> dict:
         "total_s": t3 - t0,
         "cpu_s": c3 - c0,
         "peak_mib": peak_kib / 1024,
+        "peak_segment_mib": peak_segment_kib / 1024,
         "patches": seg.n_patches,
         "boundaries": len(graph.boundaries),
         "rms": flat.rms_edge_error,
@@ -76,28 +83,33 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("meshes", nargs="*", default=list(DEFAULT_MESHES), help="mesh file names inside --meshes")
     ap.add_argument("--meshes", dest="folder", default=str(Path(__file__).resolve().parents[1].parent / "shared" / "meshes"), help="folder of the shared meshes")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sizes", metavar="MESH", help="one mesh at --subdivide 0, 1 and 2, side by side")
     ap.add_argument("--one", help=argparse.SUPPRESS)
+    ap.add_argument("--subdivide", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
-        print(json.dumps(run_one(Path(args.one), args.seed)))
+        print(json.dumps(run_one(Path(args.one), args.seed, args.subdivide)))
         return 0
+    runs = [(args.sizes, level) for level in (0, 1, 2)] if args.sizes else [(name, None) for name in args.meshes]
     rows = []
-    for name in args.meshes:
+    for name, level in runs:
         path = Path(args.folder) / name
         if not path.exists():
             print(f"skip {name}: {path} not found", file=sys.stderr)
             continue
-        out = subprocess.run([sys.executable, __file__, "--one", str(path), "--seed", str(args.seed)], capture_output=True, text=True, check=True)
+        cmd = [sys.executable, __file__, "--one", str(path), "--seed", str(args.seed)]
+        cmd += ["--subdivide", str(level)] if level is not None else []
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True)
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = rows[-1]
-        print(f"# {r['mesh']}: done in {r['total_s'] + r['graph_s']:.2f} s", file=sys.stderr)
-    head = "| mesh | faces | intake s | segment s | flatten s | graph s | intake+seg+flat s | same, CPU s | peak RSS MiB | patches | boundaries | RMS edge error | max edge error | flipped | self-crossing |"
+        print(f"# {r['mesh']} ({r['faces']} faces): done in {r['total_s'] + r['graph_s']:.2f} s", file=sys.stderr)
+    head = "| mesh | faces | intake s | segment s | flatten s | graph s | intake+seg+flat s | same, CPU s | peak RSS after segment MiB | peak RSS MiB | patches | boundaries | RMS edge error | max edge error | flipped | self-crossing |"
     print(head)
     print("|" + "|".join(["---"] * (head.count("|") - 1)) + "|")
     for r in rows:
         print(
             f"| {r['mesh']} | {r['faces']} | {r['mesh_s']:.2f} | {r['segment_s']:.2f} | {r['flatten_s']:.2f} | {r['graph_s']:.2f} | "
-            f"{r['total_s']:.2f} | {r['cpu_s']:.2f} | {r['peak_mib']:.0f} | {r['patches']} | {r['boundaries']} | {r['rms']:.4f} | {r['max']:.3f} | {r['flipped']} | {r['crossing']} |"
+            f"{r['total_s']:.2f} | {r['cpu_s']:.2f} | {r['peak_segment_mib']:.0f} | {r['peak_mib']:.0f} | {r['patches']} | {r['boundaries']} | {r['rms']:.4f} | {r['max']:.3f} | {r['flipped']} | {r['crossing']} |"
         )
     return 0
 

@@ -248,6 +248,12 @@ class SegmentParams:
     merge : bool
         Finally join neighbouring patches while the RMS stays within 95 % of
         ``max_rms_edge_error`` and the largest edge error within its limit.
+    coarse_above : int
+        A mesh with more faces is segmented on a copy simplified to
+        ``coarse_faces`` faces and the labels are carried back
+        (:mod:`embroform.segment.coarse`); 0 = always the full mesh.
+    coarse_faces : int
+        Face count of that simplified copy.
     """
 
     max_rms_edge_error: float = 0.02
@@ -265,6 +271,8 @@ class SegmentParams:
     smooth_passes: int = 2
     max_edge_ratio: float = 12.5
     merge: bool = True
+    coarse_above: int = 20_000
+    coarse_faces: int = 6_000
 
 
 @dataclass(frozen=True)

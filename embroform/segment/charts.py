@@ -609,6 +609,24 @@ class Segmenter:
         ang = np.arctan2(d @ y, d @ x)
         return faces[np.argsort(ang, kind="stable")].tolist()
 
+    # ------------------------------------------------------------ refining given labels
+
+    def refine(self, labels: np.ndarray) -> np.ndarray:
+        """Check given disk labels (carried from a simplified copy) on this mesh and split where they fail.
+
+        Every chart is flattened; charts whose flattening is invalid are split,
+        and more while the pooled RMS is above the target and patches remain,
+        as in :meth:`run`. Returns labels (m,) int64 numbered 0 .. n-1.
+        """
+        self.labels = np.asarray(labels, dtype=np.int64).copy()
+        self.next_label = int(self.labels.max()) + 1
+        self.progress("segment", 0.9, "checking the patches on the full mesh")
+        for r in self._live():
+            self.cancel.check()
+            self._flatten(r)
+        self._split_to_target()
+        return self._compact()
+
 
 def _face_errors(topo: Topology, flat: FlatPatch) -> np.ndarray:
     from .arap import edge_errors

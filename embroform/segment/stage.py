@@ -24,7 +24,10 @@ Sheffer 2005) driven by the flattening error itself:
    ``max_edge_ratio * max_rms_edge_error`` are split through their worst
    point.
 
-The result depends only on the mesh, the parameters and ``seed``. The method
+A mesh with more than ``coarse_above`` faces is segmented this way on a copy
+simplified to ``coarse_faces`` faces, and the labels are carried back to the
+full mesh (:mod:`.coarse`), so the cost stays bounded whatever the mesh's
+size. The result depends only on the mesh, the parameters and ``seed``. The method
 is described with measured figures in ``docs/geometry.md``.
 """
 
@@ -82,10 +85,13 @@ def segment(mesh, params: SegmentParams, seed: int = 0, progress: Progress = no_
         ``method == "dcharts"``; every patch a connected topological disk.
     """
     from .charts import Segmenter
+    from .coarse import segment_coarse
 
     topo = build_topology(mesh.vertices, mesh.faces)
-    seg = Segmenter(topo, DualGraph(topo), params, seed, progress, cancel)
-    labels = seg.run()
+    if 0 < params.coarse_above < topo.n_faces:
+        labels = segment_coarse(topo, params, seed, progress, cancel)
+    else:
+        labels = Segmenter(topo, DualGraph(topo), params, seed, progress, cancel).run()
     n = int(labels.max()) + 1
     for r in range(n):
         shape = chart_shape(topo, labels == r)
