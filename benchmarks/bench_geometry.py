@@ -41,7 +41,7 @@ def run_one(path: Path, seed: int, subdivide: int | None) -> dict:
     params = Params().replace(mesh={"subdivide": subdivide}) if subdivide is not None else Params()
     c0 = time.process_time()
     t0 = time.perf_counter()
-    mesh = load_mesh(path)
+    mesh = load_mesh(path, params.mesh)
     t1 = time.perf_counter()
     seg = segment_mesh(mesh, params, seed)
     t2 = time.perf_counter()

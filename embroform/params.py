@@ -562,6 +562,13 @@ class Params:
                 f"layout.objective must be one of {', '.join(LAYOUT_OBJECTIVES)}; got {self.layout.objective!r}.",
                 "Use --set layout.objective=lacing (box and lacing) or --set layout.objective=bbox (box alone).",
             )
+        seg = self.segment
+        if seg.coarse_above > 0 and not 0 < seg.coarse_faces < seg.coarse_above:
+            raise ParamsError(
+                f"segment.coarse_faces must be positive and below segment.coarse_above ({seg.coarse_above}); "
+                f"got {seg.coarse_faces}.",
+                "Use for example --set segment.coarse_faces=6000, or --set segment.coarse_above=0 to segment the full mesh.",
+            )
         if self.layout.split not in SPLIT_MODES:
             raise ParamsError(
                 f"layout.split must be one of {', '.join(SPLIT_MODES)}; got {self.layout.split!r}.",
