@@ -620,7 +620,7 @@ class Segmenter:
         """
         self.labels = np.asarray(labels, dtype=np.int64).copy()
         self.next_label = int(self.labels.max()) + 1
-        self.progress("segment", 0.9, "checking the patches on the full mesh")
+        self.progress("segment", 0.85, "checking the patches on the full mesh")
         for r in self._live():
             self.cancel.check()
             self._flatten(r)

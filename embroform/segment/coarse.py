@@ -13,9 +13,10 @@ subdivided twice, 10 000 faces, it gives 16 patches at RMS 0.019 where
 1. the face of the full mesh that each face of the copy was made from takes
    its label, and every other face the label of the nearest of these along
    the surface;
-2. pieces of a label cut off from its main part join the neighbour they share
-   most edges with;
-3. one-face teeth along the boundaries are removed;
+2. a mode filter (:func:`mode_smooth`) smooths the staircase that the
+   copy's edges leave in the boundaries;
+3. pieces of a label cut off from its main part join the neighbour they share
+   most edges with, and one-face teeth along the boundaries are removed;
 4. a patch that touches itself at a vertex gives the faces of its smaller
    fans there to a neighbour;
 5. every patch is flattened on the full mesh, and one whose flattening is
@@ -301,8 +302,12 @@ def segment_coarse(topo: Topology, params: SegmentParams, seed: int, progress: P
     progress("segment", 0.0, f"simplifying {topo.n_faces} faces to {params.coarse_faces}")
     coarse, birth = simplify(topo, params.coarse_faces)
     cancel.check()
-    labels = Segmenter(coarse, DualGraph(coarse), params, seed, progress, cancel).run()
+
+    def on_copy(stage: str, fraction: float, message: str = "") -> None:
+        progress(stage, 0.8 * fraction, f"copy: {message}")
+
+    labels = Segmenter(coarse, DualGraph(coarse), params, seed, on_copy, cancel).run()
     cancel.check()
-    progress("segment", 0.9, "carrying the labels to the full mesh")
+    progress("segment", 0.8, "carrying the labels to the full mesh")
     labels = transfer_labels(birth, labels, topo)
     return Segmenter(topo, DualGraph(topo), params, seed, progress, cancel).refine(labels)
