@@ -616,7 +616,8 @@ class Segmenter:
 
         Every chart is flattened; charts whose flattening is invalid are split,
         and more while the pooled RMS is above the target and patches remain,
-        as in :meth:`run`. Returns labels (m,) int64 numbered 0 .. n-1.
+        then those whose largest edge error is above its limit, as in
+        :meth:`run`. Returns labels (m,) int64 numbered 0 .. n-1.
         """
         self.labels = np.asarray(labels, dtype=np.int64).copy()
         self.next_label = int(self.labels.max()) + 1
@@ -625,6 +626,7 @@ class Segmenter:
             self.cancel.check()
             self._flatten(r)
         self._split_to_target()
+        self._lower_max_error()
         return self._compact()
 
 

@@ -22,7 +22,9 @@ subdivided twice, 10 000 faces, it gives 16 patches at RMS 0.019 where
 5. every patch is flattened on the full mesh, and one whose flattening is
    invalid there (its boundary crosses itself at a narrow neck the copy was
    too coarse to show) is split by the segmenter, as are more while the
-   pooled error is above the target (:meth:`Segmenter.refine`).
+   pooled error is above the target, and then, with patches to spare, those
+   whose largest edge error is above its limit (the copy blunts cone points)
+   (:meth:`Segmenter.refine`).
 
 The stage then checks, as for any segmentation, that every patch is one
 topological disk.
