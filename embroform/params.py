@@ -250,6 +250,12 @@ class SegmentParams:
     merge : bool
         Finally join neighbouring patches while the RMS stays within 95 % of
         ``max_rms_edge_error`` and the largest edge error within its limit.
+    coarse_above : int
+        A mesh with more faces is segmented on a copy simplified to
+        ``coarse_faces`` faces and the labels are carried back
+        (:mod:`embroform.segment.coarse`); 0 = always the full mesh.
+    coarse_faces : int
+        Face count of that simplified copy.
     """
 
     max_rms_edge_error: float = 0.02
@@ -267,6 +273,8 @@ class SegmentParams:
     smooth_passes: int = 2
     max_edge_ratio: float = 12.5
     merge: bool = True
+    coarse_above: int = 20_000
+    coarse_faces: int = 6_000
 
 
 @dataclass(frozen=True)
@@ -287,6 +295,9 @@ class FlattenParams:
 
 LAYOUT_OBJECTIVES = ("lacing", "bbox")
 """The layout objectives a run may choose (``LayoutParams.objective``)."""
+
+SPLIT_MODES = ("auto", "never")
+"""What the layout does with unpackable patches (``LayoutParams.split``): split them, or refuse."""
 
 
 @dataclass(frozen=True)
@@ -324,9 +335,11 @@ class LayoutParams:
     size_mm : float or None
         Requested largest dimension of the finished object; ``None`` = as
         large as the hoop allows.
-    split_unpackable : bool
-        If no tree packs without overlap, split the offending patch along the
-        collision and pack again (the paper's remedy), reporting the split.
+    split : str
+        What to do when no tree packs without overlap: ``"auto"`` (the
+        default) splits the offending patch along the collision and packs
+        again (the paper's remedy), reporting each split; ``"never"`` stops
+        with the collision (:data:`SPLIT_MODES`).
     workers : int
         Processes annealing the trees in parallel; 0 = the usable cores (at most 2).
     glue_band_mm : float
@@ -359,7 +372,7 @@ class LayoutParams:
     clearance_mm: float | None = None
     margin_mm: float = 10.0
     size_mm: float | None = None
-    split_unpackable: bool = False
+    split: str = "auto"
     workers: int = 0
     glue_band_mm: float = 0.5
     objective: str = "lacing"
@@ -617,6 +630,18 @@ class Params:
                 f"layout.objective must be one of {', '.join(LAYOUT_OBJECTIVES)}; got {self.layout.objective!r}.",
                 "Use --set layout.objective=lacing (box and lacing) or --set layout.objective=bbox (box alone).",
             )
+        seg = self.segment
+        if seg.coarse_above > 0 and not 0 < seg.coarse_faces < seg.coarse_above:
+            raise ParamsError(
+                f"segment.coarse_faces must be positive and below segment.coarse_above ({seg.coarse_above}); "
+                f"got {seg.coarse_faces}.",
+                "Use for example --set segment.coarse_faces=6000, or --set segment.coarse_above=0 to segment the full mesh.",
+            )
+        if self.layout.split not in SPLIT_MODES:
+            raise ParamsError(
+                f"layout.split must be one of {', '.join(SPLIT_MODES)}; got {self.layout.split!r}.",
+                "Use --split auto (split unpackable patches, the default) or --split never (refuse them).",
+            )
         if not self.layout.lacing_weight >= 0:
             raise ParamsError(
                 f"layout.lacing_weight must be zero or positive; got {self.layout.lacing_weight!r}.",
@@ -701,12 +726,13 @@ def tolerances() -> Tolerances:
 
 # --------------------------------------------------------------------- recipes
 
-RECIPE_KEYS = ("seed", "criteria", "size_mm", "subdivide", "split_unpackable", "workers", "strings", "set")
+RECIPE_KEYS = ("seed", "criteria", "size_mm", "subdivide", "split", "workers", "strings", "set")
 """What a designer may ask of a run, as ``embroform run`` and ``embroform submit`` accept it:
 ``seed`` (int), ``criteria`` (a :data:`CRITERIA` name), ``size_mm`` (float or None),
-``subdivide`` (levels 0-4, or None for automatic), ``split_unpackable`` (bool), ``workers``
-(layout processes, or None for the default), ``strings`` (``one``, ``areas`` or a number of
-strings, see :class:`StringsParams`; None for one) and ``set`` (a list of ``GROUP.KEY=VALUE`` overrides)."""
+``subdivide`` (levels 0-4, or None for automatic), ``split`` (a :data:`SPLIT_MODES` name, or None
+for ``"auto"``), ``workers`` (layout processes, or None for the default), ``strings`` (``one``,
+``areas`` or a number of strings, see :class:`StringsParams`; None for one) and ``set`` (a list
+of ``GROUP.KEY=VALUE`` overrides)."""
 
 
 def _parse_value(text: str) -> Any:
@@ -750,8 +776,8 @@ def params_from_recipe(
     layout = groups.setdefault("layout", {})
     if recipe.get("size_mm") is not None:
         layout["size_mm"] = float(recipe["size_mm"])
-    if recipe.get("split_unpackable"):
-        layout["split_unpackable"] = True
+    if recipe.get("split") is not None:
+        layout["split"] = str(recipe["split"])
     if recipe.get("workers") is not None:
         layout["workers"] = int(recipe["workers"])
     if recipe.get("subdivide") is not None:
