@@ -5,7 +5,12 @@ patch graph, the CPU time of the first three (the figure to compare on a
 shared, busy machine), the peak resident memory of the process that ran them (each mesh
 runs in a fresh Python process, so the figure is that mesh's own peak), and
 the figures the issue asks for: patches, pooled area-weighted RMS and maximum
-edge-length error, flipped triangles and self-crossing boundaries.
+edge-length error, flipped triangles and self-crossing boundaries, and the
+outline figures ``boundary_turning_mean`` (rad/mm) and ``boundary_spikes``
+(with the sharp points at 3D corners after a slash). Those are in
+millimetres, so the layout runs after the timed stages to fix the scale (its
+time is the ``layout s`` column); where it cannot pack the patches the
+outline figures show ``-``.
 
 Usage::
 
@@ -46,6 +51,8 @@ def run_one(path: Path, seed: int) -> dict:
     graph = build_graph(mesh, seg)
     t4 = time.perf_counter()
     peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    outline = outline_row(mesh, flat, graph, params)
+    t5 = time.perf_counter()
     return {
         "mesh": path.name,
         "faces": len(mesh.faces),
@@ -62,7 +69,23 @@ def run_one(path: Path, seed: int) -> dict:
         "max": flat.max_edge_error,
         "flipped": flat.flipped,
         "crossing": flat.self_crossing,
+        "layout_s": t5 - t4,
+        **outline,
     }
+
+
+def outline_row(mesh, flat, graph, params) -> dict:
+    """Outline figures at the layout's scale (``None`` where the layout fails)."""
+    from embroform.errors import EmbroFormError
+    from embroform.flatten import outline_totals, outlines
+    from embroform.layout import layout
+
+    try:
+        lay = layout(flat, graph, mesh, params)
+    except EmbroFormError as exc:
+        return {"turning": None, "spikes": None, "corner_spikes": None, "layout_error": type(exc).__name__}
+    mean, spikes, corners = outline_totals(outlines(mesh, flat, lay.scale_mm_per_unit, params.flatten, params.segment.sharp_angle_deg), flat)
+    return {"turning": mean, "spikes": spikes, "corner_spikes": corners, "layout_error": None}
 
 
 def segment_mesh(mesh, params, seed):
@@ -91,15 +114,20 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = rows[-1]
         print(f"# {r['mesh']}: done in {r['total_s'] + r['graph_s']:.2f} s", file=sys.stderr)
-    head = "| mesh | faces | intake s | segment s | flatten s | graph s | intake+seg+flat s | same, CPU s | peak RSS MiB | patches | boundaries | RMS edge error | max edge error | flipped | self-crossing |"
+    head = "| mesh | faces | intake s | segment s | flatten s | graph s | intake+seg+flat s | same, CPU s | peak RSS MiB | patches | boundaries | RMS edge error | max edge error | flipped | self-crossing | layout s | turning rad/mm | spikes / at corners |"
     print(head)
     print("|" + "|".join(["---"] * (head.count("|") - 1)) + "|")
     for r in rows:
         print(
             f"| {r['mesh']} | {r['faces']} | {r['mesh_s']:.2f} | {r['segment_s']:.2f} | {r['flatten_s']:.2f} | {r['graph_s']:.2f} | "
-            f"{r['total_s']:.2f} | {r['cpu_s']:.2f} | {r['peak_mib']:.0f} | {r['patches']} | {r['boundaries']} | {r['rms']:.4f} | {r['max']:.3f} | {r['flipped']} | {r['crossing']} |"
+            f"{r['total_s']:.2f} | {r['cpu_s']:.2f} | {r['peak_mib']:.0f} | {r['patches']} | {r['boundaries']} | {r['rms']:.4f} | {r['max']:.3f} | {r['flipped']} | {r['crossing']} | "
+            f"{r['layout_s']:.1f} | {_fmt(r['turning'], '.4f')} | {_fmt(r['spikes'], 'd')} / {_fmt(r['corner_spikes'], 'd')} |"
         )
     return 0
+
+
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
 
 
 if __name__ == "__main__":

@@ -180,9 +180,27 @@ def _run_layout(ctx: RunContext) -> list[Path]:
             "layout_splits": list(lay.splits),
         }
     )
+    ctx.metrics.update(_outline_metrics(ctx, lay.scale_mm_per_unit))
     files += save_result(lay, ctx.out_dir, "layout")
     files += write_picture(ctx, draw_layout(lay, ctx.results["flatten"]), "layout")
     return files
+
+
+def _outline_metrics(ctx: RunContext, mm_per_unit: float) -> dict[str, Any]:
+    """The flattened outlines' smoothness, in millimetres: known once the layout has fixed the scale."""
+    from .flatten import outline_totals, outlines
+
+    flat = ctx.results["flatten"]
+    figures = outlines(ctx.results["mesh"], flat, mm_per_unit, ctx.params.flatten, ctx.params.segment.sharp_angle_deg)
+    mean, spikes, corners = outline_totals(figures, flat)
+    return {
+        "boundary_turning_mean": round(mean, 5),
+        "boundary_spikes": spikes,
+        "boundary_corner_spikes": corners,
+        "boundary_per_patch": [
+            {"patch": f.patch, "turning_mean": round(f.turning_mean, 5), "spikes": f.spikes, "corner_spikes": f.corners} for f in figures
+        ],
+    }
 
 
 def _run_points(ctx: RunContext) -> list[Path]:

@@ -296,3 +296,173 @@ def flatten(mesh, seg, params: FlattenParams, progress: Progress = no_progress, 
         flipped=sum(p.flipped for p in patches),
         self_crossing=sum(not p.boundary_simple for p in patches),
     )
+
+
+@dataclass(frozen=True)
+class OutlineFigures:
+    """How smooth one flattened patch outline is, at a given scale.
+
+    Attributes
+    ----------
+    patch : int
+        Patch index.
+    turning_mean : float
+        Mean absolute turning of the outline per unit length (radians per
+        millimetre when measured in millimetres) within a window centred on
+        each point of the outline, averaged over the outline's length. A
+        convex outline of length ``L`` gives at least ``2 pi / L``; jags,
+        slits and arms add to it.
+    spikes : int
+        Sharp points of the outline (within the window the outline turns by
+        more than ``180° - spike angle``, either way: a spike or arm tip
+        outwards, a slit or notch inwards) that are not 3D corners.
+    corners : int
+        Sharp points of the outline at a 3D corner of the mesh
+        (:func:`embroform.segment.topology.corner_vertices`).
+    """
+
+    patch: int
+    turning_mean: float
+    spikes: int
+    corners: int
+
+
+def windowed_turning(xy: np.ndarray, window: float, at: np.ndarray | None = None) -> np.ndarray:
+    """Signed turning of a closed polygon within a window of arc length.
+
+    Parameters
+    ----------
+    xy : (n, 2) float64
+        Polygon vertices (first not repeated); counter-clockwise turns count positive.
+    window : float
+        Window length (same units as ``xy``); at most the polygon's length is used.
+    at : (k,) float64, optional
+        Arc-length positions of the window centres, from vertex 0; default
+        the vertices.
+
+    Returns
+    -------
+    (k,) float64
+        Sum of the turning angles (radians) at the vertices inside each window
+        ``(s - w / 2, s + w / 2]``.
+    """
+    d = np.roll(xy, -1, axis=0) - xy
+    seg = np.linalg.norm(d, axis=1)
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    turn = (ang - np.roll(ang, 1) + np.pi) % (2 * np.pi) - np.pi  # at vertex j, from edge j-1 to edge j
+    turn[seg == 0] = 0.0  # a repeated point turns nowhere (its next edge carries the turn)
+    s = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+    length = float(seg.sum())
+    if at is None:
+        at = s
+    half = 0.5 * min(window, length)
+    s3 = np.concatenate([s - length, s, s + length])
+    c3 = np.concatenate([[0.0], np.cumsum(np.tile(turn, 3))])
+
+    def cumulative(x: np.ndarray) -> np.ndarray:
+        return c3[np.searchsorted(s3, x, side="right")]
+
+    return cumulative(at + half) - cumulative(at - half)
+
+
+def outline_figures(patch: FlatPatch, corners: np.ndarray, mm_per_unit: float, window_mm: float, spike_angle_deg: float) -> OutlineFigures:
+    """Turning and sharp points of one patch's flattened outline.
+
+    Parameters
+    ----------
+    patch : FlatPatch
+    corners : (n,) bool
+        Mesh vertices that are 3D corners.
+    mm_per_unit : float
+        Scale of the layout (the outline is measured in millimetres).
+    window_mm : float
+        Window of the turning, millimetres.
+    spike_angle_deg : float
+        A point is sharp where the outline's angle, over the window, is below this.
+
+    Returns
+    -------
+    OutlineFigures
+    """
+    xy = patch.uv[patch.boundary] * mm_per_unit
+    length = float(np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1).sum())
+    w = min(window_mm, length)
+    samples = max(len(xy), int(np.ceil(8.0 * length / max(w, 1e-12))))
+    mean = float(np.mean(np.abs(windowed_turning(xy, w, (np.arange(samples) + 0.5) * length / samples)))) / max(w, 1e-12)
+    at_vertex = windowed_turning(xy, w)
+    sharp = np.where(np.abs(at_vertex) > np.radians(180.0 - spike_angle_deg), np.sign(at_vertex), 0.0)
+    spikes = n_corners = 0
+    for tip in _run_tips(sharp, np.abs(at_vertex)):
+        if corners[patch.vertices[patch.boundary[tip]]]:
+            n_corners += 1
+        else:
+            spikes += 1
+    return OutlineFigures(patch.index, mean, spikes, n_corners)
+
+
+def _run_tips(sign: np.ndarray, strength: np.ndarray) -> list[int]:
+    """Strongest index of every maximal cyclic run of equal non-zero ``sign``."""
+    n = len(sign)
+    if not sign.any():
+        return []
+    if np.all(sign == sign[0]):
+        return [int(np.argmax(strength))]
+    start = int(np.flatnonzero(sign != sign[0])[0])  # begin the scan where a run cannot wrap around
+    order = (np.arange(n) + start) % n
+    tips: list[int] = []
+    best = -1
+    for k, i in enumerate(order.tolist()):
+        if sign[i] != 0 and (best < 0 or sign[i] != sign[order[k - 1]]):
+            if best >= 0:
+                tips.append(best)
+            best = i
+        elif sign[i] == 0 and best >= 0:
+            tips.append(best)
+            best = -1
+        elif sign[i] != 0 and strength[i] > strength[best]:
+            best = i
+    if best >= 0:
+        tips.append(best)
+    return tips
+
+
+def outlines(mesh, flat: FlatPatches, mm_per_unit: float, params: FlattenParams, sharp_angle_deg: float) -> tuple[OutlineFigures, ...]:
+    """:func:`outline_figures` of every patch, with the mesh's 3D corners.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    flat : FlatPatches
+    mm_per_unit : float
+        The layout's scale.
+    params : FlattenParams
+        ``outline_window_mm`` and ``spike_angle_deg``.
+    sharp_angle_deg : float
+        Crease angle of the segmentation (creases meeting make a 3D corner).
+
+    Returns
+    -------
+    tuple of OutlineFigures
+        In patch order.
+    """
+    from .segment.topology import corner_vertices
+
+    corners = corner_vertices(build_topology(mesh.vertices, mesh.faces), sharp_angle_deg)
+    return tuple(outline_figures(p, corners, mm_per_unit, params.outline_window_mm, params.spike_angle_deg) for p in flat.patches)
+
+
+def outline_totals(figures: tuple[OutlineFigures, ...] | list[OutlineFigures], flat: FlatPatches) -> tuple[float, int, int]:
+    """Length-weighted mean turning, and total spikes and corners, over all outlines.
+
+    Returns
+    -------
+    turning_mean : float
+        Mean of the patches' ``turning_mean`` weighted by outline length (the
+        mean over all outlines' length together).
+    spikes : int
+    corners : int
+    """
+    lengths = [float(np.linalg.norm(np.roll(q, -1, axis=0) - q, axis=1).sum()) for q in (p.uv[p.boundary] for p in flat.patches)]
+    total = sum(lengths)
+    mean = sum(f.turning_mean * w for f, w in zip(figures, lengths, strict=True)) / total if total > 0 else 0.0
+    return float(mean), sum(f.spikes for f in figures), sum(f.corners for f in figures)

@@ -277,10 +277,18 @@ class FlattenParams:
         ARAP local/global iterations after the LSCM start.
     polish_iterations : int
         Local/global iterations on the edge lengths after ARAP (flip-free).
+    outline_window_mm : float
+        Window of the outline figures' turning (``boundary_turning_mean``),
+        millimetres on the fabric.
+    spike_angle_deg : float
+        An outline point is a spike (``boundary_spikes``) where, over that
+        window, its angle is below this.
     """
 
     arap_iterations: int = 30
     polish_iterations: int = 30
+    outline_window_mm: float = 3.0
+    spike_angle_deg: float = 60.0
 
 
 LAYOUT_OBJECTIVES = ("lacing", "bbox")

@@ -345,3 +345,32 @@ def _chains(starts: list[int], ends: list[int]) -> list[list[int]]:
             used.add(cur)
         chains.append(chain)
     return chains
+
+
+def sharp_edges(topo: Topology, angle_deg: float) -> np.ndarray:
+    """(e,) bool: edges whose dihedral angle exceeds ``angle_deg`` (creases)."""
+    ef = topo.edge_faces
+    cos_dihedral = np.einsum("ij,ij->i", topo.normals[ef[:, 0]], topo.normals[ef[:, 1]])
+    return cos_dihedral <= np.cos(np.radians(angle_deg))
+
+
+def corner_vertices(topo: Topology, sharp_angle_deg: float) -> np.ndarray:
+    """Vertices where the surface itself has a corner.
+
+    A corner is a cone tip whose face angles sum to at most pi (sharper
+    than a half plane folded shut) or a vertex where two or more creases
+    (:func:`sharp_edges`) meet. Any patch boundary through such a vertex may
+    turn sharply there, whatever the segmentation does.
+
+    Parameters
+    ----------
+    topo : Topology
+    sharp_angle_deg : float
+
+    Returns
+    -------
+    (n,) bool
+    """
+    n = len(topo.vertices)
+    creases = np.bincount(topo.edges[sharp_edges(topo, sharp_angle_deg)].reshape(-1), minlength=n)
+    return (vertex_angle_sums(topo.vertices, topo.faces) <= np.pi) | (creases >= 2)
