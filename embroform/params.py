@@ -248,6 +248,11 @@ class SegmentParams:
     merge : bool
         Finally join neighbouring patches while the RMS stays within 95 % of
         ``max_rms_edge_error`` and the largest edge error within its limit.
+    min_angle_deg : float
+        Clean-up: a patch corner sharper than this (degrees) that is not a
+        3D corner gives its faces to the neighbouring patch.
+    clean_passes : int
+        Passes of the clean-up (0 = none).
     """
 
     max_rms_edge_error: float = 0.02
@@ -265,6 +270,8 @@ class SegmentParams:
     smooth_passes: int = 2
     max_edge_ratio: float = 12.5
     merge: bool = True
+    min_angle_deg: float = 75.0
+    clean_passes: int = 3
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,8 @@ from .grow import (
     shortest_path,
     smooth_boundaries,
 )
-from .topology import Topology, boundary_chains, chart_shape, face_components
+from .smooth import corner_angles, sharp_corners
+from .topology import Topology, boundary_chains, chart_shape, corner_vertices, face_components
 
 _INVALID = 1e30
 _INVALID_RMS = 0.1
@@ -76,9 +77,17 @@ class Segmenter:
             self._split_to_target()  # fairing may have nudged the error past the target
         self._lower_max_error()
         if self.params.merge:
-            self.progress("segment", 0.98, "merging")
+            self.progress("segment", 0.96, "merging")
             self._merge()
-        self.progress("segment", 1.0, "done")
+        if self.params.clean_passes > 0:
+            self.progress("segment", 0.97, "removing thin parts and sharp corners")
+            self._clean()
+            if self.params.fair_rings > 0:
+                self._fair()
+            if self.params.merge:
+                self._merge()
+            self._clean()
+        self.progress("segment", 1.0, f"done: {len(self._live())} charts, RMS {self._pooled_rms():.4f}")
         return self._compact()
 
     def _split_to_target(self) -> None:
@@ -157,6 +166,78 @@ class Segmenter:
             self.labels[self.labels == b] = a
             self.flats[a] = joined
             del self.flats[b]
+
+    # ------------------------------------------------------------ clean-up
+
+    def _clean(self) -> None:
+        """Remove chart corners sharper than ``min_angle_deg`` (spikes and slits).
+
+        See :func:`~embroform.segment.smooth.sharp_corners`; 3D corners keep
+        theirs. Each pass is
+        adopted as far as :meth:`_adopt` allows, for ``clean_passes`` passes
+        or until nothing changes.
+        """
+        topo = self.topo
+        angles = corner_angles(topo)
+        exempt = corner_vertices(topo, self.params.sharp_angle_deg)
+        limit = np.radians(self.params.min_angle_deg)
+        for _ in range(self.params.clean_passes):
+            self.cancel.check()
+            if not self._adopt(sharp_corners(topo, self.labels, angles, limit, exempt)):
+                return
+
+    def _adopt(self, new: np.ndarray) -> bool:
+        """Take as much of the relabelling ``new`` as keeps every chart a disk within the error bound.
+
+        Changes out of a chart that would not be a disk are undone first,
+        then changes into it. Then, while a changed chart's flattening is invalid, its
+        largest edge error passes the larger of the limit of
+        :meth:`_lower_max_error` and its old one, or the pooled RMS passes the larger of its old value and
+        ``max_rms_edge_error``, the changes
+        of the chart whose error grew most are undone.
+
+        Returns
+        -------
+        bool
+            Whether any change was kept.
+        """
+        topo = self.topo
+        old = self.labels
+        new = new.copy()
+        limit = self.params.max_edge_ratio * self.params.max_rms_edge_error
+        budget = max(self.params.max_rms_edge_error**2 * self.total_area, sum(self._score(f) for f in self.flats.values()))
+        flats: dict[int, FlatPatch] = {}
+        for _ in range(len(self.flats) + 1):
+            self.cancel.check()
+            moved = new != old
+            charts = sorted(set(old[moved].tolist()) | set(new[moved].tolist()))
+            broken = [c for c in charts if not np.any(new == c) or not chart_shape(topo, new == c).is_disk]
+            if broken:
+                # undo what left a broken chart first, and what entered it only if nothing left
+                leaving = moved & np.isin(old, broken)
+                undo = leaving if leaving.any() else moved & np.isin(new, broken)
+                new[undo] = old[undo]
+                continue
+            if not charts:
+                return False
+            for c in charts:
+                if c not in flats or not np.array_equal(flats[c].faces, np.flatnonzero(new == c)):
+                    flats[c] = flatten_faces(topo, np.flatnonzero(new == c), c, *self._iterations())
+            growth = {}
+            for c in charts:
+                f = flats[c]
+                bad = f.flipped or not f.boundary_simple or f.max_edge_error > max(limit, self.flats[c].max_edge_error)
+                growth[c] = np.inf if bad else self._score(f) - self._score(self.flats[c])
+            total = sum(self._score(f) for f in self.flats.values()) + sum(self._score(flats[c]) - self._score(self.flats[c]) for c in charts)
+            worst = max(charts, key=lambda c: (growth[c], -c))
+            if growth[worst] < np.inf and total <= budget:
+                self.labels = new
+                for c in charts:
+                    self.flats[c] = flats[c]
+                return True
+            undo = moved & ((old == worst) | (new == worst))
+            new[undo] = old[undo]
+        return False
 
     def _live(self) -> list[int]:
         return np.unique(self.labels).tolist()
