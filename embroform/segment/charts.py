@@ -20,13 +20,13 @@ from .grow import (
     smooth_boundaries,
 )
 from .smooth import corner_angles, sharp_corners
-from .topology import Topology, boundary_chains, chart_shape, corner_vertices, face_components
+from .topology import Topology, boundary_chains, chart_shape, corner_vertices, face_components, sharp_edges
 
 _INVALID = 1e30
 _INVALID_RMS = 0.1
 _COARSE_REGION = 0.04
 _FAIR_GAIN = 0.03
-_MERGE_MARGIN = 0.95
+_MERGE_MARGIN = 0.98
 
 
 class Segmenter:
@@ -130,42 +130,58 @@ class Segmenter:
     def _merge(self) -> None:
         """Join neighbouring charts while the result stays within the targets.
 
-        Pairs are tried smallest first. A pair is joined if its common boundary
-        is not mostly a sharp crease, the union is a disk with a valid
-        flattening, its largest edge error stays within the limit of
-        :meth:`_lower_max_error` (or the pair's own), and the pooled RMS stays
-        at most ``_MERGE_MARGIN`` times the target.
+        Best first: of all neighbouring pairs whose union passes the tests
+        below, the one that adds least squared edge error is joined, until
+        none passes (unions are flattened once and kept while both charts
+        stay as they are). A pair passes if its common boundary is not mostly
+        a sharp crease, the union is a disk with a valid flattening, its
+        largest edge error stays within the limit of :meth:`_lower_max_error`
+        (or the pair's own), and the pooled RMS stays at most
+        ``_MERGE_MARGIN`` times the target.
         """
         topo = self.topo
-        ef = topo.edge_faces
-        cos_sharp = np.cos(np.radians(self.params.sharp_angle_deg))
-        sharp = np.einsum("ij,ij->i", topo.normals[ef[:, 0]], topo.normals[ef[:, 1]]) <= cos_sharp
+        sharp = sharp_edges(topo, self.params.sharp_angle_deg)
         limit = self.params.max_edge_ratio * self.params.max_rms_edge_error
         budget = (_MERGE_MARGIN * self.params.max_rms_edge_error) ** 2 * self.total_area
-        pairs = sorted({p for p, _ in boundary_chains(topo, self.labels)}, key=lambda p: (len(self.flats[p[0]].faces) + len(self.flats[p[1]].faces), p))
-        for a, b in pairs:
+        unions: dict[tuple[int, int, int, int], FlatPatch | None] = {}
+        while True:
             self.cancel.check()
-            if a not in self.flats or b not in self.flats:
-                continue
-            la, lb = self.labels[ef[:, 0]], self.labels[ef[:, 1]]
-            shared = ((la == a) & (lb == b)) | ((la == b) & (lb == a))
-            if sharp[shared].mean() > 0.5:
-                continue  # keep seams on creases
-            union = (self.labels == a) | (self.labels == b)
-            if not chart_shape(topo, union).is_disk:
-                continue
-            joined = flatten_faces(topo, np.flatnonzero(union), a, *self._iterations())
-            fa, fb = self.flats[a], self.flats[b]
-            if joined.flipped or not joined.boundary_simple:
-                continue
-            if joined.max_edge_error > max(limit, fa.max_edge_error, fb.max_edge_error):
-                continue
-            total = sum(self._score(f) for f in self.flats.values()) - self._score(fa) - self._score(fb) + self._score(joined)
-            if total > budget:
-                continue
+            total = sum(self._score(f) for f in self.flats.values())
+            best = None
+            for a, b in sorted({p for p, _ in boundary_chains(topo, self.labels)}):
+                key = (a, b, len(self.flats[a].faces), len(self.flats[b].faces))
+                if key not in unions:
+                    unions[key] = self._union(a, b, sharp, limit)
+                joined = unions[key]
+                if joined is None:
+                    continue
+                added = self._score(joined) - self._score(self.flats[a]) - self._score(self.flats[b])
+                if total + added <= budget and (best is None or added < best[0]):
+                    best = (added, a, b, joined)
+            if best is None:
+                return
+            _, a, b, joined = best
             self.labels[self.labels == b] = a
             self.flats[a] = joined
             del self.flats[b]
+
+    def _union(self, a: int, b: int, sharp: np.ndarray, limit: float) -> FlatPatch | None:
+        """Flattening of charts ``a`` and ``b`` joined, or None if the union fails a test of :meth:`_merge`."""
+        topo = self.topo
+        ef = topo.edge_faces
+        la, lb = self.labels[ef[:, 0]], self.labels[ef[:, 1]]
+        shared = ((la == a) & (lb == b)) | ((la == b) & (lb == a))
+        if sharp[shared].mean() > 0.5:
+            return None  # keep seams on creases
+        union = (self.labels == a) | (self.labels == b)
+        if not chart_shape(topo, union).is_disk:
+            return None
+        joined = flatten_faces(topo, np.flatnonzero(union), a, *self._iterations())
+        if joined.flipped or not joined.boundary_simple:
+            return None
+        if joined.max_edge_error > max(limit, self.flats[a].max_edge_error, self.flats[b].max_edge_error):
+            return None
+        return joined
 
     # ------------------------------------------------------------ clean-up
 
@@ -419,9 +435,8 @@ class Segmenter:
 
     def _initial(self) -> None:
         topo, graph = self.topo, self.graph
-        cos_sharp = np.cos(np.radians(self.params.sharp_angle_deg))
         ef = topo.edge_faces
-        smooth = np.einsum("ij,ij->i", topo.normals[ef[:, 0]], topo.normals[ef[:, 1]]) > cos_sharp
+        smooth = ~sharp_edges(topo, self.params.sharp_angle_deg)
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
 
