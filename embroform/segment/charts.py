@@ -205,8 +205,8 @@ class Segmenter:
     def _adopt(self, new: np.ndarray) -> bool:
         """Take as much of the relabelling ``new`` as keeps every chart a disk within the error bound.
 
-        Changes out of a chart that would not be a disk are undone first,
-        then changes into it. Then, while a changed chart's flattening is invalid, its
+        Changes that keep a chart from being a disk are undone first
+        (:meth:`_undo_breaking`). Then, while a changed chart's flattening is invalid, its
         largest edge error passes the larger of the limit of
         :meth:`_lower_max_error` and its old one, or the pooled RMS passes the larger of its old value and
         ``max_rms_edge_error``, the changes
@@ -229,10 +229,7 @@ class Segmenter:
             charts = sorted(set(old[moved].tolist()) | set(new[moved].tolist()))
             broken = [c for c in charts if not np.any(new == c) or not chart_shape(topo, new == c).is_disk]
             if broken:
-                # undo what left a broken chart first, and what entered it only if nothing left
-                leaving = moved & np.isin(old, broken)
-                undo = leaving if leaving.any() else moved & np.isin(new, broken)
-                new[undo] = old[undo]
+                self._undo_breaking(old, new, broken[0])
                 continue
             if not charts:
                 return False
@@ -254,6 +251,26 @@ class Segmenter:
             undo = moved & ((old == worst) | (new == worst))
             new[undo] = old[undo]
         return False
+
+    def _undo_breaking(self, old: np.ndarray, new: np.ndarray, c: int) -> None:
+        """Undo (in place in ``new``) moves that keep chart ``c`` from being a disk.
+
+        What left the chart is undone first; otherwise the first face that
+        entered it and whose undoing alone makes it a disk, else everything
+        that entered it.
+        """
+        moved = new != old
+        leaving = moved & (old == c)
+        if leaving.any():
+            new[leaving] = old[leaving]
+            return
+        entering = np.flatnonzero(moved & (new == c))
+        for f in entering.tolist():
+            new[f] = old[f]
+            if chart_shape(self.topo, new == c).is_disk:
+                return
+            new[f] = c
+        new[entering] = old[entering]
 
     def _live(self) -> list[int]:
         return np.unique(self.labels).tolist()
