@@ -351,13 +351,36 @@ def windowed_turning(xy: np.ndarray, window: float, at: np.ndarray | None = None
     ang = np.arctan2(d[:, 1], d[:, 0])
     turn = (ang - np.roll(ang, 1) + np.pi) % (2 * np.pi) - np.pi  # at vertex j, from edge j-1 to edge j
     turn[seg == 0] = 0.0  # a repeated point turns nowhere (its next edge carries the turn)
+    return window_sums(turn, seg, window, at)
+
+
+def window_sums(values: np.ndarray, seg: np.ndarray, window: float, at: np.ndarray | None = None) -> np.ndarray:
+    """Sums of values at the vertices of a closed polyline within a window of arc length.
+
+    Parameters
+    ----------
+    values : (n,) float64
+        One value per vertex.
+    seg : (n,) float64
+        Length of the edge from vertex j to vertex j + 1 (the last closes the loop).
+    window : float
+        Window length; at most the loop's length is used.
+    at : (k,) float64, optional
+        Arc-length positions of the window centres, from vertex 0; default
+        the vertices.
+
+    Returns
+    -------
+    (k,) float64
+        Sum of the values at the vertices in each window ``(s - w / 2, s + w / 2]``.
+    """
     s = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
     length = float(seg.sum())
     if at is None:
         at = s
     half = 0.5 * min(window, length)
     s3 = np.concatenate([s - length, s, s + length])
-    c3 = np.concatenate([[0.0], np.cumsum(np.tile(turn, 3))])
+    c3 = np.concatenate([[0.0], np.cumsum(np.tile(values, 3))])
 
     def cumulative(x: np.ndarray) -> np.ndarray:
         return c3[np.searchsorted(s3, x, side="right")]
@@ -392,7 +415,7 @@ def outline_figures(patch: FlatPatch, corners: np.ndarray, mm_per_unit: float, w
     at_vertex = windowed_turning(xy, w)
     sharp = np.where(np.abs(at_vertex) > np.radians(180.0 - spike_angle_deg), np.sign(at_vertex), 0.0)
     spikes = n_corners = 0
-    for tip in _run_tips(sharp, np.abs(at_vertex)):
+    for tip in run_tips(sharp, np.abs(at_vertex)):
         if corners[patch.vertices[patch.boundary[tip]]]:
             n_corners += 1
         else:
@@ -400,8 +423,19 @@ def outline_figures(patch: FlatPatch, corners: np.ndarray, mm_per_unit: float, w
     return OutlineFigures(patch.index, mean, spikes, n_corners)
 
 
-def _run_tips(sign: np.ndarray, strength: np.ndarray) -> list[int]:
-    """Strongest index of every maximal cyclic run of equal non-zero ``sign``."""
+def run_tips(sign: np.ndarray, strength: np.ndarray) -> list[int]:
+    """Strongest index of every maximal cyclic run of equal non-zero ``sign``.
+
+    Parameters
+    ----------
+    sign : (n,) float64
+        -1, 0 or 1 per vertex of a closed loop.
+    strength : (n,) float64
+
+    Returns
+    -------
+    list of int
+    """
     n = len(sign)
     if not sign.any():
         return []

@@ -251,6 +251,11 @@ class SegmentParams:
     min_angle_deg : float
         Clean-up: a patch corner sharper than this (degrees) that is not a
         3D corner gives its faces to the neighbouring patch.
+    corner_window : float
+        Clean-up: boundary length over which a corner's sharpness is
+        measured, as a fraction of the square root of the mesh's area. At
+        the scale a layout usually gets, 0.016 is about the 3 mm window of
+        ``boundary_spikes``.
     clean_passes : int
         Passes of the clean-up (0 = none).
     """
@@ -271,6 +276,7 @@ class SegmentParams:
     max_edge_ratio: float = 12.5
     merge: bool = True
     min_angle_deg: float = 75.0
+    corner_window: float = 0.016
     clean_passes: int = 3
 
 

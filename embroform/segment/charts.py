@@ -188,7 +188,8 @@ class Segmenter:
     def _clean(self) -> None:
         """Remove chart corners sharper than ``min_angle_deg`` (spikes and slits).
 
-        See :func:`~embroform.segment.smooth.sharp_corners`; 3D corners keep
+        Sharpness is measured over ``corner_window`` of boundary length
+        (:func:`~embroform.segment.smooth.sharp_corners`); 3D corners keep
         theirs. Each pass is
         adopted as far as :meth:`_adopt` allows, for ``clean_passes`` passes
         or until nothing changes.
@@ -197,9 +198,10 @@ class Segmenter:
         angles = corner_angles(topo)
         exempt = corner_vertices(topo, self.params.sharp_angle_deg)
         limit = np.radians(self.params.min_angle_deg)
+        window = self.params.corner_window * np.sqrt(self.total_area)
         for _ in range(self.params.clean_passes):
             self.cancel.check()
-            if not self._adopt(sharp_corners(topo, self.labels, angles, limit, exempt)):
+            if not self._adopt(sharp_corners(topo, self.labels, angles, limit, exempt, window)):
                 return
 
     def _adopt(self, new: np.ndarray) -> bool:

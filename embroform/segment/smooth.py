@@ -4,10 +4,9 @@ Pure functions over face labels. They reassign faces from one chart to a
 neighbouring one and check neither the flattening error nor the disk shape,
 which the caller (:class:`embroform.segment.charts.Segmenter`) does.
 
-:func:`sharp_corners` moves the faces at a boundary vertex where a
-chart's corner angle (the sum of its face angles there, which the
-near-isometric flattening about keeps) is below a limit (a spike) or leaves
-its neighbours less than it (a slit).
+:func:`sharp_corners` moves the faces at the tip of a spike, or at the
+bottom of a slit, of a chart's boundary: where the chart's boundary turns
+more sharply than a limit within a window of its length.
 """
 
 from __future__ import annotations
@@ -29,14 +28,17 @@ def corner_angles(topo: Topology) -> np.ndarray:
     return out
 
 
-def sharp_corners(topo: Topology, labels: np.ndarray, angles: np.ndarray, limit: float, exempt: np.ndarray) -> np.ndarray:
+def sharp_corners(topo: Topology, labels: np.ndarray, angles: np.ndarray, limit: float, exempt: np.ndarray, window: float) -> np.ndarray:
     """Relabelling that removes the chart corners sharper than ``limit``.
 
-    At a vertex shared by several charts, a chart whose angle sum there is
-    below ``limit`` has a spike: its faces at the vertex go to the other
-    chart across their edges (:func:`give_away`). A chart whose angle sum
-    leaves the other charts less than ``limit`` of the vertex's total
-    angle has a slit: the other charts' faces at the vertex go to it.
+    Along each chart's boundary loop, the chart turns by ``pi - a`` at a
+    vertex where its face angles sum to ``a`` (the geodesic turning, which
+    the near-isometric flattening about keeps). Where the turning summed
+    over ``window`` of boundary length exceeds ``pi - limit``, the loop has a
+    spike (a tip sharper than ``limit``): the chart's faces at the tip go to
+    the other chart across their edges (:func:`give_away`). Where it falls
+    below ``-(pi - limit)``, the loop has a slit: the other charts' faces at
+    its bottom go to the chart.
 
     Parameters
     ----------
@@ -48,31 +50,51 @@ def sharp_corners(topo: Topology, labels: np.ndarray, angles: np.ndarray, limit:
         Radians.
     exempt : (n,) bool
         Vertices whose sharp corners stay (3D corners).
+    window : float
+        Boundary length over which the turning is summed, mesh units
+        (0: each vertex alone).
 
     Returns
     -------
     (m,) int64
-        New labels (slits are closed before spikes are given away, and a
-        face at both keeps the slit's choice).
+        New labels (slits are closed before spikes are given away; a face at
+        both keeps the slit's choice).
     """
+    from ..flatten import run_tips, window_sums
+    from .topology import chart_shape
+
     n = len(topo.vertices)
-    f = topo.faces.reshape(-1)
+    flat = topo.faces.reshape(-1)
     width = int(labels.max()) + 1
-    lab = np.repeat(labels, 3)
-    uniq, inv = np.unique(f * width + lab, return_inverse=True)
-    own = np.bincount(inv, weights=angles.reshape(-1))[inv]
-    around = np.bincount(f, weights=angles.reshape(-1), minlength=n)[f]
-    shared = (np.bincount(uniq // width, minlength=n) > 1)[f] & ~exempt[f]
-    spike = (shared & (own < limit)).reshape(-1, 3).any(axis=1)
-    slit = shared & (around - own < limit)
+    uniq, inv = np.unique(flat * width + np.repeat(labels, 3), return_inverse=True)
+    own = np.bincount(inv, weights=angles.reshape(-1))
+    order = np.argsort(flat, kind="stable")
+    starts = np.searchsorted(flat[order], np.arange(n + 1))
+    spikes = np.zeros(len(labels), dtype=bool)
     out = labels.copy()
     closing = np.zeros(len(labels), dtype=bool)
-    for v, r in zip(f[slit].tolist(), lab[slit].tolist(), strict=True):
-        at_v = np.flatnonzero((topo.faces == v).any(axis=1) & (labels != r))
-        out[at_v] = r
-        closing[at_v] = True
-    spiky = give_away(topo, labels, spike & ~closing)
-    out[~closing] = spiky[~closing]
+    for r in np.unique(labels).tolist():
+        shape = chart_shape(topo, labels == r)
+        if not shape.is_disk:
+            continue
+        loop = shape.loops[0]
+        turn = np.pi - own[np.searchsorted(uniq, loop * width + r)]
+        seg = np.linalg.norm(topo.vertices[np.roll(loop, -1)] - topo.vertices[loop], axis=1)
+        total = window_sums(turn, seg, window)
+        sign = np.where(np.abs(total) > np.pi - limit, np.sign(total), 0.0)
+        for tip in run_tips(sign, np.abs(total)):
+            v = int(loop[tip])
+            if exempt[v]:
+                continue
+            at_v = order[starts[v] : starts[v + 1]] // 3
+            if sign[tip] > 0:
+                spikes[at_v[labels[at_v] == r]] = True
+            else:
+                others = at_v[labels[at_v] != r]
+                out[others] = r
+                closing[others] = True
+    given = give_away(topo, labels, spikes & ~closing)
+    out[~closing] = given[~closing]
     return out
 
 
