@@ -190,29 +190,39 @@ class Segmenter:
 
         Sharpness is measured over ``corner_window`` of boundary length
         (:func:`~embroform.segment.smooth.sharp_corners`); 3D corners keep
-        theirs. Each pass is
-        adopted as far as :meth:`_adopt` allows, for ``clean_passes`` passes
-        or until nothing changes.
+        theirs. Each pass is adopted as far as :meth:`_adopt` allows, for
+        ``clean_passes`` passes or until nothing changes. The pooled RMS may
+        grow up to ``max_rms_edge_error``, or, where that is already passed
+        (the patch limit stopped the splitting), the squared error by
+        ``fair_tolerance`` over the whole clean-up.
         """
         topo = self.topo
         angles = corner_angles(topo)
         exempt = corner_vertices(topo, self.params.sharp_angle_deg)
         limit = np.radians(self.params.min_angle_deg)
         window = self.params.corner_window * np.sqrt(self.total_area)
+        start = sum(self._score(f) for f in self.flats.values())
+        budget = max(self.params.max_rms_edge_error**2 * self.total_area, start * (1.0 + self.params.fair_tolerance))
         for _ in range(self.params.clean_passes):
             self.cancel.check()
-            if not self._adopt(sharp_corners(topo, self.labels, angles, limit, exempt, window)):
+            if not self._adopt(sharp_corners(topo, self.labels, angles, limit, exempt, window), budget):
                 return
 
-    def _adopt(self, new: np.ndarray) -> bool:
+    def _adopt(self, new: np.ndarray, budget: float) -> bool:
         """Take as much of the relabelling ``new`` as keeps every chart a disk within the error bound.
 
         Changes that keep a chart from being a disk are undone first
-        (:meth:`_undo_breaking`). Then, while a changed chart's flattening is invalid, its
-        largest edge error passes the larger of the limit of
-        :meth:`_lower_max_error` and its old one, or the pooled RMS passes the larger of its old value and
-        ``max_rms_edge_error``, the changes
-        of the chart whose error grew most are undone.
+        (:meth:`_undo_breaking`). Then, while a changed chart's flattening
+        is invalid, its largest edge error passes the larger of the limit of
+        :meth:`_lower_max_error` and its old one, or the pooled squared error
+        passes ``budget``, the changes of the chart whose error grew most are
+        undone.
+
+        Parameters
+        ----------
+        new : (m,) int64
+        budget : float
+            Largest pooled squared error (area times RMS squared).
 
         Returns
         -------
@@ -223,7 +233,6 @@ class Segmenter:
         old = self.labels
         new = new.copy()
         limit = self.params.max_edge_ratio * self.params.max_rms_edge_error
-        budget = max(self.params.max_rms_edge_error**2 * self.total_area, sum(self._score(f) for f in self.flats.values()))
         flats: dict[int, FlatPatch] = {}
         for _ in range(len(self.flats) + 1):
             self.cancel.check()
