@@ -378,7 +378,7 @@ def window_sums(values: np.ndarray, seg: np.ndarray, window: float, at: np.ndarr
     length = float(seg.sum())
     if at is None:
         at = s
-    half = 0.5 * min(window, length)
+    half = max(0.5 * min(window, length), 1e-9 * length)  # a zero window holds its own vertex
     s3 = np.concatenate([s - length, s, s + length])
     c3 = np.concatenate([[0.0], np.cumsum(np.tile(values, 3))])
 

@@ -1,0 +1,123 @@
+"""Segmentation clean-up (spikes, slits) and best-first merging on small meshes."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from embroform.params import SegmentParams
+from embroform.progress import NEVER, no_progress
+from embroform.segment.charts import Segmenter
+from embroform.segment.grow import DualGraph
+from embroform.segment.smooth import corner_angles, sharp_corners
+from embroform.segment.topology import build_topology, chart_shape
+
+from .helpers import assert_all_disks, perturbed, primitive
+
+LIMIT = np.radians(60.0)  # the hemispheres' own seam has corners down to 72 degrees
+
+
+def _hemispheres():
+    mesh = primitive("icosphere", subdivisions=3)
+    topo = build_topology(mesh.vertices, mesh.faces)
+    labels = (topo.centroids[:, 2] < 0).astype(np.int64)
+    return mesh, topo, labels
+
+
+def _tooth(topo, labels):
+    """A face of chart 1 on the seam whose far corner, given to chart 0, is a one-triangle spike."""
+    angles = corner_angles(topo)
+    for f in np.flatnonzero(labels == 1):
+        across = labels[topo.neighbors[f]]
+        if (across == 0).sum() == 1:
+            k = int(np.flatnonzero(across == 0)[0])
+            tip = int(topo.faces[f][(k + 2) % 3])  # the corner opposite the seam edge
+            if angles[f][(k + 2) % 3] < LIMIT:
+                return f, tip
+    raise AssertionError("no tooth face found")
+
+
+def test_a_one_triangle_spike_goes_back_to_the_chart_it_sticks_into():
+    _, topo, labels = _hemispheres()
+    f, _tip = _tooth(topo, labels)
+    spiky = labels.copy()
+    spiky[f] = 0
+    out = sharp_corners(topo, spiky, corner_angles(topo), LIMIT, np.zeros(len(topo.vertices), bool), 0.0)
+    assert out[f] == 1
+    assert np.array_equal(out, labels), "only the spike moves"
+
+
+def test_a_smooth_seam_has_no_sharp_corner_and_stays():
+    _, topo, labels = _hemispheres()
+    out = sharp_corners(topo, labels, corner_angles(topo), LIMIT, np.zeros(len(topo.vertices), bool), 0.05)
+    assert np.array_equal(out, labels)
+
+
+def test_a_spike_at_a_3d_corner_stays():
+    _, topo, labels = _hemispheres()
+    f, tip = _tooth(topo, labels)
+    spiky = labels.copy()
+    spiky[f] = 0
+    exempt = np.zeros(len(topo.vertices), bool)
+    exempt[tip] = True
+    out = sharp_corners(topo, spiky, corner_angles(topo), LIMIT, exempt, 0.0)
+    assert np.array_equal(out, spiky)
+
+
+def _segmenter(mesh, **kw) -> Segmenter:
+    topo = build_topology(mesh.vertices, mesh.faces)
+    params = SegmentParams(max_patches=12, max_rms_edge_error=0.03, **kw)
+    seg = Segmenter(topo, DualGraph(topo), params, 0, no_progress, NEVER)
+    seg._initial()
+    seg._make_disks()
+    for r in seg._live():
+        seg._flatten(r)
+    seg._split_to_target()
+    return seg
+
+
+def test_merging_never_passes_the_error_bound_and_keeps_disks():
+    mesh = perturbed(primitive("capsule", count=(12, 12)), 0.2, seed=3)
+    seg = _segmenter(mesh, max_edge_ratio=0.0)
+    before = len(seg._live())
+    seg._merge()
+    assert len(seg._live()) <= before
+    assert seg._pooled_rms() <= 0.98 * seg.params.max_rms_edge_error + 1e-12
+    assert_all_disks(mesh, seg._compact())
+    for r, flat in seg.flats.items():
+        assert np.array_equal(np.sort(flat.faces), np.flatnonzero(seg.labels == r)), "kept flattenings match the charts"
+
+
+def test_merging_joins_charts_that_flatten_together():
+    # split at a tight target, then merged under a loose one: charts join
+    mesh = primitive("icosphere", subdivisions=3)
+    seg = _segmenter(mesh)
+    n = len(seg._live())
+    seg.params = SegmentParams(max_patches=12, max_rms_edge_error=0.2)
+    seg._merge()
+    assert len(seg._live()) < n
+
+
+def test_adopting_a_relabelling_that_pinches_a_chart_is_refused():
+    mesh, topo, labels = _hemispheres()
+    seg = Segmenter(topo, DualGraph(topo), SegmentParams(), 0, no_progress, NEVER)
+    seg.labels = labels.copy()
+    for r in (0, 1):
+        seg._flatten(r)
+    # give chart 0 a face of chart 1 that touches the seam at a vertex only: chart 0 then touches itself there
+    on_seam = np.zeros(len(topo.vertices), bool)
+    on_seam[topo.faces[labels == 0].reshape(-1)] = True
+    corner_only = [f for f in np.flatnonzero(labels == 1) if on_seam[topo.faces[f]].sum() == 1 and not (labels[topo.neighbors[f]] == 0).any()]
+    new = labels.copy()
+    new[corner_only[0]] = 0
+    assert not chart_shape(topo, new == 0).is_disk
+    assert not seg._adopt(new, budget=np.inf)
+    assert np.array_equal(seg.labels, labels)
+
+
+def test_clean_up_leaves_disks_within_the_bound():
+    mesh = perturbed(primitive("capsule", count=(12, 12)), 0.3, seed=5)
+    seg = _segmenter(mesh)
+    budget = max(seg.params.max_rms_edge_error, seg._pooled_rms()) ** 2 * seg.total_area * (1 + seg.params.fair_tolerance)
+    seg._clean()
+    assert_all_disks(mesh, seg._compact())
+    assert sum(seg._score(f) for f in seg.flats.values()) <= budget * (1 + 1e-9)
