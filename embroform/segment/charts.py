@@ -80,13 +80,14 @@ class Segmenter:
             self.progress("segment", 0.96, "merging")
             self._merge()
         if self.params.clean_passes > 0:
-            self.progress("segment", 0.97, "removing thin parts and sharp corners")
+            self.progress("segment", 0.98, "removing sharp corners")
             self._clean()
             if self.params.fair_rings > 0:
-                self._fair()
-            if self.params.merge:
-                self._merge()
-            self._clean()
+                self._fair()  # straightens what the clean-up left, then the clean-up takes what that made sharp
+                if self.params.merge:
+                    self._merge()
+                self._clean()
+                self._split_to_target()
         self.progress("segment", 1.0, f"done: {len(self._live())} charts, RMS {self._pooled_rms():.4f}")
         return self._compact()
 
@@ -202,7 +203,8 @@ class Segmenter:
         limit = np.radians(self.params.min_angle_deg)
         window = self.params.corner_window * np.sqrt(self.total_area)
         start = sum(self._score(f) for f in self.flats.values())
-        budget = max(self.params.max_rms_edge_error**2 * self.total_area, start * (1.0 + self.params.fair_tolerance))
+        target = self.params.max_rms_edge_error**2 * self.total_area
+        budget = target if start <= target else start * (1.0 + self.params.fair_tolerance)
         for _ in range(self.params.clean_passes):
             self.cancel.check()
             if not self._adopt(sharp_corners(topo, self.labels, angles, limit, exempt, window), budget):
