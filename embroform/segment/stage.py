@@ -23,6 +23,12 @@ Sheffer 2005) driven by the flattening error itself:
 5. With patches to spare, charts whose largest edge error exceeds
    ``max_edge_ratio * max_rms_edge_error`` are split through their worst
    point.
+6. Merging: neighbouring charts are joined best first (least added error)
+   while the union flattens within the bounds.
+7. Clean-up: chart corners sharper than ``min_angle_deg`` over
+   ``corner_window`` of boundary (one- and two-triangle spikes, slits) give
+   their faces to the neighbouring chart where the disk shape and the error
+   bound allow (:mod:`embroform.segment.smooth`); 3D corners keep theirs.
 
 The result depends only on the mesh, the parameters and ``seed``. The method
 is described with measured figures in ``docs/geometry.md``.
