@@ -436,27 +436,17 @@ def run_tips(sign: np.ndarray, strength: np.ndarray) -> list[int]:
     -------
     list of int
     """
-    n = len(sign)
     if not sign.any():
         return []
     if np.all(sign == sign[0]):
         return [int(np.argmax(strength))]
-    start = int(np.flatnonzero(sign != sign[0])[0])  # begin the scan where a run cannot wrap around
-    order = (np.arange(n) + start) % n
+    start = int(np.flatnonzero(sign != sign[0])[0])  # begin where a run starts, so none wraps around
+    idx = np.roll(np.arange(len(sign)), -start)
+    rolled = sign[idx]
     tips: list[int] = []
-    best = -1
-    for k, i in enumerate(order.tolist()):
-        if sign[i] != 0 and (best < 0 or sign[i] != sign[order[k - 1]]):
-            if best >= 0:
-                tips.append(best)
-            best = i
-        elif sign[i] == 0 and best >= 0:
-            tips.append(best)
-            best = -1
-        elif sign[i] != 0 and strength[i] > strength[best]:
-            best = i
-    if best >= 0:
-        tips.append(best)
+    for part in np.split(np.arange(len(sign)), np.flatnonzero(np.diff(rolled)) + 1):
+        if rolled[part[0]] != 0:
+            tips.append(int(idx[part[np.argmax(strength[idx[part]])]]))
     return tips
 
 
