@@ -19,7 +19,7 @@ def test_spot_at_default_settings(mesh_path):
     params = Params()
     mesh = load_mesh(mesh_path("spot.obj"))
     seg = segment(mesh, params.segment, seed=params.seed)
-    assert seg.n_patches <= 25
+    assert seg.n_patches <= 12, "merging best first keeps spot at 12 patches or fewer"
     assert_all_disks(mesh, seg.labels)
     counts = np.bincount(seg.labels)
     assert counts.min() >= params.segment.min_patch_faces
