@@ -256,6 +256,16 @@ class SegmentParams:
         (:mod:`embroform.segment.coarse`); 0 = always the full mesh.
     coarse_faces : int
         Face count of that simplified copy.
+    min_angle_deg : float
+        Clean-up: a patch corner sharper than this (degrees) that is not a
+        3D corner gives its faces to the neighbouring patch.
+    corner_window : float
+        Clean-up: boundary length over which a corner's sharpness is
+        measured, as a fraction of the square root of the mesh's area. At
+        the scale a layout usually gets, 0.016 is about the 3 mm window of
+        ``boundary_spikes``.
+    clean_passes : int
+        Passes of the clean-up (0 = none).
     """
 
     max_rms_edge_error: float = 0.02
@@ -275,6 +285,9 @@ class SegmentParams:
     merge: bool = True
     coarse_above: int = 20_000
     coarse_faces: int = 6_000
+    min_angle_deg: float = 75.0
+    corner_window: float = 0.016
+    clean_passes: int = 3
 
 
 @dataclass(frozen=True)
@@ -287,10 +300,18 @@ class FlattenParams:
         ARAP local/global iterations after the LSCM start.
     polish_iterations : int
         Local/global iterations on the edge lengths after ARAP (flip-free).
+    outline_window_mm : float
+        Window of the outline figures' turning (``boundary_turning_mean``),
+        millimetres on the fabric.
+    spike_angle_deg : float
+        An outline point is a spike (``boundary_spikes``) where, over that
+        window, its angle is below this.
     """
 
     arap_iterations: int = 30
     polish_iterations: int = 30
+    outline_window_mm: float = 3.0
+    spike_angle_deg: float = 60.0
 
 
 LAYOUT_OBJECTIVES = ("lacing", "bbox")

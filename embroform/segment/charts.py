@@ -19,13 +19,14 @@ from .grow import (
     shortest_path,
     smooth_boundaries,
 )
-from .topology import Topology, boundary_chains, chart_shape, face_components
+from .smooth import corner_angles, sharp_corners
+from .topology import Topology, boundary_chains, chart_shape, corner_vertices, face_components, sharp_edges
 
 _INVALID = 1e30
 _INVALID_RMS = 0.1
 _COARSE_REGION = 0.04
 _FAIR_GAIN = 0.03
-_MERGE_MARGIN = 0.95
+_MERGE_MARGIN = 0.98
 
 
 class Segmenter:
@@ -76,9 +77,18 @@ class Segmenter:
             self._split_to_target()  # fairing may have nudged the error past the target
         self._lower_max_error()
         if self.params.merge:
-            self.progress("segment", 0.98, "merging")
+            self.progress("segment", 0.96, "merging")
             self._merge()
-        self.progress("segment", 1.0, "done")
+        if self.params.clean_passes > 0:
+            self.progress("segment", 0.98, "removing sharp corners")
+            self._clean()
+            if self.params.fair_rings > 0:
+                self._fair()  # straightens what the clean-up left, then the clean-up takes what that made sharp
+                if self.params.merge:
+                    self._merge()
+                self._clean()
+                self._split_to_target()
+        self.progress("segment", 1.0, f"done: {len(self._live())} charts, RMS {self._pooled_rms():.4f}")
         return self._compact()
 
     def _split_to_target(self) -> None:
@@ -121,42 +131,159 @@ class Segmenter:
     def _merge(self) -> None:
         """Join neighbouring charts while the result stays within the targets.
 
-        Pairs are tried smallest first. A pair is joined if its common boundary
-        is not mostly a sharp crease, the union is a disk with a valid
-        flattening, its largest edge error stays within the limit of
-        :meth:`_lower_max_error` (or the pair's own), and the pooled RMS stays
-        at most ``_MERGE_MARGIN`` times the target.
+        Best first: of all neighbouring pairs whose union passes the tests
+        below, the one that adds least squared edge error is joined, until
+        none passes (unions are flattened once and kept while both charts
+        stay as they are). A pair passes if its common boundary is not mostly
+        a sharp crease, the union is a disk with a valid flattening, its
+        largest edge error stays within the limit of :meth:`_lower_max_error`
+        (or the pair's own), and the pooled RMS stays at most
+        ``_MERGE_MARGIN`` times the target.
         """
         topo = self.topo
-        ef = topo.edge_faces
-        cos_sharp = np.cos(np.radians(self.params.sharp_angle_deg))
-        sharp = np.einsum("ij,ij->i", topo.normals[ef[:, 0]], topo.normals[ef[:, 1]]) <= cos_sharp
+        sharp = sharp_edges(topo, self.params.sharp_angle_deg)
         limit = self.params.max_edge_ratio * self.params.max_rms_edge_error
         budget = (_MERGE_MARGIN * self.params.max_rms_edge_error) ** 2 * self.total_area
-        pairs = sorted({p for p, _ in boundary_chains(topo, self.labels)}, key=lambda p: (len(self.flats[p[0]].faces) + len(self.flats[p[1]].faces), p))
-        for a, b in pairs:
+        unions: dict[tuple[int, int, int, int], FlatPatch | None] = {}
+        while True:
             self.cancel.check()
-            if a not in self.flats or b not in self.flats:
-                continue
-            la, lb = self.labels[ef[:, 0]], self.labels[ef[:, 1]]
-            shared = ((la == a) & (lb == b)) | ((la == b) & (lb == a))
-            if sharp[shared].mean() > 0.5:
-                continue  # keep seams on creases
-            union = (self.labels == a) | (self.labels == b)
-            if not chart_shape(topo, union).is_disk:
-                continue
-            joined = flatten_faces(topo, np.flatnonzero(union), a, *self._iterations())
-            fa, fb = self.flats[a], self.flats[b]
-            if joined.flipped or not joined.boundary_simple:
-                continue
-            if joined.max_edge_error > max(limit, fa.max_edge_error, fb.max_edge_error):
-                continue
-            total = sum(self._score(f) for f in self.flats.values()) - self._score(fa) - self._score(fb) + self._score(joined)
-            if total > budget:
-                continue
+            total = sum(self._score(f) for f in self.flats.values())
+            best = None
+            for a, b in sorted({p for p, _ in boundary_chains(topo, self.labels)}):
+                key = (a, b, len(self.flats[a].faces), len(self.flats[b].faces))
+                if key not in unions:
+                    unions[key] = self._union(a, b, sharp, limit)
+                joined = unions[key]
+                if joined is None:
+                    continue
+                added = self._score(joined) - self._score(self.flats[a]) - self._score(self.flats[b])
+                if total + added <= budget and (best is None or added < best[0]):
+                    best = (added, a, b, joined)
+            if best is None:
+                return
+            _, a, b, joined = best
             self.labels[self.labels == b] = a
             self.flats[a] = joined
             del self.flats[b]
+
+    def _union(self, a: int, b: int, sharp: np.ndarray, limit: float) -> FlatPatch | None:
+        """Flattening of charts ``a`` and ``b`` joined, or None if the union fails a test of :meth:`_merge`."""
+        topo = self.topo
+        ef = topo.edge_faces
+        la, lb = self.labels[ef[:, 0]], self.labels[ef[:, 1]]
+        shared = ((la == a) & (lb == b)) | ((la == b) & (lb == a))
+        if sharp[shared].mean() > 0.5:
+            return None  # keep seams on creases
+        union = (self.labels == a) | (self.labels == b)
+        if not chart_shape(topo, union).is_disk:
+            return None
+        joined = flatten_faces(topo, np.flatnonzero(union), a, *self._iterations())
+        if joined.flipped or not joined.boundary_simple:
+            return None
+        if joined.max_edge_error > max(limit, self.flats[a].max_edge_error, self.flats[b].max_edge_error):
+            return None
+        return joined
+
+    # ------------------------------------------------------------ clean-up
+
+    def _clean(self) -> None:
+        """Remove chart corners sharper than ``min_angle_deg`` (spikes and slits).
+
+        Sharpness is measured over ``corner_window`` of boundary length
+        (:func:`~embroform.segment.smooth.sharp_corners`); 3D corners keep
+        theirs. Each pass is adopted as far as :meth:`_adopt` allows, for
+        ``clean_passes`` passes or until nothing changes. The pooled RMS may
+        grow up to ``max_rms_edge_error``, or, where that is already passed
+        (the patch limit stopped the splitting), the squared error by
+        ``fair_tolerance`` over the whole clean-up.
+        """
+        topo = self.topo
+        angles = corner_angles(topo)
+        exempt = corner_vertices(topo, self.params.sharp_angle_deg)
+        limit = np.radians(self.params.min_angle_deg)
+        window = self.params.corner_window * np.sqrt(self.total_area)
+        start = sum(self._score(f) for f in self.flats.values())
+        target = self.params.max_rms_edge_error**2 * self.total_area
+        budget = target if start <= target else start * (1.0 + self.params.fair_tolerance)
+        for _ in range(self.params.clean_passes):
+            self.cancel.check()
+            if not self._adopt(sharp_corners(topo, self.labels, angles, limit, exempt, window), budget):
+                return
+
+    def _adopt(self, new: np.ndarray, budget: float) -> bool:
+        """Take as much of the relabelling ``new`` as keeps every chart a disk within the error bound.
+
+        Changes that keep a chart from being a disk are undone first
+        (:meth:`_undo_breaking`). Then, while a changed chart's flattening
+        is invalid, its largest edge error passes the larger of the limit of
+        :meth:`_lower_max_error` and its old one, or the pooled squared error
+        passes ``budget``, the changes of the chart whose error grew most are
+        undone.
+
+        Parameters
+        ----------
+        new : (m,) int64
+        budget : float
+            Largest pooled squared error (area times RMS squared).
+
+        Returns
+        -------
+        bool
+            Whether any change was kept.
+        """
+        topo = self.topo
+        old = self.labels
+        new = new.copy()
+        limit = self.params.max_edge_ratio * self.params.max_rms_edge_error
+        flats: dict[int, FlatPatch] = {}
+        for _ in range(len(self.flats) + 1):
+            self.cancel.check()
+            moved = new != old
+            charts = sorted(set(old[moved].tolist()) | set(new[moved].tolist()))
+            broken = [c for c in charts if not np.any(new == c) or not chart_shape(topo, new == c).is_disk]
+            if broken:
+                self._undo_breaking(old, new, broken[0])
+                continue
+            if not charts:
+                return False
+            for c in charts:
+                if c not in flats or not np.array_equal(flats[c].faces, np.flatnonzero(new == c)):
+                    flats[c] = flatten_faces(topo, np.flatnonzero(new == c), c, *self._iterations())
+            growth = {}
+            for c in charts:
+                f = flats[c]
+                bad = f.flipped or not f.boundary_simple or f.max_edge_error > max(limit, self.flats[c].max_edge_error)
+                growth[c] = np.inf if bad else self._score(f) - self._score(self.flats[c])
+            total = sum(self._score(f) for f in self.flats.values()) + sum(self._score(flats[c]) - self._score(self.flats[c]) for c in charts)
+            worst = max(charts, key=lambda c: (growth[c], -c))
+            if growth[worst] < np.inf and total <= budget:
+                self.labels = new
+                for c in charts:
+                    self.flats[c] = flats[c]
+                return True
+            undo = moved & ((old == worst) | (new == worst))
+            new[undo] = old[undo]
+        return False
+
+    def _undo_breaking(self, old: np.ndarray, new: np.ndarray, c: int) -> None:
+        """Undo (in place in ``new``) moves that keep chart ``c`` from being a disk.
+
+        What left the chart is undone first; otherwise the first face that
+        entered it and whose undoing alone makes it a disk, else everything
+        that entered it.
+        """
+        moved = new != old
+        leaving = moved & (old == c)
+        if leaving.any():
+            new[leaving] = old[leaving]
+            return
+        entering = np.flatnonzero(moved & (new == c))
+        for f in entering.tolist():
+            new[f] = old[f]
+            if chart_shape(self.topo, new == c).is_disk:
+                return
+            new[f] = c
+        new[entering] = old[entering]
 
     def _live(self) -> list[int]:
         return np.unique(self.labels).tolist()
@@ -338,9 +465,8 @@ class Segmenter:
 
     def _initial(self) -> None:
         topo, graph = self.topo, self.graph
-        cos_sharp = np.cos(np.radians(self.params.sharp_angle_deg))
         ef = topo.edge_faces
-        smooth = np.einsum("ij,ij->i", topo.normals[ef[:, 0]], topo.normals[ef[:, 1]]) > cos_sharp
+        smooth = ~sharp_edges(topo, self.params.sharp_angle_deg)
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
 

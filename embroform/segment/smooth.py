@@ -1,0 +1,131 @@
+"""Boundary clean-up of a segmentation: sharp corners.
+
+Pure functions over face labels. They reassign faces from one chart to a
+neighbouring one and check neither the flattening error nor the disk shape,
+which the caller (:class:`embroform.segment.charts.Segmenter`) does.
+
+:func:`sharp_corners` moves the faces at the tip of a spike, or at the
+bottom of a slit, of a chart's boundary: where the chart's boundary turns
+more sharply than a limit within a window of its length.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .topology import Topology
+
+
+def corner_angles(topo: Topology) -> np.ndarray:
+    """(m, 3) float64: the angle of each face at each of its corners, radians."""
+    v = topo.vertices[topo.faces]
+    out = np.empty((topo.n_faces, 3))
+    for k in range(3):
+        a = v[:, (k + 1) % 3] - v[:, k]
+        b = v[:, (k + 2) % 3] - v[:, k]
+        cosang = np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1), 1e-300)
+        out[:, k] = np.arccos(np.clip(cosang, -1.0, 1.0))
+    return out
+
+
+def sharp_corners(topo: Topology, labels: np.ndarray, angles: np.ndarray, limit: float, exempt: np.ndarray, window: float) -> np.ndarray:
+    """Relabelling that removes the chart corners sharper than ``limit``.
+
+    Along each chart's boundary loop, the chart turns by ``pi - a`` at a
+    vertex where its face angles sum to ``a`` (the geodesic turning, which
+    the near-isometric flattening about keeps). Where the turning summed
+    over ``window`` of boundary length exceeds ``pi - limit``, the loop has a
+    spike (a tip sharper than ``limit``): the chart's faces at the tip go to
+    the other chart across their edges (:func:`give_away`). Where it falls
+    below ``-(pi - limit)``, the loop has a slit: the other charts' faces at
+    its bottom go to the chart.
+
+    Parameters
+    ----------
+    topo : Topology
+    labels : (m,) int64
+    angles : (m, 3) float64
+        :func:`corner_angles`.
+    limit : float
+        Radians.
+    exempt : (n,) bool
+        Vertices whose sharp corners stay (3D corners).
+    window : float
+        Boundary length over which the turning is summed, mesh units
+        (0: each vertex alone).
+
+    Returns
+    -------
+    (m,) int64
+        New labels (slits are closed before spikes are given away; a face at
+        both keeps the slit's choice).
+    """
+    from ..flatten import run_tips, window_sums
+    from .topology import chart_shape
+
+    n = len(topo.vertices)
+    flat = topo.faces.reshape(-1)
+    width = int(labels.max()) + 1
+    uniq, inv = np.unique(flat * width + np.repeat(labels, 3), return_inverse=True)
+    own = np.bincount(inv, weights=angles.reshape(-1))
+    order = np.argsort(flat, kind="stable")
+    starts = np.searchsorted(flat[order], np.arange(n + 1))
+    spikes = np.zeros(len(labels), dtype=bool)
+    out = labels.copy()
+    closing = np.zeros(len(labels), dtype=bool)
+    for r in np.unique(labels).tolist():
+        shape = chart_shape(topo, labels == r)
+        if not shape.is_disk:
+            continue
+        loop = shape.loops[0]
+        turn = np.pi - own[np.searchsorted(uniq, loop * width + r)]
+        seg = np.linalg.norm(topo.vertices[np.roll(loop, -1)] - topo.vertices[loop], axis=1)
+        total = window_sums(turn, seg, window)
+        sign = np.where(np.abs(total) > np.pi - limit, np.sign(total), 0.0)
+        for tip in run_tips(sign, np.abs(total)):
+            v = int(loop[tip])
+            if exempt[v]:
+                continue
+            at_v = order[starts[v] : starts[v + 1]] // 3
+            if sign[tip] > 0:
+                spikes[at_v[labels[at_v] == r]] = True
+            else:
+                others = at_v[labels[at_v] != r]
+                out[others] = r
+                closing[others] = True
+    given = give_away(topo, labels, spikes & ~closing)
+    out[~closing] = given[~closing]
+    return out
+
+
+def give_away(topo: Topology, labels: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Move each of ``faces`` to the other chart it shares most edge length with.
+
+    Parameters
+    ----------
+    topo : Topology
+    labels : (m,) int64
+    faces : (m,) bool
+
+    Returns
+    -------
+    (m,) int64
+        New labels; a face with no edge on another chart keeps its label.
+    """
+    out = labels.copy()
+    fids = np.flatnonzero(faces)
+    if len(fids) == 0:
+        return out
+    nl = labels[topo.neighbors[fids]]
+    length = topo.edge_lengths[topo.face_edges[fids]]
+    other = nl != labels[fids][:, None]
+    best = np.where(other, length, -1.0)
+    # the same chart across two edges counts both
+    for k in range(3):
+        for j in range(3):
+            if j != k:
+                best[:, k] += np.where(other[:, k] & (nl[:, j] == nl[:, k]), length[:, j], 0.0)
+    pick = np.argmax(best, axis=1)
+    ok = best[np.arange(len(fids)), pick] > 0
+    out[fids[ok]] = nl[np.arange(len(fids)), pick][ok]
+    return out
