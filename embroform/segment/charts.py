@@ -20,7 +20,14 @@ from .grow import (
     smooth_boundaries,
 )
 from .smooth import corner_angles, sharp_corners
-from .topology import Topology, boundary_chains, chart_shape, corner_vertices, face_components, sharp_edges
+from .topology import (
+    Topology,
+    boundary_chains,
+    chart_shape,
+    corner_vertices,
+    face_components,
+    sharp_edges,
+)
 
 _INVALID = 1e30
 _INVALID_RMS = 0.1
