@@ -11,7 +11,13 @@ the leg), which rules out most pairs of corners before any geometric test.
 
 Every bend is a lacing stitch point, so it must also lie outside every
 tunnel's skirt box: corners inside a skirt box are not used, and the skirt
-boxes' own corners (just outside them) take their place.
+boxes' own corners (just outside them) take their place. Where the skirt
+boxes themselves and the string's passes through the tunnels are walls
+(``footprints`` = the skirt boxes, ``passes`` given), every corner is a
+stitch point already and the paths are true shortest paths among the walls:
+shortest paths in a disc whose ends do not interleave along its edge never
+cross, which is what the route's ``cut`` (a segment no leg may cross) buys
+in the ring round the sheet.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import heapq
 import numpy as np
 import shapely
 
+from ..geometry2d import segments_cross
 from ..progress import NEVER, CancelToken
 
 __all__ = ["OpeningPaths"]
@@ -37,6 +44,9 @@ TEST_IN_MM = 0.15
 FOOT_GROW_MM = TEST_IN_MM + 0.05
 """Tunnel footprints are grown by this much so a tested leg still clears the real footprint."""
 
+PASS_HALF_MM = TEST_IN_MM + 0.1
+"""Half-width of the obstacle a pass through a tunnel makes (it ends exactly at its stitches)."""
+
 
 def _side(a: np.ndarray, b: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Signed area of (a, b, q) per row: > 0 when q lies left of a->b."""
@@ -49,6 +59,13 @@ def _convex_corners(ring) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     p, n = np.roll(c, 1, axis=0), np.roll(c, -1, axis=0)
     k = _side(p, c, n) > 1e-9
     return c[k], p[k], n[k]
+
+
+def _crosses(cut, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(m,) bool: which segments a[i]->b[i] cross the segment ``cut`` (none when it is None)."""
+    if cut is None or not len(a):
+        return np.zeros(len(a), dtype=bool)
+    return segments_cross(np.asarray(cut[0]), np.asarray(cut[1]), a, b)
 
 
 class OpeningPaths:
@@ -68,13 +85,17 @@ class OpeningPaths:
         ``in_skirt(q)`` for (2,) float: whether a point lies in any skirt box.
     field : shapely Polygon
         Where the lacing may go at all (the hoop's field); paths stay inside it.
+    passes : sequence of (k, 2) float, optional
+        The string's runs through the tunnels, from entry stitch to exit
+        stitch: no path crosses them; paths start and end at their ends.
     """
 
-    def __init__(self, sheet, margin_mm: float, footprints, skirt_corners: np.ndarray, in_skirt, field) -> None:
+    def __init__(self, sheet, margin_mm: float, footprints, skirt_corners: np.ndarray, in_skirt, field, passes=()) -> None:
         grown = sheet.buffer(margin_mm, join_style="mitre").simplify(SIMPLIFY_MM)
         feet = [f.buffer(FOOT_GROW_MM, join_style="mitre") for f in footprints]
+        runs = [shapely.LineString(p).buffer(PASS_HALF_MM, cap_style="flat", join_style="mitre") for p in passes]
         beyond = field.envelope.buffer(10.0 * (1.0 + margin_mm), join_style="mitre").difference(field)
-        obstacle = shapely.union_all([grown, *feet, beyond])
+        obstacle = shapely.union_all([grown, *feet, *runs, beyond])
         self._test = obstacle.buffer(-TEST_IN_MM, join_style="mitre")
         shapely.prepare(self._test)
         outer = shapely.orient_polygons(obstacle.buffer(NODE_OUT_MM, join_style="mitre"))
@@ -100,47 +121,51 @@ class OpeningPaths:
             return np.zeros(0, dtype=bool)
         return ~shapely.intersects(self._test, shapely.linestrings(np.stack([a, b], axis=1)))
 
-    def _visibility(self) -> list[list[tuple[int, float]]]:
+    def _visibility(self) -> list[np.ndarray]:
+        """Each node's visible neighbours, as an int array."""
         n = len(self.nodes)
-        adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
         if n < 2:
-            return adj
+            return [np.zeros(0, dtype=np.int64) for _ in range(n)]
         i, j = np.triu_indices(n, 1)
         a, b = self.nodes[i], self.nodes[j]
         ok = self._tangent(a, b, j) & self._tangent(b, a, i)
         i, j = i[ok], j[ok]
         ok = self._free(self.nodes[i], self.nodes[j])
-        for x, y in zip(i[ok].tolist(), j[ok].tolist(), strict=True):
-            d = float(np.hypot(*(self.nodes[x] - self.nodes[y])))
-            adj[x].append((y, d))
-            adj[y].append((x, d))
-        return adj
+        i, j = i[ok], j[ok]
+        src, dst = np.concatenate([i, j]), np.concatenate([j, i])
+        order = np.argsort(src, kind="stable")
+        src, dst = src[order], dst[order]
+        cuts = np.searchsorted(src, np.arange(n + 1))
+        return [dst[cuts[k] : cuts[k + 1]] for k in range(n)]
 
-    def _seen_from(self, q: np.ndarray) -> np.ndarray:
-        """Nodes a leg from ``q`` reaches tangentially, within the opening."""
+    def _seen_from(self, q: np.ndarray, cut) -> np.ndarray:
+        """Nodes a leg from ``q`` reaches tangentially, within the opening and across no cut."""
         k = np.arange(len(self.nodes))
         k = k[self._tangent(np.broadcast_to(q, self.nodes.shape), self.nodes, k)]
-        return k[self._free(np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
+        k = k[self._free(np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
+        return k[~_crosses(cut, np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
 
-    def path(self, a: np.ndarray, b: np.ndarray, cancel: CancelToken = NEVER) -> list[np.ndarray] | None:
+    def path(self, a: np.ndarray, b: np.ndarray, cancel: CancelToken = NEVER, cut=None) -> list[np.ndarray] | None:
         """Where the shortest path a -> b in the opening bends (empty: straight), None if there is none.
 
         A path whose ends lie outside the opening (on the grown sheet or in
-        a footprint) has none.
+        a footprint) has none. ``cut``, a pair of (2,) points, is a segment
+        no leg of the path may cross: a cut from the sheet out to the
+        field's edge picks which way round the sheet the path goes.
         """
         a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
         if shapely.contains_xy(self._test, [a[0], b[0]], [a[1], b[1]]).any():
             return None
-        if self._free(a[None], b[None])[0]:
+        if self._free(a[None], b[None])[0] and not _crosses(cut, a[None], b[None])[0]:
             return []
         n = len(self.nodes)
         goal = np.zeros(n, dtype=bool)
-        goal[self._seen_from(b)] = True
+        goal[self._seen_from(b, cut)] = True
         to_goal = np.hypot(*(self.nodes - b).T)
         dist = np.full(n, np.inf)
         prev = np.full(n, -1)
         heap = []
-        for k in self._seen_from(a).tolist():
+        for k in self._seen_from(a, cut).tolist():
             dist[k] = float(np.hypot(*(self.nodes[k] - a)))
             heapq.heappush(heap, (dist[k] + to_goal[k], k))
         best, best_end = np.inf, -1
@@ -153,11 +178,13 @@ class OpeningPaths:
             cancel.check()
             if goal[k] and dist[k] + to_goal[k] < best:
                 best, best_end = dist[k] + to_goal[k], k
-            for m, d in self._adj[k]:
-                nd = dist[k] + d
-                if nd < dist[m]:
-                    dist[m], prev[m] = nd, k
-                    heapq.heappush(heap, (nd + to_goal[m], m))
+            nbr = self._adj[k]
+            nbr = nbr[~_crosses(cut, np.broadcast_to(self.nodes[k], (len(nbr), 2)), self.nodes[nbr])]
+            nd = dist[k] + np.hypot(*(self.nodes[nbr] - self.nodes[k]).T)
+            better = nd < dist[nbr]
+            for m, d in zip(nbr[better].tolist(), nd[better].tolist(), strict=True):
+                dist[m], prev[m] = d, k
+                heapq.heappush(heap, (d + to_goal[m], m))
         if best_end < 0:
             return None
         out = []

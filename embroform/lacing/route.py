@@ -24,12 +24,17 @@ also lie in the opening, ``OPENING_MARGIN_MM`` outside the cut: where the
 contour curves toward the string they move further along and out across the
 tunnel (:func:`_pass_ends`).
 
-Each connection from one tunnel's exit to the next one's entry is either the
-shortest path through the opening (:class:`embroform.lacing.opening.OpeningPaths`:
-off the sheet, clear of every footprint, bending only at valid stitch
-points) or the straight connection routed around the footprints; each takes
-the one that costs least in length, string on the sheet and crossings with
-the rest of the lacing (:func:`_choose_paths`).
+Each connection from one tunnel's exit to the next one's entry is first
+routed through the *tight* opening (:class:`embroform.lacing.opening.OpeningPaths`
+with the skirt boxes and the passes through the tunnels as walls), on its
+area's side of a cut (:func:`area_cuts`): the areas' arcs along the contour
+nest, so do a zig-zag's rungs, and shortest paths whose ends do not
+interleave cross nowhere. An area whose rungs all have such a path and,
+with its passes, cross nowhere takes them (:func:`_clean_ladders`). Every
+other connection chooses among that path, the path through the *loose*
+opening (only the footprints are walls) and the straight connection routed
+around the footprints: the one that costs least in length, string on the
+sheet and crossings with the rest of the lacing (:func:`_choose_paths`).
 
 Skirting
 --------
@@ -436,33 +441,44 @@ def route(
     def in_skirt(q: np.ndarray) -> bool:
         return bool(skirt.contains(q).any())
 
-    opening = OpeningPaths(
-        patch,
-        OPENING_MARGIN_MM + SIMPLIFY_MM,
-        tunnel_footprints(t_xy, t_along, tp),
-        np.array([skirt.corners(k, 0.05) for k in range(t)]).reshape(-1, 4, 2),
-        in_skirt,
-        _field(patch, params.hoop),
+    field = _field(patch, params.hoop)
+    margin = OPENING_MARGIN_MM + SIMPLIFY_MM
+    # the tight opening: skirt boxes and passes are walls, so paths round them are true shortest paths
+    tight = OpeningPaths(
+        patch, margin, tunnel_footprints(t_xy, t_along, tp, grow=tp.skirt_margin_mm), np.zeros((0, 4, 2)), in_skirt, field,
+        [np.array(ps) for ps in passes],
     )
+    # the loose one: only footprints are walls, bends at skirt-box corners (reaches ends the tight one walls in)
+    corners = np.array([skirt.corners(k, 0.05) for k in range(t)]).reshape(-1, 4, 2)
+    loose = OpeningPaths(patch, margin, tunnel_footprints(t_xy, t_along, tp), corners, in_skirt, field)
     n_conn = len(passes) - 1
     ends = [(passes[i][2], passes[i + 1][0]) for i in range(n_conn)]
-    bends = [opening.path(a, b, cancel) for a, b in ends]
+    conn_area = [visits[i][2] if visits[i][2] == visits[i + 1][2] else TRANSIT for i in range(n_conn)]
+    cuts, common = area_cuts(areas, ms, np.asarray(layout.contour_mm))
+    # rungs keep to their arc's side of the cut; a transit takes the common cut where there is one
+    rungs = [tight.path(a, b, cancel, cuts.get(conn_area[i]) if conn_area[i] >= 0 else common) for i, (a, b) in enumerate(ends)]
+    ladders = _clean_ladders(conn_area, rungs, ends, passes)
+    through: list[list[list[np.ndarray]]] = []
     options: list[list[list[np.ndarray]]] = []
-    for i in range(n_conn):
+    for i, (a, b) in enumerate(ends):
         cancel.check()
-        if bends[i] == []:  # straight through the opening: nothing to choose
-            options.append([[]])
+        if rungs[i] == [] or conn_area[i] in ladders:
+            # straight through the opening, or a rung of a ladder that crosses nowhere: nothing to choose
+            through.append([rungs[i]])
+            options.append(through[-1])
             continue
+        ways = [w for w in (rungs[i], loose.path(a, b, cancel)) if w is not None]
+        through.append([w for k, w in enumerate(ways) if not any(_same(w, v) for v in ways[:k])])
         own = (visits[i][0], visits[i + 1][0])
-        way = _shortest_around(*ends[i], foot, skirt, cancel, own, in_opening)
-        if way is None and bends[i] is None:  # bends on the sheet only where nothing else is left
-            way = _shortest_around(*ends[i], foot, skirt, cancel, own)
-        options.append([w for w in (bends[i], way) if w is not None])
+        way = _shortest_around(a, b, foot, skirt, cancel, own, in_opening)
+        if way is None and not through[i]:  # bends on the sheet only where nothing else is left
+            way = _shortest_around(a, b, foot, skirt, cancel, own)
+        options.append([*through[i], *([way] if way is not None else [])])
     unrouted = sum(1 for o in options if not o)
     fixed = [np.array([e, passes[k][1], x]) for k, (e, _, x) in enumerate(passes)]
     choice = _choose_paths(ends, options, fixed, patch, cancel)
     pieces = [options[i][choice[i]] if options[i] else [] for i in range(n_conn)]
-    in_open = {i for i in range(n_conn) if bends[i] is not None and choice[i] == 0}
+    in_open = {i for i in range(n_conn) if choice[i] < len(through[i])}
     progress("route", 0.5, "detouring")
 
     # detour inside-out within each area
@@ -476,7 +492,6 @@ def route(
     for ai in range(areas.n_areas):
         first = areas.visit_point[(areas.visit_area == ai) & (areas.visit_step == 0)]
         apex[ai] = t_xy[first].mean(axis=0) if len(first) else np.zeros(2)
-    conn_area = [visits[i][2] if visits[i][2] == visits[i + 1][2] else TRANSIT for i in range(len(passes) - 1)]
     order_conn = sorted(range(len(pieces)), key=lambda i: float(np.linalg.norm(passes[i + 1][1] - passes[i][1])))
     for i in order_conn:
         cancel.check()
@@ -553,7 +568,7 @@ def route(
         why = next((reasons[c] for c in (ci, cj) if c in reasons), None)
         if why is None:
             ai, aj = (conn_area[c] if c >= 0 else -1 for c in (ci, cj))
-            why = "between lacing of different areas" if ai != aj or ai < 0 else "inside one area"
+            why = "between lacing of different areas" if ai != aj or ai < 0 else _in_area_reason((ci, cj), through, in_open)
         crossing_xy.append(where)
         crossing_reason.append(why)
     length = float(np.linalg.norm(np.diff(lac, axis=0), axis=1).sum()) if len(lac) > 1 else 0.0
@@ -606,6 +621,93 @@ def route(
         max_laced_gap_mm=float(max_gap),
         merge_sets_unlaced=int((~laced_sets).sum()),
     )
+
+
+def area_arcs(areas: LacingAreas, ms: MergeSets, total: float) -> np.ndarray:
+    """(a, 2) float64: the contour arc each area spans, as (start, length) in mm of contour arc.
+
+    An area's points, read along the contour, span one arc: from the
+    farthest point of its backward side, through the apex (between its
+    first step's two points), to the farthest point of its forward side.
+    """
+    out = np.zeros((areas.n_areas, 2))
+    for ai in range(areas.n_areas):
+        sel = np.flatnonzero(areas.visit_area == ai)
+        first = sel[areas.visit_step[sel] == areas.visit_step[sel].min()]
+        back = areas.visit_point[first[areas.visit_side[first] == -1]]
+        fwd = areas.visit_point[first[areas.visit_side[first] == 1]]
+        if not len(back) or not len(fwd):
+            out[ai] = (0.0, total)
+            continue
+        a0, a1 = float(ms.point_arc[back[0]]), float(ms.point_arc[fwd[0]])
+        apex = (a0 + ((a1 - a0) % total) / 2) % total
+        rel = (ms.point_arc[areas.visit_point[sel]] - apex) % total
+        side = areas.visit_side[sel]
+        f_far = float(rel[side == 1].max()) if (side == 1).any() else 0.0
+        b_far = float((total - rel[side == -1]).max()) if (side == -1).any() else 0.0
+        out[ai] = ((apex - b_far) % total, min(total, b_far + f_far))
+    return out
+
+
+def area_cuts(areas: LacingAreas, ms: MergeSets, contour: np.ndarray) -> tuple[dict[int, tuple], tuple | None]:
+    """Cuts from the sheet out past the hoop's field that the lacing's paths must not cross.
+
+    The opening round the sheet is a ring; a cut makes it a disc, in which
+    shortest paths whose ends do not interleave along the contour never
+    cross. The areas' arcs (:func:`area_arcs`) nest like the entries of the
+    contour word they were zipped from, and a zig-zag's rungs nest one in
+    the next, so rungs that keep to their arc's side of the sheet cross
+    nowhere. A cut is a ray out of the sheet from a convex hull corner of
+    the contour, straight away from the contour's centroid, so it leaves the
+    sheet for good. Where a hull corner lies outside every arc, one cut
+    serves every area (and the transits, second result); otherwise each
+    outermost area gets a cut outside its arc (nearest the middle of the
+    rest of the contour) and the areas nested in it share it.
+
+    Returns
+    -------
+    cuts : dict
+        Area -> (start, end) of its cut, both (2,) float64; areas without one left out.
+    common : tuple or None
+        The cut shared by all, if there is one.
+    """
+    from shapely.geometry import MultiPoint, Polygon
+
+    if len(contour) < 3 or areas.n_areas == 0:
+        return {}, None
+    seg = np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+    total = float(seg.sum())
+    ring = np.asarray(MultiPoint([tuple(q) for q in contour]).convex_hull.exterior.coords)[:-1]
+    hull = np.array([int(np.argmin(np.hypot(*(contour - q).T))) for q in ring], dtype=np.int64)
+    centre = np.asarray(Polygon(contour).buffer(0).centroid.coords[0])
+    reach = 4.0 * float(np.ptp(contour, axis=0).max()) + 1000.0
+    spans = area_arcs(areas, ms, total)
+
+    def ray(k: int) -> tuple[np.ndarray, np.ndarray]:
+        v = contour[hull[k]]
+        d = (v - centre) / max(float(np.hypot(*(v - centre))), 1e-9)
+        return v - 0.5 * d, v + reach * d
+
+    # which arcs each hull corner lies inside
+    rel = (arc[hull][:, None] - spans[:, 0][None]) % total
+    inside = (rel > 0) & (rel < spans[:, 1][None])
+    free = np.flatnonzero(~inside.any(axis=1))
+    if len(free):
+        h = arc[hull[free]][:, None]
+        gap = np.minimum((spans[:, 0][None] - h) % total, (h - spans[:, 0][None] - spans[:, 1][None]) % total).min(axis=1)
+        common = ray(int(free[np.argmax(gap)]))
+        return {ai: common for ai in range(areas.n_areas)}, common
+    cuts: dict[int, tuple] = {}
+    for ai in range(areas.n_areas):
+        holds = (spans[ai, 0] - spans[:, 0]) % total + spans[ai, 1] <= spans[:, 1] + 1e-6
+        top = int(np.flatnonzero(holds)[np.argmax(spans[holds, 1])])
+        out = np.flatnonzero(~inside[:, top])
+        if not len(out):
+            continue
+        h_rel = (arc[hull[out]] - spans[top, 0] - spans[top, 1]) % total
+        cuts[ai] = ray(int(out[np.argmin(np.abs(h_rel - (total - spans[top, 1]) / 2))]))
+    return cuts, None
 
 
 FIELD_MARGIN_MM = 1.0
@@ -670,6 +772,51 @@ def _choose_paths(ends, options, fixed: list[np.ndarray], patch, cancel: CancelT
         if not changed:
             break
     return choice
+
+
+def _clean_ladders(conn_area: list[int], rungs, ends, passes) -> set[int]:
+    """Areas whose rungs all have a path through the tight opening and, with their passes, cross nowhere.
+
+    ``rungs`` holds each connection's path through the tight opening (None
+    where there is none). A clean area's rungs take those paths as they
+    are; the other areas' rungs are chosen one by one against the rest of
+    the lacing (:func:`_choose_paths`).
+    """
+    by_area: dict[int, list[int]] = {}
+    for i, area in enumerate(conn_area):
+        if area >= 0:
+            by_area.setdefault(area, []).append(i)
+    clean = set()
+    for area, conns in by_area.items():
+        if any(rungs[i] is None for i in conns):
+            continue
+        line = [passes[conns[0]][0], passes[conns[0]][1]]
+        for i in conns:
+            line += [ends[i][0], *rungs[i], ends[i][1], passes[i + 1][1]]
+        line.append(passes[conns[-1] + 1][2])
+        if not polyline_crossings(np.array(line)):
+            clean.add(area)
+    return clean
+
+
+def _in_area_reason(conns: tuple[int, int], paths, in_open: set[int]) -> str:
+    """Why two floats of one area cross: the cause, for the crossing list.
+
+    ``conns`` are the two floats' connections (-1 for a pass), ``paths``
+    each connection's paths through the opening (none where no path reaches
+    its ends), ``in_open`` the connections that took one.
+    """
+    real = [c for c in conns if c >= 0]
+    if any(not paths[c] for c in real):
+        return "inside one area: a rung whose end no path through the opening reaches (a slit the grown sheet closes)"
+    if any(c not in in_open for c in real):
+        return "inside one area: a rung that took the straight connection, which cost less than going round"
+    return "inside one area: rungs through the opening that still cross (the zig-zag is no clean ladder)"
+
+
+def _same(a: list[np.ndarray], b: list[np.ndarray]) -> bool:
+    """Whether two lists of bends are the same path."""
+    return len(a) == len(b) and all(np.allclose(p, q) for p, q in zip(a, b, strict=True))
 
 
 def _segment_connection(n_passes: int, pieces: list[list[np.ndarray]]) -> list[int]:

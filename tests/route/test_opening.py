@@ -1,0 +1,69 @@
+"""Shortest paths through the opening: walls, passes and cuts (embroform.lacing.opening)."""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, box
+
+from embroform.geometry2d import polyline_crossings
+from embroform.lacing.opening import OpeningPaths
+
+SHEET = box(0.0, 0.0, 40.0, 20.0)
+FIELD = box(-60.0, -60.0, 100.0, 80.0)
+
+
+def _paths(passes=()) -> OpeningPaths:
+    return OpeningPaths(SHEET, 0.6, [], np.zeros((0, 4, 2)), lambda q: False, FIELD, passes)
+
+
+def _length(a, bends, b) -> float:
+    pts = np.array([a, *bends, b])
+    return float(np.hypot(*np.diff(pts, axis=0).T).sum())
+
+
+def test_a_cut_sends_the_path_round_the_other_side_of_the_sheet() -> None:
+    op = _paths()
+    a, b = np.array([-2.0, 10.0]), np.array([42.0, 10.0])
+    free = op.path(a, b)
+    above = [q for q in free if q[1] > 10.0]
+    cut = (np.array([20.0, 19.0]), np.array([20.0, 500.0])) if above else (np.array([20.0, 1.0]), np.array([20.0, -500.0]))
+    cut_path = op.path(a, b, cut=cut)
+    assert cut_path is not None and len(cut_path) >= 2
+    # the cut path goes round the side the free path did not take, and never crosses the cut
+    assert all((q[1] < 10.0) == bool(above) for q in cut_path)
+    assert not LineString([a, *cut_path, b]).crosses(LineString(cut))
+    assert _length(a, cut_path, b) >= _length(a, free, b) - 1e-9
+
+
+def test_a_pass_is_a_wall_that_paths_start_at_and_go_round() -> None:
+    # a pass along the bottom of the sheet, 1 mm out; a path from its exit to a point beyond its entry
+    run = np.array([[10.0, -1.0], [20.0, -1.0], [30.0, -1.0]])
+    op = _paths([run])
+    exit_, target = run[-1], np.array([5.0, -1.2])
+    bends = op.path(exit_, target)
+    assert bends is not None
+    line = LineString([exit_, *bends, target])
+    # it leaves the pass's end and goes round the outside of it, never across it
+    assert not line.crosses(LineString(run))
+    assert min(q[1] for q in bends) < -1.0
+    assert not shapely.intersects(line, SHEET)
+
+
+def test_nested_shortest_paths_on_one_side_of_a_cut_never_cross() -> None:
+    # a ladder round the left end of the sheet: rungs from the top to the bottom face, each nested in the last
+    op = _paths()
+    cut = (np.array([39.0, 10.0]), np.array([500.0, 10.0]))
+    tops = [np.array([x, 21.5]) for x in (4.0, 9.0, 14.0, 19.0, 24.0)]
+    bottoms = [np.array([x, -1.5]) for x in (6.0, 11.0, 16.0, 21.0, 26.0)]
+    line = [tops[0]]
+    for k in range(len(tops)):
+        for a, b in ((tops[k], bottoms[k]), (bottoms[k], tops[k + 1]) if k + 1 < len(tops) else (None, None)):
+            if a is None:
+                continue
+            bends = op.path(a, b, cut=cut)
+            assert bends is not None
+            line += [*bends, b]
+    pts = np.array(line)
+    assert not polyline_crossings(pts)
+    assert shapely.intersection(LineString(pts), SHEET).length < 1e-9
