@@ -185,8 +185,9 @@ def test_the_string_stays_off_the_sheet(run) -> None:
     assert m["lacing_over_sheet_fraction"] <= 0.10
 
 
-@pytest.mark.xfail(reason="issue 14: rungs whose seam copies face each other across a patch or wrap a corner still cross, "
-                   "and some run over a patch (figures in docs/route.md)", strict=False)
+@pytest.mark.xfail(reason="issue 14: zig-zags that are no clean ladder (fans round one corner, a rung whose pass end lies "
+                   "in a slit no path through the opening reaches) still cross, and such rungs run over a patch "
+                   "(each crossing's cause in lacing_crossing_list, figures in docs/route.md)", strict=False)
 @pytest.mark.timeout(600)
 def test_no_crossing_and_no_string_on_the_sheet_inside_an_area(run) -> None:
     name, out, m = run

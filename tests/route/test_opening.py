@@ -67,3 +67,22 @@ def test_nested_shortest_paths_on_one_side_of_a_cut_never_cross() -> None:
     pts = np.array(line)
     assert not polyline_crossings(pts)
     assert shapely.intersection(LineString(pts), SHEET).length < 1e-9
+
+
+def test_an_area_keeps_its_rungs_only_when_its_ladder_crosses_nowhere() -> None:
+    from embroform.lacing.route import _clean_ladders
+
+    # three tunnels of one area, passes running left to right; rungs between their ends
+    passes = [
+        (np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([2.0, 0.0])),
+        (np.array([0.0, 10.0]), np.array([1.0, 10.0]), np.array([2.0, 10.0])),
+        (np.array([4.0, 0.0]), np.array([5.0, 0.0]), np.array([6.0, 0.0])),
+    ]
+    ends = [(passes[0][2], passes[1][0]), (passes[1][2], passes[2][0])]
+    assert _clean_ladders([7, 7], [[], []], ends, passes) == {7}
+    # a rung that bends back across the first one makes the ladder cross itself
+    assert _clean_ladders([7, 7], [[], [np.array([-3.0, 5.0])]], ends, passes) == set()
+    # a rung without a path through the opening leaves the area to the choice
+    assert _clean_ladders([7, 7], [[], None], ends, passes) == set()
+    # connections between areas are no rungs
+    assert _clean_ladders([-1, -1], [[], []], ends, passes) == set()
