@@ -1,13 +1,14 @@
-"""The job database: one SQLite file in WAL mode, reached through sqlite-utils.
+"""The job database: SQLite in the data folder, or a shared PostgreSQL database.
 
 :class:`JobDB` owns one connection (use one per thread or process). Every
-change goes through :meth:`JobDB.write`, which opens a ``BEGIN IMMEDIATE``
-transaction: the write lock is taken at the start, so two writers never both
-read a row and then both change it. sqlite-utils' ``atomic()`` opens a
-deferred ``BEGIN`` and is not used for changes that read first.
+change goes through :meth:`JobDB.write`, one transaction that takes the
+database's write lock at its start (``BEGIN IMMEDIATE`` on SQLite, an advisory
+lock on PostgreSQL; :mod:`jobs.backend`), so two writers never both read a
+row and then both change it.
 
-SQLite's low-level errors are translated into :class:`~jobs.errors.DatabaseError`
-with a message naming the file and what to do (locked, corrupted, too new).
+The driver's low-level errors are translated into :class:`~jobs.errors.DatabaseError`
+with a message naming the database and what to do (locked, corrupted, too
+new, server unreachable).
 """
 
 from __future__ import annotations
@@ -16,24 +17,17 @@ import contextlib
 import getpass
 import json
 import os
-import random
 import socket
-import sqlite3
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-from sqlite_utils import Database
-
-from .errors import DatabaseError, JobNotFound
-from .schema import SCHEMA_VERSION, migrations, schema_version
+from .backend import DB_NAME, Postgres, Sqlite, open_backend
+from .errors import JobNotFound
 from .states import ALL_STEPS
 
-DB_NAME = "jobs.db"
-
-_BUSY_S = 0.05
-"""SQLite's own wait for a lock once the database is open and in WAL mode (reads during recovery)."""
+__all__ = ["DB_NAME", "JobDB", "default_actor", "now"]
 
 _JSON_COLUMNS = ("params", "instructions", "detail", "cut", "engrave", "settings", "value")
 
@@ -52,7 +46,7 @@ def now() -> float:
     return time.time()
 
 
-def _decode(row: sqlite3.Row) -> dict[str, Any]:
+def _decode(row: Mapping[str, Any]) -> dict[str, Any]:
     out = dict(row)
     for key in _JSON_COLUMNS:
         if key in out and isinstance(out[key], str):
@@ -69,45 +63,47 @@ class JobDB:
     Parameters
     ----------
     path : path
-        The database file (created with its folder if missing).
+        The SQLite file (created with its folder if missing); with ``database``,
+        a file in the data folder, which is its parent.
     timeout : float
         Seconds to wait for another process's write lock before giving up with
-        a :class:`DatabaseError` that says the file is locked.
+        a :class:`DatabaseError` that says the database is locked.
     actor : str, optional
         Who is writing (recorded on events); default ``user@host:pid``.
+    database : str, optional
+        A ``postgresql://`` URL: the jobs live on that server instead of in the
+        SQLite file; the data folder keeps this host's job files.
     """
 
-    def __init__(self, path: str | Path, *, timeout: float = 10.0, actor: str | None = None) -> None:
+    def __init__(self, path: str | Path, *, timeout: float = 10.0, actor: str | None = None,
+                 database: str | None = None) -> None:
         self.path = Path(path)
         self.timeout = timeout
         self.actor = actor or default_actor()
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with self._errors("open"):
-            self.conn = sqlite3.connect(str(self.path), timeout=timeout, isolation_level=None)
-        self.conn.row_factory = sqlite3.Row
-        try:
-            with self._errors("open"):
-                self.db = Database(self.conn, execute_plugins=False)
-                self.conn.execute("PRAGMA foreign_keys = ON")
-                # FULL: a step marked 'started' is on disk before a machine is told anything.
-                self.conn.execute("PRAGMA synchronous = FULL")
-                self._migrate()
-                # From here a short driver wait: write transactions wait in _begin_immediate,
-                # and in WAL mode readers are not blocked by writers.
-                self.conn.execute(f"PRAGMA busy_timeout = {int(min(timeout, _BUSY_S) * 1000)}")
-        except BaseException:
-            self.conn.close()
-            raise
+        self.database = database or None
+        self.backend: Sqlite | Postgres = open_backend(self.path.parent, self.database, timeout)
+        if isinstance(self.backend, Postgres):
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.conn = self.backend.connect(self._errors)
 
     @classmethod
     def in_folder(cls, data_dir: str | Path, **kwargs: Any) -> JobDB:
-        """The database of a data folder (``DATA/jobs.db``)."""
+        """The database of a data folder (``DATA/jobs.db``, or ``database=URL``)."""
         return cls(Path(data_dir) / DB_NAME, **kwargs)
+
+    def reopen(self, *, actor: str | None = None) -> JobDB:
+        """Another connection to the same database (for a thread of this process)."""
+        return JobDB(self.path, timeout=self.timeout, actor=actor or self.actor, database=self.database)
 
     @property
     def data_dir(self) -> Path:
-        """The folder holding the database, the job folders and the object store."""
+        """The folder holding this host's job folders and object store (and the SQLite file)."""
         return self.path.parent
+
+    @property
+    def where(self) -> str:
+        """``The job database FILE|URL`` (without a password), for messages."""
+        return self.backend.where
 
     # ------------------------------------------------------------------ plumbing
 
@@ -124,93 +120,40 @@ class JobDB:
     def _errors(self, doing: str) -> Iterator[None]:
         try:
             yield
-        except sqlite3.Error as exc:
-            raise self._translate(exc, doing) from exc
-
-    def _translate(self, exc: sqlite3.Error, doing: str) -> DatabaseError:
-        text = str(exc).lower()
-        where = f"The job database {self.path}"
-        if "locked" in text or "busy" in text:
-            return DatabaseError(
-                f"{where} is locked: another process held its write lock for more than "
-                f"{self.timeout:g} s while this one tried to {doing}.",
-                "Wait and retry; if it stays locked, find the process that keeps it open "
-                "(a stuck embroform process or a database browser) and stop it.",
-            )
-        if "not a database" in text or "malformed" in text or "corrupt" in text:
-            return DatabaseError(
-                f"{where} is corrupted ({exc}).",
-                f"Restore it from a backup, or move it aside to start an empty one; the job "
-                f"folders in {self.data_dir / 'jobs'} are not touched.",
-            )
-        if "unable to open" in text or "readonly" in text or "read-only" in text:
-            return DatabaseError(
-                f"{where} cannot be opened for writing ({exc}).",
-                "Check that the folder exists and that you may write to it, or choose "
-                "another one with --data-dir.",
-            )
-        return DatabaseError(f"{where} failed to {doing}: {str(exc).rstrip('.')}.", "Rerun with --debug for details.")
-
-    def _migrate(self) -> None:
-        found = schema_version(self.db)
-        if found > SCHEMA_VERSION:
-            raise DatabaseError(
-                f"The job database {self.path} has schema version {found}, newer than this "
-                f"embroform knows ({SCHEMA_VERSION}).",
-                "Upgrade embroform, or use another --data-dir.",
-            )
-        if found < SCHEMA_VERSION or migrations.pending(self.db):
-            # Switching to WAL needs an exclusive lock that SQLite does not wait
-            # for when another connection is switching at the same moment.
-            self._retry_locked(self._enable_wal, "switch the database to WAL mode")
-            with self.write("migrate the schema"):
-                migrations.apply(self.db)
+        except self.backend.errors as exc:
+            raise self.backend.translate(exc, doing) from exc
 
     @contextlib.contextmanager
-    def write(self, doing: str = "write") -> Iterator[sqlite3.Connection]:
-        """One ``BEGIN IMMEDIATE`` transaction; commits on success, rolls back on error.
+    def write(self, doing: str = "write", *, shared: bool = False) -> Iterator[Any]:
+        """One write transaction; commits on success, rolls back on error.
+
+        Parameters
+        ----------
+        shared : bool
+            On PostgreSQL, take the write lock shared: for the compute lease
+            path, whose writes lock the job's row themselves (:mod:`jobs.backend`).
 
         Yields
         ------
-        sqlite3.Connection
+        connection
             The connection, for ``execute`` calls inside the transaction.
         """
-        self._begin_immediate(doing)
         try:
+            with self._errors(doing):
+                self.backend.begin(self.conn, doing, shared)
             with self._errors(doing):
                 yield self.conn
         except BaseException:
             if self.conn.in_transaction:
-                self.conn.execute("ROLLBACK")
+                with contextlib.suppress(*self.backend.errors):  # a lost connection rolled back already
+                    self.conn.execute("ROLLBACK")
             raise
         with self._errors(doing):
             self.conn.execute("COMMIT")
 
-    def _enable_wal(self) -> None:
-        if self.conn.execute("PRAGMA journal_mode").fetchone()[0].lower() != "wal":
-            self.db.enable_wal()
-
-    def _begin_immediate(self, doing: str) -> None:
-        self._retry_locked(lambda: self.conn.execute("BEGIN IMMEDIATE"), doing)
-
-    def _retry_locked(self, action: Callable[[], object], doing: str) -> None:
-        """Run ``action``, retrying while the database is locked, up to ``timeout``.
-
-        SQLite's own busy handler sleeps in growing steps (up to 100 ms) and
-        convoys under many writers; retry here with short random pauses instead.
-        """
-        deadline = time.monotonic() + self.timeout
-        pause = 0.0005
-        while True:
-            try:
-                action()
-                return
-            except sqlite3.OperationalError as exc:
-                text = str(exc).lower()
-                if ("locked" not in text and "busy" not in text) or time.monotonic() >= deadline:
-                    raise self._translate(exc, doing) from exc
-            time.sleep(random.uniform(0.0, pause))
-            pause = min(pause * 2.0, 0.01)
+    def insert(self, sql: str, params: tuple | list = ()) -> int:
+        """Run an ``INSERT`` inside :meth:`write` and return the new row's ``id``."""
+        return int(self.conn.execute(f"{sql} RETURNING id", params).fetchone()[0])
 
     def query(self, sql: str, params: tuple | list | dict = ()) -> list[dict[str, Any]]:
         """Rows of a read query as dicts (JSON columns decoded)."""
@@ -244,7 +187,8 @@ class JobDB:
         """One job row; raises :class:`JobNotFound`."""
         rows = self.query("SELECT * FROM jobs WHERE id = ?", (int(job_id),))
         if not rows:
-            raise JobNotFound(f"There is no job {job_id} in {self.path}.", "List the jobs with: embroform jobs")
+            raise JobNotFound(f"There is no job {job_id} in {self.backend.location}.",
+                              "List the jobs with: embroform jobs")
         return rows[0]
 
     def jobs(self, *, state: str | None = None, batch_id: str | None = None) -> list[dict[str, Any]]:
@@ -317,12 +261,12 @@ class JobDB:
             row = self.conn.execute("SELECT id FROM devices WHERE name = ?", (name,)).fetchone()
             if row:
                 return int(row[0])
-            cur = self.conn.execute(
+            device_id = self.insert(
                 "INSERT INTO devices (name, kind, model, connection, settings, created_at) VALUES (?, ?, ?, ?, ?, ?)",
                 (name, kind, model, connection, json.dumps(settings or {}), now()),
             )
             self.event(None, "device_added", device=name, device_kind=kind, model=model)
-            return int(cur.lastrowid)
+            return device_id
 
     def devices(self) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM devices ORDER BY id")
@@ -333,5 +277,6 @@ class JobDB:
 
     def set_setting(self, key: str, value: Any) -> None:
         with self.write("change a setting"):
-            self.conn.execute("INSERT OR REPLACE INTO settings (key, value) VALUES (?, ?)", (key, json.dumps(value)))
+            self.conn.execute("INSERT INTO settings (key, value) VALUES (?, ?) "
+                              "ON CONFLICT (key) DO UPDATE SET value = excluded.value", (key, json.dumps(value)))
             self.event(None, "setting_changed", key=key, value=value)

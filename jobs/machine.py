@@ -58,14 +58,14 @@ class MachineAdapter(Protocol):
 
 
 class _StepHeartbeat(threading.Thread):
-    def __init__(self, db_path: Path, lease: steps.StepLease, lease_s: float, token: CancelToken) -> None:
+    def __init__(self, db: JobDB, lease: steps.StepLease, lease_s: float, token: CancelToken) -> None:
         super().__init__(daemon=True, name=f"step-heartbeat-{lease.job_id}")
-        self.db_path, self.lease, self.lease_s, self.token = db_path, lease, lease_s, token
+        self.parent, self.lease, self.lease_s, self.token = db, lease, lease_s, token
         self.stop = threading.Event()
 
     def run(self) -> None:
         # Its own connection: the machine's threads poll the token, never the database.
-        db = JobDB(self.db_path, actor=self.lease.owner)
+        db = self.parent.reopen(actor=self.lease.owner)
         renew_at = time.monotonic() + self.lease_s / 3.0
         try:
             while not self.stop.wait(min(WATCH_S, self.lease_s / 3.0)):
@@ -125,7 +125,7 @@ def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: Mach
     lease = steps.start_step(db, job_id, step, operator=operator, device_id=device_id, lease_s=lease_s)
     # From here on the step is on disk as started: whatever happens, it is not sent again by itself.
     token = cancel or CancelToken()  # the heartbeat cancels it too: job cancelled, lease lost
-    beat = _StepHeartbeat(db.path, lease, lease_s, token)
+    beat = _StepHeartbeat(db, lease, lease_s, token)
     beat.start()
     try:
         send = files if files is not None else step_files(db, job_id, step)

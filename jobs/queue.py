@@ -1,7 +1,9 @@
 """Submitting jobs, claiming them with a lease, and recording a worker's results.
 
-Claiming is one ``BEGIN IMMEDIATE`` transaction around an ``UPDATE … RETURNING``:
-the row is chosen and taken under the write lock, so no job is claimed twice.
+Claiming is one write transaction around an ``UPDATE … RETURNING``: the row is
+chosen and taken under SQLite's write lock, or on PostgreSQL locked with
+``FOR UPDATE SKIP LOCKED`` (claimers skip each other's rows instead of
+waiting), so no job is claimed twice.
 A claim gives a :class:`Lease` with a *fencing token* (the job's ``token``
 column, incremented on every claim). Every later write of the worker checks
 the token; once the lease expired and another worker reclaimed the job, the
@@ -299,14 +301,13 @@ def enqueue(
     try:
         with db.write("queue jobs") as conn:
             for m in meshes:
-                cur = conn.execute(
+                job_id = db.insert(
                     "INSERT INTO jobs (batch_id, name, mesh_path, mesh_sha256, mesh_file, folder, params, "
                     "material, hoop, priority, state, created_at, updated_at) "
                     "VALUES (?, ?, ?, ?, '', '', ?, ?, ?, ?, 'queued', ?, ?)",
                     (batch_id, m.name, shown_path(m.path), m.sha256, json.dumps(params), material, hoop,
                      int(priority), t, t),
                 )
-                job_id = int(cur.lastrowid)
                 folder = Path("jobs") / job_folder_name(job_id, m.sha256)
                 mesh_file = folder / "input" / f"mesh{m.ext}"
                 target = db.data_dir / mesh_file
@@ -345,14 +346,15 @@ def claim(db: JobDB, owner: str, *, lease_s: float = DEFAULT_LEASE_S, job_id: in
     """
     t = now()
     only, args = ("", ()) if job_id is None else (" AND id = ?", (int(job_id),))
-    with db.write("claim a job") as conn:
+    lock = db.backend.skip_locked
+    with db.write("claim a job", shared=True) as conn:
         # Two index-ordered look-ups (an OR would sort every queued row on each claim).
         queued = conn.execute(
             f"SELECT id, state, lease_owner, priority FROM jobs WHERE state = 'queued'{only} "
-            "ORDER BY priority DESC, id LIMIT 1", args).fetchone()
+            f"ORDER BY priority DESC, id LIMIT 1{lock}", args).fetchone()
         expired = conn.execute(
             f"SELECT id, state, lease_owner, priority FROM jobs WHERE state = 'computing' AND lease_expires < ?{only} "
-            "ORDER BY priority DESC, id LIMIT 1", (t, *args)).fetchone()
+            f"ORDER BY priority DESC, id LIMIT 1{lock}", (t, *args)).fetchone()
         found = [r for r in (queued, expired) if r is not None]
         if not found:
             return None
@@ -377,8 +379,9 @@ def claim(db: JobDB, owner: str, *, lease_s: float = DEFAULT_LEASE_S, job_id: in
 
 
 def _fence(db: JobDB, lease: Lease) -> None:
-    """Inside a write: raise :class:`LeaseLost` unless the lease still holds."""
-    row = db.conn.execute("SELECT state, token, lease_owner FROM jobs WHERE id = ?", (lease.job_id,)).fetchone()
+    """Inside a write: raise :class:`LeaseLost` unless the lease still holds (the job's row stays locked)."""
+    row = db.conn.execute(f"SELECT state, token, lease_owner FROM jobs WHERE id = ?{db.backend.for_update}",
+                          (lease.job_id,)).fetchone()
     if row is None or row["state"] != "computing" or int(row["token"]) != lease.token:
         state = row["state"] if row else "deleted"
         token = row["token"] if row else "-"
@@ -394,7 +397,7 @@ def renew(db: JobDB, lease: Lease, *, lease_s: float = DEFAULT_LEASE_S,
           progress: tuple[str, float] | None = None) -> Lease:
     """Extend the lease (and store the latest progress); raises :class:`LeaseLost`."""
     t = now()
-    with db.write("renew a lease") as conn:
+    with db.write("renew a lease", shared=True) as conn:
         _fence(db, lease)
         if progress is not None:
             conn.execute("UPDATE jobs SET lease_expires = ?, progress_stage = ?, progress = ? WHERE id = ?",
@@ -447,14 +450,14 @@ def record_artifacts(db: JobDB, lease: Lease, stage: str, paths: Iterable[Path],
             found.append((relative_to_data(db.data_dir, p), sha, read.stat().st_size, artifact_kind(p),
                           store_object(db.data_dir, read, sha)))
         new = unchanged = 0
-        with db.write("record artifacts") as conn:
+        with db.write("record artifacts", shared=True) as conn:
             _fence(db, lease)
             for tmp, final in staged:
                 os.replace(tmp, final)
             for rel, sha, size, kind, obj in found:
                 cur = conn.execute(
-                    "INSERT OR IGNORE INTO artifacts (job_id, stage, kind, path, sha256, size, object, attempt, "
-                    "created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "INSERT INTO artifacts (job_id, stage, kind, path, sha256, size, object, attempt, "
+                    "created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT DO NOTHING",
                     (lease.job_id, stage, kind, rel, sha, size, obj, lease.attempt, now()),
                 )
                 if cur.rowcount:
@@ -499,7 +502,7 @@ def refresh_instructions(db: JobDB, job_id: int) -> None:
 def complete(db: JobDB, lease: Lease, metrics: dict[str, Any] | None = None) -> None:
     """Mark the compute step done and the job ``ready``; raises :class:`LeaseLost`."""
     t = now()
-    with db.write("finish a job's computation") as conn:
+    with db.write("finish a job's computation", shared=True) as conn:
         _fence(db, lease)
         conn.execute("UPDATE jobs SET state = 'ready', step = 'compute', lease_owner = NULL, lease_expires = NULL, "
                      "progress = 1.0, error_stage = NULL, error_message = NULL, error_traceback = NULL, "
@@ -518,7 +521,7 @@ def _small(metrics: dict[str, Any]) -> dict[str, Any]:
 
 def fail(db: JobDB, lease: Lease, stage: str | None, message: str, traceback_text: str) -> None:
     """Mark the job failed with the stage, message and traceback; files are kept."""
-    with db.write("record a failure"):
+    with db.write("record a failure", shared=True):
         _fence(db, lease)
         _failed(db, lease, stage, message, traceback_text)
 
@@ -545,7 +548,7 @@ def _queued_again(db: JobDB, lease: Lease, note: str | None = None) -> None:
 
 def release(db: JobDB, lease: Lease, reason: str) -> None:
     """Give the job back to the queue (a worker shutting down cleanly); does not count as an attempt."""
-    with db.write("release a job"):
+    with db.write("release a job", shared=True):
         _fence(db, lease)
         _queued_again(db, lease)
         db.event(lease.job_id, "released", step="compute", actor=lease.owner, from_state="computing",
@@ -564,7 +567,7 @@ def give_back(db: JobDB, lease: Lease, stage: str | None, reason: str, traceback
         ``given_back`` (queued again, the reason on the compute step and in the
         event) or ``failed`` (the reason in the job's error message).
     """
-    with db.write("give a job back") as conn:
+    with db.write("give a job back", shared=True) as conn:
         _fence(db, lease)
         count = 1 + int(conn.execute(
             "SELECT COUNT(*) FROM events WHERE job_id = ? AND kind = 'given_back' AND id > "

@@ -116,14 +116,14 @@ class _Heartbeat(threading.Thread):
     about once per :data:`PROGRESS_S`, and cancels ``token`` when the job was cancelled
     or the lease lost (looked at every :data:`WATCH_S`)."""
 
-    def __init__(self, db_path: Path, lease: Lease, lease_s: float, token: CancelToken, watch: Watch) -> None:
+    def __init__(self, db: JobDB, lease: Lease, lease_s: float, token: CancelToken, watch: Watch) -> None:
         super().__init__(daemon=True, name=f"heartbeat-{lease.job_id}")
-        self.db_path, self.lease, self.lease_s, self.token, self.watch = db_path, lease, lease_s, token, watch
+        self.parent, self.lease, self.lease_s, self.token, self.watch = db, lease, lease_s, token, watch
         self.stop = threading.Event()
 
     def run(self) -> None:
         try:
-            db = JobDB(self.db_path, actor=self.lease.owner)
+            db = self.parent.reopen(actor=self.lease.owner)
         except JobError as exc:
             self.token.cancel(f"heartbeat could not open the database: {exc.message}")
             return
@@ -177,7 +177,7 @@ def run_job(db: JobDB, lease: Lease, *, runner: Runner | None = None, lease_s: f
     publish = (attempt_folder(folder, lease.token), folder / "out")
     watch = Watch(stall)
     token = CancelToken()
-    beat = _Heartbeat(db.path, lease, lease_s, token, watch)
+    beat = _Heartbeat(db, lease, lease_s, token, watch)
     compute = None
     try:
         params = job_params(db, job)
@@ -276,11 +276,12 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
          poll_s: float = 1.0, runner: Runner | None = None, shutdown: threading.Event | None = None,
          max_jobs: int | None = None, log: Callable[[str], None] | None = None,
          job_id: int | None = None, stall: StallBound = DEFAULT_STALL,
-         give_back_limit: int = queue.GIVE_BACK_LIMIT) -> int:
+         give_back_limit: int = queue.GIVE_BACK_LIMIT, database: str | None = None) -> int:
     """One worker's loop: claim and run jobs until stopped (or, with ``burst``, until none is left).
 
     ``job_id`` restricts the worker to that one job (the simulator uses it);
-    ``stall`` and ``give_back_limit`` are the watchdog's (see :func:`run_job`).
+    ``stall`` and ``give_back_limit`` are the watchdog's (see :func:`run_job`);
+    ``database`` is a PostgreSQL URL (default: the data folder's SQLite file).
 
     Returns
     -------
@@ -289,7 +290,7 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
     """
     shutdown = shutdown or threading.Event()
     owner = worker_name(index)
-    db = JobDB.in_folder(data_dir, actor=owner)
+    db = JobDB.in_folder(data_dir, actor=owner, database=database)
     done = 0
     try:
         errors = 0
@@ -346,7 +347,8 @@ class _Stops:
         return new
 
 
-def _child(data_dir: str, index: int, burst: bool, lease_s: float, poll_s: float, quiet: bool) -> None:
+def _child(data_dir: str, index: int, burst: bool, lease_s: float, poll_s: float, quiet: bool,
+           database: str | None) -> None:
     shutdown = threading.Event()
     stops = _Stops()
 
@@ -363,11 +365,11 @@ def _child(data_dir: str, index: int, burst: bool, lease_s: float, poll_s: float
     signal.signal(signal.SIGINT, stop)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # a signal that came during start-up is taken now
     work(data_dir, index=index, burst=burst, lease_s=lease_s, poll_s=poll_s, shutdown=shutdown,
-         log=None if quiet else lambda m: print(m, flush=True))
+         log=None if quiet else lambda m: print(m, flush=True), database=database)
 
 
 def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_s: float = queue.DEFAULT_LEASE_S,
-                poll_s: float = 1.0, quiet: bool = False) -> int:
+                poll_s: float = 1.0, quiet: bool = False, database: str | None = None) -> int:
     """Run ``n`` worker processes until they exit (``burst``) or a signal stops them.
 
     On SIGINT or SIGTERM every worker stops its computation, gives its job
@@ -379,7 +381,7 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
     int
         0 if every worker exited cleanly, else 1.
     """
-    JobDB.in_folder(data_dir).close()  # create and migrate once, before the children race
+    JobDB.in_folder(data_dir, database=database).close()  # create and migrate once, before the children race
     ctx = multiprocessing.get_context("fork" if hasattr(os, "fork") else "spawn")
     procs: list[Any] = []
     stops = _Stops()
@@ -402,7 +404,7 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
         for i in range(max(1, n)):
             if stops.count:
                 break
-            p = ctx.Process(target=_child, args=(str(data_dir), i, burst, lease_s, poll_s, quiet),
+            p = ctx.Process(target=_child, args=(str(data_dir), i, burst, lease_s, poll_s, quiet, database),
                             name=f"embroform-worker-{i}")
             # The stop signals stay blocked across the fork: the child inherits the
             # mask and takes a pending signal once its own handlers are in place

@@ -63,6 +63,8 @@ class JobsBackend:
     Parameters
     ----------
     data_dir : Path
+    database : str, optional
+        A PostgreSQL URL (default: the data folder's SQLite file).
     machines : sequence
         Objects with ``name``, ``kind`` (``laser``/``embroidery``), ``model``,
         ``run(...)`` (a ``jobs.machine.MachineAdapter``), ``info()``, ``pause()``,
@@ -81,8 +83,9 @@ class JobsBackend:
 
     def __init__(self, data_dir: Path | str, machines: Sequence[Any] = (), *, workers: int = 1,
                  until: str | None = None, mesh_roots: list[Path] | None = None, worker_poll_s: float = 0.5,
-                 step_lease_s: float = jobs_machine.DEFAULT_STEP_LEASE_S) -> None:
+                 step_lease_s: float = jobs_machine.DEFAULT_STEP_LEASE_S, database: str | None = None) -> None:
         self.data_dir = Path(data_dir)
+        self.database = database
         self.machines = {m.name: m for m in machines}
         self.workers = workers
         self.until = until
@@ -94,7 +97,7 @@ class JobsBackend:
         self._dbs_lock = threading.Lock()
         self._procs: list[subprocess.Popen[bytes]] = []
         self._recovered_at = 0.0
-        JobDB.in_folder(self.data_dir).close()  # create and migrate once, with a clear error if it cannot
+        JobDB.in_folder(self.data_dir, database=database).close()  # create and migrate once, with a clear error if it cannot
 
     # ---------------------------------------------------------------- plumbing
     @property
@@ -102,7 +105,7 @@ class JobsBackend:
         """This thread's connection to the job database."""
         db = getattr(self._local, "db", None)
         if db is None:
-            db = JobDB.in_folder(self.data_dir, actor=f"{OPERATOR}:{os.getpid()}")
+            db = JobDB.in_folder(self.data_dir, actor=f"{OPERATOR}:{os.getpid()}", database=self.database)
             self._local.db = db
             with self._dbs_lock:
                 self._dbs.append(db)
@@ -240,8 +243,9 @@ class JobsBackend:
                    "-j", str(self.workers), "--poll", str(self.worker_poll_s)]
             # Own session: the terminal's keys reach the dashboard, not the workers. If the
             # dashboard exits without close(), atexit still stops them (they hand their job back).
+            env = dict(os.environ, EMBROFORM_DATABASE=self.database) if self.database else None  # not in ps
             self._procs.append(subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                                stderr=subprocess.DEVNULL, start_new_session=True))
+                                                stderr=subprocess.DEVNULL, start_new_session=True, env=env))
             atexit.register(self._stop_workers)
 
     def recover(self) -> list[tuple[int, str]]:
@@ -323,17 +327,18 @@ def station_machines(st: Any) -> list[Any]:
     return [laser, embroidery]
 
 
-def open_backend(data_dir: Path, *, mock: bool, workers: int = 1, station: str | None = None) -> JobsBackend:
+def open_backend(data_dir: Path, *, mock: bool, workers: int = 1, station: str | None = None,
+                 database: str | None = None) -> JobsBackend:
     """The backend of ``embroform dashboard``: the mock machines, or a station's real ones."""
     if mock:
-        return JobsBackend(data_dir, mock_machines(data_dir), workers=workers)
+        return JobsBackend(data_dir, mock_machines(data_dir), workers=workers, database=database)
     if station is None:
-        with JobDB.in_folder(data_dir) as db:
+        with JobDB.in_folder(data_dir, database=database) as db:
             known = [s.name for s in stations.stations(db)]
         raise InputError(
             "Name the station whose machines the dashboard drives, or use the mock machines.",
             f"Run 'embroform dashboard --station NAME' (stations: {', '.join(known) or 'none yet; add one with embroform station add'}), "
             "or 'embroform dashboard --mock'.")
-    with JobDB.in_folder(data_dir) as db:
+    with JobDB.in_folder(data_dir, database=database) as db:
         st = stations.station(db, station)
-    return JobsBackend(data_dir, station_machines(st), workers=workers)
+    return JobsBackend(data_dir, station_machines(st), workers=workers, database=database)

@@ -9,9 +9,10 @@ from pathlib import Path
 import pytest
 
 from jobs import queue, worker
-from jobs.db import JobDB
 from jobs.errors import LeaseLost
 from tests.jobs.jobfakes import fake_runner
+
+BACKENDS = ("sqlite", "postgresql")
 
 
 def test_claims_highest_priority_then_oldest(db, meshes):
@@ -73,7 +74,7 @@ def test_failure_records_stage_message_traceback_and_keeps_files(db, submitted):
     assert [a["stage"] for a in db.artifacts(submitted)] == ["mesh"]
     assert (db.data_dir / db.artifacts(submitted)[0]["path"]).exists()
     queue.requeue(db, submitted, reason="retry")
-    assert worker.work(db.data_dir, burst=True, runner=fake_runner()) == 1
+    assert worker.work(db.data_dir, burst=True, runner=fake_runner(), database=db.database) == 1
     assert db.job(submitted)["state"] == "ready" and db.job(submitted)["error_message"] is None
 
 
@@ -81,7 +82,7 @@ def test_cancel_stops_the_pipeline_at_the_next_check(db, submitted, data_dir):
     lease = queue.claim(db, "w")
     outcome = {}
     t = threading.Thread(target=lambda: outcome.setdefault(
-        "o", worker.run_job(JobDB.in_folder(data_dir), lease, runner=fake_runner(delay=30.0))))
+        "o", worker.run_job(db.reopen(), lease, runner=fake_runner(delay=30.0))))
     t0 = time.monotonic()
     t.start()
     time.sleep(0.2)
@@ -96,7 +97,8 @@ def test_cancel_stops_the_pipeline_at_the_next_check(db, submitted, data_dir):
 def test_stopping_worker_gives_the_job_back(db, submitted, data_dir):
     stop = threading.Event()
     t = threading.Thread(target=worker.work, args=(data_dir,),
-                         kwargs={"runner": fake_runner(delay=30.0), "shutdown": stop, "poll_s": 0.05})
+                         kwargs={"runner": fake_runner(delay=30.0), "shutdown": stop, "poll_s": 0.05,
+                                 "database": db.database})
     t.start()
     end = time.monotonic() + 10
     while db.job(submitted)["state"] != "computing" and time.monotonic() < end:
@@ -110,7 +112,7 @@ def test_stopping_worker_gives_the_job_back(db, submitted, data_dir):
 def test_real_pipeline_first_stages(db, data_dir, mesh_path):
     knight = mesh_path("decimated-knight.off")
     job_id = queue.submit(db, [knight], roots=[knight.parent], until="mesh").job_ids[0]
-    assert worker.work(data_dir, burst=True) == 1
+    assert worker.work(data_dir, burst=True, database=db.database) == 1
     job = db.job(job_id)
     assert job["state"] == "ready", job["error_message"]
     arts = db.artifacts(job_id)
@@ -139,7 +141,7 @@ def test_expired_lease_is_reclaimed_before_lower_priority_queued_jobs(db, meshes
 
 def test_progress_is_written_while_computing(db, submitted, data_dir):
     t = threading.Thread(target=worker.work, args=(data_dir,),
-                         kwargs={"runner": fake_runner(delay=1.6), "burst": True})
+                         kwargs={"runner": fake_runner(delay=1.6), "burst": True, "database": db.database})
     t.start()
     seen = set()
     while t.is_alive():

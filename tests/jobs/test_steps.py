@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sqlite3
-
 import pytest
 
 from jobs import queue, states, steps
@@ -11,6 +9,8 @@ from jobs.errors import TransitionError
 from jobs.machine import run_machine_step
 from jobs.states import PHYSICAL_STEPS, JobState, StepName
 from tests.jobs.jobfakes import FakeMachine, computed
+
+BACKENDS = ("sqlite", "postgresql")
 
 
 def test_state_table_forward_and_back():
@@ -139,9 +139,9 @@ def test_cancelled_is_terminal(db, submitted):
 
 
 def test_events_are_append_only(db, submitted):
-    with pytest.raises(sqlite3.IntegrityError, match="append-only"):
+    with pytest.raises(db.backend.errors, match="append-only"):
         db.conn.execute("UPDATE events SET kind = 'x'")
-    with pytest.raises(sqlite3.IntegrityError, match="append-only"):
+    with pytest.raises(db.backend.errors, match="append-only"):
         db.conn.execute("DELETE FROM events")
 
 
@@ -179,14 +179,13 @@ def test_cancel_aborts_a_running_machine_step(db, submitted, tmp_path, data_dir)
     import threading
     import time
 
-    from jobs.db import JobDB
 
     computed(db, submitted)
     machine = FakeMachine("laser", tmp_path / "laser.log", seconds=30.0)
     result = {}
 
     def run():
-        with JobDB.in_folder(data_dir) as own:
+        with db.reopen() as own:
             result["end"] = run_machine_step(own, submitted, "laser_cut", machine)
 
     t = threading.Thread(target=run)
@@ -210,14 +209,13 @@ def test_confirm_records_ticked_items(db, submitted):
 
 
 def test_step_is_on_disk_as_started_before_the_machine_gets_anything(db, submitted, data_dir, tmp_path):
-    from jobs.db import JobDB
 
     computed(db, submitted)
     seen = {}
 
     class Watching(FakeMachine):
         def run(self, step, files, settings, progress, cancel):
-            with JobDB.in_folder(data_dir) as other:  # another connection sees only committed data
+            with db.reopen() as other:  # another connection sees only committed data
                 row = other.step(submitted, step)
                 seen["state"], seen["attempts"] = row["state"], row["attempts"]
             return super().run(step, files, settings, progress, cancel)

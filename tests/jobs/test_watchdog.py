@@ -74,7 +74,7 @@ def test_the_heartbeat_stops_renewing_a_stalled_lease(db, submitted, data_dir, t
 
     lease = queue.claim(db, "w", lease_s=0.9)
     watch = Watch(StallBound(floor_s=0.2, per_kface_s={}))
-    beat = _Heartbeat(db.path, lease, 0.9, CancelToken(), watch)
+    beat = _Heartbeat(db, lease, 0.9, CancelToken(), watch)
     beat.start()
     try:
         time.sleep(2.0)

@@ -32,7 +32,8 @@ Typical use:
   embroform submit meshes/ && embroform worker --burst
   embroform dashboard --mock                     the operator's dashboard against mock machines
 
-Every command honours --data-dir (or EMBROFORM_DATA) for the application's state.
+Every command honours --data-dir (or EMBROFORM_DATA) for the application's state,
+and --database (or EMBROFORM_DATABASE) for a shared PostgreSQL job database.
 """
 
 
@@ -61,6 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="where the application keeps its state (job database, job files); "
         "default: $EMBROFORM_DATA or the user's data folder",
+    )
+    parser.add_argument(
+        "--database",
+        metavar="URL",
+        default=None,
+        help="a shared PostgreSQL job database (postgresql://USER@HOST:PORT/DBNAME) for several stations "
+        "and compute hosts; default: $EMBROFORM_DATABASE, else the SQLite file in the data folder",
     )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress output")

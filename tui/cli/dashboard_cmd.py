@@ -10,7 +10,7 @@ import argparse
 
 from embroform.errors import InputError
 
-from .common import data_dir
+from .common import data_dir, database
 
 DESCRIPTION = """\
 The operator's dashboard at the machines: the job queue, each job's stage
@@ -64,6 +64,7 @@ def handler(args: argparse.Namespace) -> int:
                 f"The dashboard's link to the job system is not available in this build ({exc}).",
                 "Try 'embroform dashboard --demo' to see the dashboard with sample jobs.",
             ) from exc
-        backend = open_backend(data_dir(args), mock=args.mock, workers=args.workers, station=args.station)
+        backend = open_backend(data_dir(args), mock=args.mock, workers=args.workers, station=args.station,
+                               database=database(args))
     run_dashboard(backend)
     return 0

@@ -19,14 +19,10 @@ from jobs import queue, report, steps
 from jobs.db import JobDB
 from jobs.states import ALL_STEPS, PHYSICAL_STEPS
 
-from .common import data_dir
+from .common import data_dir, database, open_db
 from .pipeline_cmds import add_recipe_args, recipe_from_args
 
 _STAGES = ("mesh", "segment", "flatten", "graph", "layout", "points", "areas", "route", "stitches", "export")
-
-
-def _open(args: argparse.Namespace) -> JobDB:
-    return JobDB.in_folder(data_dir(args))
 
 
 def _operator(args: argparse.Namespace) -> str:
@@ -42,7 +38,7 @@ def _print_json(value: Any) -> None:
 
 
 def cmd_submit(args: argparse.Namespace) -> int:
-    with _open(args) as db:
+    with open_db(args) as db:
         sub = queue.submit(db, args.mesh, material=args.material, hoop=args.hoop, priority=args.priority,
                            until=args.until, repair=args.repair, recipe=recipe_from_args(args))
     if args.json:
@@ -59,9 +55,12 @@ def cmd_worker(args: argparse.Namespace) -> int:
     from jobs.worker import run_workers
 
     folder = data_dir(args)
+    with open_db(args) as db:  # create and migrate once, before the workers race
+        where = db.backend.location
     if not args.quiet:
-        print(f"{args.jobs} worker(s) on {folder / 'jobs.db'}" + (" (burst)" if args.burst else ""), flush=True)
-    return run_workers(folder, args.jobs, burst=args.burst, lease_s=args.lease, poll_s=args.poll, quiet=args.quiet)
+        print(f"{args.jobs} worker(s) on {where}" + (" (burst)" if args.burst else ""), flush=True)
+    return run_workers(folder, args.jobs, burst=args.burst, lease_s=args.lease, poll_s=args.poll, quiet=args.quiet,
+                       database=database(args))
 
 
 def _pct(job: dict[str, Any]) -> str:
@@ -73,7 +72,7 @@ def _pct(job: dict[str, Any]) -> str:
 
 
 def cmd_jobs(args: argparse.Namespace) -> int:
-    with _open(args) as db:
+    with open_db(args) as db:
         steps.recover(db)  # a machine step whose process died shows as needing attention
         rows = db.jobs(state=args.state, batch_id=args.batch)
     if args.json:
@@ -90,7 +89,7 @@ def cmd_jobs(args: argparse.Namespace) -> int:
 
 
 def cmd_job(args: argparse.Namespace) -> int:
-    with _open(args) as db:
+    with open_db(args) as db:
         steps.recover(db)
         rep = report.job_report(db, args.id)
     if args.json:
@@ -140,7 +139,7 @@ def cmd_job(args: argparse.Namespace) -> int:
 
 def cmd_step(args: argparse.Namespace) -> int:
     operator = _operator(args)
-    with _open(args) as db:
+    with open_db(args) as db:
         step = args.step
         if step is None:
             if args.action == "start":
@@ -177,7 +176,7 @@ def cmd_step(args: argparse.Namespace) -> int:
 
 
 def cmd_cancel(args: argparse.Namespace) -> int:
-    with _open(args) as db:
+    with open_db(args) as db:
         for job_id in args.id:
             queue.cancel(db, job_id, reason=args.reason or "", actor=_operator(args))
     return 0
@@ -187,7 +186,7 @@ def cmd_materials(args: argparse.Namespace) -> int:
     from jobs.errors import JobError
     from jobs.materials import edit_material
 
-    with _open(args) as db:
+    with open_db(args) as db:
         if args.set:
             key, *pairs = args.set
             changes = {}
@@ -212,7 +211,7 @@ def cmd_materials(args: argparse.Namespace) -> int:
 
 
 def cmd_retry(args: argparse.Namespace) -> int:
-    with _open(args) as db:
+    with open_db(args) as db:
         for job_id in args.id:
             queue.requeue(db, job_id, reason="retry from the command line", actor=_operator(args))
     return 0
@@ -227,7 +226,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     laser = mock_laser(time_scale=args.speed)
     embroidery = mock_embroidery(folder / "machines" / "embroidery-volume", operator, time_scale=args.speed * 4)
     try:
-        with JobDB.in_folder(folder) as db:
+        with JobDB.in_folder(folder, database=database(args)) as db:
             sim = simulate(db, args.mesh, laser=laser, embroidery=embroidery, until=args.until,
                            material=args.material, hoop=args.hoop, operator=operator,
                            log=None if (args.quiet or args.json) else lambda m: print(m, flush=True))

@@ -9,9 +9,8 @@ from dataclasses import asdict
 
 from embroform.params import DEFAULT_HOOP, DEFAULT_MATERIAL
 from jobs import stations
-from jobs.db import JobDB
 
-from .common import data_dir
+from .common import open_db
 
 DESCRIPTION = """\
 A station is one laser cutter, one embroidery machine and the terminal in front
@@ -24,12 +23,8 @@ of them. Jobs' machine steps run on a station's machines:
 """
 
 
-def _open(args: argparse.Namespace) -> JobDB:
-    return JobDB.in_folder(data_dir(args))
-
-
 def cmd_add(args: argparse.Namespace) -> int:
-    with _open(args) as db:
+    with open_db(args) as db:
         st = stations.add_station(db, stations.Station(args.name, args.laser, args.baud, args.embroidery,
                                                        args.hoop, args.material))
     if not args.quiet:
@@ -39,7 +34,7 @@ def cmd_add(args: argparse.Namespace) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    with _open(args) as db:
+    with open_db(args) as db:
         rows = stations.stations(db)
     if args.json:
         json.dump([asdict(s) for s in rows], sys.stdout, indent=2)
@@ -54,7 +49,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_remove(args: argparse.Namespace) -> int:
-    with _open(args) as db:
+    with open_db(args) as db:
         stations.remove_station(db, args.name)
     if not args.quiet:
         print(f"station {args.name} removed")
@@ -62,7 +57,7 @@ def cmd_remove(args: argparse.Namespace) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    with _open(args) as db:
+    with open_db(args) as db:
         st = stations.station(db, args.name)
     result = stations.check_station(st)
     if args.json:
