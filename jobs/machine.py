@@ -155,3 +155,50 @@ def _attention(db: JobDB, lease: steps.StepLease, message: str) -> str:
     except LeaseLost:
         pass
     return db.step(lease.job_id, lease.step)["state"]
+
+
+def run_station_step(db: JobDB, job_id: int, step: StepName | str, adapter: MachineAdapter, station: str, *,
+                     cancel: CancelToken | None = None, poll_s: float = 0.2, **kwargs: Any) -> str:
+    """:func:`run_machine_step` on a station, through its queue when the database is on PostgreSQL.
+
+    On PostgreSQL the step becomes a task of the station's queue, locked by
+    the station (:mod:`jobs.engine`): while another process runs a step on the
+    same station this one waits, and the task is never retried by the engine,
+    whatever its end. On SQLite (one station) the step runs at once.
+
+    Returns
+    -------
+    str
+        As :func:`run_machine_step`; ``cancelled`` if ``cancel`` fired while waiting.
+    """
+    if not db.database:
+        return run_machine_step(db, job_id, step, adapter, cancel=cancel, **kwargs)
+    from .engine import BEAT_S, Engine, station_queue
+
+    token = cancel or CancelToken()
+    mine = {"job_id": int(job_id), "step": str(step), "station": station}
+    with Engine(db) as engine:
+        worker = engine.register_worker()
+        try:
+            engine.defer_step(job_id, str(step), station)
+            task = None
+            while task is None:
+                if token.cancelled:
+                    return "cancelled"
+                engine.heartbeat(worker)
+                task = engine.fetch([station_queue(station)], worker)
+                if task is not None and dict(task.task_kwargs) != mine:
+                    engine.retry(task)  # another terminal's step of this station: not ours to run
+                    task = None
+                if task is None:
+                    time.sleep(poll_s)
+            ok = False
+            try:
+                with engine.beating(worker, BEAT_S):
+                    state = run_machine_step(db, job_id, step, adapter, cancel=token, **kwargs)
+                ok = state == "done"
+            finally:
+                engine.finish(task, ok=ok)  # never retried: a machine step is sent at most once
+            return state
+        finally:
+            engine.unregister_worker(worker)

@@ -26,6 +26,7 @@ stop to its workers and SIGKILLs those still alive :data:`STOP_BOUND_S` later.
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import shutil
@@ -291,6 +292,14 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
     shutdown = shutdown or threading.Event()
     owner = worker_name(index)
     db = JobDB.in_folder(data_dir, actor=owner, database=database)
+    run = functools.partial(run_job, runner=runner, lease_s=lease_s, shutdown=shutdown, stall=stall,
+                            give_back_limit=give_back_limit)
+    if database and job_id is None:
+        try:
+            return _work_on_engine(db, owner, run, burst=burst, lease_s=lease_s, poll_s=poll_s, shutdown=shutdown,
+                                   max_jobs=max_jobs, log=log)
+        finally:
+            db.close()
     done = 0
     try:
         errors = 0
@@ -312,20 +321,86 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
                     break
                 shutdown.wait(poll_s)
                 continue
-            t0 = time.perf_counter()
-            try:
-                outcome = run_job(db, lease, runner=runner, lease_s=lease_s, shutdown=shutdown, stall=stall,
-                                  give_back_limit=give_back_limit)
-            except JobError as exc:
-                # The outcome could not be written (say the database stayed locked): the job
-                # keeps its expired lease and is reclaimed and recomputed, which is safe.
-                outcome = f"not recorded ({exc.message})"
+            _run_logged(db, lease, run, log)
             done += 1
-            if log:
-                log(f"{owner}: job {lease.job_id} {outcome} in {time.perf_counter() - t0:.1f} s")
     finally:
         db.close()
     return done
+
+
+def _run_logged(db: JobDB, lease: Lease, run: Callable[..., str], log: Callable[[str], None] | None) -> str:
+    t0 = time.perf_counter()
+    try:
+        outcome = run(db, lease)
+    except JobError as exc:
+        # The outcome could not be written (say the database stayed locked): the job
+        # keeps its expired lease and is reclaimed and recomputed, which is safe.
+        outcome = f"not recorded ({exc.message})"
+    if log:
+        log(f"{lease.owner}: job {lease.job_id} {outcome} in {time.perf_counter() - t0:.1f} s")
+    return outcome
+
+
+def _work_on_engine(db: JobDB, owner: str, run: Callable[..., str], *, burst: bool, lease_s: float, poll_s: float,
+                    shutdown: threading.Event, max_jobs: int | None, log: Callable[[str], None] | None) -> int:
+    """:func:`work` on PostgreSQL: fetch compute tasks from procrastinate, claim their jobs, run them.
+
+    Between tasks the worker flags expired machine steps, reaps the tasks of
+    workers silent for a lease (:meth:`jobs.engine.Engine.reap`), and feeds
+    the queue from the job table (:meth:`jobs.engine.Engine.sweep`).
+    """
+    from .engine import BEAT_S, Engine
+
+    engine = Engine(db)
+    worker = engine.register_worker()
+    done = 0
+    try:
+        with engine.beating(worker, min(lease_s / 3.0, BEAT_S)):
+            done = _engine_loop(db, engine, worker, owner, run, burst=burst, lease_s=lease_s, poll_s=poll_s,
+                                shutdown=shutdown, max_jobs=max_jobs, log=log)
+    finally:
+        engine.unregister_worker(worker)
+        engine.close()
+    return done
+
+
+def _engine_loop(db: JobDB, engine: Any, worker: int, owner: str, run: Callable[..., str], *, burst: bool,
+                 lease_s: float, poll_s: float, shutdown: threading.Event, max_jobs: int | None,
+                 log: Callable[[str], None] | None) -> int:
+    from .engine import COMPUTE_QUEUE
+
+    done = 0
+    while not shutdown.is_set() and (max_jobs is None or done < max_jobs):
+        recover(db)
+        engine.reap(lease_s)
+        task = engine.fetch([COMPUTE_QUEUE], worker)
+        if task is None:
+            if engine.sweep():
+                continue
+            if burst:
+                break
+            shutdown.wait(poll_s)
+            continue
+        lease = queue.claim(db, owner, lease_s=lease_s, job_id=int(task.task_kwargs["job_id"]))
+        if lease is None:
+            _settle(engine, db, task)
+            continue
+        outcome = _run_logged(db, lease, run, log)
+        if outcome in ("given_back", "released"):
+            engine.retry(task)  # the job table counts the give-backs and fails the job at its limit
+        else:
+            engine.finish(task, ok=outcome == "ready")
+        done += 1
+    return done
+
+
+def _settle(engine: Any, db: JobDB, task: Any) -> None:
+    """A compute task whose job could not be claimed: wait for a live lease to run out, else end it."""
+    job = db.job(int(task.task_kwargs["job_id"]))
+    if job["state"] == "computing" and job["lease_expires"] is not None:
+        engine.retry(task, at=job["lease_expires"])  # another worker's lease still runs
+    else:
+        engine.finish(task, ok=True)  # computed, cancelled or failed meanwhile: nothing to do
 
 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}

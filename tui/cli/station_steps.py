@@ -25,7 +25,7 @@ from embroform.errors import Cancelled
 from embroform.progress import CancelToken
 from jobs import stations
 from jobs.db import JobDB
-from jobs.machine import run_machine_step
+from jobs.machine import run_station_step
 from jobs.states import DEVICE_KIND, StepName
 
 from .device_cmds import StopSignals, clock_text, warn_unconfirmed
@@ -135,7 +135,7 @@ def run_on_station(db: JobDB, job_id: int, step: str, station_name: str, *, oper
     with _stop_on_signals(token):
         machine = station_machine(st, name, token)
         try:
-            state = run_machine_step(db, job_id, name, machine, operator=operator, cancel=token,
+            state = run_station_step(db, job_id, name, machine, st.name, operator=operator, cancel=token,
                                      progress=_progress_printer(machine, quiet) if hasattr(machine, "info")
                                      else lambda *a: None)
         finally:
