@@ -19,7 +19,7 @@ from typing import Any, Protocol
 from embroform.errors import Cancelled, EmbroFormError
 from embroform.progress import CancelToken, Progress, no_progress
 
-from . import steps
+from . import blobs, steps
 from .db import JobDB
 from .errors import JobError, LeaseLost, TransitionError
 from .states import DEVICE_KIND, StepName
@@ -86,9 +86,10 @@ class _StepHeartbeat(threading.Thread):
 
 
 def step_files(db: JobDB, job_id: int, step: StepName) -> list[Path]:
-    """Absolute paths of the files the step's instructions name."""
+    """Absolute paths of the files the step's instructions name, each checked against its recorded
+    hash (and fetched from a shared database when this host lacks it; :mod:`jobs.blobs`)."""
     instr = db.step(job_id, step)["instructions"] or {}
-    return [db.data_dir / f for f in instr.get("files", [])]
+    return blobs.verified_files(db, job_id, list(instr.get("files", [])))
 
 
 def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: MachineAdapter, *,
@@ -121,6 +122,7 @@ def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: Mach
     if adapter.kind != want:
         raise TransitionError(f"Step '{step}' needs a {want} machine; '{adapter.name}' is a {adapter.kind}.")
     steps.recover(db)
+    send = files if files is not None else step_files(db, job_id, step)  # checked before the step is recorded
     device_id = db.add_device(adapter.name, adapter.kind, model=adapter.model)
     lease = steps.start_step(db, job_id, step, operator=operator, device_id=device_id, lease_s=lease_s)
     # From here on the step is on disk as started: whatever happens, it is not sent again by itself.
@@ -128,7 +130,6 @@ def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: Mach
     beat = _StepHeartbeat(db, lease, lease_s, token)
     beat.start()
     try:
-        send = files if files is not None else step_files(db, job_id, step)
         settings = db.step(job_id, step)["instructions"].get("settings", {})
         message = adapter.run(step, send, settings, progress, token)
     except Cancelled as exc:

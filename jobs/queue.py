@@ -31,7 +31,7 @@ from embroform.params import (
     parse_hoop,
 )
 
-from . import states
+from . import blobs, states
 from .db import JobDB, now
 from .errors import JobError, LeaseLost, SubmitError, TransitionError
 from .files import (
@@ -319,6 +319,7 @@ def enqueue(
                                       "Submit it again once it is written completely.")
                 conn.execute("UPDATE jobs SET folder = ?, mesh_file = ? WHERE id = ?",
                              (folder.as_posix(), mesh_file.as_posix(), job_id))
+                blobs.put(db, target, m.sha256)
                 for seq, step in enumerate(ALL_STEPS):
                     instr = {} if step == StepName.COMPUTE else step_instructions(step, mat, hoop_obj)
                     conn.execute(
@@ -455,6 +456,7 @@ def record_artifacts(db: JobDB, lease: Lease, stage: str, paths: Iterable[Path],
             for tmp, final in staged:
                 os.replace(tmp, final)
             for rel, sha, size, kind, obj in found:
+                blobs.put(db, db.data_dir / obj, sha)
                 cur = conn.execute(
                     "INSERT INTO artifacts (job_id, stage, kind, path, sha256, size, object, attempt, "
                     "created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) ON CONFLICT DO NOTHING",

@@ -27,7 +27,7 @@ from embroform.params import MATERIALS, Material
 
 from .states import DEVICE_KIND, JobState, StepKind, StepState
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """The newest schema this code knows; a database with a higher version is refused."""
 
 JOB_STATES = tuple(s.value for s in JobState)
@@ -286,6 +286,19 @@ def m0003_stations(db: Ddl) -> None:
             created_at REAL NOT NULL
         )""")
     db.version(3)
+
+
+@migration("0004_blobs")
+def m0004_blobs(db: Ddl) -> None:
+    # Job files by content, for hosts that share a PostgreSQL database but no folder (jobs.blobs).
+    db.execute("""
+        CREATE TABLE blobs (
+            sha256 TEXT PRIMARY KEY,
+            size INTEGER NOT NULL,
+            content BLOB NOT NULL,
+            created_at REAL NOT NULL
+        )""")
+    db.version(4)
 
 
 def _statements(script: str) -> list[str]:

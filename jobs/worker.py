@@ -44,7 +44,7 @@ from embroform.params import MATERIALS, RECIPE_KEYS, Params, params_from_recipe
 from embroform.procpool import describe_exit
 from embroform.progress import CancelToken
 
-from . import compute, queue
+from . import blobs, compute, queue
 from .compute import (
     CRASHED,
     DIED,
@@ -182,6 +182,7 @@ def run_job(db: JobDB, lease: Lease, *, runner: Runner | None = None, lease_s: f
     compute = None
     try:
         params = job_params(db, job)
+        blobs.local_copy(db, job["mesh_file"], job["mesh_sha256"])  # from the database on another host
         compute = Compute(runner, db.data_dir / job["mesh_file"], publish[0], params,
                           {"until": job["params"].get("until"), "repair": bool(job["params"].get("repair"))})
         beat.start()

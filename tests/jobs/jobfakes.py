@@ -22,8 +22,23 @@ def alive(pid: int) -> bool:
         return False
 
 
-def fake_runner(delay: float = 0.0, fail_at: str | None = None, stages=("mesh", "segment")):
-    """A stand-in for run_pipeline: writes one file per stage, polls the cancel token."""
+FAKE_GCODE = "G21\nG90\nM4 S0\nG0 X5 Y5\nG1 X40 Y5 F1200 S300\nG1 X40 Y30\nM5\nG0 X0 Y0\n"
+"""A short laser program the GRBL simulator runs (the fake pipeline's ``cut.gcode``)."""
+
+
+def wait_until(predicate, timeout: float = 20.0) -> None:
+    """Poll ``predicate`` until it holds; fail the test after ``timeout`` seconds."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.02)
+    raise AssertionError("timed out waiting")
+
+
+def fake_runner(delay: float = 0.0, fail_at: str | None = None, stages=("mesh", "segment"), outputs=()):
+    """A stand-in for run_pipeline: writes one file per stage (and the files named in ``outputs``,
+    such as ``cut.gcode``, with the last stage), polls the cancel token."""
 
     def run(mesh_path, out_dir, params, *, until=None, repair=False, progress, cancel: CancelToken,
             on_stage_done, labels_path=None):
@@ -42,20 +57,25 @@ def fake_runner(delay: float = 0.0, fail_at: str | None = None, stages=("mesh", 
                 raise ValueError(f"boom in {stage}")
             f = out / f"{stage}.json"
             f.write_text(f'{{"stage": "{stage}", "mesh": "{Path(mesh_path).name}"}}\n')
-            on_stage_done(stage, [f])
+            made = [f]
+            if stage == stages[-1]:
+                for name in outputs:
+                    made.append(out / name)
+                    made[-1].write_text(f"; {name} of {Path(mesh_path).name}\n{FAKE_GCODE}")
+            on_stage_done(stage, made)
             done.append(stage)
         return type("R", (), {"metrics": {"stages": done}, "files": ()})()
 
     return run
 
 
-def computed(db: JobDB, job_id: int) -> None:
+def computed(db: JobDB, job_id: int, outputs=()) -> None:
     """Run the job's compute step with the fake runner (to reach 'ready' quickly)."""
     from jobs.worker import run_job
 
     lease = queue.claim(db, "test-worker")
     assert lease is not None and lease.job_id == job_id
-    assert run_job(db, lease, runner=fake_runner()) == "ready"
+    assert run_job(db, lease, runner=fake_runner(outputs=outputs)) == "ready"
 
 
 class FakeMachine:

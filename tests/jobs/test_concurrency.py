@@ -70,5 +70,5 @@ def test_processes_opening_a_fresh_database_migrate_it_once(data_dir, database):
     with JobDB.in_folder(data_dir, database=database) as db:
         table = "_migrations" if database else "_sqlite_migrations"
         names = [r["name"] for r in db.query(f"SELECT name FROM {table} ORDER BY name")]
-        assert names == ["0001_initial", "0002_lease_index", "0003_stations"]
+        assert names == ["0001_initial", "0002_lease_index", "0003_stations", "0004_blobs"]
         assert len(db.materials()) == 5

@@ -13,18 +13,9 @@ from jobs import queue, steps, worker
 from jobs.db import JobDB
 from jobs.errors import TransitionError
 from jobs.machine import run_machine_step
-from tests.jobs.jobfakes import FakeMachine, computed, fake_runner
+from tests.jobs.jobfakes import FakeMachine, computed, fake_runner, wait_until
 
 LEASE = 0.6
-
-
-def _wait(predicate, timeout=20.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise AssertionError("timed out waiting")
 
 
 def _slow_worker(data_dir: str) -> None:
@@ -34,14 +25,14 @@ def _slow_worker(data_dir: str) -> None:
 def test_killed_worker_job_is_reclaimed_after_lease_expiry(db, submitted, data_dir):
     proc = multiprocessing.get_context("fork").Process(target=_slow_worker, args=(str(data_dir),))
     proc.start()
-    _wait(lambda: db.job(submitted)["state"] == "computing")
+    wait_until(lambda: db.job(submitted)["state"] == "computing")
     dead_owner = db.job(submitted)["lease_owner"]
     time.sleep(LEASE)  # the heartbeat keeps the lease alive while the worker lives
     assert queue.claim(db, "too-early") is None
     os.kill(proc.pid, signal.SIGKILL)
     proc.join()
     assert db.job(submitted)["state"] == "computing"  # nobody told the database
-    _wait(lambda: db.job(submitted)["lease_expires"] < time.time(), timeout=5)
+    wait_until(lambda: db.job(submitted)["lease_expires"] < time.time(), timeout=5)
     assert worker.work(data_dir, burst=True, lease_s=LEASE, runner=fake_runner()) == 1
     job = db.job(submitted)
     assert job["state"] == "ready" and job["attempts"] == 2 and job["token"] == 2
@@ -61,7 +52,7 @@ def test_killed_machine_step_needs_attention_and_is_never_resent(db, submitted, 
     log = tmp_path / "laser.log"
     proc = multiprocessing.get_context("fork").Process(target=_slow_laser, args=(str(data_dir), submitted, str(log)))
     proc.start()
-    _wait(lambda: log.exists() and log.read_text())
+    wait_until(lambda: log.exists() and log.read_text())
     assert db.step(submitted, "laser_cut")["state"] == "started"  # recorded before the machine got it
     os.kill(proc.pid, signal.SIGKILL)
     proc.join()

@@ -85,7 +85,7 @@ def test_old_schema_is_migrated_in_place(data_dir):
     assert raw.execute("PRAGMA user_version").fetchone()[0] == 1
     raw.close()
     with JobDB.in_folder(data_dir) as db:
-        assert db.query("PRAGMA user_version")[0]["user_version"] == SCHEMA_VERSION == 3
+        assert db.query("PRAGMA user_version")[0]["user_version"] == SCHEMA_VERSION == 4
         assert db.query("SELECT name FROM sqlite_master WHERE name = 'jobs_lease'")
         assert db.query("SELECT name FROM sqlite_master WHERE name = 'stations'")
 
@@ -95,7 +95,7 @@ def test_postgresql_database_is_versioned_seeded_and_migrated_once(data_dir, dat
     JobDB.in_folder(data_dir, database=database).close()
     with JobDB.in_folder(data_dir, database=database) as db:
         names = [r["name"] for r in db.query("SELECT name FROM _migrations ORDER BY name")]
-        assert names == ["0001_initial", "0002_lease_index", "0003_stations"]
+        assert names == ["0001_initial", "0002_lease_index", "0003_stations", "0004_blobs"]
         leather = db.material("faux-leather")
         assert (leather["thickness_mm"], leather["weight_g_m2"], leather["bending_rigidity_mN_m"]) == (1.5, 426.0, 0.328)
         assert not (data_dir / "jobs.db").exists()

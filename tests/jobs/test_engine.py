@@ -19,20 +19,11 @@ from jobs import queue, steps, worker
 from jobs.engine import COMPUTE_QUEUE, Engine, station_queue
 from jobs.errors import TransitionError
 from jobs.machine import run_station_step
-from tests.jobs.jobfakes import FakeMachine, computed, fake_runner
+from tests.jobs.jobfakes import FakeMachine, computed, fake_runner, wait_until
 
 BACKENDS = ("postgresql",)
 
 LEASE = 1.0
-
-
-def _wait(predicate, timeout=30.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.05)
-    raise AssertionError("timed out waiting")
 
 
 def test_station_queue_runs_one_step_at_a_time_and_refuses_a_second_waiting_copy(data_dir):
@@ -77,7 +68,7 @@ def _slow_worker(data_dir: str, database: str) -> None:
 def test_killed_worker_is_reaped_and_its_job_recomputed_by_another(db, submitted):
     proc = multiprocessing.get_context("fork").Process(target=_slow_worker, args=(str(db.data_dir), db.database))
     proc.start()
-    _wait(lambda: db.job(submitted)["state"] == "computing")
+    wait_until(lambda: db.job(submitted)["state"] == "computing")
     dead = db.job(submitted)["lease_owner"]
     os.kill(proc.pid, signal.SIGKILL)
     proc.join()
@@ -88,7 +79,7 @@ def test_killed_worker_is_reaped_and_its_job_recomputed_by_another(db, submitted
         "database": db.database})
     rescuer.start()
     try:
-        _wait(lambda: db.job(submitted)["state"] == "ready")
+        wait_until(lambda: db.job(submitted)["state"] == "ready")
     finally:
         stop.set()
         rescuer.join(timeout=30)
@@ -113,7 +104,7 @@ def test_station_step_runs_once_and_a_killed_one_is_never_resent(db, submitted, 
     proc = multiprocessing.get_context("fork").Process(
         target=_slow_station_step, args=(str(db.data_dir), db.database, submitted, str(log)))
     proc.start()
-    _wait(lambda: log.exists() and log.read_text())
+    wait_until(lambda: log.exists() and log.read_text())
     os.kill(proc.pid, signal.SIGKILL)
     proc.join()
     time.sleep(LEASE + 0.5)
