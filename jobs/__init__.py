@@ -2,8 +2,11 @@
 
 Modules (see docs/jobs.md):
 
-- ``db``: :class:`~jobs.db.JobDB`, one SQLite connection (WAL, ``BEGIN IMMEDIATE`` writes, audit events);
-- ``schema``: the tables as numbered migrations (schema version in ``PRAGMA user_version``);
+- ``db``: :class:`~jobs.db.JobDB`, one connection (SQLite in the data folder or PostgreSQL), audit events;
+- ``backend``: what differs between SQLite and PostgreSQL (placeholders, write locks, errors);
+- ``schema``: the tables as numbered migrations, for both backends;
+- ``engine``: procrastinate as the task engine on PostgreSQL (compute queue, station queues, reaper);
+- ``blobs``: job files by hash in a shared database, checked before a machine gets them;
 - ``states``: job and step states and the transition rules;
 - ``queue``: submit (all or nothing), claim with lease and fencing token, results, cancel, requeue;
 - ``worker``: worker loops and processes (``embroform worker -j N``);
