@@ -97,11 +97,13 @@ class Engine:
 
     def _ensure_schema(self) -> None:
         """Procrastinate's tables, created once under the exclusive write lock."""
-        if self.db.query("SELECT to_regclass('procrastinate_jobs') AS t")[0]["t"] is not None:
+        from .schema import pg_has_table
+
+        if pg_has_table(self.db.conn, "procrastinate_jobs"):
             return
         schema = self.app.schema_manager.get_schema()
         with self.db.write("create the task engine's tables") as conn:
-            if conn.execute("SELECT to_regclass('procrastinate_jobs')").fetchone()[0] is None:
+            if not pg_has_table(conn, "procrastinate_jobs"):
                 conn.execute(schema)
 
     def close(self) -> None:

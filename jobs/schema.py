@@ -321,9 +321,19 @@ def schema_version(db: Database) -> int:
     return int(db.execute("PRAGMA user_version").fetchone()[0])
 
 
+def pg_has_table(conn: Any, name: str) -> bool:
+    """Whether the database has table ``name``, read from ``pg_tables`` with a fresh snapshot.
+
+    Not ``to_regclass``: its catalog cache may still miss a table that another
+    transaction created while this one waited for an advisory lock.
+    """
+    return conn.execute("SELECT COUNT(*) FROM pg_catalog.pg_tables WHERE schemaname = current_schema() "
+                        "AND tablename = ?", (name,)).fetchone()[0] > 0
+
+
 def pg_applied(conn: Any) -> set[str]:
     """Names of the migrations a PostgreSQL database has (its schema version is their number)."""
-    if conn.execute("SELECT to_regclass('_migrations')").fetchone()[0] is None:
+    if not pg_has_table(conn, "_migrations"):
         return set()
     return {r[0] for r in conn.execute("SELECT name FROM _migrations").fetchall()}
 
@@ -331,7 +341,8 @@ def pg_applied(conn: Any) -> set[str]:
 def pg_migrate(ddl: PgDdl) -> None:
     """Apply the pending migrations on PostgreSQL (inside the caller's exclusive write)."""
     conn = ddl.conn
-    conn.execute("CREATE TABLE IF NOT EXISTS _migrations (name TEXT PRIMARY KEY, applied_at DOUBLE PRECISION NOT NULL)")
+    if not pg_has_table(conn, "_migrations"):
+        conn.execute("CREATE TABLE _migrations (name TEXT PRIMARY KEY, applied_at DOUBLE PRECISION NOT NULL)")
     done = pg_applied(conn)
     for name, fn in MIGRATIONS:
         if name not in done:

@@ -1,4 +1,4 @@
-"""The job commands through the real argument parser, on a temporary --data-dir."""
+"""The job commands through the real argument parser, on a temporary --data-dir (and --database)."""
 
 from __future__ import annotations
 
@@ -9,13 +9,15 @@ import pytest
 
 from tui.cli import main
 
+BACKENDS = ("sqlite", "postgresql")
+
 
 @pytest.fixture
-def cli(data_dir, meshes, monkeypatch, capsys):
+def cli(data_dir, database, meshes, monkeypatch, capsys):
     monkeypatch.setenv("EMBROFORM_MESH_ROOTS", str(meshes))
 
     def run(*argv: str) -> tuple[int, str, str]:
-        code = main(["--data-dir", str(data_dir), *argv])
+        code = main(["--data-dir", str(data_dir), *(["--database", database] if database else []), *argv])
         out = capsys.readouterr()
         return code, out.out, out.err
 

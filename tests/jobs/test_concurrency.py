@@ -54,7 +54,11 @@ def test_eight_processes_claim_two_thousand_jobs_once_each(data_dir, database, m
 
 def _opener(data_dir: str, database: str | None, start) -> None:
     start.wait()
-    JobDB.in_folder(data_dir, database=database).close()
+    with JobDB.in_folder(data_dir, database=database) as db:
+        if database:  # and the task engine's tables, which its first users race to create
+            from jobs.engine import Engine
+
+            Engine(db).close()
 
 
 def test_processes_opening_a_fresh_database_migrate_it_once(data_dir, database):
