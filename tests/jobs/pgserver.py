@@ -51,6 +51,8 @@ class Server:
         name = f"t_{uuid.uuid4().hex[:16]}"
         with self.admin() as conn:
             conn.execute(f"CREATE DATABASE {name}")
+            # A test database need not survive a crash of its server: commits do not wait for the disk.
+            conn.execute(f"ALTER DATABASE {name} SET synchronous_commit = off")
         return self.url(name)
 
     def drop_database(self, url: str) -> None:
