@@ -99,14 +99,15 @@ class Sqlite:
         self.where = f"The job database {self.location}"
         self.db: Database | None = None
 
-    def connect(self, doing: Callable[[str], Any]) -> sqlite3.Connection:
-        """Open, set the pragmas and migrate; ``doing`` is :meth:`jobs.db.JobDB._errors`."""
+    def connect(self, errors: Callable[[str], Any]) -> sqlite3.Connection:
+        """Open, set the pragmas and migrate; ``errors(doing)`` translates inside its block
+        (:meth:`jobs.db.JobDB._errors`)."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with doing("open"):
+        with errors("open"):
             conn = sqlite3.connect(str(self.path), timeout=self.timeout, isolation_level=None)
         conn.row_factory = sqlite3.Row
         try:
-            with doing("open"):
+            with errors("open"):
                 self.db = Database(conn, execute_plugins=False)
                 conn.execute("PRAGMA foreign_keys = ON")
                 # FULL: a step marked 'started' is on disk before a machine is told anything.
@@ -305,15 +306,16 @@ class Postgres:
         self.where = f"The job database {self.location}"
         self.errors = (psycopg.Error,)
 
-    def connect(self, doing: Callable[[str], Any]) -> PgConnection:
+    def connect(self, errors: Callable[[str], Any]) -> PgConnection:
+        """Connect, set the lock timeout and migrate (see :meth:`Sqlite.connect`)."""
         import psycopg
 
-        with doing("open"):
+        with errors("open"):
             raw = psycopg.connect(self.url, autocommit=True, row_factory=_pg_rows,
                                   connect_timeout=CONNECT_TIMEOUT_S, application_name="embroform")
         conn = PgConnection(raw)
         try:
-            with doing("open"):
+            with errors("open"):
                 conn.execute(f"SET lock_timeout = {int(self.timeout * 1000)}")
                 self._migrate(conn)
         except BaseException:

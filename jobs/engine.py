@@ -86,14 +86,18 @@ class Engine:
         self._run(self.app.open_async())
 
     def _run(self, awaitable: Awaitable[Any]) -> Any:
+        """Run a procrastinate call on the engine's loop; its database errors become :class:`DatabaseError`."""
+        import psycopg
+        from procrastinate.exceptions import ConnectorException
+
         try:
             return asyncio.run_coroutine_threadsafe(_wait(awaitable), self.loop).result()
-        except Exception as exc:
-            import psycopg
-
-            if isinstance(exc, psycopg.Error):
-                raise self.db.backend.translate(exc, "reach the task engine") from exc
-            raise
+        except (psycopg.Error, ConnectorException) as exc:
+            cause = exc if isinstance(exc, psycopg.Error) else exc.__cause__
+            if isinstance(cause, psycopg.Error):
+                raise self.db.backend.translate(cause, "reach the task engine") from exc
+            raise DatabaseError(f"{self.db.where} failed in the task engine ({exc}).".replace("\n", " "),
+                                "Check the server, then retry; rerun with --debug for details.") from exc
 
     def _ensure_schema(self) -> None:
         """Procrastinate's tables, created once under the exclusive write lock."""

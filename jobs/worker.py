@@ -26,6 +26,7 @@ stop to its workers and SIGKILLs those still alive :data:`STOP_BOUND_S` later.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import multiprocessing
 import os
@@ -360,7 +361,8 @@ def _work_on_engine(db: JobDB, owner: str, run: Callable[..., str], *, burst: bo
             done = _engine_loop(db, engine, worker, owner, run, burst=burst, lease_s=lease_s, poll_s=poll_s,
                                 shutdown=shutdown, max_jobs=max_jobs, log=log)
     finally:
-        engine.unregister_worker(worker)
+        with contextlib.suppress(JobError):  # else the reaper prunes the silent worker's row
+            engine.unregister_worker(worker)
         engine.close()
     return done
 
@@ -370,11 +372,21 @@ def _engine_loop(db: JobDB, engine: Any, worker: int, owner: str, run: Callable[
                  log: Callable[[str], None] | None) -> int:
     from .engine import COMPUTE_QUEUE
 
-    done = 0
+    done = errors = 0
     while not shutdown.is_set() and (max_jobs is None or done < max_jobs):
-        recover(db)
-        engine.reap(lease_s)
-        task = engine.fetch([COMPUTE_QUEUE], worker)
+        try:
+            recover(db)
+            engine.reap(lease_s)
+            task = engine.fetch([COMPUTE_QUEUE], worker)
+            errors = 0
+        except JobError as exc:  # the server away for a moment: wait it out a few times
+            errors += 1
+            if errors >= CLAIM_RETRIES:
+                raise
+            if log:
+                log(f"{owner}: {exc.message} (retrying)")
+            shutdown.wait(poll_s)
+            continue
         if task is None:
             if engine.sweep():
                 continue
