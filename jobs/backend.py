@@ -273,6 +273,11 @@ class PgConnection:
             return self.raw.execute(pg_sql(sql), tuple(params))
         return self.raw.execute(sql)
 
+    def executemany(self, sql: str, rows: Sequence[Sequence[Any]]) -> None:
+        """One statement for many parameter rows, sent in one round trip (psycopg's pipeline)."""
+        with self.raw.cursor() as cur:
+            cur.executemany(pg_sql(sql), [tuple(r) for r in rows])
+
     @property
     def in_transaction(self) -> bool:
         from psycopg.pq import TransactionStatus

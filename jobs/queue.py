@@ -320,12 +320,11 @@ def enqueue(
                 conn.execute("UPDATE jobs SET folder = ?, mesh_file = ? WHERE id = ?",
                              (folder.as_posix(), mesh_file.as_posix(), job_id))
                 blobs.put(db, target, m.sha256)
-                for seq, step in enumerate(ALL_STEPS):
-                    instr = {} if step == StepName.COMPUTE else step_instructions(step, mat, hoop_obj)
-                    conn.execute(
-                        "INSERT INTO steps (job_id, name, seq, kind, state, instructions) VALUES (?, ?, ?, ?, 'pending', ?)",
-                        (job_id, step.value, seq, STEP_KIND[step].value, json.dumps(instr)),
-                    )
+                conn.executemany(
+                    "INSERT INTO steps (job_id, name, seq, kind, state, instructions) VALUES (?, ?, ?, ?, 'pending', ?)",
+                    [(job_id, step.value, seq, STEP_KIND[step].value,
+                      json.dumps({} if step == StepName.COMPUTE else step_instructions(step, mat, hoop_obj)))
+                     for seq, step in enumerate(ALL_STEPS)])
                 db.event(job_id, "submitted", to_state="queued", mesh=shown_path(m.path), sha256=m.sha256,
                          material=material, hoop=hoop, priority=priority, batch_id=batch_id, params=params)
                 ids.append(job_id)

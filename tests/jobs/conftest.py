@@ -22,9 +22,9 @@ from . import pgserver
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
-    if "database" not in metafunc.fixturenames:
-        return
-    backends = getattr(metafunc.module, "BACKENDS", ("sqlite",))
+    backends = getattr(metafunc.module, "BACKENDS", None)
+    if "database" not in metafunc.fixturenames or backends is None:
+        return  # the database fixture's default: SQLite
     if metafunc.definition.get_closest_marker("sqlite_only"):
         backends = ("sqlite",)
     if metafunc.definition.get_closest_marker("postgresql_only"):
