@@ -19,7 +19,7 @@ from typing import Any, Protocol
 from embroform.errors import Cancelled, EmbroFormError
 from embroform.progress import CancelToken, Progress, no_progress
 
-from . import steps
+from . import blobs, steps
 from .db import JobDB
 from .errors import JobError, LeaseLost, TransitionError
 from .states import DEVICE_KIND, StepName
@@ -58,14 +58,14 @@ class MachineAdapter(Protocol):
 
 
 class _StepHeartbeat(threading.Thread):
-    def __init__(self, db_path: Path, lease: steps.StepLease, lease_s: float, token: CancelToken) -> None:
+    def __init__(self, db: JobDB, lease: steps.StepLease, lease_s: float, token: CancelToken) -> None:
         super().__init__(daemon=True, name=f"step-heartbeat-{lease.job_id}")
-        self.db_path, self.lease, self.lease_s, self.token = db_path, lease, lease_s, token
+        self.parent, self.lease, self.lease_s, self.token = db, lease, lease_s, token
         self.stop = threading.Event()
 
     def run(self) -> None:
         # Its own connection: the machine's threads poll the token, never the database.
-        db = JobDB(self.db_path, actor=self.lease.owner)
+        db = self.parent.reopen(actor=self.lease.owner)
         renew_at = time.monotonic() + self.lease_s / 3.0
         try:
             while not self.stop.wait(min(WATCH_S, self.lease_s / 3.0)):
@@ -86,9 +86,10 @@ class _StepHeartbeat(threading.Thread):
 
 
 def step_files(db: JobDB, job_id: int, step: StepName) -> list[Path]:
-    """Absolute paths of the files the step's instructions name."""
+    """Absolute paths of the files the step's instructions name, each checked against its recorded
+    hash (and fetched from a shared database when this host lacks it; :mod:`jobs.blobs`)."""
     instr = db.step(job_id, step)["instructions"] or {}
-    return [db.data_dir / f for f in instr.get("files", [])]
+    return blobs.verified_files(db, job_id, list(instr.get("files", [])))
 
 
 def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: MachineAdapter, *,
@@ -121,14 +122,14 @@ def run_machine_step(db: JobDB, job_id: int, step: StepName | str, adapter: Mach
     if adapter.kind != want:
         raise TransitionError(f"Step '{step}' needs a {want} machine; '{adapter.name}' is a {adapter.kind}.")
     steps.recover(db)
+    send = files if files is not None else step_files(db, job_id, step)  # checked before the step is recorded
     device_id = db.add_device(adapter.name, adapter.kind, model=adapter.model)
     lease = steps.start_step(db, job_id, step, operator=operator, device_id=device_id, lease_s=lease_s)
     # From here on the step is on disk as started: whatever happens, it is not sent again by itself.
     token = cancel or CancelToken()  # the heartbeat cancels it too: job cancelled, lease lost
-    beat = _StepHeartbeat(db.path, lease, lease_s, token)
+    beat = _StepHeartbeat(db, lease, lease_s, token)
     beat.start()
     try:
-        send = files if files is not None else step_files(db, job_id, step)
         settings = db.step(job_id, step)["instructions"].get("settings", {})
         message = adapter.run(step, send, settings, progress, token)
     except Cancelled as exc:
@@ -155,3 +156,50 @@ def _attention(db: JobDB, lease: steps.StepLease, message: str) -> str:
     except LeaseLost:
         pass
     return db.step(lease.job_id, lease.step)["state"]
+
+
+def run_station_step(db: JobDB, job_id: int, step: StepName | str, adapter: MachineAdapter, station: str, *,
+                     cancel: CancelToken | None = None, poll_s: float = 0.2, **kwargs: Any) -> str:
+    """:func:`run_machine_step` on a station, through its queue when the database is on PostgreSQL.
+
+    On PostgreSQL the step becomes a task of the station's queue, locked by
+    the station (:mod:`jobs.engine`): while another process runs a step on the
+    same station this one waits, and the task is never retried by the engine,
+    whatever its end. On SQLite (one station) the step runs at once.
+
+    Returns
+    -------
+    str
+        As :func:`run_machine_step`; ``cancelled`` if ``cancel`` fired while waiting.
+    """
+    if not db.database:
+        return run_machine_step(db, job_id, step, adapter, cancel=cancel, **kwargs)
+    from .engine import BEAT_S, Engine, station_queue
+
+    token = cancel or CancelToken()
+    mine = {"job_id": int(job_id), "step": str(step), "station": station}
+    with Engine(db) as engine:
+        worker = engine.register_worker()
+        try:
+            engine.defer_step(job_id, str(step), station)
+            task = None
+            while task is None:
+                if token.cancelled:
+                    return "cancelled"
+                engine.heartbeat(worker)
+                task = engine.fetch([station_queue(station)], worker)
+                if task is not None and dict(task.task_kwargs) != mine:
+                    engine.retry(task)  # another terminal's step of this station: not ours to run
+                    task = None
+                if task is None:
+                    time.sleep(poll_s)
+            ok = False
+            try:
+                with engine.beating(worker, BEAT_S):
+                    state = run_machine_step(db, job_id, step, adapter, cancel=token, **kwargs)
+                ok = state == "done"
+            finally:
+                engine.finish(task, ok=ok)  # never retried: a machine step is sent at most once
+            return state
+        finally:
+            engine.unregister_worker(worker)

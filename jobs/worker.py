@@ -26,6 +26,8 @@ stop to its workers and SIGKILLs those still alive :data:`STOP_BOUND_S` later.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import multiprocessing
 import os
 import shutil
@@ -43,7 +45,7 @@ from embroform.params import MATERIALS, RECIPE_KEYS, Params, params_from_recipe
 from embroform.procpool import describe_exit
 from embroform.progress import CancelToken
 
-from . import compute, queue
+from . import blobs, compute, queue
 from .compute import (
     CRASHED,
     DIED,
@@ -116,14 +118,14 @@ class _Heartbeat(threading.Thread):
     about once per :data:`PROGRESS_S`, and cancels ``token`` when the job was cancelled
     or the lease lost (looked at every :data:`WATCH_S`)."""
 
-    def __init__(self, db_path: Path, lease: Lease, lease_s: float, token: CancelToken, watch: Watch) -> None:
+    def __init__(self, db: JobDB, lease: Lease, lease_s: float, token: CancelToken, watch: Watch) -> None:
         super().__init__(daemon=True, name=f"heartbeat-{lease.job_id}")
-        self.db_path, self.lease, self.lease_s, self.token, self.watch = db_path, lease, lease_s, token, watch
+        self.parent, self.lease, self.lease_s, self.token, self.watch = db, lease, lease_s, token, watch
         self.stop = threading.Event()
 
     def run(self) -> None:
         try:
-            db = JobDB(self.db_path, actor=self.lease.owner)
+            db = self.parent.reopen(actor=self.lease.owner)
         except JobError as exc:
             self.token.cancel(f"heartbeat could not open the database: {exc.message}")
             return
@@ -177,10 +179,11 @@ def run_job(db: JobDB, lease: Lease, *, runner: Runner | None = None, lease_s: f
     publish = (attempt_folder(folder, lease.token), folder / "out")
     watch = Watch(stall)
     token = CancelToken()
-    beat = _Heartbeat(db.path, lease, lease_s, token, watch)
+    beat = _Heartbeat(db, lease, lease_s, token, watch)
     compute = None
     try:
         params = job_params(db, job)
+        blobs.local_copy(db, job["mesh_file"], job["mesh_sha256"])  # from the database on another host
         compute = Compute(runner, db.data_dir / job["mesh_file"], publish[0], params,
                           {"until": job["params"].get("until"), "repair": bool(job["params"].get("repair"))})
         beat.start()
@@ -276,11 +279,12 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
          poll_s: float = 1.0, runner: Runner | None = None, shutdown: threading.Event | None = None,
          max_jobs: int | None = None, log: Callable[[str], None] | None = None,
          job_id: int | None = None, stall: StallBound = DEFAULT_STALL,
-         give_back_limit: int = queue.GIVE_BACK_LIMIT) -> int:
+         give_back_limit: int = queue.GIVE_BACK_LIMIT, database: str | None = None) -> int:
     """One worker's loop: claim and run jobs until stopped (or, with ``burst``, until none is left).
 
     ``job_id`` restricts the worker to that one job (the simulator uses it);
-    ``stall`` and ``give_back_limit`` are the watchdog's (see :func:`run_job`).
+    ``stall`` and ``give_back_limit`` are the watchdog's (see :func:`run_job`);
+    ``database`` is a PostgreSQL URL (default: the data folder's SQLite file).
 
     Returns
     -------
@@ -289,7 +293,15 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
     """
     shutdown = shutdown or threading.Event()
     owner = worker_name(index)
-    db = JobDB.in_folder(data_dir, actor=owner)
+    db = JobDB.in_folder(data_dir, actor=owner, database=database)
+    run = functools.partial(run_job, runner=runner, lease_s=lease_s, shutdown=shutdown, stall=stall,
+                            give_back_limit=give_back_limit)
+    if database and job_id is None:
+        try:
+            return _work_on_engine(db, owner, run, burst=burst, lease_s=lease_s, poll_s=poll_s, shutdown=shutdown,
+                                   max_jobs=max_jobs, log=log)
+        finally:
+            db.close()
     done = 0
     try:
         errors = 0
@@ -311,20 +323,97 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
                     break
                 shutdown.wait(poll_s)
                 continue
-            t0 = time.perf_counter()
-            try:
-                outcome = run_job(db, lease, runner=runner, lease_s=lease_s, shutdown=shutdown, stall=stall,
-                                  give_back_limit=give_back_limit)
-            except JobError as exc:
-                # The outcome could not be written (say the database stayed locked): the job
-                # keeps its expired lease and is reclaimed and recomputed, which is safe.
-                outcome = f"not recorded ({exc.message})"
+            _run_logged(db, lease, run, log)
             done += 1
-            if log:
-                log(f"{owner}: job {lease.job_id} {outcome} in {time.perf_counter() - t0:.1f} s")
     finally:
         db.close()
     return done
+
+
+def _run_logged(db: JobDB, lease: Lease, run: Callable[..., str], log: Callable[[str], None] | None) -> str:
+    t0 = time.perf_counter()
+    try:
+        outcome = run(db, lease)
+    except JobError as exc:
+        # The outcome could not be written (say the database stayed locked): the job
+        # keeps its expired lease and is reclaimed and recomputed, which is safe.
+        outcome = f"not recorded ({exc.message})"
+    if log:
+        log(f"{lease.owner}: job {lease.job_id} {outcome} in {time.perf_counter() - t0:.1f} s")
+    return outcome
+
+
+def _work_on_engine(db: JobDB, owner: str, run: Callable[..., str], *, burst: bool, lease_s: float, poll_s: float,
+                    shutdown: threading.Event, max_jobs: int | None, log: Callable[[str], None] | None) -> int:
+    """:func:`work` on PostgreSQL: fetch compute tasks from procrastinate, claim their jobs, run them.
+
+    Between tasks the worker flags expired machine steps, reaps the tasks of
+    workers silent for a lease (:meth:`jobs.engine.Engine.reap`), and feeds
+    the queue from the job table (:meth:`jobs.engine.Engine.sweep`).
+    """
+    from .engine import BEAT_S, Engine
+
+    engine = Engine(db)
+    worker = engine.register_worker()
+    done = 0
+    try:
+        with engine.beating(worker, min(lease_s / 3.0, BEAT_S)):
+            done = _engine_loop(db, engine, worker, owner, run, burst=burst, lease_s=lease_s, poll_s=poll_s,
+                                shutdown=shutdown, max_jobs=max_jobs, log=log)
+    finally:
+        with contextlib.suppress(JobError):  # else the reaper prunes the silent worker's row
+            engine.unregister_worker(worker)
+        engine.close()
+    return done
+
+
+def _engine_loop(db: JobDB, engine: Any, worker: int, owner: str, run: Callable[..., str], *, burst: bool,
+                 lease_s: float, poll_s: float, shutdown: threading.Event, max_jobs: int | None,
+                 log: Callable[[str], None] | None) -> int:
+    from .engine import COMPUTE_QUEUE
+
+    done = errors = 0
+    while not shutdown.is_set() and (max_jobs is None or done < max_jobs):
+        try:
+            recover(db)
+            engine.reap(lease_s)
+            task = engine.fetch([COMPUTE_QUEUE], worker)
+            errors = 0
+        except JobError as exc:  # the server away for a moment: wait it out a few times
+            errors += 1
+            if errors >= CLAIM_RETRIES:
+                raise
+            if log:
+                log(f"{owner}: {exc.message} (retrying)")
+            shutdown.wait(poll_s)
+            continue
+        if task is None:
+            if engine.sweep():
+                continue
+            if burst:
+                break
+            shutdown.wait(poll_s)
+            continue
+        lease = queue.claim(db, owner, lease_s=lease_s, job_id=int(task.task_kwargs["job_id"]))
+        if lease is None:
+            _settle(engine, db, task)
+            continue
+        outcome = _run_logged(db, lease, run, log)
+        if outcome in ("given_back", "released"):
+            engine.retry(task)  # the job table counts the give-backs and fails the job at its limit
+        else:
+            engine.finish(task, ok=outcome == "ready")
+        done += 1
+    return done
+
+
+def _settle(engine: Any, db: JobDB, task: Any) -> None:
+    """A compute task whose job could not be claimed: wait for a live lease to run out, else end it."""
+    job = db.job(int(task.task_kwargs["job_id"]))
+    if job["state"] == "computing" and job["lease_expires"] is not None:
+        engine.retry(task, at=job["lease_expires"])  # another worker's lease still runs
+    else:
+        engine.finish(task, ok=True)  # computed, cancelled or failed meanwhile: nothing to do
 
 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
@@ -346,7 +435,8 @@ class _Stops:
         return new
 
 
-def _child(data_dir: str, index: int, burst: bool, lease_s: float, poll_s: float, quiet: bool) -> None:
+def _child(data_dir: str, index: int, burst: bool, lease_s: float, poll_s: float, quiet: bool,
+           database: str | None) -> None:
     shutdown = threading.Event()
     stops = _Stops()
 
@@ -363,11 +453,11 @@ def _child(data_dir: str, index: int, burst: bool, lease_s: float, poll_s: float
     signal.signal(signal.SIGINT, stop)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # a signal that came during start-up is taken now
     work(data_dir, index=index, burst=burst, lease_s=lease_s, poll_s=poll_s, shutdown=shutdown,
-         log=None if quiet else lambda m: print(m, flush=True))
+         log=None if quiet else lambda m: print(m, flush=True), database=database)
 
 
 def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_s: float = queue.DEFAULT_LEASE_S,
-                poll_s: float = 1.0, quiet: bool = False) -> int:
+                poll_s: float = 1.0, quiet: bool = False, database: str | None = None) -> int:
     """Run ``n`` worker processes until they exit (``burst``) or a signal stops them.
 
     On SIGINT or SIGTERM every worker stops its computation, gives its job
@@ -379,7 +469,7 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
     int
         0 if every worker exited cleanly, else 1.
     """
-    JobDB.in_folder(data_dir).close()  # create and migrate once, before the children race
+    JobDB.in_folder(data_dir, database=database).close()  # create and migrate once, before the children race
     ctx = multiprocessing.get_context("fork" if hasattr(os, "fork") else "spawn")
     procs: list[Any] = []
     stops = _Stops()
@@ -402,7 +492,7 @@ def run_workers(data_dir: str | Path, n: int = 1, *, burst: bool = False, lease_
         for i in range(max(1, n)):
             if stops.count:
                 break
-            p = ctx.Process(target=_child, args=(str(data_dir), i, burst, lease_s, poll_s, quiet),
+            p = ctx.Process(target=_child, args=(str(data_dir), i, burst, lease_s, poll_s, quiet, database),
                             name=f"embroform-worker-{i}")
             # The stop signals stay blocked across the fork: the child inherits the
             # mask and takes a pending signal once its own handlers are in place
