@@ -171,6 +171,11 @@ def _run_layout(ctx: RunContext) -> list[Path]:
                 {"boundary": int(b), "patches": [int(a), int(c)], "gap_mean_mm": round(float(g), 3)}
                 for b, a, c, g in lay.farthest_seams
             ],
+            "layout_seams_without_v": [
+                {"boundary": int(b), "patches": [int(a), int(c)], "gap_mean_mm": round(float(g), 3)}
+                for b, a, c, g in lay.seams_without_v
+            ],
+            "layout_lacing_share_without_v": round(lay.lacing_share_without_v, 4),
             "spanning_trees": lay.spanning_trees,
             "anneal_states_per_s": round(lay.anneal_states_per_s, 1),
             "anneal_iterations_mean": round(lay.anneal_iterations_mean, 1),

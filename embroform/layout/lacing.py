@@ -33,7 +33,7 @@ computes the terms with numpy (the reference for the compiled kernel
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -183,16 +183,29 @@ class LacingFigures:
     farthest : (k, 4) float64
         The ``FARTHEST_SEAMS`` open seams whose copies lie farthest apart on
         average, farthest first: boundary index, its two patches, mean gap.
+    without_v : (m, 4) float64
+        The open seams that no tree can open as a V (:func:`seams_without_v`),
+        farthest first, in the same columns.
+    without_v_share : float
+        Their share of the lacing cost (0 to 1).
     """
 
     cost: float
     open_gap_mean: float
     open_gap_max: float
     farthest: np.ndarray
+    without_v: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    without_v_share: float = 0.0
 
 
-def lacing_figures(seams: SeamSamples, t: np.ndarray, fields: DistanceFields, kept: np.ndarray) -> LacingFigures:
-    """:class:`LacingFigures` of a placement ``t`` (n, 3, 3) with kept boundaries ``kept`` (k,) int."""
+def lacing_figures(
+    seams: SeamSamples, t: np.ndarray, fields: DistanceFields, kept: np.ndarray, no_v: frozenset[int] = frozenset()
+) -> LacingFigures:
+    """:class:`LacingFigures` of a placement ``t`` (n, 3, 3) with kept boundaries ``kept`` (k,) int.
+
+    ``no_v`` are the boundaries no tree can open as a V (:func:`seams_without_v`); the open ones
+    among them are listed, farthest first, with their share of the lacing cost.
+    """
     gap, cover = seam_gaps(seams, t, fields)
     open_ = ~np.isin(seams.boundary, kept)
     g = gap[open_]
@@ -202,10 +215,50 @@ def lacing_figures(seams: SeamSamples, t: np.ndarray, fields: DistanceFields, ke
         a, c = seams.patches[at][0]
         rows.append((float(b), float(a), float(c), float(gap[at].mean())))
     rows.sort(key=lambda r: -r[3])
+    term = seams.weight * gap * (1 + SHEET_WEIGHT * cover)
+    blocked = open_ & np.isin(seams.boundary, list(no_v))
     return LacingFigures(
         lacing_cost(seams, gap, cover), float(g.mean()) if len(g) else 0.0, float(g.max()) if len(g) else 0.0,
         np.asarray(rows[:FARTHEST_SEAMS], dtype=np.float64).reshape(-1, 4),
+        np.asarray([r for r in rows if int(r[0]) in no_v], dtype=np.float64).reshape(-1, 4),
+        float(term[blocked].sum() / term.sum()) if term.sum() > 0 else 0.0,
     )
+
+
+def seams_without_v(hinges: list[Hinge], pruned: tuple[int, ...]) -> frozenset[int]:
+    """Boundaries that no spanning tree can open as a V, whatever the touching edges.
+
+    A seam opens as a V with its apex at one of its corners when the patches
+    around that corner are joined through the other boundaries ending there,
+    each touching at the corner (a fan, :func:`fan_tree`). A pruned boundary
+    cannot be kept, so a corner where another boundary ending there is pruned
+    cannot be the apex. A seam with no such corner free (or a closed loop,
+    which has no corners) is laced wherever the tree puts its two copies:
+    its rungs are as long as the tree path between its patches makes them.
+    Only a new segmentation (other corners, fewer pruned boundaries) helps.
+
+    Parameters
+    ----------
+    hinges : list of Hinge
+    pruned : tuple of int
+        Boundaries pruned because their patches overlap wherever they touch.
+
+    Returns
+    -------
+    frozenset of int
+        Boundary indices (pruned ones included: their copies can still form a V).
+    """
+    at: dict[int, list[int]] = {}
+    for h in hinges:
+        for c in _corners(h):
+            at.setdefault(c, []).append(h.boundary)
+    bad = set(pruned)
+    out = set()
+    for h in hinges:
+        free = [c for c in _corners(h) if not any(b in bad for b in at[c] if b != h.boundary)]
+        if not free:
+            out.add(h.boundary)
+    return frozenset(out)
 
 
 FARTHEST_SEAMS = 3

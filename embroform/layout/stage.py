@@ -78,7 +78,7 @@ from .geometry import (
     polygon_area,
     rotation,
 )
-from .lacing import fan_tree, lacing_figures, seam_samples
+from .lacing import fan_tree, lacing_figures, seam_samples, seams_without_v
 from .split import Collision, hinge_collisions, pick_collision, split_patch
 
 
@@ -177,6 +177,13 @@ class Layout:
         The open seams whose copies lie farthest apart on average (the ones
         to blame for a long lacing), farthest first: boundary index, its two
         patches, mean distance in mm.
+    seams_without_v : (m, 4) float64
+        The open seams that no spanning tree can open as a V because a
+        boundary at each of their corners is pruned
+        (:func:`embroform.layout.lacing.seams_without_v`), farthest first, in
+        the columns of ``farthest_seams``.
+    lacing_share_without_v : float
+        Their share of ``lacing_cost_mm`` (0 to 1).
     """
 
     hoop: Hoop
@@ -216,6 +223,8 @@ class Layout:
     seam_gap_mean_mm: float = 0.0
     seam_gap_max_mm: float = 0.0
     farthest_seams: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    seams_without_v: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    lacing_share_without_v: float = 0.0
 
     @property
     def n_patches(self) -> int:
@@ -730,6 +739,19 @@ def finish(prep: Prepared, results: list[TreeResult], flat: FlatPatches, params:
     return _to_layout(prep, flat, params, placed[0], results, rate, placed[1])
 
 
+def _without_v_note(lay: Layout) -> str:
+    """What the seams that cannot open as a V cost the lacing, naming them."""
+    named = ", ".join(
+        f"boundary {int(b)} (patches {int(a)}-{int(c)}, {g:.0f} mm apart)" for b, a, c, g in lay.seams_without_v[:4]
+    )
+    more = f" and {len(lay.seams_without_v) - 4} more" if len(lay.seams_without_v) > 4 else ""
+    return (
+        f"{len(lay.seams_without_v)} open seam(s) cannot open as a V at either corner, because a boundary at "
+        f"each corner is pruned: {named}{more}; they make {100 * lay.lacing_share_without_v:.0f} % of the "
+        "lacing cost. A segmentation with other corners there would let them."
+    )
+
+
 def _contour_is_simple(prep: Prepared, flat: FlatPatches, pl: Placed) -> bool:
     """Whether the merged contour of a candidate is a simple polygon (in mesh units)."""
     c_patch, c_local = merged_contour(prep, flat, pl)
@@ -869,7 +891,7 @@ def _to_layout(
     for _b, u, v in pl.tree.edges:
         parent[v] = u
     kept = np.asarray([b for b, _u, _v in pl.tree.edges], np.int64)
-    lacing = lacing_figures(prep.problem.seams, t, prep.problem.fields, kept)
+    lacing = lacing_figures(prep.problem.seams, t, prep.problem.fields, kept, seams_without_v(prep.hinges, prep.pruned))
     draft = Layout(
         hoop=hoop, scale_mm_per_unit=float(scale), angles=angles, offsets_mm=offsets, parent=parent, kept=kept,
         kept_patches=np.asarray([(u, v) for _b, u, v in pl.tree.edges], np.int64).reshape(-1, 2),
@@ -886,6 +908,8 @@ def _to_layout(
         lacing_cost_mm=float(lacing.cost * scale), seam_gap_mean_mm=float(lacing.open_gap_mean * scale),
         seam_gap_max_mm=float(lacing.open_gap_max * scale),
         farthest_seams=lacing.farthest * np.array([1.0, 1.0, 1.0, scale]),
+        seams_without_v=lacing.without_v * np.array([1.0, 1.0, 1.0, scale]),
+        lacing_share_without_v=lacing.without_v_share,
     )
     c_patch, c_local = merged_contour(prep, flat, pl)
     c_mm = np.vstack([draft.place(int(i), flat.patches[int(i)].uv[[int(k)]]) for i, k in zip(c_patch, c_local, strict=True)])
@@ -894,6 +918,8 @@ def _to_layout(
     notes = list(prep.notes)
     if not ring.is_valid:
         notes.append(f"The merged contour is not a simple polygon ({shapely.is_valid_reason(ring)}).")
+    if len(draft.seams_without_v):
+        notes.append(_without_v_note(draft))
     if draft.min_clearance_mm < prep.clearance_mm * (1 - 1e-6):
         notes.append(
             f"Smallest clearance between non-touching patches is {draft.min_clearance_mm:.2f} mm, "

@@ -14,7 +14,15 @@ from embroform.flatten import flatten
 from embroform.graph import build_graph
 from embroform.layout import kernel, layout, prepare
 from embroform.layout.anneal import Annealer
-from embroform.layout.lacing import SHEET_DEPTH, SHEET_PROBES, SHEET_WEIGHT, fan_tree, seam_gaps
+from embroform.layout.lacing import (
+    SHEET_DEPTH,
+    SHEET_PROBES,
+    SHEET_WEIGHT,
+    fan_tree,
+    lacing_figures,
+    seam_gaps,
+    seams_without_v,
+)
 from embroform.params import Params, params_from_recipe
 from embroform.segment import segment
 
@@ -212,6 +220,35 @@ def test_fan_trees_span_and_grow_around_corners():
         assert corners[0] & corners[1]
     # and more corners end up with all faces but one folded around them (V openings)
     assert np.mean([fans(1e9, s) for s in range(60)]) > np.mean([fans(0.0, s) for s in range(60)])
+
+
+def test_a_seam_cannot_open_as_a_v_when_each_corner_has_a_pruned_boundary(box_prep):
+    _mesh, _flat, _graph, prep = box_prep
+    hinges = prep.hinges
+    assert seams_without_v(hinges, ()) == frozenset()  # a box: every corner can be an apex
+    kept = np.asarray([b for b, _u, _v in prep.trees[0].edges])
+    seam = next(h for h in hinges if h.boundary not in kept)  # an open seam of the first tree
+    c0, c1 = int(seam.chain[0]), int(seam.chain[-1])
+
+    def other_at(corner: int, not_at: int) -> int:
+        """A boundary ending at ``corner`` but not at ``not_at``, other than the seam."""
+        return next(
+            h.boundary for h in hinges
+            if h.boundary != seam.boundary and corner in (h.chain[0], h.chain[-1]) and not_at not in (h.chain[0], h.chain[-1])
+        )
+
+    p0, p1 = other_at(c0, c1), other_at(c1, c0)
+    assert seam.boundary not in seams_without_v(hinges, (p0,))  # its other corner is still free
+    blocked = seams_without_v(hinges, (p0, p1))
+    assert seam.boundary in blocked and p0 not in blocked and p1 not in blocked
+    # the figures list the open ones among them with their share of the lacing cost
+    ann = Annealer(prep.problem, prep.trees[0], "lacing")
+    t = ann.place(ann.initial())
+    everything = frozenset(h.boundary for h in hinges)
+    assert lacing_figures(prep.problem.seams, t, prep.problem.fields, kept, everything).without_v_share == pytest.approx(1.0)
+    figs = lacing_figures(prep.problem.seams, t, prep.problem.fields, kept, blocked)
+    assert figs.without_v[:, 0].astype(int).tolist() == [seam.boundary]
+    assert figs.without_v[0, 3] > 0 and 0.0 < figs.without_v_share < 1.0
 
 
 def test_objective_is_chosen_by_name_and_checked():

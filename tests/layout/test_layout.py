@@ -138,6 +138,7 @@ def test_layout_round_trips_and_draws(box_case, tmp_path):
     assert np.allclose(back.offsets_mm, lay.offsets_mm)
     assert back.objective == lay.objective and back.lacing_cost_mm == lay.lacing_cost_mm
     assert np.array_equal(back.farthest_seams, lay.farthest_seams)
+    assert np.array_equal(back.seams_without_v, lay.seams_without_v)
     svg = draw_layout(back, flat).to_svg()
     assert svg.count("<polygon") >= len(flat.patches) + 1
     assert "#d62728" in svg  # touching edges marked
@@ -312,6 +313,8 @@ def test_runner_writes_layout_files_and_metrics(box_case, tmp_path):
     far = m["layout_farthest_seams"]
     assert 1 <= len(far) <= 3 and far[0]["gap_mean_mm"] >= far[-1]["gap_mean_mm"]
     assert far[0]["boundary"] not in _lay.kept.tolist() and len(far[0]["patches"]) == 2
+    # nothing is pruned on a box, so every open seam can open as a V
+    assert m["layout_seams_without_v"] == [] and m["layout_lacing_share_without_v"] == 0
     json.dumps(m)
 
 
