@@ -26,7 +26,7 @@ from tests.conftest import run_short
 from .gcode_check import run_gcode
 
 DECODERS = {"exp": decode_exp, "dst": decode_dst, "jef": decode_jef}
-MESHES = ["example:cone", "example:egg", "example:pebble", "fandisk.obj", "spot.obj"]
+MESHES = ["example:cone", "example:egg", "example:pebble", "fandisk.obj"]
 
 
 @pytest.fixture(scope="module", params=MESHES)

@@ -26,7 +26,8 @@ BACKENDS = ("sqlite", "postgresql")
 
 
 def _compute_host(data: str, database: str | None) -> None:
-    worker.work(data, burst=True, runner=fake_runner(delay=0.4, outputs=["cut.gcode"]), database=database)
+    # two jobs each: however the machine's load orders their starts, both hosts compute part of the batch
+    worker.work(data, burst=True, max_jobs=2, runner=fake_runner(delay=0.4, outputs=["cut.gcode"]), database=database)
 
 
 @pytest.mark.timeout(180)
