@@ -98,6 +98,8 @@ class OpeningPaths:
         obstacle = shapely.union_all([grown, *feet, *runs, beyond])
         self._test = obstacle.buffer(-TEST_IN_MM, join_style="mitre")
         shapely.prepare(self._test)
+        self._out = obstacle.buffer(2.0 * NODE_OUT_MM, join_style="mitre").boundary
+        shapely.prepare(self._out)
         outer = shapely.orient_polygons(obstacle.buffer(NODE_OUT_MM, join_style="mitre"))
         polys = list(outer.geoms) if hasattr(outer, "geoms") else [outer]
         parts = [_convex_corners(r) for poly in polys for r in (poly.exterior, *poly.interiors)]
@@ -144,6 +146,18 @@ class OpeningPaths:
         k = k[self._tangent(np.broadcast_to(q, self.nodes.shape), self.nodes, k)]
         k = k[self._free(np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
         return k[~_crosses(cut, np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
+
+    def escape(self, q: np.ndarray) -> np.ndarray:
+        """(2,) float64: the point of the opening nearest to ``q`` (``q`` itself when it lies in the opening).
+
+        The point lies just outside the walls, so a path can start there;
+        it may still lie in a skirt box when the skirt boxes are no walls.
+        """
+        q = np.asarray(q, dtype=np.float64)
+        if not shapely.contains_xy(self._test, q[0], q[1]):
+            return q
+        near = shapely.get_coordinates(shapely.shortest_line(self._out, shapely.points(q)))[0]
+        return near
 
     def path(self, a: np.ndarray, b: np.ndarray, cancel: CancelToken = NEVER, cut=None) -> list[np.ndarray] | None:
         """Where the shortest path a -> b in the opening bends (empty: straight), None if there is none.

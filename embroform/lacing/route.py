@@ -461,8 +461,12 @@ def route(
         through.append([w for k, w in enumerate(ways) if not any(_same(w, v) for v in ways[:k])])
         own = (visits[i][0], visits[i + 1][0])
         way = _shortest_around(a, b, foot, skirt, cancel, own, in_opening)
-        if way is None and not through[i]:  # bends on the sheet only where nothing else is left
-            way = _shortest_around(a, b, foot, skirt, cancel, own)
+        if not through[i]:  # no path through the opening: step out into it beside each end
+            out = _escaped(a, b, (tight, loose), foot, own, in_skirt, cancel)
+            if out is not None:
+                through[i].append(out)
+            elif way is None:  # bends on the sheet only where nothing else is left
+                way = _shortest_around(a, b, foot, skirt, cancel, own)
         options.append([*through[i], *([way] if way is not None else [])])
     unrouted = sum(1 for o in options if not o)
     fixed = [np.array([e, passes[k][1], x]) for k, (e, _, x) in enumerate(passes)]
@@ -889,6 +893,29 @@ def _pass_ends(
         if worst > best_clear:
             best, best_clear = (ends[0], ends[1]), worst
     return best
+
+
+def _escaped(a, b, ways, foot: _Boxes, own: tuple[int, ...], in_skirt, cancel: CancelToken) -> list[np.ndarray] | None:
+    """Bends of a connection whose ends no path through the opening reaches: out into the opening beside each end.
+
+    Each end steps straight to the nearest point of the opening (of the
+    first of ``ways``, :class:`OpeningPaths`, that reaches both and joins
+    them), and a path through the opening joins the two; every bend lies in
+    the opening and outside every skirt box, and the steps cross no
+    footprint but the ``own`` tunnels'. None if no way does.
+    """
+    free = np.ones(len(foot.c), dtype=bool)
+    free[list(own)] = False
+    for op in ways:
+        a2, b2 = op.escape(a), op.escape(b)
+        if in_skirt(a2) or in_skirt(b2) or (foot.hits(a, a2) & free).any() or (foot.hits(b2, b) & free).any():
+            continue
+        mid = op.path(a2, b2, cancel)
+        if mid is not None:
+            first = [] if np.allclose(a2, a) else [a2]
+            last = [] if np.allclose(b2, b) else [b2]
+            return [*first, *mid, *last]
+    return None
 
 
 def _around_all(

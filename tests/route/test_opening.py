@@ -8,6 +8,7 @@ from shapely.geometry import LineString, box
 
 from embroform.geometry2d import polyline_crossings
 from embroform.lacing.opening import OpeningPaths
+from embroform.progress import NEVER
 
 SHEET = box(0.0, 0.0, 40.0, 20.0)
 FIELD = box(-60.0, -60.0, 100.0, 80.0)
@@ -86,3 +87,21 @@ def test_an_area_keeps_its_rungs_only_when_its_ladder_crosses_nowhere() -> None:
     assert _clean_ladders([7, 7], [[], None], ends, passes) == set()
     # connections between areas are no rungs
     assert _clean_ladders([-1, -1], [[], []], ends, passes) == set()
+
+
+def test_a_connection_whose_ends_lie_on_the_sheet_steps_out_and_never_bends_on_it() -> None:
+    # both pass ends 0.7 mm and 1.5 mm inside the cut, on opposite faces: no path through the opening reaches them
+    import shapely as shp
+
+    from embroform.lacing.route import _Boxes, _escaped
+
+    op = _paths()
+    a, b = np.array([10.0, 19.3]), np.array([30.0, 1.5])
+    assert op.path(a, b) is None
+    no_tunnels = _Boxes(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 4)))
+    bends = _escaped(a, b, (op,), no_tunnels, (), lambda q: False, NEVER)
+    assert bends is not None and len(bends) >= 2
+    grown = SHEET.buffer(0.5)
+    # every bend (a lacing stitch) lies in the opening; the first and last step straight off the sheet
+    assert not shp.contains_xy(grown, *np.array(bends).T).any()
+    assert np.hypot(*(bends[0] - a)) < 0.7 + 0.7 and np.hypot(*(bends[-1] - b)) < 1.5 + 0.7
