@@ -516,6 +516,7 @@ def route(
         segs.append((passes[i][0], passes[i][2]))
         segs.append((passes[i + 1][0], passes[i + 1][2]))
         pts_scanned.extend([*path, passes[i][0], passes[i + 1][2]])
+    pieces = _share_grazed_bends(passes, pieces)
     progress("route", 0.8, "figures")
 
     # assemble the polyline
@@ -893,6 +894,39 @@ def _pass_ends(
         if worst > best_clear:
             best, best_clear = (ends[0], ends[1]), worst
     return best
+
+
+GRAZE_MM = 0.1
+"""A leg passing this close to another connection's bend bends there too (the files' grid is 0.1 mm)."""
+
+
+def _share_grazed_bends(passes, pieces: list[list[np.ndarray]]) -> list[list[np.ndarray]]:
+    """Each connection's bends, with every other connection's bend that one of its legs grazes added in order.
+
+    Paths through the opening run tangent past the corners that other paths
+    bend at; on the files' 0.1 mm grid such a touch may become a crossing.
+    Bending at the shared point makes the two floats meet at one stitch
+    point instead.
+    """
+    bends = [np.array(p).reshape(-1, 2) for p in pieces]
+    allb = np.vstack(bends) if bends else np.zeros((0, 2))
+    if not len(allb):
+        return pieces
+    out = []
+    for i, piece in enumerate(pieces):
+        pts = [passes[i][2], *piece, passes[i + 1][0]]
+        new = []
+        for a, b in zip(pts[:-1], pts[1:], strict=True):
+            d = b - a
+            ll = float(d @ d)
+            if ll > 1e-12:
+                t = np.clip(((allb - a) @ d) / ll, 0.0, 1.0)
+                gap = np.hypot(*(allb - a - t[:, None] * d).T)
+                k = np.flatnonzero((gap < GRAZE_MM) & (t * np.sqrt(ll) > GRAZE_MM) & ((1 - t) * np.sqrt(ll) > GRAZE_MM))
+                new += [allb[j] for j in k[np.argsort(t[k])]]
+            new.append(b)
+        out.append(new[:-1])
+    return out
 
 
 def _escaped(a, b, ways, foot: _Boxes, own: tuple[int, ...], in_skirt, cancel: CancelToken) -> list[np.ndarray] | None:

@@ -105,3 +105,22 @@ def test_a_connection_whose_ends_lie_on_the_sheet_steps_out_and_never_bends_on_i
     # every bend (a lacing stitch) lies in the opening; the first and last step straight off the sheet
     assert not shp.contains_xy(grown, *np.array(bends).T).any()
     assert np.hypot(*(bends[0] - a)) < 0.7 + 0.7 and np.hypot(*(bends[-1] - b)) < 1.5 + 0.7
+
+
+def test_a_leg_that_grazes_another_connections_bend_bends_there_too() -> None:
+    # connection 0 bends at c; connection 1 runs straight past c, 0.03 mm from it (a tangent past the same corner)
+    from embroform.lacing.route import _share_grazed_bends
+
+    c = np.array([10.0, 5.0])
+    passes = [
+        (np.array([0.0, -1.0]), np.array([0.0, -0.5]), np.array([0.0, 0.0])),
+        (np.array([20.0, 0.0]), np.array([20.0, 0.5]), np.array([0.0, 10.03])),
+        (np.array([20.0, 0.03]), np.array([21.0, 0.0]), np.array([22.0, 0.0])),
+    ]
+    pieces = [[c], []]
+    out = _share_grazed_bends(passes, pieces)
+    assert len(out[0]) == 1 and np.allclose(out[0][0], c)
+    # the grazing float now meets the bend at the same stitch point instead of passing 0.03 mm beside it
+    assert len(out[1]) == 1 and np.allclose(out[1][0], c)
+    far = _share_grazed_bends(passes, [[np.array([10.0, 5.5])], []])
+    assert far[1] == []
