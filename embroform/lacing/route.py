@@ -461,8 +461,12 @@ def route(
         through.append([w for k, w in enumerate(ways) if not any(_same(w, v) for v in ways[:k])])
         own = (visits[i][0], visits[i + 1][0])
         way = _shortest_around(a, b, foot, skirt, cancel, own, in_opening)
-        if way is None and not through[i]:  # bends on the sheet only where nothing else is left
-            way = _shortest_around(a, b, foot, skirt, cancel, own)
+        if not through[i]:  # no path through the opening: step out into it beside each end
+            out = _escaped(a, b, (tight, loose), foot, own, in_skirt, cancel)
+            if out is not None:
+                through[i].append(out)
+            elif way is None:  # bends on the sheet only where nothing else is left
+                way = _shortest_around(a, b, foot, skirt, cancel, own)
         options.append([*through[i], *([way] if way is not None else [])])
     unrouted = sum(1 for o in options if not o)
     fixed = [np.array([e, passes[k][1], x]) for k, (e, _, x) in enumerate(passes)]
@@ -512,6 +516,7 @@ def route(
         segs.append((passes[i][0], passes[i][2]))
         segs.append((passes[i + 1][0], passes[i + 1][2]))
         pts_scanned.extend([*path, passes[i][0], passes[i + 1][2]])
+    pieces = _share_grazed_bends(passes, pieces)
     progress("route", 0.8, "figures")
 
     # assemble the polyline
@@ -889,6 +894,62 @@ def _pass_ends(
         if worst > best_clear:
             best, best_clear = (ends[0], ends[1]), worst
     return best
+
+
+GRAZE_MM = 0.1
+"""A leg passing this close to another connection's bend bends there too (the files' grid is 0.1 mm)."""
+
+
+def _share_grazed_bends(passes, pieces: list[list[np.ndarray]]) -> list[list[np.ndarray]]:
+    """Each connection's bends, with every other connection's bend that one of its legs grazes added in order.
+
+    Paths through the opening run tangent past the corners that other paths
+    bend at; on the files' 0.1 mm grid such a touch may become a crossing.
+    Bending at the shared point makes the two floats meet at one stitch
+    point instead.
+    """
+    bends = [np.array(p).reshape(-1, 2) for p in pieces]
+    allb = np.vstack(bends) if bends else np.zeros((0, 2))
+    if not len(allb):
+        return pieces
+    out = []
+    for i, piece in enumerate(pieces):
+        pts = [passes[i][2], *piece, passes[i + 1][0]]
+        new = []
+        for a, b in zip(pts[:-1], pts[1:], strict=True):
+            d = b - a
+            ll = float(d @ d)
+            if ll > 1e-12:
+                t = np.clip(((allb - a) @ d) / ll, 0.0, 1.0)
+                gap = np.hypot(*(allb - a - t[:, None] * d).T)
+                k = np.flatnonzero((gap < GRAZE_MM) & (t * np.sqrt(ll) > GRAZE_MM) & ((1 - t) * np.sqrt(ll) > GRAZE_MM))
+                new += [allb[j] for j in k[np.argsort(t[k])]]
+            new.append(b)
+        out.append(new[:-1])
+    return out
+
+
+def _escaped(a, b, ways, foot: _Boxes, own: tuple[int, ...], in_skirt, cancel: CancelToken) -> list[np.ndarray] | None:
+    """Bends of a connection whose ends no path through the opening reaches: out into the opening beside each end.
+
+    Each end steps straight to the nearest point of the opening (of the
+    first of ``ways``, :class:`OpeningPaths`, that reaches both and joins
+    them), and a path through the opening joins the two; every bend lies in
+    the opening and outside every skirt box, and the steps cross no
+    footprint but the ``own`` tunnels'. None if no way does.
+    """
+    free = np.ones(len(foot.c), dtype=bool)
+    free[list(own)] = False
+    for op in ways:
+        a2, b2 = op.escape(a), op.escape(b)
+        if in_skirt(a2) or in_skirt(b2) or (foot.hits(a, a2) & free).any() or (foot.hits(b2, b) & free).any():
+            continue
+        mid = op.path(a2, b2, cancel)
+        if mid is not None:
+            first = [] if np.allclose(a2, a) else [a2]
+            last = [] if np.allclose(b2, b) else [b2]
+            return [*first, *mid, *last]
+    return None
 
 
 def _around_all(

@@ -8,6 +8,7 @@ from shapely.geometry import LineString, box
 
 from embroform.geometry2d import polyline_crossings
 from embroform.lacing.opening import OpeningPaths
+from embroform.progress import NEVER
 
 SHEET = box(0.0, 0.0, 40.0, 20.0)
 FIELD = box(-60.0, -60.0, 100.0, 80.0)
@@ -86,3 +87,40 @@ def test_an_area_keeps_its_rungs_only_when_its_ladder_crosses_nowhere() -> None:
     assert _clean_ladders([7, 7], [[], None], ends, passes) == set()
     # connections between areas are no rungs
     assert _clean_ladders([-1, -1], [[], []], ends, passes) == set()
+
+
+def test_a_connection_whose_ends_lie_on_the_sheet_steps_out_and_never_bends_on_it() -> None:
+    # both pass ends 0.7 mm and 1.5 mm inside the cut, on opposite faces: no path through the opening reaches them
+    import shapely as shp
+
+    from embroform.lacing.route import _Boxes, _escaped
+
+    op = _paths()
+    a, b = np.array([10.0, 19.3]), np.array([30.0, 1.5])
+    assert op.path(a, b) is None
+    no_tunnels = _Boxes(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 4)))
+    bends = _escaped(a, b, (op,), no_tunnels, (), lambda q: False, NEVER)
+    assert bends is not None and len(bends) >= 2
+    grown = SHEET.buffer(0.5)
+    # every bend (a lacing stitch) lies in the opening; the first and last step straight off the sheet
+    assert not shp.contains_xy(grown, *np.array(bends).T).any()
+    assert np.hypot(*(bends[0] - a)) < 0.7 + 0.7 and np.hypot(*(bends[-1] - b)) < 1.5 + 0.7
+
+
+def test_a_leg_that_grazes_another_connections_bend_bends_there_too() -> None:
+    # connection 0 bends at c; connection 1 runs straight past c, 0.03 mm from it (a tangent past the same corner)
+    from embroform.lacing.route import _share_grazed_bends
+
+    c = np.array([10.0, 5.0])
+    passes = [
+        (np.array([0.0, -1.0]), np.array([0.0, -0.5]), np.array([0.0, 0.0])),
+        (np.array([20.0, 0.0]), np.array([20.0, 0.5]), np.array([0.0, 10.03])),
+        (np.array([20.0, 0.03]), np.array([21.0, 0.0]), np.array([22.0, 0.0])),
+    ]
+    pieces = [[c], []]
+    out = _share_grazed_bends(passes, pieces)
+    assert len(out[0]) == 1 and np.allclose(out[0][0], c)
+    # the grazing float now meets the bend at the same stitch point instead of passing 0.03 mm beside it
+    assert len(out[1]) == 1 and np.allclose(out[1][0], c)
+    far = _share_grazed_bends(passes, [[np.array([10.0, 5.5])], []])
+    assert far[1] == []
