@@ -24,6 +24,17 @@ smallest of the inner stitches' depth inside the cut and the outer stitches'
 distance outside it, each counted up to its full reach. Ties go to the
 smallest move and turn, so a tunnel on a straight boundary stays where it was;
 one that has 90 % of its reach where it is (``SETTLED``) is not moved at all.
+A tunnel that finds no seat within ``seat_shift_mm`` that holds its tie-in
+(:func:`holds_tie_in`: on a spike or a thin arm)
+searches ``FAR_SHIFT`` times as far, still within its neighbours' slack; one
+that finds none there either keeps its best seat and its room says so
+Where no seat holds even then (an arm narrower than ``2 d_in``: from the
+crossed side the inner stitches come too near the far side), the tunnel also
+steps out across the contour by up to ``d_in / 2`` (``OUT_STEP_MM`` at a
+time), so that its inner stitches sit nearer the arm's middle; an arm at
+least ``d_in`` wide then holds them ``shallow_tie_in_mm`` deep. One that
+holds nowhere keeps its best seat and its room says so
+(:func:`embroform.lacing.points.merge_points` then drops or moves its set).
 
 The merge point itself (its contour edge, parameter and arc length) does not
 move; only where its tunnel is stitched does.
@@ -35,15 +46,34 @@ import numpy as np
 
 from ..params import TunnelParams
 
-__all__ = ["seat_tunnels", "tunnel_room"]
+__all__ = ["holds_tie_in", "seat_tunnels", "tunnel_room"]
 
 SETTLED = 0.9
 """A tunnel with this fraction of its full reach where it is stays there unsearched."""
+
+FAR_SHIFT = 2.0
+"""A tunnel with no seat within ``seat_shift_mm`` that holds its tie-in (:func:`holds_tie_in`)
+searches this many times as far along the contour."""
+
+OUT_STEP_MM = 0.25
+"""Step (mm) by which a tunnel on an arm too thin for its tie-in moves out across the contour,
+up to ``d_in / 2``: its inner stitches then sit nearer the arm's middle (``d_in - out`` deep)."""
 
 PASS_BLOCK_PENALTY_MM = 0.5
 """Room (mm) a seat must gain to be taken although it puts its string into a neighbour's skirt
 box, or a neighbour's string into its own, where the merge point's own frame does not: fabric
 under the tie-ins comes first, and the route's tilt search can often still clear the ends."""
+
+
+def holds_tie_in(room: np.ndarray, tp: TunnelParams) -> np.ndarray:
+    """Whether seats of the given room (:func:`tunnel_room`) hold their tie-ins.
+
+    A seat holds when its worst stitch has at least ``shallow_tie_in_mm / d_in_mm``
+    (a half) of its reach: a tie-in less deep than ``TunnelGeometry.shallow_tie_in_mm``
+    has too little fabric under it (section 6.2).
+    """
+    geo = tp.geometry
+    return np.asarray(room) >= geo.full_room_mm * geo.shallow_tie_in_mm / geo.d_in_mm - 1e-9
 
 
 def _at_arc(xy: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -156,6 +186,24 @@ def _passes_blocked(c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarray
     return shapely.intersects(passes, shapely.union_all(o_skirts)) | shapely.intersects(skirts, shapely.union_all(o_passes))
 
 
+def _score(c, t, shift, turn, out, room, others, tp: TunnelParams) -> np.ndarray:
+    """(k,) float64: how good each candidate seat is; the best is taken.
+
+    Full room is full room (rounded to 0.01 mm): then the smallest move, step
+    out and turn win. ``others`` is ``(centres, tangents, own_blocked)`` of the
+    neighbouring tunnels: a seat whose footprint meets one of theirs is out; one
+    whose string and a neighbour's skirt box meet loses ``PASS_BLOCK_PENALTY_MM``
+    unless the merge point's own frame (``own_blocked``) already does.
+    """
+    oc, ot, own_blocked = others
+    sc = np.round(room, 2) - 1e-3 * (np.abs(shift) + out) - 1e-4 * np.degrees(np.abs(turn))
+    if len(oc):
+        if not own_blocked:
+            sc[_passes_blocked(c, t, oc, ot, tp)] -= PASS_BLOCK_PENALTY_MM
+        sc[_footprints_meet(c, t, oc, ot, tp)] = -np.inf
+    return sc
+
+
 def seat_tunnels(
     contour_mm: np.ndarray,
     point_arc: np.ndarray,
@@ -185,7 +233,8 @@ def seat_tunnels(
     Returns
     -------
     centre : (p, 2) float64
-        Tunnel centres, on the contour.
+        Tunnel centres: on the contour, or up to ``d_in / 2`` beyond it on a
+        thin arm.
     tangent : (p, 2) float64
         Unit vectors along the tunnel (close to the contour's direction).
     room : (p,) float64
@@ -255,10 +304,13 @@ def seat_tunnels(
         here = room[i]
         if here >= SETTLED * full:  # room enough where it is: a tunnel only moves off a sharp corner
             break
-        lim_lo = min(tp.seat_shift_mm, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
-        lim_hi = min(tp.seat_shift_mm, max(0.0, gap(i, int(next_of[i])) - keep_apart))
-        c, t, sh, tu = frames(parc[i], grid(lim_lo, lim_hi, 0.5), coarse_turns, ptan[i])
-        r = _room(c, t, seg_a, seg_b, poly, tp)
+        for shift in (tp.seat_shift_mm, FAR_SHIFT * tp.seat_shift_mm):
+            lim_lo = min(shift, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
+            lim_hi = min(shift, max(0.0, gap(i, int(next_of[i])) - keep_apart))
+            c, t, sh, tu = frames(parc[i], grid(lim_lo, lim_hi, 0.5), coarse_turns, ptan[i])
+            r = _room(c, t, seg_a, seg_b, poly, tp)
+            if holds_tie_in(r.max(), tp):  # its tie-in holds within this reach: search no further
+                break
         k = int(np.argmax(np.round(r, 2) - 1e-3 * np.abs(sh) - 1e-4 * np.degrees(np.abs(tu))))
         fine_s = np.unique(np.clip(sh[k] + np.arange(-0.5, 0.51, 0.25), -lim_lo, lim_hi))
         fine_t = np.unique(np.clip(tu[k] + np.deg2rad(np.arange(-10.0, 10.1, 5.0)), -max_turn, max_turn))
@@ -269,22 +321,29 @@ def seat_tunnels(
         cand_shift = np.concatenate([[0.0], sh, sh2])
         cand_turn = np.concatenate([[0.0], tu, tu2])
         r_all = np.concatenate([[here], r, _room(c2, t2, seg_a, seg_b, poly, tp)])
-        # full room is full room: then prefer the smallest move and turn
-        score = np.round(r_all, 2) - 1e-3 * np.abs(cand_shift) - 1e-4 * np.degrees(np.abs(cand_turn))
-        # never onto another tunnel: a seat whose footprint meets a neighbour's (across a notch) is out
-        near = np.flatnonzero(np.linalg.norm(centre - pxy[i], axis=1) < tp.seat_shift_mm + 3 * geo.length_mm)
+        # never onto another tunnel: a seat whose footprint meets a neighbour's (across a notch) is out;
+        # nor where its string and a neighbour's skirt box would meet when they do not at the merge point
+        # (two tunnels turning toward each other across a corner leave no room for the end stitches)
+        near = np.flatnonzero(np.linalg.norm(centre - pxy[i], axis=1) < FAR_SHIFT * tp.seat_shift_mm + 3 * geo.length_mm)
         near = near[near != i]
-        if len(near):
-            hits = _footprints_meet(cand_c, cand_t, centre[near], tangent[near], tp)
-            # nor where its string and a neighbour's skirt box would meet when they do not now (two
-            # tunnels turning toward each other across a corner leave no room for the end stitches)
-            blocked = _passes_blocked(cand_c, cand_t, centre[near], tangent[near], tp)
-            if not blocked[0]:
-                score[blocked] -= PASS_BLOCK_PENALTY_MM
-            hits[0] = False  # the merge point's own frame stays possible
-            score[hits] = -np.inf
-        score[0] += 1e-3  # the unmoved frame wins ties with the unmoved chord
+        own_blocked = bool(len(near)) and bool(_passes_blocked(pxy[i : i + 1], ptan[i : i + 1], centre[near], tangent[near], tp)[0])
+        others = (centre[near], tangent[near], own_blocked)
+        score = _score(cand_c, cand_t, cand_shift, cand_turn, 0.0, r_all, others, tp)
+        score[0] = np.round(here, 2) + 1e-3  # the merge point's own frame stays possible and wins ties
         best = int(np.argmax(score))
+        if not holds_tie_in(r_all[best], tp):  # a thin arm: step out until the tie-ins sit within it
+            ws = OUT_STEP_MM * np.arange(1, round(0.5 * geo.d_in_mm / OUT_STEP_MM) + 1)
+            nrm = np.stack([cand_t[:, 1], -cand_t[:, 0]], axis=1)
+            k0 = len(cand_c)
+            out_c = np.vstack([cand_c + w * nrm for w in ws])
+            out_t = np.tile(cand_t, (len(ws), 1))
+            out_sh, out_tu = np.tile(cand_shift, len(ws)), np.tile(cand_turn, len(ws))
+            out_w = np.repeat(ws, k0)
+            out_r = _room(out_c, out_t, seg_a, seg_b, poly, tp)
+            score = np.concatenate([score, _score(out_c, out_t, out_sh, out_tu, out_w, out_r, others, tp)])
+            cand_c, cand_t = np.vstack([cand_c, out_c]), np.vstack([cand_t, out_t])
+            cand_shift, r_all = np.concatenate([cand_shift, out_sh]), np.concatenate([r_all, out_r])
+            best = int(np.argmax(score))
         centre[i], tangent[i], room[i] = cand_c[best], cand_t[best], r_all[best]
         offset[i] = cand_shift[best]
     return centre, tangent, room

@@ -151,3 +151,30 @@ def test_a_string_meeting_a_neighbours_skirt_box_is_seen():
     assert _passes_blocked(np.array([[0.0, 0.0]]), along, np.array([[5.0, 1.0]]), np.array([[0.0, 1.0]]), TP)[0]
     # side by side across the contour, far enough: clear
     assert not _passes_blocked(np.array([[0.0, 0.0]]), along, np.array([[0.0, 12.0]]), along, TP)[0]
+
+
+@pytest.mark.parametrize("tip", [15.0, 20.0, 25.0])
+def test_a_tunnel_on_a_spike_too_thin_near_its_tip_goes_as_far_as_its_tie_in_needs(tip):
+    """Within ``seat_shift_mm`` of a thin spike's tip no seat holds a tie-in; further along one does."""
+    from embroform.lacing.seating import FAR_SHIFT
+
+    xy = _spike(tip)
+    tan0 = (xy[1] - xy[0]) / np.linalg.norm(xy[1] - xy[0])
+    shallow = TP.geometry.shallow_tie_in_mm
+    # every seat within seat_shift_mm of the tip, square to the edge, leaves the tie-in shallow
+    s = np.linspace(0.0, TP.seat_shift_mm, 25)
+    assert tunnel_room(s[:, None] * tan0[None], np.tile(tan0, (25, 1)), xy, TP).max() < shallow
+    c, t, room = seat_tunnels(xy, np.array([0.0]), xy[:1], tan0[None], TP)
+    assert room[0] >= shallow
+    assert tunnel_room(c, t, xy, TP)[0] == pytest.approx(room[0])
+    moved = float(np.linalg.norm(c[0] - xy[0]))
+    assert TP.seat_shift_mm < moved <= FAR_SHIFT * TP.seat_shift_mm + 1e-9
+
+
+def test_a_spike_with_no_deep_seat_in_reach_reports_its_room():
+    """A 10 degree spike is too thin for a tie-in within twice the seat shift: the room says so."""
+    xy = _spike(10.0)
+    tan0 = (xy[1] - xy[0]) / np.linalg.norm(xy[1] - xy[0])
+    c, t, room = seat_tunnels(xy, np.array([0.0]), xy[:1], tan0[None], TP)
+    assert room[0] < TP.geometry.shallow_tie_in_mm
+    assert tunnel_room(c, t, xy, TP)[0] == pytest.approx(room[0])
