@@ -37,6 +37,11 @@ Selection, in order (all thresholds in :class:`embroform.params.PointsParams`):
    longer than ``max_spacing_mm`` receive evenly spaced new sets (even in 3D
    arc length), as few as close every gap, unless that would put points
    closer than ``min_spacing_mm``; gaps that stay too long are counted.
+6. **Seats.** Every point's tunnel is seated (``embroform.lacing.seating``).
+   A seam set with a tunnel that no seat gives room for its tie-in (a spike,
+   a thin arm) is dropped where its neighbours keep the seam laced within
+   ``max_spacing_mm``, or else moved along its seam to the nearest parameter
+   where its tunnels hold; then all are seated again.
 """
 
 from __future__ import annotations
@@ -51,12 +56,17 @@ from ..errors import StageError
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
-from .seating import seat_tunnels
+from .seating import holds_tie_in, seat_tunnels, tunnel_room
 
 KIND_CURVATURE = 0
 KIND_CORNER = 1
 KIND_SPACING = 2
 KIND_NAMES = ("curvature", "corner", "spacing")
+
+MOVE_STEP = 0.25
+"""Step (chain edges) of the search along a seam for a parameter where a set's tunnels hold."""
+MOVE_ROUNDS = 3
+"""Rounds of seating, then dropping or moving the sets that do not hold, before the seats stand."""
 
 
 class PointsError(StageError):
@@ -130,6 +140,11 @@ class MergeSets:
     seat_room_mm : (p,) float64 or None
         The seat's room: the smallest depth of an inner tunnel stitch inside
         the cut or of an outer one outside it, capped at the full reach.
+    dropped_shallow : int
+        Seam sets dropped because a tunnel of theirs had no seat deep enough
+        for its tie-in while their neighbours keep the seam laced.
+    moved_shallow : int
+        Seam sets moved along their seam for the same reason (counted once per move).
     """
 
     point_xy: np.ndarray
@@ -168,6 +183,8 @@ class MergeSets:
     seat_xy: np.ndarray | None = None
     seat_tangent: np.ndarray | None = None
     seat_room_mm: np.ndarray | None = None
+    dropped_shallow: int = 0
+    moved_shallow: int = 0
 
     @property
     def tunnel_xy(self) -> np.ndarray:
@@ -489,14 +506,22 @@ def merge_points(
     progress("points", 0.6, "spacing")
     added, long_gaps, max_gap = _add_spacing(cm, graph, mesh, layout, accepted, pp.max_spacing_mm, min_spacing, min_gap, near, cancel, tp)
     accepted += added
-    progress("points", 0.9, "numbering")
-    ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
-    progress("points", 0.95, "seating tunnels")
-    centre, tangent, room = seat_tunnels(
-        cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp, keep_apart_mm=min(min_spacing, tunnel_spacing)
-    )
-    ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room))
-    return _with_seams(ms, graph, mesh, layout)
+    progress("points", 0.9, "seating tunnels")
+    dropped_shallow = moved_shallow = rounds = 0
+    while True:
+        ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
+        centre, tangent, room = seat_tunnels(
+            cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp, keep_apart_mm=min(min_spacing, tunnel_spacing)
+        )
+        ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room),
+                     dropped_shallow=dropped_shallow, moved_shallow=moved_shallow)
+        change = _unholdable_sets(cm, graph, layout, ms, accepted, near, pp, tp)
+        if not change or rounds == MOVE_ROUNDS:
+            return _with_seams(ms, graph, mesh, layout)
+        accepted = [change.get(id(st), st) for st in accepted if change.get(id(st), st) is not None]
+        dropped_shallow += sum(v is None for v in change.values())
+        moved_shallow += sum(v is not None for v in change.values())
+        rounds += 1
 
 
 def _point_3d(mesh, graph, b: int, s: float, vertex: int) -> np.ndarray:
@@ -612,6 +637,110 @@ def _side_arc(cm: ContourMap, b: int, s: float, patch: int) -> float | None:
     return float(cm.arc[e] + t * (cm.arc[e + 1] - cm.arc[e]))
 
 
+def _copies_gap(cm: ContourMap, b, a0: float, a1: float) -> float:
+    """Longest contour arc, over the copies of boundary ``b``, between its seam parameters ``a0`` and ``a1``, mm."""
+    k = len(b.vertices) - 1
+    loop = bool(b.vertices[0] == b.vertices[-1])
+    total = cm.arc[-1]
+    gap = 0.0
+    for p in b.patches:
+        x0 = _side_arc(cm, b.index, a0 % k if loop else a0, p)
+        x1 = _side_arc(cm, b.index, a1 % k if loop else a1, p)
+        if x0 is None or x1 is None:
+            continue
+        g = abs(x1 - x0)
+        if loop or g > total / 2:
+            g = min(g, total - g)
+        gap = max(gap, g)
+    return gap
+
+
+def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: list, near: list, pp, tp) -> dict:
+    """Seam sets with a tunnel whose seat does not hold its tie-in, and what becomes of each.
+
+    A seam set (curvature or spacing) with a seat that fails :func:`holds_tie_in`
+    (a spike, a thin arm, a notch) is dropped when its neighbouring anchors on
+    the boundary (other sets, nearly-met points, the ends of the glued span and
+    of the chain) stay at most ``max_spacing_mm`` apart on every copy, so the
+    seam stays laced without it. Otherwise it moves along its seam to the
+    nearest parameter where every copy's tunnel, square to the contour, holds
+    its tie-in, no point comes closer than ``min_spacing_mm`` to another set's
+    and both gaps to its neighbouring anchors stay within ``max_spacing_mm``.
+    One that can do neither stays. Sets are tried worst room first; a dropped
+    or moved set is no anchor for the next. Corner sets stay.
+
+    Returns
+    -------
+    dict
+        ``id`` of each set to change -> its replacement :class:`_Set`, or None to drop it.
+    """
+    room = np.asarray(ms.seat_room_mm)
+    worst = np.full(ms.n_sets, np.inf)
+    np.minimum.at(worst, ms.point_set, room)
+    key = {(st.kind, st.boundary, st.param): st for st in accepted if st.kind != KIND_CORNER}
+    glued = {
+        int(bi): (float(sp[0]), float(sp[1]) + 1.0)
+        for bi, sp in zip(np.asarray(layout.kept), np.asarray(layout.touch_span).reshape(-1, 2), strict=False)
+    }
+    min_spacing = ms.min_spacing_mm
+    max_spacing = pp.max_spacing_mm
+    change: dict = {}
+
+    def current() -> list:
+        return [r for o in accepted if (r := change.get(id(o), o)) is not None]
+
+    for s in np.argsort(worst, kind="stable"):
+        if holds_tie_in(worst[s], tp):
+            break
+        st = key.get((int(ms.set_kind[s]), int(ms.set_boundary[s]), float(ms.set_param[s])))
+        if st is None:
+            continue
+        b = graph.boundaries[st.boundary]
+        k = len(b.vertices) - 1
+        loop = bool(b.vertices[0] == b.vertices[-1])
+        others = [o for o in current() if o is not st]
+        marks = [o.param for o in others if o.boundary == st.boundary]
+        marks += [x for bb, x in near if bb == st.boundary]
+        marks += list(glued.get(st.boundary, ()))
+        marks += [0.0, float(k)] if not loop else [m + sh for m in marks for sh in (-k, k)]
+        before = max((m for m in marks if m < st.param), default=None)
+        after = min((m for m in marks if m > st.param), default=None)
+        if before is None or after is None:
+            continue
+        if max_spacing is None or _copies_gap(cm, b, before, after) <= max_spacing:
+            change[id(st)] = None
+            continue
+        moved = _nearest_holding(cm, graph, st, before, after, others, min_spacing, max_spacing, tp)
+        if moved is not None:
+            change[id(st)] = moved
+    return change
+
+
+def _nearest_holding(cm: ContourMap, graph, st: _Set, before: float, after: float, others: list, min_spacing: float, max_spacing, tp) -> _Set | None:
+    """The seam set ``st`` moved to the nearest parameter between its anchors where all its tunnels hold (see :func:`_unholdable_sets`)."""
+    b = graph.boundaries[st.boundary]
+    k = len(b.vertices) - 1
+    loop = bool(b.vertices[0] == b.vertices[-1])
+    taken = np.vstack([_positions(cm, o) for o in others]) if others else np.zeros((0, 2))
+    steps = np.arange(MOVE_STEP, max(st.param - before, after - st.param), MOVE_STEP)
+    for d in steps:
+        for s_new in (st.param - d, st.param + d):
+            if not before < s_new < after:
+                continue
+            cand = _seam_set(cm, graph, st.boundary, s_new % k if loop else s_new, st.kind, st.score)
+            if cand is None or len(cand.copies) != len(st.copies):
+                continue
+            pos = _positions(cm, cand)
+            if len(taken) and np.min(np.linalg.norm(pos[:, None] - taken[None], axis=2)) < min_spacing:
+                continue
+            if max_spacing is not None and max(_copies_gap(cm, b, before, s_new), _copies_gap(cm, b, s_new, after)) > max_spacing:
+                continue
+            tan = np.array([_tangent(cm, e, t) for e, t, _ in cand.copies])
+            if holds_tie_in(tunnel_room(pos, tan, cm.xy, tp), tp).all():
+                return cand
+    return None
+
+
 def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, min_gap, near, cancel, tp):
     """Add seam sets so no two neighbouring anchors on a boundary copy are too far apart."""
     corner_params: dict[int, list[float]] = {}
@@ -621,7 +750,6 @@ def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, mi
     glued: dict[int, tuple[int, int]] = {}
     for bi, span in zip(np.asarray(layout.kept), np.asarray(layout.touch_span).reshape(-1, 2), strict=False):
         glued[int(bi)] = (int(span[0]), int(span[1]) + 1)
-    total = cm.arc[-1]
     added: list[_Set] = []
     long_gaps = 0
     max_gap = 0.0
@@ -653,16 +781,7 @@ def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, mi
         for a0, a1 in intervals:
             if b.index in glued and (a0, a1) == (float(glued[b.index][0]), float(glued[b.index][1])):
                 continue
-            gap = 0.0
-            for p in b.patches:
-                x0 = _side_arc(cm, b.index, a0 % k if loop else a0, p)
-                x1 = _side_arc(cm, b.index, a1 % k if loop else a1, p)
-                if x0 is None or x1 is None:
-                    continue
-                g = abs(x1 - x0)
-                if loop or g > total / 2:
-                    g = min(g, total - g)
-                gap = max(gap, g)
+            gap = _copies_gap(cm, b, a0, a1)
             if max_spacing is None or gap <= max_spacing:
                 max_gap = max(max_gap, gap)
                 continue
