@@ -148,3 +148,45 @@ def test_round_trip(tmp_path, cyl) -> None:
 def test_mismatched_layout_is_refused(cube, cyl) -> None:
     with pytest.raises(PointsError, match="not on any boundary"):
         merge_points(cube.layout, cyl.graph, cube.mesh, Params())
+
+
+def test_a_set_on_a_spike_gets_tunnels_that_hold_their_tie_ins_or_none(cube, monkeypatch) -> None:
+    """Seats within 3 mm of a chosen point hold no tie-in (a spike there): its set moves off it or goes.
+
+    Either way no tunnel stays on the spike, and the seams stay laced within
+    the max spacing. On the cube with 40 mm spacing, some sets have neighbours
+    close enough to be dropped and some have to move.
+    """
+    import embroform.lacing.points as points
+    from embroform.lacing.seating import holds_tie_in, seat_tunnels, tunnel_room
+
+    params = Params().replace(points={"max_spacing_mm": 40.0})
+    base = merge_points(cube.layout, cube.graph, cube.mesh, params)
+    spike_r = 3.0
+    outcomes = set()
+    for s in range(base.n_sets):
+        if base.set_kind[s] == KIND_CORNER:
+            continue
+        spike = base.point_xy[base.members(s)[0]]
+
+        def on_spike(c, spike=spike):
+            return np.linalg.norm(np.reshape(c, (-1, 2)) - spike, axis=1) < spike_r
+
+        def seat(*a, **k):
+            c, t, r = seat_tunnels(*a, **k)
+            return c, t, np.where(on_spike(c), 0.0, r)
+
+        def room(c, t, *a, **k):
+            return np.where(on_spike(c), 0.0, tunnel_room(c, t, *a, **k))
+
+        monkeypatch.setattr(points, "seat_tunnels", seat)
+        monkeypatch.setattr(points, "tunnel_room", room)
+        ms = merge_points(cube.layout, cube.graph, cube.mesh, params)
+        assert not on_spike(ms.tunnel_xy).any()
+        assert holds_tie_in(ms.seat_room_mm, params.tunnel).all()
+        laced, total, max_gap = seam_closure(ms, np.ones(ms.n_sets, dtype=bool))
+        assert laced == pytest.approx(total) and max_gap <= 40.0 + 1e-6
+        assert (ms.dropped_shallow, ms.moved_shallow) in ((1, 0), (0, 1))
+        assert ms.n_sets == base.n_sets - ms.dropped_shallow
+        outcomes.add("dropped" if ms.dropped_shallow else "moved")
+    assert outcomes == {"dropped", "moved"}
