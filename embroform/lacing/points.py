@@ -41,7 +41,8 @@ Selection, in order (all thresholds in :class:`embroform.params.PointsParams`):
    A seam set with a tunnel that no seat gives room for its tie-in (a spike,
    a thin arm) is dropped where its neighbours keep the seam laced within
    ``max_spacing_mm``, or else moved along its seam to the nearest parameter
-   where its tunnels hold; then all are seated again.
+   where its tunnels hold; a corner set of three or more copies loses such a
+   copy if two stay; then all are seated again.
 """
 
 from __future__ import annotations
@@ -145,6 +146,9 @@ class MergeSets:
         for its tie-in while their neighbours keep the seam laced.
     moved_shallow : int
         Seam sets moved along their seam for the same reason (counted once per move).
+    corner_copies_dropped : int
+        Copies left out of corner sets for the same reason (each at the tip of
+        an arm too thin for a tunnel, laced on both sides within the max spacing).
     """
 
     point_xy: np.ndarray
@@ -185,6 +189,7 @@ class MergeSets:
     seat_room_mm: np.ndarray | None = None
     dropped_shallow: int = 0
     moved_shallow: int = 0
+    corner_copies_dropped: int = 0
 
     @property
     def tunnel_xy(self) -> np.ndarray:
@@ -507,20 +512,26 @@ def merge_points(
     added, long_gaps, max_gap = _add_spacing(cm, graph, mesh, layout, accepted, pp.max_spacing_mm, min_spacing, min_gap, near, cancel, tp)
     accepted += added
     progress("points", 0.9, "seating tunnels")
-    dropped_shallow = moved_shallow = rounds = 0
+    dropped_shallow = moved_shallow = corner_copies = rounds = 0
     while True:
         ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
         centre, tangent, room = seat_tunnels(
             cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp, keep_apart_mm=min(min_spacing, tunnel_spacing)
         )
         ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room),
-                     dropped_shallow=dropped_shallow, moved_shallow=moved_shallow)
+                     dropped_shallow=dropped_shallow, moved_shallow=moved_shallow, corner_copies_dropped=corner_copies)
         change = _unholdable_sets(cm, graph, layout, ms, accepted, near, pp, tp)
         if not change or rounds == MOVE_ROUNDS:
             return _with_seams(ms, graph, mesh, layout)
-        accepted = [change.get(id(st), st) for st in accepted if change.get(id(st), st) is not None]
-        dropped_shallow += sum(v is None for v in change.values())
-        moved_shallow += sum(v is not None for v in change.values())
+        for st in accepted:
+            new = change.get(id(st), st)
+            if st.kind == KIND_CORNER:
+                corner_copies += len(st.copies) - len(new.copies)
+            elif new is None:
+                dropped_shallow += 1
+            elif new is not st:
+                moved_shallow += 1
+        accepted = [new for st in accepted if (new := change.get(id(st), st)) is not None]
         rounds += 1
 
 
@@ -667,7 +678,11 @@ def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: lis
     its tie-in, no point comes closer than ``min_spacing_mm`` to another set's
     and both gaps to its neighbouring anchors stay within ``max_spacing_mm``.
     One that can do neither stays. Sets are tried worst room first; a dropped
-    or moved set is no anchor for the next. Corner sets stay.
+    or moved set is no anchor for the next. A corner set keeps its place but
+    loses the copies that do not hold (the tip of an arm too thin for any
+    tunnel) when at least two copies stay and each lost copy has a merge point
+    within ``max_spacing_mm`` along the contour on both sides, which lace the
+    seams beside it.
 
     Returns
     -------
@@ -678,6 +693,7 @@ def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: lis
     worst = np.full(ms.n_sets, np.inf)
     np.minimum.at(worst, ms.point_set, room)
     key = {(st.kind, st.boundary, st.param): st for st in accepted if st.kind != KIND_CORNER}
+    corners = {st.vertex: st for st in accepted if st.kind == KIND_CORNER}
     glued = {
         int(bi): (float(sp[0]), float(sp[1]) + 1.0)
         for bi, sp in zip(np.asarray(layout.kept), np.asarray(layout.touch_span).reshape(-1, 2), strict=False)
@@ -692,6 +708,12 @@ def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: lis
     for s in np.argsort(worst, kind="stable"):
         if holds_tie_in(worst[s], tp):
             break
+        if ms.set_kind[s] == KIND_CORNER:
+            st = corners.get(int(ms.set_vertex[s]))
+            fewer = _corner_without_unholdable(cm, ms, s, st, max_spacing, tp) if st is not None else None
+            if fewer is not None:
+                change[id(st)] = fewer
+            continue
         st = key.get((int(ms.set_kind[s]), int(ms.set_boundary[s]), float(ms.set_param[s])))
         if st is None:
             continue
@@ -714,6 +736,26 @@ def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: lis
         if moved is not None:
             change[id(st)] = moved
     return change
+
+
+def _corner_without_unholdable(cm: ContourMap, ms: MergeSets, s: int, st: _Set, max_spacing, tp) -> _Set | None:
+    """Corner set ``st`` (set ``s`` of ``ms``) without its copies that hold no tie-in, or None (see :func:`_unholdable_sets`)."""
+    idx = ms.members(s)
+    bad = idx[~holds_tie_in(ms.seat_room_mm[idx], tp)]
+    if len(idx) - len(bad) < 2:
+        return None
+    arc = np.asarray(ms.point_arc)
+    order = np.argsort(arc, kind="stable")
+    rank = np.empty(len(arc), np.int64)
+    rank[order] = np.arange(len(arc))
+    length = float(cm.arc[-1])
+    for p in bad:
+        prev, nxt = order[(rank[p] - 1) % len(arc)], order[(rank[p] + 1) % len(arc)]
+        gaps = ((arc[p] - arc[prev]) % length, (arc[nxt] - arc[p]) % length)
+        if max_spacing is not None and max(gaps) > max_spacing:
+            return None
+    lost = {(int(ms.point_edge[p]), float(ms.point_t[p])) for p in bad}
+    return replace(st, copies=[c for c in st.copies if (c[0], float(c[1])) not in lost])
 
 
 def _nearest_holding(cm: ContourMap, graph, st: _Set, before: float, after: float, others: list, min_spacing: float, max_spacing, tp) -> _Set | None:
