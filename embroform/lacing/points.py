@@ -57,7 +57,7 @@ from ..errors import StageError
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
-from .seating import holds_tie_in, seat_tunnels, tunnel_room
+from .seating import holds_tie_in, seat_tunnels
 
 KIND_CURVATURE = 0
 KIND_CORNER = 1
@@ -66,6 +66,8 @@ KIND_NAMES = ("curvature", "corner", "spacing")
 
 MOVE_STEP = 0.25
 """Step (chain edges) of the search along a seam for a parameter where a set's tunnels hold."""
+NEIGHBOUR_REACH_MM = 20.0
+"""Merge points this close along the contour are seated with a moved set's copies to see whether they hold."""
 MOVE_ROUNDS = 3
 """Rounds of seating, then dropping or moving the sets that do not hold, before the seats stand."""
 
@@ -384,6 +386,11 @@ def _positions(cm: ContourMap, st: _Set) -> np.ndarray:
     return np.array([cm.at(e, t) for e, t, _ in st.copies])
 
 
+def _arcs(cm: ContourMap, st: _Set) -> np.ndarray:
+    """(c,) float64: arc length of each copy of ``st`` from contour point 0, mm."""
+    return np.array([cm.arc[e] + t * (cm.arc[e + 1] - cm.arc[e]) for e, t, _ in st.copies])
+
+
 def _crowding_rank(st: _Set) -> tuple:
     """Order in which sets claim room on the contour (crowding is greedy).
 
@@ -674,9 +681,9 @@ def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: lis
     the boundary (other sets, nearly-met points, the ends of the glued span and
     of the chain) stay at most ``max_spacing_mm`` apart on every copy, so the
     seam stays laced without it. Otherwise it moves along its seam to the
-    nearest parameter where every copy's tunnel, square to the contour, holds
-    its tie-in, no point comes closer than ``min_spacing_mm`` to another set's
-    and both gaps to its neighbouring anchors stay within ``max_spacing_mm``.
+    nearest parameter where every copy's tunnel, seated among its neighbours,
+    holds its tie-in, no point comes closer to another set's than ``min_spacing_mm``
+    along the contour or ``min_gap_mm`` across it, and both gaps to its neighbouring anchors stay within ``max_spacing_mm``.
     One that can do neither stays. Sets are tried worst room first; a dropped
     or moved set is no anchor for the next. A corner set keeps its place but
     loses the copies that do not hold (the tip of an arm too thin for any
@@ -732,7 +739,7 @@ def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: lis
         if max_spacing is None or _copies_gap(cm, b, before, after) <= max_spacing:
             change[id(st)] = None
             continue
-        moved = _nearest_holding(cm, graph, st, before, after, others, min_spacing, max_spacing, tp)
+        moved = _nearest_holding(cm, graph, st, before, after, others, (min_spacing, ms.min_gap_mm, max_spacing), tp)
         if moved is not None:
             change[id(st)] = moved
     return change
@@ -758,12 +765,18 @@ def _corner_without_unholdable(cm: ContourMap, ms: MergeSets, s: int, st: _Set, 
     return replace(st, copies=[c for c in st.copies if (c[0], float(c[1])) not in lost])
 
 
-def _nearest_holding(cm: ContourMap, graph, st: _Set, before: float, after: float, others: list, min_spacing: float, max_spacing, tp) -> _Set | None:
+def _nearest_holding(
+    cm: ContourMap, graph, st: _Set, before: float, after: float, others: list, spacing: tuple, tp
+) -> _Set | None:
     """The seam set ``st`` moved to the nearest parameter between its anchors where all its tunnels hold (see :func:`_unholdable_sets`)."""
+    min_spacing, min_gap, max_spacing = spacing
     b = graph.boundaries[st.boundary]
     k = len(b.vertices) - 1
     loop = bool(b.vertices[0] == b.vertices[-1])
     taken = np.vstack([_positions(cm, o) for o in others]) if others else np.zeros((0, 2))
+    taken_arc = np.concatenate([_arcs(cm, o) for o in others]) if others else np.zeros(0)
+    taken_tan = np.array([_tangent(cm, e, t) for o in others for e, t, _ in o.copies]).reshape(-1, 2)
+    total = float(cm.arc[-1])
     steps = np.arange(MOVE_STEP, max(st.param - before, after - st.param), MOVE_STEP)
     for d in steps:
         for s_new in (st.param - d, st.param + d):
@@ -772,13 +785,22 @@ def _nearest_holding(cm: ContourMap, graph, st: _Set, before: float, after: floa
             cand = _seam_set(cm, graph, st.boundary, s_new % k if loop else s_new, st.kind, st.score)
             if cand is None or len(cand.copies) != len(st.copies):
                 continue
-            pos = _positions(cm, cand)
-            if len(taken) and np.min(np.linalg.norm(pos[:, None] - taken[None], axis=2)) < min_spacing:
+            pos, arc = _positions(cm, cand), _arcs(cm, cand)
+            along = np.abs(arc[:, None] - taken_arc[None])
+            if len(taken) and (
+                np.minimum(along, total - along).min() < min_spacing
+                or np.linalg.norm(pos[:, None] - taken[None], axis=2).min() < min_gap
+            ):
                 continue
             if max_spacing is not None and max(_copies_gap(cm, b, before, s_new), _copies_gap(cm, b, s_new, after)) > max_spacing:
                 continue
-            tan = np.array([_tangent(cm, e, t) for e, t, _ in cand.copies])
-            if holds_tie_in(tunnel_room(pos, tan, cm.xy, tp), tp).all():
+            # seated among the neighbours' merge points, which keep it apart along the contour
+            along = np.abs(arc[:, None] - taken_arc[None])
+            near = np.flatnonzero((np.minimum(along, total - along) < NEIGHBOUR_REACH_MM).any(axis=0))
+            c_arc = np.concatenate([arc, taken_arc[near]])
+            c_xy = np.vstack([pos, taken[near]])
+            c_tan = np.vstack([[_tangent(cm, e, t) for e, t, _ in cand.copies], taken_tan[near].reshape(-1, 2)])
+            if holds_tie_in(seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing)[2][: len(pos)], tp).all():
                 return cand
     return None
 

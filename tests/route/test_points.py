@@ -158,7 +158,7 @@ def test_a_set_on_a_spike_gets_tunnels_that_hold_their_tie_ins_or_none(cube, mon
     close enough to be dropped and some have to move.
     """
     import embroform.lacing.points as points
-    from embroform.lacing.seating import holds_tie_in, seat_tunnels, tunnel_room
+    from embroform.lacing.seating import holds_tie_in, seat_tunnels
 
     params = Params().replace(points={"max_spacing_mm": 40.0})
     base = merge_points(cube.layout, cube.graph, cube.mesh, params)
@@ -176,11 +176,7 @@ def test_a_set_on_a_spike_gets_tunnels_that_hold_their_tie_ins_or_none(cube, mon
             c, t, r = seat_tunnels(*a, **k)
             return c, t, np.where(on_spike(c), 0.0, r)
 
-        def room(c, t, *a, **k):
-            return np.where(on_spike(c), 0.0, tunnel_room(c, t, *a, **k))
-
         monkeypatch.setattr(points, "seat_tunnels", seat)
-        monkeypatch.setattr(points, "tunnel_room", room)
         ms = merge_points(cube.layout, cube.graph, cube.mesh, params)
         assert not on_spike(ms.tunnel_xy).any()
         assert holds_tie_in(ms.seat_room_mm, params.tunnel).all()
