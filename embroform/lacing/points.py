@@ -37,6 +37,12 @@ Selection, in order (all thresholds in :class:`embroform.params.PointsParams`):
    longer than ``max_spacing_mm`` receive evenly spaced new sets (even in 3D
    arc length), as few as close every gap, unless that would put points
    closer than ``min_spacing_mm``; gaps that stay too long are counted.
+6. **Seats.** Every point's tunnel is seated (``embroform.lacing.seating``).
+   A seam set with a tunnel that no seat gives room for its tie-in (a spike,
+   a thin arm) is dropped where its neighbours keep the seam laced within
+   ``max_spacing_mm``, or else moved along its seam to the nearest parameter
+   where its tunnels hold; a corner set of three or more copies loses such a
+   copy if two stay; then all are seated again.
 """
 
 from __future__ import annotations
@@ -51,12 +57,19 @@ from ..errors import StageError
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
-from .seating import seat_tunnels
+from .seating import holds_tie_in, seat_tunnels
 
 KIND_CURVATURE = 0
 KIND_CORNER = 1
 KIND_SPACING = 2
 KIND_NAMES = ("curvature", "corner", "spacing")
+
+MOVE_STEP = 0.25
+"""Step (chain edges) of the search along a seam for a parameter where a set's tunnels hold."""
+NEIGHBOUR_REACH_MM = 20.0
+"""Merge points this close along the contour are seated with a moved set's copies to see whether they hold."""
+MOVE_ROUNDS = 3
+"""Rounds of seating, then dropping or moving the sets that do not hold, before the seats stand."""
 
 
 class PointsError(StageError):
@@ -130,6 +143,14 @@ class MergeSets:
     seat_room_mm : (p,) float64 or None
         The seat's room: the smallest depth of an inner tunnel stitch inside
         the cut or of an outer one outside it, capped at the full reach.
+    dropped_shallow : int
+        Seam sets dropped because a tunnel of theirs had no seat deep enough
+        for its tie-in while their neighbours keep the seam laced.
+    moved_shallow : int
+        Seam sets moved along their seam for the same reason (counted once per move).
+    corner_copies_dropped : int
+        Copies left out of corner sets for the same reason (each at the tip of
+        an arm too thin for a tunnel, laced on both sides within the max spacing).
     """
 
     point_xy: np.ndarray
@@ -168,6 +189,9 @@ class MergeSets:
     seat_xy: np.ndarray | None = None
     seat_tangent: np.ndarray | None = None
     seat_room_mm: np.ndarray | None = None
+    dropped_shallow: int = 0
+    moved_shallow: int = 0
+    corner_copies_dropped: int = 0
 
     @property
     def tunnel_xy(self) -> np.ndarray:
@@ -362,6 +386,11 @@ def _positions(cm: ContourMap, st: _Set) -> np.ndarray:
     return np.array([cm.at(e, t) for e, t, _ in st.copies])
 
 
+def _arcs(cm: ContourMap, st: _Set) -> np.ndarray:
+    """(c,) float64: arc length of each copy of ``st`` from contour point 0, mm."""
+    return np.array([cm.arc[e] + t * (cm.arc[e + 1] - cm.arc[e]) for e, t, _ in st.copies])
+
+
 def _crowding_rank(st: _Set) -> tuple:
     """Order in which sets claim room on the contour (crowding is greedy).
 
@@ -489,14 +518,28 @@ def merge_points(
     progress("points", 0.6, "spacing")
     added, long_gaps, max_gap = _add_spacing(cm, graph, mesh, layout, accepted, pp.max_spacing_mm, min_spacing, min_gap, near, cancel, tp)
     accepted += added
-    progress("points", 0.9, "numbering")
-    ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
-    progress("points", 0.95, "seating tunnels")
-    centre, tangent, room = seat_tunnels(
-        cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp, keep_apart_mm=min(min_spacing, tunnel_spacing)
-    )
-    ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room))
-    return _with_seams(ms, graph, mesh, layout)
+    progress("points", 0.9, "seating tunnels")
+    dropped_shallow = moved_shallow = corner_copies = rounds = 0
+    while True:
+        ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
+        centre, tangent, room = seat_tunnels(
+            cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp, keep_apart_mm=min(min_spacing, tunnel_spacing)
+        )
+        ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room),
+                     dropped_shallow=dropped_shallow, moved_shallow=moved_shallow, corner_copies_dropped=corner_copies)
+        change = _unholdable_sets(cm, graph, layout, ms, accepted, near, pp, tp)
+        if not change or rounds == MOVE_ROUNDS:
+            return _with_seams(ms, graph, mesh, layout)
+        for st in accepted:
+            new = change.get(id(st), st)
+            if st.kind == KIND_CORNER:
+                corner_copies += len(st.copies) - len(new.copies)
+            elif new is None:
+                dropped_shallow += 1
+            elif new is not st:
+                moved_shallow += 1
+        accepted = [new for st in accepted if (new := change.get(id(st), st)) is not None]
+        rounds += 1
 
 
 def _point_3d(mesh, graph, b: int, s: float, vertex: int) -> np.ndarray:
@@ -612,6 +655,156 @@ def _side_arc(cm: ContourMap, b: int, s: float, patch: int) -> float | None:
     return float(cm.arc[e] + t * (cm.arc[e + 1] - cm.arc[e]))
 
 
+def _copies_gap(cm: ContourMap, b, a0: float, a1: float) -> float:
+    """Longest contour arc, over the copies of boundary ``b``, between its seam parameters ``a0`` and ``a1``, mm."""
+    k = len(b.vertices) - 1
+    loop = bool(b.vertices[0] == b.vertices[-1])
+    total = cm.arc[-1]
+    gap = 0.0
+    for p in b.patches:
+        x0 = _side_arc(cm, b.index, a0 % k if loop else a0, p)
+        x1 = _side_arc(cm, b.index, a1 % k if loop else a1, p)
+        if x0 is None or x1 is None:
+            continue
+        g = abs(x1 - x0)
+        if loop or g > total / 2:
+            g = min(g, total - g)
+        gap = max(gap, g)
+    return gap
+
+
+def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: list, near: list, pp, tp) -> dict:
+    """Seam sets with a tunnel whose seat does not hold its tie-in, and what becomes of each.
+
+    A seam set (curvature or spacing) with a seat that fails :func:`holds_tie_in`
+    (a spike, a thin arm, a notch) is dropped when its neighbouring anchors on
+    the boundary (other sets, nearly-met points, the ends of the glued span and
+    of the chain) stay at most ``max_spacing_mm`` apart on every copy, so the
+    seam stays laced without it. Otherwise it moves along its seam to the
+    nearest parameter where every copy's tunnel, seated among its neighbours,
+    holds its tie-in, no point comes closer to another set's than ``min_spacing_mm``
+    along the contour or ``min_gap_mm`` across it, and both gaps to its neighbouring anchors stay within ``max_spacing_mm``.
+    One that can do neither stays. Sets are tried worst room first; a dropped
+    or moved set is no anchor for the next. A corner set keeps its place but
+    loses the copies that do not hold (the tip of an arm too thin for any
+    tunnel) when at least two copies stay and each lost copy has a merge point
+    within ``max_spacing_mm`` along the contour on both sides, which lace the
+    seams beside it.
+
+    Returns
+    -------
+    dict
+        ``id`` of each set to change -> its replacement :class:`_Set`, or None to drop it.
+    """
+    room = np.asarray(ms.seat_room_mm)
+    worst = np.full(ms.n_sets, np.inf)
+    np.minimum.at(worst, ms.point_set, room)
+    key = {(st.kind, st.boundary, st.param): st for st in accepted if st.kind != KIND_CORNER}
+    corners = {st.vertex: st for st in accepted if st.kind == KIND_CORNER}
+    glued = {
+        int(bi): (float(sp[0]), float(sp[1]) + 1.0)
+        for bi, sp in zip(np.asarray(layout.kept), np.asarray(layout.touch_span).reshape(-1, 2), strict=False)
+    }
+    min_spacing = ms.min_spacing_mm
+    max_spacing = pp.max_spacing_mm
+    change: dict = {}
+
+    def current() -> list:
+        return [r for o in accepted if (r := change.get(id(o), o)) is not None]
+
+    for s in np.argsort(worst, kind="stable"):
+        if holds_tie_in(worst[s], tp):
+            break
+        if ms.set_kind[s] == KIND_CORNER:
+            st = corners.get(int(ms.set_vertex[s]))
+            fewer = _corner_without_unholdable(cm, ms, s, st, max_spacing, tp) if st is not None else None
+            if fewer is not None:
+                change[id(st)] = fewer
+            continue
+        st = key.get((int(ms.set_kind[s]), int(ms.set_boundary[s]), float(ms.set_param[s])))
+        if st is None:
+            continue
+        b = graph.boundaries[st.boundary]
+        k = len(b.vertices) - 1
+        loop = bool(b.vertices[0] == b.vertices[-1])
+        others = [o for o in current() if o is not st]
+        marks = [o.param for o in others if o.boundary == st.boundary]
+        marks += [x for bb, x in near if bb == st.boundary]
+        marks += list(glued.get(st.boundary, ()))
+        marks += [0.0, float(k)] if not loop else [m + sh for m in marks for sh in (-k, k)]
+        before = max((m for m in marks if m < st.param), default=None)
+        after = min((m for m in marks if m > st.param), default=None)
+        if before is None or after is None:
+            continue
+        if max_spacing is None or _copies_gap(cm, b, before, after) <= max_spacing:
+            change[id(st)] = None
+            continue
+        moved = _nearest_holding(cm, graph, st, before, after, others, (min_spacing, ms.min_gap_mm, max_spacing), tp)
+        if moved is not None:
+            change[id(st)] = moved
+    return change
+
+
+def _corner_without_unholdable(cm: ContourMap, ms: MergeSets, s: int, st: _Set, max_spacing, tp) -> _Set | None:
+    """Corner set ``st`` (set ``s`` of ``ms``) without its copies that hold no tie-in, or None (see :func:`_unholdable_sets`)."""
+    idx = ms.members(s)
+    bad = idx[~holds_tie_in(ms.seat_room_mm[idx], tp)]
+    if len(idx) - len(bad) < 2:
+        return None
+    arc = np.asarray(ms.point_arc)
+    order = np.argsort(arc, kind="stable")
+    rank = np.empty(len(arc), np.int64)
+    rank[order] = np.arange(len(arc))
+    length = float(cm.arc[-1])
+    for p in bad:
+        prev, nxt = order[(rank[p] - 1) % len(arc)], order[(rank[p] + 1) % len(arc)]
+        gaps = ((arc[p] - arc[prev]) % length, (arc[nxt] - arc[p]) % length)
+        if max_spacing is not None and max(gaps) > max_spacing:
+            return None
+    lost = {(int(ms.point_edge[p]), float(ms.point_t[p])) for p in bad}
+    return replace(st, copies=[c for c in st.copies if (c[0], float(c[1])) not in lost])
+
+
+def _nearest_holding(
+    cm: ContourMap, graph, st: _Set, before: float, after: float, others: list, spacing: tuple, tp
+) -> _Set | None:
+    """The seam set ``st`` moved to the nearest parameter between its anchors where all its tunnels hold (see :func:`_unholdable_sets`)."""
+    min_spacing, min_gap, max_spacing = spacing
+    b = graph.boundaries[st.boundary]
+    k = len(b.vertices) - 1
+    loop = bool(b.vertices[0] == b.vertices[-1])
+    taken = np.vstack([_positions(cm, o) for o in others]) if others else np.zeros((0, 2))
+    taken_arc = np.concatenate([_arcs(cm, o) for o in others]) if others else np.zeros(0)
+    taken_tan = np.array([_tangent(cm, e, t) for o in others for e, t, _ in o.copies]).reshape(-1, 2)
+    total = float(cm.arc[-1])
+    steps = np.arange(MOVE_STEP, max(st.param - before, after - st.param), MOVE_STEP)
+    for d in steps:
+        for s_new in (st.param - d, st.param + d):
+            if not before < s_new < after:
+                continue
+            cand = _seam_set(cm, graph, st.boundary, s_new % k if loop else s_new, st.kind, st.score)
+            if cand is None or len(cand.copies) != len(st.copies):
+                continue
+            pos, arc = _positions(cm, cand), _arcs(cm, cand)
+            along = np.abs(arc[:, None] - taken_arc[None])
+            if len(taken) and (
+                np.minimum(along, total - along).min() < min_spacing
+                or np.linalg.norm(pos[:, None] - taken[None], axis=2).min() < min_gap
+            ):
+                continue
+            if max_spacing is not None and max(_copies_gap(cm, b, before, s_new), _copies_gap(cm, b, s_new, after)) > max_spacing:
+                continue
+            # seated among the neighbours' merge points, which keep it apart along the contour
+            along = np.abs(arc[:, None] - taken_arc[None])
+            near = np.flatnonzero((np.minimum(along, total - along) < NEIGHBOUR_REACH_MM).any(axis=0))
+            c_arc = np.concatenate([arc, taken_arc[near]])
+            c_xy = np.vstack([pos, taken[near]])
+            c_tan = np.vstack([[_tangent(cm, e, t) for e, t, _ in cand.copies], taken_tan[near].reshape(-1, 2)])
+            if holds_tie_in(seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing)[2][: len(pos)], tp).all():
+                return cand
+    return None
+
+
 def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, min_gap, near, cancel, tp):
     """Add seam sets so no two neighbouring anchors on a boundary copy are too far apart."""
     corner_params: dict[int, list[float]] = {}
@@ -621,7 +814,6 @@ def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, mi
     glued: dict[int, tuple[int, int]] = {}
     for bi, span in zip(np.asarray(layout.kept), np.asarray(layout.touch_span).reshape(-1, 2), strict=False):
         glued[int(bi)] = (int(span[0]), int(span[1]) + 1)
-    total = cm.arc[-1]
     added: list[_Set] = []
     long_gaps = 0
     max_gap = 0.0
@@ -653,16 +845,7 @@ def _add_spacing(cm, graph, mesh, layout, accepted, max_spacing, min_spacing, mi
         for a0, a1 in intervals:
             if b.index in glued and (a0, a1) == (float(glued[b.index][0]), float(glued[b.index][1])):
                 continue
-            gap = 0.0
-            for p in b.patches:
-                x0 = _side_arc(cm, b.index, a0 % k if loop else a0, p)
-                x1 = _side_arc(cm, b.index, a1 % k if loop else a1, p)
-                if x0 is None or x1 is None:
-                    continue
-                g = abs(x1 - x0)
-                if loop or g > total / 2:
-                    g = min(g, total - g)
-                gap = max(gap, g)
+            gap = _copies_gap(cm, b, a0, a1)
             if max_spacing is None or gap <= max_spacing:
                 max_gap = max(max_gap, gap)
                 continue
