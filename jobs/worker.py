@@ -390,7 +390,9 @@ def _engine_loop(db: JobDB, engine: Any, worker: int, owner: str, run: Callable[
         if task is None:
             if engine.sweep():
                 continue
-            if burst:
+            # A task another worker deferred in the same moment is not seen yet: burst ends
+            # only when no job is left queued.
+            if burst and not db.counts().get("queued"):
                 break
             shutdown.wait(poll_s)
             continue

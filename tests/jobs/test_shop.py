@@ -10,6 +10,7 @@ the data folder.
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.synchronize
 from pathlib import Path
 
 import pytest
@@ -25,9 +26,11 @@ from tui.cli import main
 BACKENDS = ("sqlite", "postgresql")
 
 
-def _compute_host(data: str, database: str | None) -> None:
-    # two jobs each: however the machine's load orders their starts, both hosts compute part of the batch
-    worker.work(data, burst=True, max_jobs=2, runner=fake_runner(delay=0.4, outputs=["cut.gcode"]), database=database)
+def _compute_host(data: str, database: str | None, ready: multiprocessing.synchronize.Barrier) -> None:
+    # Both hosts start together and each job takes 2 s, so on a loaded machine too the second
+    # host makes its first claim long before the first one could empty the queue of four.
+    ready.wait(timeout=60)
+    worker.work(data, burst=True, runner=fake_runner(delay=2.0, outputs=["cut.gcode"]), database=database)
 
 
 @pytest.mark.timeout(180)
@@ -43,7 +46,8 @@ def test_a_batch_computed_on_two_hosts_and_cut_on_a_third(database, meshes, tmp_
         (meshes / f"ball-{copy}.obj").write_bytes((meshes / "ball.obj").read_bytes())
     assert cli(office, "submit", str(meshes), "--until", "mesh") == 0
     ctx = multiprocessing.get_context("fork")
-    procs = [ctx.Process(target=_compute_host, args=(str(c), database)) for c in computers]
+    ready = ctx.Barrier(len(computers))
+    procs = [ctx.Process(target=_compute_host, args=(str(c), database, ready)) for c in computers]
     for p in procs:
         p.start()
     for p in procs:
