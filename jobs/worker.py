@@ -304,19 +304,14 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
             db.close()
     done = 0
     try:
-        errors = 0
+        errors = _ClaimErrors(owner, log, shutdown, poll_s)
         while not shutdown.is_set() and (max_jobs is None or done < max_jobs):
             try:
                 recover(db)
                 lease = queue.claim(db, owner, lease_s=lease_s, job_id=job_id)
-                errors = 0
+                errors.count = 0
             except JobError as exc:  # a long lock held by another process: wait it out a few times
-                errors += 1
-                if errors >= CLAIM_RETRIES:
-                    raise
-                if log:
-                    log(f"{owner}: {exc.message} (retrying)")
-                shutdown.wait(poll_s)
+                errors.wait_out(exc)
                 continue
             if lease is None:
                 if burst:
@@ -328,6 +323,22 @@ def work(data_dir: str | Path, *, index: int = 0, burst: bool = False, lease_s: 
     finally:
         db.close()
     return done
+
+
+class _ClaimErrors:
+    """Consecutive errors of a worker loop's claim: each is waited out, the ``CLAIM_RETRIES``-th raised."""
+
+    def __init__(self, owner: str, log: Callable[[str], None] | None, shutdown: threading.Event, poll_s: float) -> None:
+        self.owner, self.log, self.shutdown, self.poll_s = owner, log, shutdown, poll_s
+        self.count = 0
+
+    def wait_out(self, exc: JobError) -> None:
+        self.count += 1
+        if self.count >= CLAIM_RETRIES:
+            raise exc
+        if self.log:
+            self.log(f"{self.owner}: {exc.message} (retrying)")
+        self.shutdown.wait(self.poll_s)
 
 
 def _run_logged(db: JobDB, lease: Lease, run: Callable[..., str], log: Callable[[str], None] | None) -> str:
@@ -372,20 +383,16 @@ def _engine_loop(db: JobDB, engine: Any, worker: int, owner: str, run: Callable[
                  log: Callable[[str], None] | None) -> int:
     from .engine import COMPUTE_QUEUE
 
-    done = errors = 0
+    done = 0
+    errors = _ClaimErrors(owner, log, shutdown, poll_s)
     while not shutdown.is_set() and (max_jobs is None or done < max_jobs):
         try:
             recover(db)
             engine.reap(lease_s)
             task = engine.fetch([COMPUTE_QUEUE], worker)
-            errors = 0
+            errors.count = 0
         except JobError as exc:  # the server away for a moment: wait it out a few times
-            errors += 1
-            if errors >= CLAIM_RETRIES:
-                raise
-            if log:
-                log(f"{owner}: {exc.message} (retrying)")
-            shutdown.wait(poll_s)
+            errors.wait_out(exc)
             continue
         if task is None:
             if engine.sweep():
