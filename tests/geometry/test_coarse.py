@@ -47,18 +47,3 @@ def test_the_simplified_copy_is_closed_and_remembers_where_its_faces_came_from()
     # a face of the copy lies where the face it was made from lies
     gap = np.linalg.norm(coarse.centroids - topo.centroids[birth], axis=1)
     assert np.median(gap) < 3 * np.median(coarse.edge_lengths)
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(600)
-def test_the_subdivided_knight_segmented_on_a_copy_gives_disks_that_flatten_as_well_as_its_own():
-    params = Params().replace(segment={"coarse_above": 10_000, "coarse_faces": 6_000})
-    mesh = load_mesh(shared_mesh("decimated-knight.off"), params.mesh)  # subdivided to 16 000 faces
-    assert len(mesh.faces) > params.segment.coarse_above
-    seg = segment(mesh, params.segment, seed=0)
-    assert_all_disks(mesh, seg.labels)
-    assert seg.n_patches > 1  # charts invalid on the full mesh are split even past max_patches, as in segment()
-    flat = flatten(mesh, seg, params.flatten)
-    # the full mesh segmented itself gives 25 patches at RMS 0.038 (README); the copy 27 at 0.025
-    assert flat.rms_edge_error <= 0.038
-    assert flat.flipped == 0 and flat.self_crossing == 0

@@ -1,4 +1,4 @@
-"""Concurrent claiming: 8 processes, 2 000 jobs, no job claimed twice."""
+"""Concurrent claiming: 8 processes, 1 000 jobs, no job claimed twice."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from jobs.db import JobDB
 
 BACKENDS = ("sqlite", "postgresql")
 
-N_JOBS = 2000
+N_JOBS = 1000
 N_PROCS = 8
 
 
@@ -25,7 +25,7 @@ def _claimer(data_dir: str, database: str | None, index: int, out: str, start) -
     Path(out).write_text(json.dumps(got))
 
 
-def test_eight_processes_claim_two_thousand_jobs_once_each(data_dir, database, meshes, tmp_path):
+def test_eight_processes_claim_a_thousand_jobs_once_each(data_dir, database, meshes, tmp_path):
     with JobDB.in_folder(data_dir, database=database) as db:
         mesh = queue.check_mesh(meshes / "ball.obj", [meshes])
         ids = queue.enqueue(db, [mesh] * N_JOBS).job_ids

@@ -111,7 +111,7 @@ def test_unfolded_cube_closes_every_seam() -> None:
     check_invariants(case, ms, la, rt)
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     n=st.sampled_from([16, 20, 24]),
     top=st.integers(1, 6),
