@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
 from pathlib import Path
 
@@ -31,28 +32,31 @@ def mesh_path():
     return shared_mesh
 
 
-_SHORT_RUNS: dict[str, Path] = {}
-"""Run folders of :func:`run_short` by mesh name: the pipeline is deterministic, so modules that
-read the same run's files share one run instead of repeating it."""
-
-
-def run_short(name: str, tmp: Path) -> Path:
+def run_short(name: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The whole pipeline on a built-in shape (``example:NAME``) or a shared mesh, short layout schedule.
 
-    Returns the run folder (``tmp / "out"``, or the folder of an earlier call for the same mesh in
-    this session: callers only read it).
+    The pipeline is deterministic, so every module that reads the same run's files shares one
+    run: the first caller makes it under a lock, in a folder that all processes of this test
+    session see (pytest-xdist's workers included); later callers only read it.
     """
     from embroform.examples import write_example
     from embroform.params import Params
     from embroform.pipeline import run_pipeline
 
-    if name in _SHORT_RUNS:
-        return _SHORT_RUNS[name]
-    if name.startswith("example:"):
-        mesh = tmp / "mesh.obj"
-        write_example(name.split(":")[1], mesh)
-    else:
-        mesh = shared_mesh(name)
-    short = Params().replace(layout={"anneal_max_iter": 300, "spanning_trees": 2, "workers": 1})
-    _SHORT_RUNS[name] = run_pipeline(mesh, tmp / "out", short).out_dir
-    return _SHORT_RUNS[name]
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "short-runs"
+    root.mkdir(exist_ok=True)
+    key = name.replace(":", "_").replace(".", "_")
+    out, done = root / key, root / f"{key}.done"
+    with open(root / f"{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            if name.startswith("example:"):
+                mesh = root / f"{key}.obj"
+                write_example(name.split(":")[1], mesh)
+            else:
+                mesh = shared_mesh(name)
+            short = Params().replace(layout={"anneal_max_iter": 300, "spanning_trees": 2, "workers": 1})
+            run_pipeline(mesh, out, short)
+            done.touch()
+    return out

@@ -31,7 +31,7 @@ MESHES = ["example:cone", "example:egg", "example:pebble", "fandisk.obj"]
 
 @pytest.fixture(scope="module", params=MESHES)
 def run(request, tmp_path_factory):
-    out = run_short(request.param, tmp_path_factory.mktemp(request.param.replace(":", "_").replace(".", "_")))
+    out = run_short(request.param, tmp_path_factory)
     metrics = json.loads((out / "metrics.json").read_text())
     plan = load_result(StitchPlan, out, "stitches").translated(np.array(metrics["recentre_mm"]))
     return out, metrics, plan

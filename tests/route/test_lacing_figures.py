@@ -132,7 +132,7 @@ counts them."""
 
 @pytest.fixture(scope="module", params=MESHES)
 def run(request, tmp_path_factory):
-    out = run_short(request.param, tmp_path_factory.mktemp(request.param.replace(":", "_").replace(".", "_")))
+    out = run_short(request.param, tmp_path_factory)
     return request.param, out, json.loads((out / "metrics.json").read_text())
 
 
