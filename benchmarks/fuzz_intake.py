@@ -168,7 +168,7 @@ def judge(o: Outcome) -> str:
         return "traceback"
     if o.code == 0:
         return "accepted"
-    errors = [line for line in o.output.splitlines() if line.startswith("error: ")]
+    errors = [line for line in o.output.splitlines() if line.startswith("error:")]
     return "refused" if o.code == 2 and errors else "bad"
 
 

@@ -43,6 +43,11 @@ def test_run_says_when_it_subdivided_the_mesh_and_obeys_subdivide(tmp_path, caps
     assert json.loads((tmp_path / "c" / "metrics.json").read_text())["mesh_subdivisions"] == 1
 
 
+def one_line(err: str) -> str:
+    """An error paragraph as one line: the command line wraps it wherever a long path ends."""
+    return " ".join(err.split())
+
+
 def test_refused_mesh_is_one_paragraph_without_traceback(tmp_path, capsys) -> None:
     code = main(["run", str(shared_mesh("teapot.obj")), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
@@ -73,17 +78,17 @@ def test_debug_shows_the_exception(tmp_path) -> None:
 def test_bad_options_are_refused(tmp_path, capsys, argv, text) -> None:
     code = main(["run", "example:egg", "--out", str(tmp_path / "o"), *argv])
     assert code == 2
-    assert text in capsys.readouterr().err
+    assert text in one_line(capsys.readouterr().err)
 
 
 def test_missing_mesh(tmp_path, capsys) -> None:
     assert main(["run", str(tmp_path / "none.obj"), "--out", str(tmp_path / "o")]) == 2
-    assert "does not exist" in capsys.readouterr().err
+    assert "does not exist" in one_line(capsys.readouterr().err)
 
 
 def test_unknown_example(tmp_path, capsys) -> None:
     assert main(["run", "example:dragon", "--out", str(tmp_path / "o")]) == 2
-    assert "no built-in example 'dragon'" in capsys.readouterr().err
+    assert "no built-in example 'dragon'" in one_line(capsys.readouterr().err)
 
 
 def test_console_module_runs(tmp_path) -> None:
