@@ -317,6 +317,7 @@ REPORT_PICTURES = (
 
 def _run_export(ctx: RunContext) -> list[Path]:
     from .export import write_machine_files, write_report
+    from .export.lacing_check import check_lacing
     from .export.lacing_figures import figures_from_files
     from .stitches import draw_stitch_plan
 
@@ -327,6 +328,9 @@ def _run_export(ctx: RunContext) -> list[Path]:
     )
     ctx.metrics.update(mf.figures)
     ctx.metrics.update(figures_from_files(ctx.out_dir, ctx.results["route"], mf.figures["recentre_mm"], ctx.results["strings"]))
+    checks = check_lacing(ctx.metrics, ctx.params.targets)
+    ctx.metrics["lacing_targets"] = checks
+    ctx.metrics["lacing_targets_missed"] = [c["figure"] for c in checks if not c["met"]]
     files = list(mf.paths)
     files += write_picture(ctx, draw_stitch_plan(mf.plan, mf.rings[-1]), "stitches")
     pictures = [(title, ctx.out_dir / f"{name}.png") for title, name in REPORT_PICTURES if (ctx.out_dir / f"{name}.png").exists()]

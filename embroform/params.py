@@ -585,6 +585,39 @@ class StringsParams:
     min_area_tunnels: int = 6
 
 
+@dataclass(frozen=True)
+class LacingTargets:
+    """What a lacing that pulls up reaches, read from the machine files (../shared/docs/lacing.md).
+
+    The run checks its figures against these and names every one it misses,
+    with what to blame (:mod:`embroform.export.lacing_check`); they never
+    change the lacing.
+
+    Attributes
+    ----------
+    over_sheet_fraction_max : float
+        Largest share of the string's length lying on the sheet
+        (``lacing_over_sheet_fraction``).
+    crossings_per_tunnel_max : float
+        Largest number of self-crossings per tunnel (``lacing_crossings`` /
+        ``tunnels``).
+    crossings_in_areas_max : int
+        Largest number of crossings inside one lacing area
+        (``lacing_crossings_in_areas``).
+    string_per_tunnel_max_mm : float
+        Longest string per tunnel, millimetres (``string_per_tunnel_mm``).
+    penetrations_in_sheet_max : int
+        Largest number of lacing needle penetrations through the sheet
+        (``lacing_penetrations_in_sheet``).
+    """
+
+    over_sheet_fraction_max: float = 0.10
+    crossings_per_tunnel_max: float = 0.10
+    crossings_in_areas_max: int = 0
+    string_per_tunnel_max_mm: float = 45.0
+    penetrations_in_sheet_max: int = 0
+
+
 # ---------------------------------------------------------------------- Params
 
 
@@ -610,6 +643,7 @@ class Params:
     tunnel: TunnelParams = field(default_factory=TunnelParams)
     stitch: StitchParams = field(default_factory=StitchParams)
     strings: StringsParams = field(default_factory=StringsParams)
+    targets: LacingTargets = field(default_factory=LacingTargets)
     material_settings: Material | None = None
 
     def __post_init__(self) -> None:

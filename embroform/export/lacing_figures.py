@@ -200,9 +200,10 @@ def lacing_figures(
     -------
     dict
         The figures, plus ``lacing_over_sheet_by_area`` (area to mm on the
-        sheet, areas with any) and ``transit_over_sheet_list`` (each transit
+        sheet, areas with any), ``transit_over_sheet_list`` (each transit
         float on the sheet: ``x_mm``, ``y_mm`` of the middle of its part on
-        the sheet, ``over_sheet_mm``).
+        the sheet, ``over_sheet_mm``) and ``lacing_penetrations_in_sheet_list``
+        (``x_mm``, ``y_mm`` of each penetration through the sheet).
     """
     pen = np.asarray(penetrations, float).reshape(-1, 2)
     n_float = max(len(pen) - 1, 0)
@@ -227,7 +228,7 @@ def lacing_figures(
         for k, g in zip(meets, inter, strict=True):
             parts[k] = g
     deep = sheet.buffer(-INSIDE_MM)
-    in_sheet = int(shapely.contains_xy(deep, pen[:, 0], pen[:, 1]).sum()) if len(pen) else 0
+    in_sheet = shapely.contains_xy(deep, pen[:, 0], pen[:, 1]) if len(pen) else np.zeros(0, bool)
     cross = [c for c in (polyline_crossings(pen) if len(pen) >= 4 else []) if thread[c[0]] and thread[c[1]]]
     in_areas = sum(1 for i, j, _ in cross if area[i] != TRANSIT and area[i] == area[j])
     transit = (area == TRANSIT) & thread
@@ -246,7 +247,8 @@ def lacing_figures(
         "lacing_crossings_transit": len(cross) - int(in_areas),
         "transit_over_sheet_mm": round(float(on_sheet[transit].sum()), 3),
         "string_per_tunnel_mm": round(total / n_tunnels, 3) if n_tunnels else 0.0,
-        "lacing_penetrations_in_sheet": in_sheet,
+        "lacing_penetrations_in_sheet": int(in_sheet.sum()),
+        "lacing_penetrations_in_sheet_list": [{"x_mm": round(float(x), 3), "y_mm": round(float(y), 3)} for x, y in pen[in_sheet]],
         "lacing_over_sheet_by_area": by_area,
         "transit_over_sheet_list": places,
     }

@@ -10,6 +10,7 @@ import io
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+from xml.sax.saxutils import escape
 
 from PIL import Image as PILImage
 from reportlab.lib import colors
@@ -35,6 +36,7 @@ from ..fabrication import (
     string_lines,
 )
 from ..params import Hoop, Material
+from .lacing_check import missed_lines
 from .laserdoc import settings_note
 
 
@@ -113,6 +115,9 @@ def operator_summary(figures: Mapping[str, Any], material: Material, hoop: Hoop)
         rows.append(("Embroidery time", f"colour 1 {_format(figures['lacing_minutes'])} min, colour 2 "
                      f"{_format(figures['tunnel_minutes'])} min, {_format(figures.get('embroidery_minutes'))} "
                      "min in all with the colour stop"))
+    missed = missed_lines(figures.get("lacing_targets", ()))
+    if missed:  # the object will pull up worse than it should: the designer reads why before it is cut
+        rows.append(("Lacing targets missed", "<br/>".join(escape(line) for line in missed)))
     if "laser_cut_minutes" in figures:
         rows.append(("Laser time", f"cut {_format(figures['laser_cut_minutes'])} min, engrave "
                      f"{_format(figures['laser_engrave_minutes'])} min (moves between cuts not counted)"))

@@ -79,3 +79,13 @@ def test_every_laser_program_is_safe_and_registered(run):
     # every tunnel has fabric under its tie-ins (spot keeps a few spikes; see docs/machine-files.md)
     assert m["tie_in_min_depth_mm"] > -0.5 * Params().tunnel.d_in_mm
     assert m["tunnels_shallow_tie_in"] <= 0.03 * m["tunnels"]
+
+
+def test_the_lacing_check_is_that_of_the_figures_read_from_the_files(run):
+    _, m, _ = run
+    checks = {c["figure"]: c for c in m["lacing_targets"]}
+    for figure, c in checks.items():
+        assert c["value"] == m[figure] and c["met"] == (c["value"] <= c["limit"]), c
+        assert bool(c["blame"]) == (not c["met"]) or figure == "lacing_over_sheet_fraction", c
+    assert m["lacing_targets_missed"] == [f for f, c in checks.items() if not c["met"]]
+    assert m["lacing_penetrations_in_sheet"] == len(m["lacing_penetrations_in_sheet_list"])

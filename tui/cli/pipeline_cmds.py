@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from embroform.errors import InputError, ParamsError
+from embroform.export.lacing_check import missed_lines
 from embroform.params import (
     CRITERIA,
     DEFAULT_CRITERIA,
@@ -206,6 +207,9 @@ def _summary(result) -> None:
     for report in m.get("layout_splits", ()):
         # the layout changed the segmentation to make it pack: say what it cut
         print(f"  split: {report}")
+    for line in missed_lines(m.get("lacing_targets", ())):
+        # the files are written, but this lacing will pull up worse than it should: say where and why
+        print(f"  lacing target missed: {line}")
     print(f"Results are in {result.out_dir.resolve()}/ (figures in metrics.json)")
 
 

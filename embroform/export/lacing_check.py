@@ -1,0 +1,94 @@
+"""The lacing's figures against what a lacing that pulls up reaches, and what to blame where it does not.
+
+A run whose lacing misses a target still writes every file: the check says
+which target, by how much, and what is to blame (the places and causes of
+crossings, the areas whose string lies on the sheet, the open seams no
+spanning tree can open as a V), the way the layout names unpackable patches.
+The limits are :class:`embroform.params.LacingTargets`; the figures are those
+read from the machine files (:mod:`embroform.export.lacing_figures`) and the
+layout's and route's figures in the run's metrics.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Mapping
+from typing import Any
+
+from ..params import LacingTargets
+
+_SHOWN = 3
+"""Causes, areas, seams or places named in one target's blame."""
+
+
+def _places(items: list[Mapping[str, Any]]) -> str:
+    shown = ", ".join(f"({p['x_mm']:.0f}, {p['y_mm']:.0f})" for p in items[:_SHOWN])
+    return shown + (f" and {len(items) - _SHOWN} more" if len(items) > _SHOWN else "")
+
+
+def _crossings_blame(m: Mapping[str, Any]) -> str:
+    listed = m.get("lacing_crossing_list", [])
+    causes = Counter(c["reason"] for c in listed).most_common(_SHOWN)
+    text = "; ".join(f"{n} {why}" for why, n in causes)
+    return f"causes: {text} (every crossing's place and cause in lacing_crossing_list)" if text else ""
+
+
+def _seams_blame(m: Mapping[str, Any]) -> str:
+    seams = m.get("layout_seams_without_v", [])
+    if not seams:
+        far = m.get("layout_farthest_seams", [])[:_SHOWN]
+        pairs = ", ".join(f"{a}-{b} ({s['gap_mean_mm']:.0f} mm apart)" for s in far for a, b in [s["patches"]])
+        if pairs:
+            return f"the open seams farthest apart join patches {pairs}"
+        return (f"no open seam lies far from its copy in the layout (mean gap {m.get('layout_seam_gap_mean_mm', 0.0):.0f} mm): "
+                "the rungs across the openings are long or cross (route.png, lacing_crossing_list)")
+    pairs = ", ".join(f"{a}-{b}" for s in seams[:_SHOWN] for a, b in [s["patches"]])
+    more = f" and {len(seams) - _SHOWN} more" if len(seams) > _SHOWN else ""
+    share = m.get("layout_lacing_share_without_v", 0.0)
+    return (f"{len(seams)} open seams no spanning tree can open as a V (patches {pairs}{more}) carry "
+            f"{share:.0%} of the layout's lacing cost: the segmentation has no corner where they are")
+
+
+def _sheet_blame(m: Mapping[str, Any]) -> str:
+    by_area = sorted(m.get("lacing_over_sheet_by_area", {}).items(), key=lambda kv: -kv[1])[:_SHOWN]
+    parts = [f"area {a} {mm:.0f} mm" for a, mm in by_area]
+    if m.get("transit_over_sheet_mm", 0.0) > 0:
+        parts.append(f"transits {m['transit_over_sheet_mm']:.0f} mm at {_places(m.get('transit_over_sheet_list', []))}")
+    return "string on the sheet: " + ", ".join(parts) if parts else ""
+
+
+def check_lacing(m: Mapping[str, Any], targets: LacingTargets) -> list[dict[str, Any]]:
+    """Each target with its figure, limit, whether it is met and, if not, what to blame.
+
+    Parameters
+    ----------
+    m : mapping
+        The run's metrics after the export (the lacing figures read from the files included).
+    targets : LacingTargets
+
+    Returns
+    -------
+    list of dict
+        ``figure`` (the metric), ``value``, ``limit``, ``met`` and ``blame``
+        (empty where met).
+    """
+    tunnels = max(int(m.get("tunnels", 0)), 1)
+    rows = [
+        ("lacing_over_sheet_fraction", m["lacing_over_sheet_fraction"], targets.over_sheet_fraction_max, _sheet_blame),
+        ("lacing_crossings", m["lacing_crossings"], round(targets.crossings_per_tunnel_max * tunnels, 1), _crossings_blame),
+        ("lacing_crossings_in_areas", m["lacing_crossings_in_areas"], targets.crossings_in_areas_max, _crossings_blame),
+        ("string_per_tunnel_mm", m["string_per_tunnel_mm"], targets.string_per_tunnel_max_mm, _seams_blame),
+        ("lacing_penetrations_in_sheet", m["lacing_penetrations_in_sheet"], targets.penetrations_in_sheet_max,
+         lambda m: "at " + _places(m.get("lacing_penetrations_in_sheet_list", []))),
+    ]
+    out = []
+    for figure, value, limit, blame in rows:
+        met = value <= limit
+        out.append({"figure": figure, "value": value, "limit": limit, "met": met, "blame": "" if met else blame(m)})
+    return out
+
+
+def missed_lines(checks: list[Mapping[str, Any]]) -> list[str]:
+    """One line per missed target, for the run summary and the report."""
+    return [f"{c['figure']} {c['value']} > {c['limit']}" + (f": {c['blame']}" if c["blame"] else "")
+            for c in checks if not c["met"]]
