@@ -19,8 +19,8 @@ GOOD = {
 }
 
 
-def by_figure(m, targets=LacingTargets()):
-    return {c["figure"]: c for c in check_lacing(m, targets)}
+def by_figure(m, targets: LacingTargets | None = None):
+    return {c["figure"]: c for c in check_lacing(m, targets or LacingTargets())}
 
 
 def test_a_lacing_within_every_target_is_all_met_and_blames_nothing() -> None:

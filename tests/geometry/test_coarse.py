@@ -3,15 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from embroform.flatten import flatten
-from embroform.mesh import load_mesh
-from embroform.params import Params
-from embroform.segment import segment
 from embroform.segment.coarse import _face_ring, join_fragments, simplify, unpinch
 from embroform.segment.topology import build_topology, chart_shape
-from tests.conftest import shared_mesh
 from tests.geometry.helpers import assert_all_disks, primitive
 
 
