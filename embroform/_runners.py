@@ -8,6 +8,7 @@ these. A stage's owner adds its runner here, following the pattern.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -82,19 +83,53 @@ def _run_mesh(ctx: RunContext) -> list[Path]:
 
 
 def _run_segment(ctx: RunContext) -> list[Path]:
-    from .segment import segment, segmentation_from_labels
+    from .segment import Segmentation, segment, segmentation_from_labels
 
+    dev, files = _run_developable(ctx) if ctx.params.developable.enabled else (None, [])
     mesh = ctx.results["mesh"]
     if ctx.labels_path is not None:
         from .labels import read_labels
 
         seg = segmentation_from_labels(mesh, read_labels(ctx.labels_path))
+    elif dev is not None and dev.rms_after <= ctx.params.segment.max_rms_edge_error:
+        # the patches the surface was moved toward now flatten within the bound: they are the segmentation
+        seg = Segmentation(labels=dev.labels, n_patches=int(dev.labels.max()) + 1, method="developable")
     else:
         seg = segment(mesh, ctx.params.segment, seed=ctx.params.seed, progress=ctx.sub_progress("segment"), cancel=ctx.cancel)
     ctx.results["segment"] = seg
     ctx.metrics["patches"] = int(seg.n_patches)
     ctx.metrics["segmentation_method"] = seg.method
-    return save_result(seg, ctx.out_dir, "segmentation")
+    return files + save_result(seg, ctx.out_dir, "segmentation")
+
+
+def _run_developable(ctx: RunContext):
+    """``--developable``: move the surface toward piecewise developable; every later stage works on the moved mesh.
+
+    Returns the :class:`~embroform.segment.developable.Developed` result and the files written.
+    """
+    from .segment.developable import develop
+
+    t0 = time.perf_counter()
+    mesh = ctx.results["mesh"]
+    dev = develop(mesh, ctx.params.developable, ctx.params.segment, seed=ctx.params.seed,
+                  progress=ctx.sub_progress("segment"), cancel=ctx.cancel)
+    note = (f"moved toward piecewise developable (--developable): Hausdorff distance {dev.hausdorff:.2%} of the "
+            f"diagonal, mean move {dev.mean_displacement:.2%}")
+    ctx.results["mesh"] = replace(mesh, vertices=dev.vertices, repairs=(*mesh.repairs, note))
+    ctx.metrics.update(
+        {
+            "developable_hausdorff": round(dev.hausdorff, 6),
+            "developable_max_displacement": round(dev.max_displacement, 6),
+            "developable_mean_displacement": round(dev.mean_displacement, 6),
+            "developable_rms_before": round(dev.rms_before, 6),
+            "developable_rms_after": round(dev.rms_after, 6),
+            "developable_provisional_patches": int(dev.labels.max()) + 1,
+            "developable_steps": dev.steps,
+            "developable_flipped_faces": dev.flipped_faces,
+            "developable_time_s": round(time.perf_counter() - t0, 3),
+        }
+    )
+    return dev, save_result(dev, ctx.out_dir, "developable")
 
 
 def _run_flatten(ctx: RunContext) -> list[Path]:

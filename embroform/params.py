@@ -291,6 +291,81 @@ class SegmentParams:
 
 
 @dataclass(frozen=True)
+class DevelopableParams:
+    """Optional deformation toward a piecewise-developable surface before segmenting (``--developable``).
+
+    Not in the paper; EvoDevelop's idea (its segmentation moves the surface
+    within a small shape error). The method is in
+    :mod:`embroform.segment.developable` and docs/geometry.md.
+
+    Attributes
+    ----------
+    enabled : bool
+        Deform before segmenting (off by default: the input surface is segmented).
+    max_displacement : float
+        Largest move of any vertex, as a fraction of the bounding-box
+        diagonal; it bounds the two-sided Hausdorff distance to the input
+        (``developable_hausdorff``). In (0, 0.05].
+    provisional_rms_edge_error : float
+        The surface is moved toward the patches of a provisional
+        segmentation with this error target (``SegmentParams.max_rms_edge_error``),
+        looser than the segmentation's so that it has fewer patches; in (0, 0.2].
+    rounds : int
+        Rounds of flattening the provisional patches and moving the surface
+        toward them.
+    local_steps : int
+        Local/global steps per round.
+    fidelity_weight : float
+        Weight of the mean squared move (moving every vertex by the whole cap
+        costs this fraction of the input's distance from developable);
+        positive, smaller moves further within the cap.
+    work_face_iterations : int
+        Work budget: at most this many faces times steps in all, so a big
+        mesh runs fewer steps per round (always at least one).
+    hausdorff_samples : int
+        Points sampled on each surface (besides its vertices) to measure the
+        Hausdorff distance.
+    """
+
+    enabled: bool = False
+    max_displacement: float = 0.01
+    provisional_rms_edge_error: float = 0.03
+    rounds: int = 3
+    local_steps: int = 30
+    fidelity_weight: float = 0.1
+    work_face_iterations: int = 2_000_000
+    hausdorff_samples: int = 20_000
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("enabled", isinstance(self.enabled, bool), "true or false", "--developable, or --set developable.enabled=true"),
+            ("max_displacement", _number(self.max_displacement) and 0 < self.max_displacement <= 0.05,
+             "a fraction of the diagonal in (0, 0.05]", "--set developable.max_displacement=0.01"),
+            ("provisional_rms_edge_error", _number(self.provisional_rms_edge_error) and 0 < self.provisional_rms_edge_error <= 0.2,
+             "an edge error in (0, 0.2]", "--set developable.provisional_rms_edge_error=0.03"),
+            ("rounds", _whole(self.rounds, 1), "a whole number, 1 or more", "--set developable.rounds=3"),
+            ("local_steps", _whole(self.local_steps, 1), "a whole number, 1 or more", "--set developable.local_steps=30"),
+            ("fidelity_weight", _number(self.fidelity_weight) and self.fidelity_weight > 0,
+             "positive (the input anchors the surface)", "--set developable.fidelity_weight=0.1"),
+            ("work_face_iterations", _whole(self.work_face_iterations, 1), "a whole number, 1 or more",
+             "--set developable.work_face_iterations=2000000"),
+            ("hausdorff_samples", _whole(self.hausdorff_samples, 0), "a whole number, 0 or more",
+             "--set developable.hausdorff_samples=20000"),
+        )
+        for name, ok, what, example in checks:
+            if not ok:
+                raise ParamsError(f"developable.{name} must be {what}; got {getattr(self, name)!r}.", f"Use for example {example}.")
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and value == value
+
+
+def _whole(value: Any, least: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= least
+
+
+@dataclass(frozen=True)
 class FlattenParams:
     """Per-patch flattening: LSCM, then ARAP (section 4.1).
 
@@ -603,6 +678,7 @@ class Params:
     material: str = DEFAULT_MATERIAL
     mesh: MeshParams = field(default_factory=MeshParams)
     segment: SegmentParams = field(default_factory=SegmentParams)
+    developable: DevelopableParams = field(default_factory=DevelopableParams)
     flatten: FlattenParams = field(default_factory=FlattenParams)
     layout: LayoutParams = field(default_factory=LayoutParams)
     points: PointsParams = field(default_factory=lambda: CRITERIA[DEFAULT_CRITERIA])
@@ -747,12 +823,13 @@ def tolerances() -> Tolerances:
 
 # --------------------------------------------------------------------- recipes
 
-RECIPE_KEYS = ("seed", "criteria", "size_mm", "subdivide", "split", "workers", "strings", "set")
+RECIPE_KEYS = ("seed", "criteria", "size_mm", "subdivide", "split", "workers", "strings", "developable", "set")
 """What a designer may ask of a run, as ``embroform run`` and ``embroform submit`` accept it:
 ``seed`` (int), ``criteria`` (a :data:`CRITERIA` name), ``size_mm`` (float or None),
 ``subdivide`` (levels 0-4, or None for automatic), ``split`` (a :data:`SPLIT_MODES` name, or None
 for ``"auto"``), ``workers`` (layout processes, or None for the default), ``strings`` (``one``,
-``areas`` or a number of strings, see :class:`StringsParams`; None for one) and ``set`` (a list
+``areas`` or a number of strings, see :class:`StringsParams`; None for one), ``developable`` (bool:
+move the surface toward piecewise developable before segmenting, :class:`DevelopableParams`) and ``set`` (a list
 of ``GROUP.KEY=VALUE`` overrides)."""
 
 
@@ -803,6 +880,8 @@ def params_from_recipe(
         layout["workers"] = int(recipe["workers"])
     if recipe.get("subdivide") is not None:
         groups.setdefault("mesh", {})["subdivide"] = int(recipe["subdivide"])
+    if recipe.get("developable"):
+        groups.setdefault("developable", {})["enabled"] = True
     if recipe.get("strings") is not None:
         groups.setdefault("strings", {})["mode"] = strings_mode(recipe["strings"])
     params = Params(seed=int(recipe.get("seed") or 0), hoop=parse_hoop(hoop), material=material,

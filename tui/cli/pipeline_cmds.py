@@ -87,6 +87,11 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
                    help="pull-up strings: one (default, the paper's single string), areas (one per lacing area, "
                    "small areas joined to a neighbour) or N strings of about equal pull, split between areas; "
                    "each string has two 10 cm tails off the sheet (docs/route.md)")
+    p.add_argument("--developable", action="store_true",
+                   help="before segmenting, move the surface slightly (each point by at most 1%% of the bounding-box "
+                   "diagonal, developable.max_displacement) toward a piecewise-developable one, so that fewer patches "
+                   "flatten within the error; metrics.json reports the two-sided Hausdorff distance to the input "
+                   "(developable_hausdorff, docs/geometry.md)")
     p.add_argument("--set", action="append", default=[], metavar="GROUP.KEY=VALUE", help="override any parameter, e.g. --set layout.anneal_max_iter=500 (repeatable)")
 
 
@@ -128,7 +133,7 @@ def recipe_from_args(args: argparse.Namespace) -> dict:
         "seed": args.seed, "criteria": args.criteria, "size_mm": args.size_mm,
         "subdivide": None if args.subdivide == "auto" else int(args.subdivide),
         "split": args.split, "workers": args.workers, "strings": args.strings,
-        "set": list(args.set),
+        "developable": args.developable, "set": list(args.set),
     }
 
 
@@ -186,6 +191,7 @@ def _summary(result) -> None:
     m = result.metrics
     keys = [
         ("faces", "faces"),
+        ("developable_hausdorff", "developable: Hausdorff"),
         ("patches", "patches"),
         ("flatten_rms_edge_error", "RMS edge error"),
         ("flatten_max_edge_error", "max edge error"),
