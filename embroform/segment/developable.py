@@ -57,6 +57,7 @@ from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
 from .topology import Topology, build_topology
 
+
 @dataclass(frozen=True)
 class Developed:
     """A surface moved toward a piecewise-developable one.

@@ -21,6 +21,13 @@ def test_help_lists_every_command(capsys) -> None:
         assert cmd in out
 
 
+def test_run_help_names_the_developable_option(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "--developable" in out and "developable_hausdorff" in out
+
+
 def test_run_until_mesh_writes_metrics(tmp_path, capsys) -> None:
     out = tmp_path / "out"
     assert main(["-q", "run", "example:pebble", "--out", str(out), "--until", "mesh"]) == 0
@@ -68,6 +75,7 @@ def test_debug_shows_the_exception(tmp_path) -> None:
         (["--set", "layout.nosuch=1"], "Unknown parameter in 'layout'"),
         (["--size-mm", "-5"], "must be positive"),
         (["--set", "mesh.subdivide=1.5"], "mesh.subdivide must be a whole number"),
+        (["--developable", "--set", "developable.max_displacement=0.2"], "developable.max_displacement must be a fraction"),
     ],
 )
 def test_bad_options_are_refused(tmp_path, capsys, argv, text) -> None:
