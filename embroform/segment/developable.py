@@ -14,8 +14,8 @@ segmentation:
    developable piece by piece.
 3. The vertices are moved toward such a surface by local/global steps (as in
    ARAP): the *local* step turns each face's flat triangle rigidly onto the
-   face as it is now (best rotation, same side up, so no face is asked to
-   flip); the *global* step solves for the positions ``y`` minimising
+   face as it is now (best rotation, with its face side where the input
+   face's was, so a face folded over is asked to unfold); the *global* step solves for the positions ``y`` minimising
 
        sum_f sum_k w_fk |(y_(k+1) - y_k) - T_fk|^2 / W
          + fidelity_weight * E0 * sum_v m_v |y_v - x_v|^2 / (M r^2)
@@ -133,6 +133,7 @@ def develop(
     steps = max(1, min(params.local_steps, params.work_face_iterations // max(1, len(faces) * params.rounds)))
     topo = build_topology(x0, faces)
     mass = np.bincount(faces.ravel(), np.repeat(topo.areas / 3.0, 3), len(x0))
+    up = topo.normals
     x, rms_before, done = x0, 0.0, 0
     fit = unit = np.zeros(len(x0))
     for round_ in range(params.rounds):
@@ -142,14 +143,14 @@ def develop(
         weight /= weight.sum()
         if round_ == 0:
             rms_before = rms
-            e0 = _gap_energy(x0, faces, _turned(x0, faces, flat_edges), weight)
+            e0 = _gap_energy(x0, faces, _turned(x0, faces, flat_edges, up), weight)
             unit = e0 / (mass.sum() * r * r) * mass  # fidelity weight 1: every vertex moved by r costs e0
             fit = params.fidelity_weight * unit
         laplacian = _laplacian(faces, weight, len(x0))
         solve = factorized((laplacian + diags(fit)).tocsc())
         for _ in range(steps):
             cancel.check()
-            rhs = _divergence(faces, weight, _turned(x, faces, flat_edges), len(x0)) + fit[:, None] * x0
+            rhs = _divergence(faces, weight, _turned(x, faces, flat_edges, up), len(x0)) + fit[:, None] * x0
             y = np.column_stack([solve(rhs[:, k]) for k in range(3)])
             over = np.linalg.norm(y - x0, axis=1) > r
             if over.any():
@@ -188,14 +189,18 @@ def _flat_edges(topo: Topology, labels: np.ndarray, params: SegmentParams) -> tu
     return flat, pooled_rms(patches)
 
 
-def _turned(y: np.ndarray, faces: np.ndarray, flat_edges: np.ndarray) -> np.ndarray:
-    """(m, 3, 3) the flat edges of every face turned rigidly onto its triangle in ``y`` (best fit, same side up)."""
+def _turned(y: np.ndarray, faces: np.ndarray, flat_edges: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """(m, 3, 3) the flat edges of every face turned rigidly onto its triangle in ``y``.
+
+    The best rotation (a 3x2 SVD), with the flat triangle's face side toward
+    ``up`` ((m, 3), the input's normals): a face that the moved surface has
+    folded over is asked to unfold.
+    """
     corners = y[faces]
     edges = np.roll(corners, -1, axis=1) - corners
     u, _, vt = np.linalg.svd(np.einsum("fki,fkj->fij", edges, flat_edges), full_matrices=False)
     frame = u @ vt
-    normal = np.cross(edges[:, 0], edges[:, 1])
-    mirrored = np.einsum("fi,fi->f", np.cross(frame[:, :, 0], frame[:, :, 1]), normal) < 0
+    mirrored = np.einsum("fi,fi->f", np.cross(frame[:, :, 0], frame[:, :, 1]), up) < 0
     u[mirrored, :, 1] *= -1.0
     return np.einsum("fij,fkj->fki", u @ vt, flat_edges)
 

@@ -39,6 +39,7 @@ def test_the_provisional_patches_flatten_better_and_the_surface_stays_within_the
     assert 0.5 * SHORT.max_displacement < dev.max_displacement <= SHORT.max_displacement * (1 + 1e-9)
     assert 0.0 < dev.hausdorff <= dev.max_displacement * (1 + 1e-9)
     assert dev.vertices.shape == mesh.vertices.shape and not dev.vertices.flags.writeable
+    assert dev.flipped_faces == 0
 
 
 def test_a_looser_cap_moves_further_and_flattens_better(bumpy_developed) -> None:
