@@ -134,8 +134,7 @@ def develop(
     topo = build_topology(x0, faces)
     mass = np.bincount(faces.ravel(), np.repeat(topo.areas / 3.0, 3), len(x0))
     up = topo.normals
-    x, rms_before, done = x0, 0.0, 0
-    fit = unit = np.zeros(len(x0))
+    x, fit, unit, rms_before = x0, None, None, 0.0
     for round_ in range(params.rounds):
         progress("segment", 0.1 + 0.3 * round_ / params.rounds, f"developable: round {round_ + 1}/{params.rounds}")
         flat_edges, rms = _flat_edges(topo, labels, segment_params)
@@ -143,22 +142,10 @@ def develop(
         weight /= weight.sum()
         if round_ == 0:
             rms_before = rms
-            e0 = _gap_energy(x0, faces, _turned(x0, faces, flat_edges, up), weight)
-            unit = e0 / (mass.sum() * r * r) * mass  # fidelity weight 1: every vertex moved by r costs e0
+            # fidelity weight 1: every vertex moved by r costs as much as the input's misfit
+            unit = _gap_energy(x0, faces, _turned(x0, faces, flat_edges, up), weight) / (mass.sum() * r * r) * mass
             fit = params.fidelity_weight * unit
-        laplacian = _laplacian(faces, weight, len(x0))
-        solve = factorized((laplacian + diags(fit)).tocsc())
-        for _ in range(steps):
-            cancel.check()
-            rhs = _divergence(faces, weight, _turned(x, faces, flat_edges, up), len(x0)) + fit[:, None] * x0
-            y = np.column_stack([solve(rhs[:, k]) for k in range(3)])
-            over = np.linalg.norm(y - x0, axis=1) > r
-            if over.any():
-                # a vertex past the cap is held closer from now on, so the surface bends back smoothly
-                fit[over] = np.maximum(4.0 * fit[over], unit[over])
-                solve = factorized((laplacian + diags(fit)).tocsc())
-            x = _clip(x0, y, r)
-            done += 1
+        x = _fit_steps(x0, x, faces, _Fit(flat_edges, weight, up, fit, unit, r), steps, cancel)
         topo = build_topology(x, faces)
     moved = np.linalg.norm(x - x0, axis=1)
     return Developed(
@@ -169,9 +156,44 @@ def develop(
         mean_displacement=float(mass @ moved) / float(mass.sum()) / diag,
         rms_before=rms_before,
         rms_after=_flat_edges(topo, labels, segment_params)[1],
-        steps=done,
+        steps=steps * params.rounds,
         flipped_faces=int((np.einsum("ij,ij->i", _face_cross(x0, faces), _face_cross(x, faces)) < 0).sum()),
     )
+
+
+@dataclass(frozen=True)
+class _Fit:
+    """One round's fixed data: flat edges (m, 3, 2), edge weights (m, 3), input normals (m, 3), cap ``r``.
+
+    ``fit`` ((n,)) is each vertex's pull toward the input, raised in place
+    (never below ``unit``) where a solve went past the cap; it carries over
+    to the next round.
+    """
+
+    flat_edges: np.ndarray
+    weight: np.ndarray
+    up: np.ndarray
+    fit: np.ndarray
+    unit: np.ndarray
+    r: float
+
+
+def _fit_steps(x0: np.ndarray, x: np.ndarray, faces: np.ndarray, data: _Fit, steps: int, cancel: CancelToken) -> np.ndarray:
+    """``steps`` local/global steps from ``x`` ((n, 3)); the positions after them, each within ``r`` of ``x0``."""
+    n = len(x0)
+    laplacian = _laplacian(faces, data.weight, n)
+    solve = factorized((laplacian + diags(data.fit)).tocsc())
+    for _ in range(steps):
+        cancel.check()
+        rhs = _divergence(faces, data.weight, _turned(x, faces, data.flat_edges, data.up), n) + data.fit[:, None] * x0
+        y = np.column_stack([solve(rhs[:, k]) for k in range(3)])
+        over = np.linalg.norm(y - x0, axis=1) > data.r
+        if over.any():
+            # a vertex past the cap is held closer from now on, so the surface bends back smoothly
+            data.fit[over] = np.maximum(4.0 * data.fit[over], data.unit[over])
+            solve = factorized((laplacian + diags(data.fit)).tocsc())
+        x = _clip(x0, y, data.r)
+    return x
 
 
 def _flat_edges(topo: Topology, labels: np.ndarray, params: SegmentParams) -> tuple[np.ndarray, float]:
