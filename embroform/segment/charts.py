@@ -19,7 +19,7 @@ from .grow import (
     shortest_path,
     smooth_boundaries,
 )
-from .smooth import corner_angles, sharp_corners
+from .smooth import corner_angles, sharp_corners, sharpness
 from .topology import (
     Topology,
     boundary_chains,
@@ -34,6 +34,8 @@ _INVALID_RMS = 0.1
 _COARSE_REGION = 0.04
 _FAIR_GAIN = 0.03
 _MERGE_MARGIN = 0.98
+MEND_PASSES = 4
+"""Passes of :meth:`Segmenter._mend_outlines` per ``clean_passes``."""
 
 
 class Segmenter:
@@ -95,6 +97,7 @@ class Segmenter:
                     self._merge()
                 self._clean()
                 self._split_to_target()
+            self._mend_outlines()
         self.progress("segment", 1.0, f"done: {len(self._live())} charts, RMS {self._pooled_rms():.4f}")
         return self._compact()
 
@@ -204,18 +207,90 @@ class Segmenter:
         (the patch limit stopped the splitting), the squared error by
         ``fair_tolerance`` over the whole clean-up.
         """
-        topo = self.topo
-        angles = corner_angles(topo)
-        exempt = corner_vertices(topo, self.params.sharp_angle_deg)
-        limit = np.radians(self.params.min_angle_deg)
-        window = self.params.corner_window * np.sqrt(self.total_area)
+        judge = self._corner_judge()
         start = sum(self._score(f) for f in self.flats.values())
         target = self.params.max_rms_edge_error**2 * self.total_area
         budget = target if start <= target else start * (1.0 + self.params.fair_tolerance)
         for _ in range(self.params.clean_passes):
             self.cancel.check()
-            if not self._adopt(sharp_corners(topo, self.labels, angles, limit, exempt, window), budget):
+            if not self._adopt(sharp_corners(self.topo, self.labels, *judge), budget):
                 return
+
+    def _corner_judge(self) -> tuple[np.ndarray, float, np.ndarray, float]:
+        """``(angles, limit, exempt, window)``: how :func:`~.smooth.sharp_corners` judges this mesh's corners."""
+        return (
+            corner_angles(self.topo),
+            np.radians(self.params.min_angle_deg),
+            corner_vertices(self.topo, self.params.sharp_angle_deg),
+            self.params.corner_window * np.sqrt(self.total_area),
+        )
+
+    def _mend_outlines(self) -> None:
+        """Remove the sharp corners that the charts' flattened outlines still have, one corner at a time.
+
+        As :meth:`_clean`, but judged on the flattened outline too (where a
+        slit flattens sharper than its 3D angle), each corner adopted on its
+        own (:meth:`_adopt`), corners whose mending lowers the error first,
+        and passes that alternate between filling slits and opening them.
+        The error bound is the target for the flattening the flatten stage
+        makes (finer than the segmentation's own), so the squared error may
+        grow to the target times the ratio of the two.
+        """
+        judge = self._corner_judge()
+        start = sum(self._score(f) for f in self.flats.values())
+        budget = self.params.max_rms_edge_error**2 * self.total_area * start / max(self._final_score(), 1e-300)
+        idle = 0
+        for k in range(MEND_PASSES * self.params.clean_passes):
+            self.cancel.check()
+            new = sharp_corners(self.topo, self.labels, *judge, self.flats, widen=bool(k % 2))
+            kept = False
+            for cap in (None, budget):
+                if cap is not None and cap <= sum(self._score(f) for f in self.flats.values()):
+                    break  # no room for error to grow: the first sweep took all there is
+                for faces in self._moves(new):
+                    kept = self._mend(faces, new[faces], cap, judge) or kept
+            idle = 0 if kept else idle + 1
+            if idle == 2:  # neither filling nor opening mends anything more
+                return
+
+    def _mend(self, faces: np.ndarray, to: np.ndarray, cap: float | None, judge: tuple) -> bool:
+        """Move ``faces`` to charts ``to`` if :meth:`_adopt` takes it and the charts it touches get less sharp.
+
+        ``cap`` is the error budget (None: the error may not grow); ``judge``
+        is :meth:`_corner_judge`.
+        """
+        charts = set(self.labels[faces].tolist()) | set(to.tolist())
+        old_labels, old_flats = self.labels, {c: self.flats[c] for c in charts}
+        before = sharpness(self.topo, old_labels, *judge, self.flats, charts)
+        trial = old_labels.copy()
+        trial[faces] = to
+        now = sum(self._score(f) for f in self.flats.values())
+        if not self._adopt(trial, now if cap is None else max(now, cap)):
+            return False
+        if sharpness(self.topo, self.labels, *judge, self.flats, charts) < before:
+            return True
+        self.labels = old_labels
+        self.flats.update(old_flats)
+        return False
+
+    def _final_score(self) -> float:
+        """Pooled squared error (area times RMS squared) of the charts flattened as the flatten stage does."""
+        from ..params import FlattenParams
+
+        fp = FlattenParams()
+        return sum(self._score(flatten_faces(self.topo, f.faces, r, fp.arap_iterations, fp.polish_iterations)) for r, f in self.flats.items())
+
+    def _moves(self, new: np.ndarray) -> list[np.ndarray]:
+        """The changes of the relabelling ``new``, one per sharp corner: groups of changed faces that share vertices."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        moved = np.flatnonzero(new != self.labels)
+        if len(moved) == 0:
+            return []
+        incidence = coo_matrix((np.ones(3 * len(moved)), (np.repeat(np.arange(len(moved)), 3), self.topo.faces[moved].reshape(-1))))
+        n, group = connected_components(incidence @ incidence.T, directed=False)
+        return [moved[group == g] for g in range(n)]
 
     def _adopt(self, new: np.ndarray, budget: float) -> bool:
         """Take as much of the relabelling ``new`` as keeps every chart a disk within the error bound.

@@ -6,7 +6,9 @@ which the caller (:class:`embroform.segment.charts.Segmenter`) does.
 
 :func:`sharp_corners` moves the faces at the tip of a spike, or at the
 bottom of a slit, of a chart's boundary: where the chart's boundary turns
-more sharply than a limit within a window of its length.
+more sharply than a limit within a window of its length, judged on the
+geodesic turning or also on the chart's flattened outline;
+:func:`sharpness` measures how sharp given charts' corners are.
 """
 
 from __future__ import annotations
@@ -28,17 +30,33 @@ def corner_angles(topo: Topology) -> np.ndarray:
     return out
 
 
-def sharp_corners(topo: Topology, labels: np.ndarray, angles: np.ndarray, limit: float, exempt: np.ndarray, window: float) -> np.ndarray:
+def sharp_corners(
+    topo: Topology,
+    labels: np.ndarray,
+    angles: np.ndarray,
+    limit: float,
+    exempt: np.ndarray,
+    window: float,
+    flats: dict | None = None,
+    widen: bool = False,
+) -> np.ndarray:
     """Relabelling that removes the chart corners sharper than ``limit``.
 
     Along each chart's boundary loop, the chart turns by ``pi - a`` at a
     vertex where its face angles sum to ``a`` (the geodesic turning, which
-    the near-isometric flattening about keeps). Where the turning summed
-    over ``window`` of boundary length exceeds ``pi - limit``, the loop has a
+    a near-isometric flattening about keeps). Where a chart's flattening is
+    given, the turning of its flattened outline counts too, wherever it is
+    the sharper of the two: the flattening opens a slit or narrows a spike
+    beyond its 3D angle (a slit's bottom stretches, its sides do not), and
+    the outline is what is cut and laced. Where the turning summed over
+    ``window`` of boundary length exceeds ``pi - limit``, the loop has a
     spike (a tip sharper than ``limit``): the chart's faces at the tip go to
     the other chart across their edges (:func:`give_away`). Where it falls
     below ``-(pi - limit)``, the loop has a slit: the other charts' faces at
-    its bottom go to the chart.
+    its bottom go to the chart, or, with ``widen``, the chart's faces there
+    that border another chart go to it (the slit's bottom opens to a
+    blunter angle; filling it would take the curvature it relieves into the
+    chart).
 
     Parameters
     ----------
@@ -53,6 +71,11 @@ def sharp_corners(topo: Topology, labels: np.ndarray, angles: np.ndarray, limit:
     window : float
         Boundary length over which the turning is summed, mesh units
         (0: each vertex alone).
+    flats : dict of int to FlatPatch, optional
+        Flattenings of charts at true scale; one counts only while its faces
+        are the chart's.
+    widen : bool
+        Open slits instead of filling them.
 
     Returns
     -------
@@ -60,27 +83,16 @@ def sharp_corners(topo: Topology, labels: np.ndarray, angles: np.ndarray, limit:
         New labels (slits are closed before spikes are given away; a face at
         both keeps the slit's choice).
     """
-    from ..flatten import run_tips, window_sums
-    from .topology import chart_shape
+    from ..flatten import run_tips
 
     n = len(topo.vertices)
-    flat = topo.faces.reshape(-1)
-    width = int(labels.max()) + 1
-    uniq, inv = np.unique(flat * width + np.repeat(labels, 3), return_inverse=True)
-    own = np.bincount(inv, weights=angles.reshape(-1))
-    order = np.argsort(flat, kind="stable")
-    starts = np.searchsorted(flat[order], np.arange(n + 1))
+    flat_faces = topo.faces.reshape(-1)
+    order = np.argsort(flat_faces, kind="stable")
+    starts = np.searchsorted(flat_faces[order], np.arange(n + 1))
     spikes = np.zeros(len(labels), dtype=bool)
     out = labels.copy()
     closing = np.zeros(len(labels), dtype=bool)
-    for r in np.unique(labels).tolist():
-        shape = chart_shape(topo, labels == r)
-        if not shape.is_disk:
-            continue
-        loop = shape.loops[0]
-        turn = np.pi - own[np.searchsorted(uniq, loop * width + r)]
-        seg = np.linalg.norm(topo.vertices[np.roll(loop, -1)] - topo.vertices[loop], axis=1)
-        total = window_sums(turn, seg, window)
+    for r, loop, total in _loop_turnings(topo, labels, angles, window, flats or {}):
         sign = np.where(np.abs(total) > np.pi - limit, np.sign(total), 0.0)
         for tip in run_tips(sign, np.abs(total)):
             v = int(loop[tip])
@@ -89,6 +101,9 @@ def sharp_corners(topo: Topology, labels: np.ndarray, angles: np.ndarray, limit:
             at_v = order[starts[v] : starts[v + 1]] // 3
             if sign[tip] > 0:
                 spikes[at_v[labels[at_v] == r]] = True
+            elif widen:
+                own_v = at_v[labels[at_v] == r]
+                spikes[own_v[(labels[topo.neighbors[own_v]] != r).any(axis=1)]] = True
             else:
                 others = at_v[labels[at_v] != r]
                 out[others] = r
@@ -96,6 +111,62 @@ def sharp_corners(topo: Topology, labels: np.ndarray, angles: np.ndarray, limit:
     given = give_away(topo, labels, spikes & ~closing)
     out[~closing] = given[~closing]
     return out
+
+
+def sharpness(
+    topo: Topology, labels: np.ndarray, angles: np.ndarray, limit: float, exempt: np.ndarray, window: float, flats: dict, charts
+) -> tuple[int, float]:
+    """How sharp the given charts' corners are, as :func:`sharp_corners` judges them.
+
+    Returns
+    -------
+    count : int
+        Corners sharper than ``limit`` that are not at ``exempt`` vertices.
+    excess : float
+        Their turning beyond ``pi - limit`` summed over those vertices, radians.
+    """
+    from ..flatten import run_tips
+
+    count, excess = 0, 0.0
+    for _, loop, total in _loop_turnings(topo, labels, angles, window, flats, charts):
+        over = np.where(exempt[loop], 0.0, np.maximum(np.abs(total) - (np.pi - limit), 0.0))
+        count += len(run_tips(np.sign(total) * (over > 0), over))
+        excess += float(over.sum())
+    return count, excess
+
+
+def _loop_turnings(topo: Topology, labels: np.ndarray, angles: np.ndarray, window: float, flats: dict, charts=None):
+    """Yield ``(chart, loop, turning)`` for every disk chart (or those in ``charts``): its boundary loop and the windowed turning there.
+
+    The turning is the geodesic one (``pi`` less the chart's face angles at
+    each loop vertex), or the flattened outline's where the chart has a
+    current flattening in ``flats`` and that turns more sharply, each summed
+    over ``window`` of boundary length (:func:`embroform.flatten.window_sums`).
+    """
+    from ..flatten import window_sums, windowed_turning
+    from .topology import chart_shape
+
+    width = int(labels.max()) + 1
+    uniq, inv = np.unique(topo.faces.reshape(-1) * width + np.repeat(labels, 3), return_inverse=True)
+    own = np.bincount(inv, weights=angles.reshape(-1))
+    for r in np.unique(labels).tolist() if charts is None else sorted(charts):
+        mask = labels == r
+        flat = flats.get(r)
+        current = flat is not None and len(flat.faces) == int(mask.sum()) and bool(mask[flat.faces].all())
+        if current:
+            loop = flat.vertices[flat.boundary]
+        else:
+            shape = chart_shape(topo, mask)
+            if not shape.is_disk:
+                continue
+            loop = shape.loops[0]
+        turn = np.pi - own[np.searchsorted(uniq, loop * width + r)]
+        seg = np.linalg.norm(topo.vertices[np.roll(loop, -1)] - topo.vertices[loop], axis=1)
+        total = window_sums(turn, seg, window)
+        if current:
+            planar = windowed_turning(flat.uv[flat.boundary], window)
+            total = np.where(np.abs(planar) > np.abs(total), planar, total)
+        yield r, loop, total
 
 
 def give_away(topo: Topology, labels: np.ndarray, faces: np.ndarray) -> np.ndarray:

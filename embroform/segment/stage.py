@@ -29,6 +29,9 @@ Sheffer 2005) driven by the flattening error itself:
    ``corner_window`` of boundary (one- and two-triangle spikes, slits) give
    their faces to the neighbouring chart where the disk shape and the error
    bound allow (:mod:`embroform.segment.smooth`); 3D corners keep theirs.
+8. Mending: the corners still sharp on the charts' flattened outlines are
+   mended one at a time, each kept only if the charts it touches come out
+   less sharp (:meth:`.charts.Segmenter._mend_outlines`).
 
 A mesh with more than ``coarse_above`` faces is segmented this way on a copy
 simplified to ``coarse_faces`` faces, and the labels are carried back to the

@@ -8,7 +8,7 @@ from embroform.params import SegmentParams
 from embroform.progress import NEVER, no_progress
 from embroform.segment.charts import Segmenter
 from embroform.segment.grow import DualGraph
-from embroform.segment.smooth import corner_angles, sharp_corners
+from embroform.segment.smooth import corner_angles, sharp_corners, sharpness
 from embroform.segment.topology import build_topology, chart_shape
 
 from .helpers import assert_all_disks, perturbed, primitive
@@ -119,5 +119,66 @@ def test_clean_up_leaves_disks_within_the_bound():
     seg = _segmenter(mesh)
     budget = max(seg.params.max_rms_edge_error, seg._pooled_rms()) ** 2 * seg.total_area * (1 + seg.params.fair_tolerance)
     seg._clean()
+    assert_all_disks(mesh, seg._compact())
+    assert sum(seg._score(f) for f in seg.flats.values()) <= budget * (1 + 1e-9)
+
+
+def _flat_with_spike(topo, labels, chart: int):
+    """Chart ``chart`` flattened, with one boundary vertex pushed far out: a spike only on the flattened outline."""
+    import dataclasses
+
+    from embroform.flatten import flatten_faces
+
+    flat = flatten_faces(topo, np.flatnonzero(labels == chart), chart, 10, 5)
+    loop = flat.boundary
+    k = len(loop) // 2
+    a, b = flat.uv[loop[k - 1]], flat.uv[loop[k + 1]]
+    t = (b - a) / np.linalg.norm(b - a)
+    uv = flat.uv.copy()
+    uv[loop[k]] += 5.0 * np.linalg.norm(b - a) * np.array([t[1], -t[0]])  # outward of a counter-clockwise loop
+    return dataclasses.replace(flat, uv=uv), int(flat.vertices[loop[k]])
+
+
+def test_a_corner_sharp_only_on_the_flattened_outline_is_found():
+    _, topo, labels = _hemispheres()
+    angles = corner_angles(topo)
+    none = np.zeros(len(topo.vertices), bool)
+    spiky, tip = _flat_with_spike(topo, labels, 0)
+    assert np.array_equal(sharp_corners(topo, labels, angles, LIMIT, none, 0.0), labels), "not sharp in 3D"
+    out = sharp_corners(topo, labels, angles, LIMIT, none, 0.0, {0: spiky})
+    at_tip = (topo.faces == tip).any(axis=1)
+    assert (out[at_tip] == 1).sum() > (labels[at_tip] == 1).sum(), "faces at the tip go to the other chart"
+    assert np.array_equal(out[~at_tip], labels[~at_tip])
+    stale = {0: spiky}
+    other = labels.copy()
+    other[np.flatnonzero(labels == 0)[0]] = 1  # chart 0 no longer has the flattened faces
+    assert np.array_equal(sharp_corners(topo, other, angles, LIMIT, none, 0.0, stale), sharp_corners(topo, other, angles, LIMIT, none, 0.0))
+
+
+def test_sharpness_counts_the_sharp_corners_of_the_given_charts():
+    _, topo, labels = _hemispheres()
+    angles = corner_angles(topo)
+    none = np.zeros(len(topo.vertices), bool)
+    assert sharpness(topo, labels, angles, LIMIT, none, 0.0, {}, {0, 1}) == (0, 0.0)
+    spiky, tip = _flat_with_spike(topo, labels, 0)
+    count, excess = sharpness(topo, labels, angles, LIMIT, none, 0.0, {0: spiky}, {0})
+    assert count == 1 and excess > 0
+    assert sharpness(topo, labels, angles, LIMIT, none, 0.0, {0: spiky}, {1}) == (0, 0.0)
+    exempt = none.copy()
+    exempt[tip] = True
+    assert sharpness(topo, labels, angles, LIMIT, exempt, 0.0, {0: spiky}, {0}) == (0, 0.0)
+
+
+def test_mending_outlines_leaves_fewer_sharp_corners_and_disks_within_the_bound():
+    mesh = perturbed(primitive("capsule", count=(12, 12)), 0.3, seed=5)
+    seg = _segmenter(mesh)
+    p = seg.params
+    judge = seg._corner_judge()
+    before = sharpness(seg.topo, seg.labels, *judge, seg.flats, seg._live())
+    start = sum(seg._score(f) for f in seg.flats.values())
+    budget = max(start, p.max_rms_edge_error**2 * seg.total_area * start / seg._final_score())
+    assert before[0] > 0, "the case has sharp corners to mend"
+    seg._mend_outlines()
+    assert sharpness(seg.topo, seg.labels, *judge, seg.flats, seg._live())[0] < before[0]
     assert_all_disks(mesh, seg._compact())
     assert sum(seg._score(f) for f in seg.flats.values()) <= budget * (1 + 1e-9)
