@@ -240,6 +240,7 @@ class Segmenter:
         start = sum(self._score(f) for f in self.flats.values())
         budget = self.params.max_rms_edge_error**2 * self.total_area * start / max(self._final_score(), 1e-300)
         idle = 0
+        refused: dict[tuple, tuple] = {}  # a move refused while its charts stay as they were is not tried again
         for k in range(MEND_PASSES * self.params.clean_passes):
             self.cancel.check()
             new = sharp_corners(self.topo, self.labels, *judge, self.flats, widen=bool(k % 2))
@@ -248,7 +249,15 @@ class Segmenter:
                 if cap is not None and cap <= sum(self._score(f) for f in self.flats.values()):
                     break  # no room for error to grow: the first sweep took all there is
                 for faces in self._moves(new):
-                    kept = self._mend(faces, new[faces], cap, judge) or kept
+                    key = (faces.tobytes(), new[faces].tobytes(), cap is None)
+                    charts = sorted(set(self.labels[faces].tolist()) | set(new[faces].tolist()))
+                    sizes = tuple(len(self.flats[c].faces) for c in charts)
+                    if refused.get(key) == sizes:
+                        continue
+                    if self._mend(faces, new[faces], cap, judge):
+                        kept = True
+                    else:
+                        refused[key] = sizes
             idle = 0 if kept else idle + 1
             if idle == 2:  # neither filling nor opening mends anything more
                 return
