@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from embroform.flatten import flatten
+from embroform.flatten import flatten, outline_totals, outlines
 from embroform.graph import build_graph
 from embroform.mesh import load_mesh
 from embroform.params import Params
@@ -30,3 +30,7 @@ def test_spot_at_default_settings(mesh_path):
     assert flat.max_edge_error < 0.35, "seams run through the tips (horns, ears, muzzle)"
     graph = build_graph(mesh, seg)
     assert len(graph.boundaries) >= seg.n_patches - 1
+    # at the 121.7 mm the layout gave spot before its outlines were mended (5 spikes then)
+    scale = 121.7 / float(np.ptp(mesh.vertices, axis=0).max())
+    _, spikes, _ = outline_totals(outlines(mesh, flat, scale, params.flatten, params.segment.sharp_angle_deg), flat)
+    assert spikes <= 3, "the corners still sharp on the flattened outlines are mended"
