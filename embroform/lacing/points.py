@@ -800,7 +800,7 @@ def _nearest_holding(
             c_arc = np.concatenate([arc, taken_arc[near]])
             c_xy = np.vstack([pos, taken[near]])
             c_tan = np.vstack([[_tangent(cm, e, t) for e, t, _ in cand.copies], taken_tan[near].reshape(-1, 2)])
-            if holds_tie_in(seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing)[2][: len(pos)], tp).all():
+            if holds_tie_in(seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing, open_ends=False)[2][: len(pos)], tp).all():
                 return cand
     return None
 

@@ -22,7 +22,7 @@ so both stitch points lie just outside the tunnel's own skirt box (the point
 under the tunnel is a polyline vertex that is not a stitch point). Both must
 also lie in the opening, ``OPENING_MARGIN_MM`` outside the cut: where the
 contour curves toward the string they move further along and out across the
-tunnel (:func:`_pass_ends`).
+tunnel (:func:`embroform.lacing.passes.pass_ends`).
 
 Each connection from one tunnel's exit to the next one's entry is first
 routed through the *tight* opening (:class:`embroform.lacing.opening.OpeningPaths`
@@ -81,6 +81,7 @@ from ..results import freeze
 from ..tunnel import TunnelGeometry
 from .areas import LacingAreas
 from .opening import SIMPLIFY_MM, OpeningPaths
+from .passes import FACE_CLEARANCE_MM, OPENING_MARGIN_MM, Boxes, clearance_outside, pass_ends
 from .points import MergeSets, seam_closure
 
 VERTEX_PASS_END = 0
@@ -210,50 +211,11 @@ class Route:
 # ------------------------------------------------------------------ geometry
 
 
-class _Boxes:
-    """Oriented tunnel boxes for fast point and segment tests."""
-
-    def __init__(self, centre: np.ndarray, along: np.ndarray, across: np.ndarray, lim: np.ndarray) -> None:
-        self.c, self.a, self.n, self.lim = centre, along, across, lim
-
-    def local(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d = q[None, :] - self.c
-        return np.einsum("ij,ij->i", d, self.a), np.einsum("ij,ij->i", d, self.n)
-
-    def contains(self, q: np.ndarray, eps: float = 1e-9) -> np.ndarray:
-        u, w = self.local(q)
-        lim = self.lim
-        return (u > lim[:, 0] + eps) & (u < lim[:, 1] - eps) & (w > lim[:, 2] + eps) & (w < lim[:, 3] - eps)
-
-    def hits(self, p: np.ndarray, q: np.ndarray, eps: float = 1e-7) -> np.ndarray:
-        """(t,) bool: does segment p-q pass through the open interior of each box."""
-        u0, w0 = self.local(p)
-        u1, w1 = self.local(q)
-        t0 = np.zeros(len(self.c))
-        t1 = np.ones(len(self.c))
-        for s0, s1, lo, hi in ((u0, u1, self.lim[:, 0], self.lim[:, 1]), (w0, w1, self.lim[:, 2], self.lim[:, 3])):
-            d = s1 - s0
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ta = (lo + eps - s0) / d
-                tb = (hi - eps - s0) / d
-            lo_t = np.where(d > 0, ta, np.where(d < 0, tb, -np.inf))
-            hi_t = np.where(d > 0, tb, np.where(d < 0, ta, np.inf))
-            inside = (s0 > lo + eps) & (s0 < hi - eps)
-            lo_t = np.where((d == 0) & ~inside, np.inf, lo_t)
-            t0 = np.maximum(t0, lo_t)
-            t1 = np.minimum(t1, hi_t)
-        return t1 - t0 > 1e-9
-
-    def corners(self, i: int, grow: float) -> np.ndarray:
-        lo_u, hi_u, lo_w, hi_w = self.lim[i] + np.array([-grow, grow, -grow, grow])
-        return np.array([self.c[i] + u * self.a[i] + w * self.n[i] for u, w in ((lo_u, lo_w), (hi_u, lo_w), (hi_u, hi_w), (lo_u, hi_w))])
-
-
 def _shortest_around(
     p: np.ndarray,
     q: np.ndarray,
-    foot: _Boxes,
-    skirt: _Boxes,
+    foot: Boxes,
+    skirt: Boxes,
     cancel: CancelToken,
     own: tuple[int, ...] = (),
     usable=None,
@@ -370,7 +332,6 @@ def route(
     -------
     Route
     """
-    import shapely
     from shapely.geometry import Point, Polygon
     from shapely.prepared import prep
 
@@ -379,8 +340,8 @@ def route(
     half, reach = geo.half_length_mm, geo.reach_mm
     # the seats, read once (MergeSets.tunnel_normal is derived on every access)
     t_xy, t_along, t_across = ms.tunnel_xy, ms.tunnel_tangent, ms.tunnel_normal
-    foot = _Boxes(t_xy, t_along, t_across, np.tile(geo.box(), (t, 1)))
-    skirt = _Boxes(t_xy, t_along, t_across, np.tile(geo.skirt_box, (t, 1)))
+    foot = Boxes(t_xy, t_along, t_across, np.tile(geo.box(), (t, 1)))
+    skirt = Boxes(t_xy, t_along, t_across, np.tile(geo.skirt_box, (t, 1)))
     patch = Polygon(np.asarray(layout.contour_mm))
     if not patch.is_valid:
         patch = patch.buffer(0)
@@ -389,13 +350,8 @@ def route(
     def off_patch(c: np.ndarray) -> bool:
         return not patch_p.contains(Point(*c))
 
-    edge = patch.boundary
-
-    def clearance(q: np.ndarray) -> np.ndarray:
-        """(k,) float64: signed distance of points (k, 2) outside the cut, mm."""
-        dist = shapely.distance(edge, shapely.points(q))
-        return np.where(shapely.contains_xy(patch, q[:, 0], q[:, 1]), -dist, dist)
-
+    contour = np.asarray(layout.contour_mm, dtype=np.float64)
+    clearance = clearance_outside(contour, np.roll(contour, -1, axis=0), patch)
 
     # visits in lacing order
     visits: list[tuple[int, int, int]] = []  # (point, sign, area)
@@ -413,7 +369,7 @@ def route(
     for p, sgn, _ in visits:
         cancel.check()
         line = t_xy[p] + t_across[p] * geo.pass_offset_mm
-        ends = _pass_ends(
+        ends = pass_ends(
             line, sgn * t_along[p], t_across[p], reach, half, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, p, clearance
         )
         if ends is None:
@@ -825,77 +781,6 @@ def _path_crosses(path: list[np.ndarray], segs: list[tuple[np.ndarray, np.ndarra
     return any(segments_cross(p, q, a, b).any() for p, q in zip(path[:-1], path[1:], strict=True))
 
 
-PASS_TILTS_DEG = (0.0, 5.0, -5.0, 10.0, -10.0, 15.0, -15.0, 20.0, -20.0)
-"""Tilts of the string's line through a tunnel tried when a stitch would fall in a neighbour's skirt box."""
-
-PASS_LIFTS_MM = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
-"""How far an entry or exit stitch may move out into the opening, across the tunnel, where the
-contour curves toward the string (a concave stretch)."""
-
-OPENING_MARGIN_MM = 0.5
-"""Every entry and exit stitch sits at least this far outside the cut contour, in the opening."""
-
-FACE_CLEARANCE_MM = 0.25
-"""The string enters a tunnel through its end at least this far from the tunnel's outer edge."""
-
-
-def _pass_ends(
-    line: np.ndarray,
-    d: np.ndarray,
-    out: np.ndarray,
-    reach: float,
-    half: float,
-    face_room: float,
-    skirt: _Boxes,
-    foot: _Boxes,
-    own: int,
-    clearance,
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """Entry and exit stitch points of a pass, outside every skirt box and in the opening (None if none).
-
-    The string runs through the tunnel on ``line`` (the point under it) in
-    direction ``d``; ``out`` points across, into the opening. Each end sits
-    ``reach`` beyond the point under the tunnel, and may move further along
-    (up to 8 mm) and out into the opening (``PASS_LIFTS_MM``, as long as
-    the string still enters through the tunnel's end, ``face_room`` mm of
-    lift at the end face, ``half`` from the centre); the whole pass may tilt
-    a little (``PASS_TILTS_DEG``). An end must lie in no skirt box, its float
-    to the tunnel must cross no other tunnel's footprint, and it must lie
-    ``OPENING_MARGIN_MM`` outside the cut (``clearance`` maps (k, 2) points
-    to their signed distance outside it). Where no pass has both ends that
-    far out, the pass whose nearer end is farthest out is taken.
-    """
-    far = reach + 8.0 + max(PASS_LIFTS_MM) + 2.0 * float(np.abs(skirt.lim).max())
-    near = np.flatnonzero(np.hypot(*(foot.c - line).T) <= far)
-    foot, skirt = (_Boxes(b.c[near], b.a[near], b.n[near], b.lim[near]) for b in (foot, skirt))
-    others = near != own
-    steps = [(e, lift) for e in np.arange(0.0, 8.01, 0.4) for lift in PASS_LIFTS_MM if lift * half <= face_room * (reach + e)]
-    steps.sort(key=lambda s: s[0] + s[1])
-    best, best_clear = None, -np.inf
-    for tilt in np.radians(PASS_TILTS_DEG):
-        c, s = np.cos(tilt), np.sin(tilt)
-        dd = np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
-        nn = np.array([c * out[0] - s * out[1], s * out[0] + c * out[1]])
-        ends, worst = [], np.inf
-        for sign in (-1.0, 1.0):
-            q = np.array([line + sign * dd * (reach + e) + nn * lift for e, lift in steps])
-            clear = clearance(q)
-            good = np.flatnonzero(clear >= OPENING_MARGIN_MM)
-            rest = np.setdiff1d(np.arange(len(q)), good)
-            for k in [*good.tolist(), *rest[np.argsort(-clear[rest], kind="stable")].tolist()]:
-                if not skirt.contains(q[k]).any() and not (foot.hits(line, q[k]) & others).any():
-                    ends.append(q[k])
-                    worst = min(worst, float(clear[k]))
-                    break
-        if len(ends) < 2:
-            continue
-        if worst >= OPENING_MARGIN_MM:
-            return ends[0], ends[1]
-        if worst > best_clear:
-            best, best_clear = (ends[0], ends[1]), worst
-    return best
-
-
 GRAZE_MM = 0.1
 """A leg passing this close to another connection's bend bends there too (the files' grid is 0.1 mm)."""
 
@@ -929,7 +814,7 @@ def _share_grazed_bends(passes, pieces: list[list[np.ndarray]]) -> list[list[np.
     return out
 
 
-def _escaped(a, b, ways, foot: _Boxes, own: tuple[int, ...], in_skirt, cancel: CancelToken) -> list[np.ndarray] | None:
+def _escaped(a, b, ways, foot: Boxes, own: tuple[int, ...], in_skirt, cancel: CancelToken) -> list[np.ndarray] | None:
     """Bends of a connection whose ends no path through the opening reaches: out into the opening beside each end.
 
     Each end steps straight to the nearest point of the opening (of the
@@ -953,7 +838,7 @@ def _escaped(a, b, ways, foot: _Boxes, own: tuple[int, ...], in_skirt, cancel: C
 
 
 def _around_all(
-    path: list[np.ndarray], foot: _Boxes, skirt: _Boxes, cancel: CancelToken, own: tuple[int, ...], usable=None
+    path: list[np.ndarray], foot: Boxes, skirt: Boxes, cancel: CancelToken, own: tuple[int, ...], usable=None
 ) -> list[np.ndarray] | None:
     """Route every leg of a path around the tunnel footprints (None if a leg cannot be).
 
@@ -968,7 +853,7 @@ def _around_all(
     return out
 
 
-def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Point) -> list[np.ndarray] | str:
+def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: Boxes, Point) -> list[np.ndarray] | str:
     """The connection detoured beyond the scanned lacing it crosses, away from the patch.
 
     "Away from the patch" is the side of the connection facing away from
@@ -1023,7 +908,7 @@ def _detour(path, segs, off: float, apex: np.ndarray, patch_p, skirt: _Boxes, Po
     return f"the detour still crosses after {DETOUR_ROUNDS} rounds"
 
 
-def _detour_point_fault(points: list[np.ndarray], patch_p, skirt: _Boxes, Point) -> str | None:
+def _detour_point_fault(points: list[np.ndarray], patch_p, skirt: Boxes, Point) -> str | None:
     """Why a detour's stitch points (each (2,) float64) cannot be used, or None if they all can.
 
     Every stitch point of a detour, including the corners added to route it
@@ -1037,7 +922,7 @@ def _detour_point_fault(points: list[np.ndarray], patch_p, skirt: _Boxes, Point)
     return None
 
 
-def _tunnel_overlaps(foot: _Boxes) -> int:
+def _tunnel_overlaps(foot: Boxes) -> int:
     """Pairs of tunnel footprints that overlap (tested by corner containment and edges)."""
     count = 0
     for i in range(len(foot.c)):
@@ -1047,8 +932,8 @@ def _tunnel_overlaps(foot: _Boxes) -> int:
             if j <= i:
                 continue
             cj = foot.corners(int(j), 0.0)
-            sub_i = _Boxes(foot.c[[i]], foot.a[[i]], foot.n[[i]], foot.lim[[i]])
-            sub_j = _Boxes(foot.c[[j]], foot.a[[j]], foot.n[[j]], foot.lim[[j]])
+            sub_i = Boxes(foot.c[[i]], foot.a[[i]], foot.n[[i]], foot.lim[[i]])
+            sub_j = Boxes(foot.c[[j]], foot.a[[j]], foot.n[[j]], foot.lim[[j]])
             hit = any(sub_i.contains(c)[0] for c in cj) or any(sub_j.contains(c)[0] for c in ci)
             if not hit:
                 hit = any(sub_j.hits(ci[k], ci[(k + 1) % 4])[0] for k in range(4))

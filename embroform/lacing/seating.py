@@ -36,6 +36,14 @@ least ``d_in`` wide then holds them ``shallow_tie_in_mm`` deep. One that
 holds nowhere keeps its best seat and its room says so
 (:func:`embroform.lacing.points.merge_points` then drops or moves its set).
 
+Last, every tunnel whose string has no entry or exit stitch in the opening
+(:func:`embroform.lacing.passes.pass_ends`, the route's own rule: beside a
+corner whose next side the tangent runs onto, or crowded by a neighbour whose
+skirt box covers the opening) looks again within ``FAR_SHIFT`` times
+``seat_shift_mm`` and its neighbours' slack for the nearest seat whose pass
+ends lie in it, or failing that further out than now; its tie-in must still
+hold (or keep its room) and no neighbour's pass ends may come nearer the sheet.
+
 The merge point itself (its contour edge, parameter and arc length) does not
 move; only where its tunnel is stitched does.
 """
@@ -45,6 +53,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..params import TunnelParams
+from .passes import (
+    FACE_CLEARANCE_MM,
+    OPENING_MARGIN_MM,
+    Boxes,
+    clearance_outside,
+    pass_ends,
+    signed_depth,
+)
 
 __all__ = ["holds_tie_in", "seat_tunnels", "tunnel_room"]
 
@@ -84,20 +100,6 @@ def _at_arc(xy: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
     a, b = xy[e], xy[(e + 1) % n]
     t = ((s - arc[e]) / np.maximum(arc[e + 1] - arc[e], 1e-12))[:, None]
     return a + t * (b - a)
-
-
-def _signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, polygon) -> np.ndarray:
-    """Distance of each point to the given segments, positive inside ``polygon``."""
-    import shapely
-
-    d = seg_b - seg_a
-    ll = np.maximum(np.einsum("ij,ij->i", d, d), 1e-24)
-    rel = points[:, None, :] - seg_a[None, :, :]
-    u = np.clip(np.einsum("pij,ij->pi", rel, d) / ll, 0.0, 1.0)
-    near = seg_a[None] + u[..., None] * d[None]
-    dist = np.linalg.norm(points[:, None, :] - near, axis=2).min(axis=1)
-    inside = shapely.contains_xy(polygon, points[:, 0], points[:, 1])
-    return np.where(inside, dist, -dist)
 
 
 def tunnel_room(
@@ -144,9 +146,9 @@ def _room(
     sa, sb = seg_a[keep], seg_b[keep]
     unit = geo.full_room_mm
     k = len(c)
-    din = np.minimum(_signed_depth(pin, sa, sb, poly) / geo.d_in_mm, 1.0).reshape(k, -1).min(axis=1)
+    din = np.minimum(signed_depth(pin, sa, sb, poly) / geo.d_in_mm, 1.0).reshape(k, -1).min(axis=1)
     dout = (
-        np.minimum(-_signed_depth(pout, sa, sb, poly) / geo.d_out_mm, 1.0).reshape(k, -1).min(axis=1)
+        np.minimum(-signed_depth(pout, sa, sb, poly) / geo.d_out_mm, 1.0).reshape(k, -1).min(axis=1)
     )
     return unit * np.minimum(din, dout)
 
@@ -211,6 +213,7 @@ def seat_tunnels(
     point_tangent: np.ndarray,
     tp: TunnelParams,
     keep_apart_mm: float | None = None,
+    open_ends: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where to stitch each merge point's tunnel.
 
@@ -229,6 +232,10 @@ def seat_tunnels(
         points' own spacing rule (``TunnelGeometry.spacing_mm``, 7 mm), so that
         each pass's end stitches stay out of the neighbouring tunnel's skirt
         box.
+    open_ends : bool
+        Move a tunnel whose pass has no entry and exit stitch in the opening
+        where one has (:func:`_open_the_ends`); False when only the rooms
+        are asked for.
 
     Returns
     -------
@@ -346,4 +353,69 @@ def seat_tunnels(
             best = int(np.argmax(score))
         centre[i], tangent[i], room[i] = cand_c[best], cand_t[best], r_all[best]
         offset[i] = cand_shift[best]
+    if not open_ends:
+        return centre, tangent, room
+    clearance = clearance_outside(seg_a, seg_b, poly)
+    for i in range(m):
+        if _ends_room(i, centre[i], tangent[i], centre, tangent, clearance, geo) >= OPENING_MARGIN_MM:
+            continue
+        lim_lo = min(FAR_SHIFT * tp.seat_shift_mm, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
+        lim_hi = min(FAR_SHIFT * tp.seat_shift_mm, max(0.0, gap(i, int(next_of[i])) - keep_apart))
+        c, t, sh, tu = frames(parc[i], grid(lim_lo, lim_hi, 0.5), coarse_turns, ptan[i])
+        k = _open_the_ends(i, c, t, np.abs(sh) + 0.01 * np.degrees(np.abs(tu)), centre, tangent, room[i], clearance, seg_a, seg_b, poly, tp)
+        if k is not None:
+            centre[i], tangent[i], room[i] = c[k], t[k], _room(c[k : k + 1], t[k : k + 1], seg_a, seg_b, poly, tp)[0]
+            offset[i] = sh[k]
     return centre, tangent, room
+
+
+def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent: np.ndarray, clearance, geo) -> float:
+    """How far outside the cut the nearer of tunnel ``i``'s pass ends lies with the tunnel at ``c`` along ``t``.
+
+    The ends are the route's (:func:`embroform.lacing.passes.pass_ends`),
+    among the other tunnels as seated in ``centre`` and ``tangent``;
+    -inf where no pass has both ends outside every skirt box.
+    """
+    cc, tt = centre.copy(), tangent.copy()
+    cc[i], tt[i] = c, t
+    nn = np.stack([tt[:, 1], -tt[:, 0]], axis=1)
+    foot = Boxes(cc, tt, nn, np.tile(geo.box(), (len(cc), 1)))
+    skirt = Boxes(cc, tt, nn, np.tile(geo.skirt_box, (len(cc), 1)))
+    line = cc[i] + nn[i] * geo.pass_offset_mm
+    ends = pass_ends(line, tt[i], nn[i], geo.reach_mm, geo.half_length_mm, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, i, clearance)
+    return -np.inf if ends is None else float(clearance(np.array(ends)).min())
+
+
+def _open_the_ends(i, c, t, cost, centre, tangent, room_now, clearance, seg_a, seg_b, poly, tp: TunnelParams) -> int | None:
+    """The candidate seat ``(c[k], t[k])`` that puts tunnel ``i``'s pass ends furthest into the opening, or None.
+
+    A tunnel beside a corner or a slit, crowded by a neighbour, can have
+    no entry or exit stitch outside the cut: the tangent runs onto the next
+    patch, or the neighbour's skirt box covers the opening. A candidate
+    counts only if its tie-in holds (or has no less room than now), its
+    footprint meets no other, and no neighbour's ends come nearer the sheet
+    than they are (or than ``OPENING_MARGIN_MM`` outside it). The first, by
+    ``cost`` (move and turn), whose ends lie ``OPENING_MARGIN_MM`` outside
+    the cut wins; where none does, the one whose nearer end lies furthest
+    out, if that is further out than now.
+    """
+    geo = tp.geometry
+    r = _room(c, t, seg_a, seg_b, poly, tp)
+    near = np.flatnonzero(np.linalg.norm(centre - centre[i], axis=1) < 4.0 * geo.spacing_mm)
+    near = near[near != i]
+    ok = holds_tie_in(r, tp) | (r >= room_now - 1e-9)
+    if len(near):
+        ok &= ~_footprints_meet(c, t, centre[near], tangent[near], tp)
+    keep = {j: min(OPENING_MARGIN_MM, _ends_room(j, centre[j], tangent[j], centre, tangent, clearance, geo)) for j in near.tolist()}
+    best, best_room = None, _ends_room(i, centre[i], tangent[i], centre, tangent, clearance, geo)
+    for k in np.flatnonzero(ok)[np.argsort(cost[ok], kind="stable")].tolist():
+        here = _ends_room(i, c[k], t[k], centre, tangent, clearance, geo)
+        if here <= best_room + 1e-6:
+            continue
+        moved_c, moved_t = centre.copy(), tangent.copy()
+        moved_c[i], moved_t[i] = c[k], t[k]
+        if all(_ends_room(j, centre[j], tangent[j], moved_c, moved_t, clearance, geo) >= lim - 1e-6 for j, lim in keep.items()):
+            best, best_room = k, here
+            if here >= OPENING_MARGIN_MM:
+                break
+    return best

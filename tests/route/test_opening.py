@@ -93,12 +93,13 @@ def test_a_connection_whose_ends_lie_on_the_sheet_steps_out_and_never_bends_on_i
     # both pass ends 0.7 mm and 1.5 mm inside the cut, on opposite faces: no path through the opening reaches them
     import shapely as shp
 
-    from embroform.lacing.route import _Boxes, _escaped
+    from embroform.lacing.passes import Boxes
+    from embroform.lacing.route import _escaped
 
     op = _paths()
     a, b = np.array([10.0, 19.3]), np.array([30.0, 1.5])
     assert op.path(a, b) is None
-    no_tunnels = _Boxes(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 4)))
+    no_tunnels = Boxes(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 4)))
     bends = _escaped(a, b, (op,), no_tunnels, (), lambda q: False, NEVER)
     assert bends is not None and len(bends) >= 2
     grown = SHEET.buffer(0.5)

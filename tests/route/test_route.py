@@ -10,9 +10,9 @@ from shapely.geometry import LineString, Point, Polygon
 
 from embroform.errors import Cancelled
 from embroform.lacing.areas import lacing_areas
+from embroform.lacing.passes import PASS_TILTS_DEG
 from embroform.lacing.points import merge_points
 from embroform.lacing.route import (
-    PASS_TILTS_DEG,
     VERTEX_DETOUR,
     VERTEX_TUNNEL,
     Route,

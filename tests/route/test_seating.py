@@ -178,3 +178,46 @@ def test_a_spike_with_no_deep_seat_in_reach_reports_its_room():
     c, t, room = seat_tunnels(xy, np.array([0.0]), xy[:1], tan0[None], TP)
     assert room[0] < TP.geometry.shallow_tie_in_mm
     assert tunnel_room(c, t, xy, TP)[0] == pytest.approx(room[0])
+
+
+def _notch(half_angle_deg: float) -> np.ndarray:
+    """A counter-clockwise sheet with a V-shaped notch whose apex is at (30, 10), each side rising at the given angle."""
+    h = 30.0 * np.tan(np.radians(half_angle_deg))
+    return np.array([[0.0, 0.0], [60.0, 0.0], [60.0, 10.0 + h], [30.0, 10.0], [0.0, 10.0 + h]])
+
+
+def _ends_room_of(xy: np.ndarray, c: np.ndarray, t: np.ndarray) -> list[float]:
+    """How far outside the cut the nearer pass end of each tunnel lies (the route's pass ends), mm."""
+    import shapely
+
+    from embroform.lacing.passes import clearance_outside
+    from embroform.lacing.seating import _ends_room
+
+    clearance = clearance_outside(xy, np.roll(xy, -1, axis=0), shapely.Polygon(xy))
+    return [_ends_room(i, c[i], t[i], c, t, clearance, TP.geometry) for i in range(len(c))]
+
+
+def test_a_tunnel_crowded_beside_a_notch_moves_until_its_pass_ends_lie_in_the_opening():
+    from embroform.lacing.passes import OPENING_MARGIN_MM
+    from embroform.lacing.seating import holds_tie_in
+
+    xy = _notch(45.0)
+    arc = _arc(xy)
+    right = (xy[3] - xy[2]) / np.linalg.norm(xy[3] - xy[2])  # down the right side, toward the apex
+    left = (xy[4] - xy[3]) / np.linalg.norm(xy[4] - xy[3])
+    # one tunnel 3 mm before the apex, its neighbour 5 mm after it: the first one's string would
+    # leave it toward the neighbour's skirt box and the other side's fabric
+    pts = np.array([xy[3] - 3.0 * right, xy[3] + 5.0 * left])
+    s = np.array([arc[3] - 3.0, arc[3] + 5.0])
+    tan = np.array([right, left])
+    c0, t0, _ = seat_tunnels(xy, s, pts, tan, TP, open_ends=False)
+    assert min(_ends_room_of(xy, c0, t0)) < OPENING_MARGIN_MM
+    c, t, room = seat_tunnels(xy, s, pts, tan, TP)
+    assert min(_ends_room_of(xy, c, t)) >= OPENING_MARGIN_MM
+    assert holds_tie_in(room, TP).all()
+    assert np.allclose(room, tunnel_room(c, t, xy, TP))
+    assert max(_on_contour(xy, q) for q in c) < 1e-9
+    # the crowded tunnel moved or turned (within the search's reach); its neighbour kept its seat
+    assert not (np.allclose(c[0], c0[0]) and np.allclose(t[0], t0[0]))
+    assert np.linalg.norm(c[0] - c0[0]) <= 2 * TP.seat_shift_mm
+    assert np.allclose(c[1], c0[1]) and np.allclose(t[1], t0[1])

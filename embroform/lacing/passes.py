@@ -1,0 +1,177 @@
+"""The string's pass through a tunnel and the boxes round the tunnels (paper section 3.3.1).
+
+The string runs through each tunnel on a line ``d_out / 2`` beyond the cut
+and is held by an entry and an exit stitch beside it. Both stitches must lie
+outside every tunnel's skirt box and in the opening, ``OPENING_MARGIN_MM``
+outside the cut: :func:`pass_ends` finds them. The seating
+(:mod:`embroform.lacing.seating`) asks it where a tunnel's ends have no room,
+the route (:mod:`embroform.lacing.route`) where each pass's ends go.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "FACE_CLEARANCE_MM",
+    "OPENING_MARGIN_MM",
+    "PASS_LIFTS_MM",
+    "PASS_TILTS_DEG",
+    "Boxes",
+    "clearance_outside",
+    "pass_ends",
+    "signed_depth",
+]
+
+
+class Boxes:
+    """Oriented tunnel boxes for fast point and segment tests."""
+
+    def __init__(self, centre: np.ndarray, along: np.ndarray, across: np.ndarray, lim: np.ndarray) -> None:
+        self.c, self.a, self.n, self.lim = centre, along, across, lim
+
+    def local(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(u, w) of a point (2,) in every box's frame, (t,) each; of points (k, 2), (k, t) each."""
+        d = q[..., None, :] - self.c
+        return np.einsum("...ij,ij->...i", d, self.a), np.einsum("...ij,ij->...i", d, self.n)
+
+    def contains(self, q: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+        u, w = self.local(q)
+        lim = self.lim
+        return (u > lim[:, 0] + eps) & (u < lim[:, 1] - eps) & (w > lim[:, 2] + eps) & (w < lim[:, 3] - eps)
+
+    def hits(self, p: np.ndarray, q: np.ndarray, eps: float = 1e-7) -> np.ndarray:
+        """(t,) bool: does segment p-q pass through the open interior of each box; (k, t) for q (k, 2)."""
+        u0, w0 = self.local(p)
+        u1, w1 = self.local(q)
+        t0 = np.zeros(u1.shape)
+        t1 = np.ones(u1.shape)
+        for s0, s1, lo, hi in ((u0, u1, self.lim[:, 0], self.lim[:, 1]), (w0, w1, self.lim[:, 2], self.lim[:, 3])):
+            d = s1 - s0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ta = (lo + eps - s0) / d
+                tb = (hi - eps - s0) / d
+            lo_t = np.where(d > 0, ta, np.where(d < 0, tb, -np.inf))
+            hi_t = np.where(d > 0, tb, np.where(d < 0, ta, np.inf))
+            inside = (s0 > lo + eps) & (s0 < hi - eps)
+            lo_t = np.where((d == 0) & ~inside, np.inf, lo_t)
+            t0 = np.maximum(t0, lo_t)
+            t1 = np.minimum(t1, hi_t)
+        return t1 - t0 > 1e-9
+
+    def corners(self, i: int, grow: float) -> np.ndarray:
+        lo_u, hi_u, lo_w, hi_w = self.lim[i] + np.array([-grow, grow, -grow, grow])
+        return np.array([self.c[i] + u * self.a[i] + w * self.n[i] for u, w in ((lo_u, lo_w), (hi_u, lo_w), (hi_u, hi_w), (lo_u, hi_w))])
+
+
+
+PASS_TILTS_DEG = (0.0, 5.0, -5.0, 10.0, -10.0, 15.0, -15.0, 20.0, -20.0)
+"""Tilts of the string's line through a tunnel tried when a stitch would fall in a neighbour's skirt box."""
+
+PASS_LIFTS_MM = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
+"""How far an entry or exit stitch may move out into the opening, across the tunnel, where the
+contour curves toward the string (a concave stretch)."""
+
+OPENING_MARGIN_MM = 0.5
+"""Every entry and exit stitch sits at least this far outside the cut contour, in the opening."""
+
+FACE_CLEARANCE_MM = 0.25
+"""The string enters a tunnel through its end at least this far from the tunnel's outer edge."""
+
+
+def pass_ends(
+    line: np.ndarray,
+    d: np.ndarray,
+    out: np.ndarray,
+    reach: float,
+    half: float,
+    face_room: float,
+    skirt: Boxes,
+    foot: Boxes,
+    own: int,
+    clearance,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Entry and exit stitch points of a pass, outside every skirt box and in the opening (None if none).
+
+    The string runs through the tunnel on ``line`` (the point under it) in
+    direction ``d``; ``out`` points across, into the opening. Each end sits
+    ``reach`` beyond the point under the tunnel, and may move further along
+    (up to 8 mm) and out into the opening (``PASS_LIFTS_MM``, as long as
+    the string still enters through the tunnel's end, ``face_room`` mm of
+    lift at the end face, ``half`` from the centre); the whole pass may tilt
+    a little (``PASS_TILTS_DEG``). An end must lie in no skirt box, its float
+    to the tunnel must cross no other tunnel's footprint, and it must lie
+    ``OPENING_MARGIN_MM`` outside the cut (``clearance`` maps (k, 2) points
+    to their signed distance outside it). Where no pass has both ends that
+    far out, the pass whose nearer end is farthest out is taken.
+    """
+    far = reach + 8.0 + max(PASS_LIFTS_MM) + 2.0 * float(np.abs(skirt.lim).max())
+    near = np.flatnonzero(np.hypot(*(foot.c - line).T) <= far)
+    foot, skirt = (Boxes(b.c[near], b.a[near], b.n[near], b.lim[near]) for b in (foot, skirt))
+    others = near != own
+    further = np.arange(0.0, 8.01, 0.4)
+    along, lift = np.repeat(further, len(PASS_LIFTS_MM)), np.tile(PASS_LIFTS_MM, len(further))
+    fits = lift * half <= face_room * (reach + along)
+    along, lift = along[fits], lift[fits]
+    step = np.argsort(along + lift, kind="stable")
+    along, lift = along[step], lift[step]
+    best, best_clear = None, -np.inf
+    for tilt in np.radians(PASS_TILTS_DEG):
+        c, s = np.cos(tilt), np.sin(tilt)
+        dd = np.array([c * d[0] - s * d[1], s * d[0] + c * d[1]])
+        nn = np.array([c * out[0] - s * out[1], s * out[0] + c * out[1]])
+        ends, worst = [], np.inf
+        for sign in (-1.0, 1.0):
+            q = line + (sign * dd)[None] * (reach + along)[:, None] + nn[None] * lift[:, None]
+            clear = clearance(q)
+            good = np.flatnonzero(clear >= OPENING_MARGIN_MM)
+            rest = np.setdiff1d(np.arange(len(q)), good)
+            order = np.concatenate([good, rest[np.argsort(-clear[rest], kind="stable")]])
+            free = ~skirt.contains(q).any(axis=1) & ~(foot.hits(line, q) & others).any(axis=1)
+            k = order[free[order]]
+            if len(k):
+                ends.append(q[k[0]])
+                worst = min(worst, float(clear[k[0]]))
+        if len(ends) < 2:
+            continue
+        if worst >= OPENING_MARGIN_MM:
+            return ends[0], ends[1]
+        if worst > best_clear:
+            best, best_clear = (ends[0], ends[1]), worst
+    return best
+
+
+def signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, polygon) -> np.ndarray:
+    """Distance of each point to the given segments, positive inside ``polygon``."""
+    import shapely
+
+    d = seg_b - seg_a
+    ll = np.maximum(np.einsum("ij,ij->i", d, d), 1e-24)
+    rel = points[:, None, :] - seg_a[None, :, :]
+    u = np.clip(np.einsum("pij,ij->pi", rel, d) / ll, 0.0, 1.0)
+    near = seg_a[None] + u[..., None] * d[None]
+    dist = np.linalg.norm(points[:, None, :] - near, axis=2).min(axis=1)
+    inside = shapely.contains_xy(polygon, points[:, 0], points[:, 1])
+    return np.where(inside, dist, -dist)
+
+
+CLEARANCE_REACH_MM = 10.0
+"""The pass ends' distance outside the cut is measured up to this far (the seats only compare nearer ones)."""
+
+
+def clearance_outside(seg_a: np.ndarray, seg_b: np.ndarray, poly):
+    """Signed distance outside ``poly`` (contour segments ``seg_a``-``seg_b``) of points (k, 2), mm, capped at ``CLEARANCE_REACH_MM``."""
+
+    def clearance(q: np.ndarray) -> np.ndarray:
+        lo, hi = q.min(axis=0) - CLEARANCE_REACH_MM, q.max(axis=0) + CLEARANCE_REACH_MM
+        near = ~(
+            (np.maximum(seg_a[:, 0], seg_b[:, 0]) < lo[0])
+            | (np.minimum(seg_a[:, 0], seg_b[:, 0]) > hi[0])
+            | (np.maximum(seg_a[:, 1], seg_b[:, 1]) < lo[1])
+            | (np.minimum(seg_a[:, 1], seg_b[:, 1]) > hi[1])
+        )
+        if not near.any():
+            return np.full(len(q), CLEARANCE_REACH_MM)
+        return np.minimum(-signed_depth(q, seg_a[near], seg_b[near], poly), CLEARANCE_REACH_MM)
+
+    return clearance
