@@ -6,16 +6,23 @@ import numpy as np
 
 
 def segments_cross(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Proper crossings between segment p-q and segments a[i]-b[i]."""
+    """Proper crossings between segment p-q and segments a[i]-b[i] (any shapes that broadcast, last axis 2)."""
     def orient(x, y, z):
         return (y[..., 0] - x[..., 0]) * (z[..., 1] - x[..., 1]) - (y[..., 1] - x[..., 1]) * (z[..., 0] - x[..., 0])
 
-    d1 = orient(a, b, p[None])
-    d2 = orient(a, b, q[None])
-    d3 = orient(p[None], q[None], a)
-    d4 = orient(p[None], q[None], b)
+    d1 = orient(a, b, p)
+    d2 = orient(a, b, q)
+    d3 = orient(p, q, a)
+    d4 = orient(p, q, b)
     tol = 1e-9
     return (d1 * d2 < -tol) & (d3 * d4 < -tol)
+
+
+def legs_cross_any(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(m,) bool: which segments p[i]-q[i] properly cross any of the segments a[j]-b[j]."""
+    if not len(p) or not len(a):
+        return np.zeros(len(p), dtype=bool)
+    return segments_cross(p[:, None], q[:, None], a[None], b[None]).any(axis=1)
 
 
 def polyline_crossings(xy: np.ndarray) -> list[tuple[int, int, np.ndarray]]:

@@ -27,7 +27,7 @@ import heapq
 import numpy as np
 import shapely
 
-from ..geometry2d import segments_cross
+from ..geometry2d import legs_cross_any, segments_cross
 from ..progress import NEVER, CancelToken
 
 __all__ = ["OpeningPaths"]
@@ -112,6 +112,7 @@ class OpeningPaths:
         keep &= np.array([not in_skirt(q) for q in v], dtype=bool)
         self.nodes, self._prev, self._next = v[keep], prev[keep], nxt[keep]
         self._adj = self._visibility()
+        self._seen: dict[tuple, np.ndarray] = {}
 
     def _tangent(self, a: np.ndarray, b: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Whether legs a->b leave node k (the b end) with both its neighbours on one side."""
@@ -147,6 +148,17 @@ class OpeningPaths:
         k = k[self._free(np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
         return k[~_crosses(cut, np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
 
+    def in_opening(self, q: np.ndarray) -> bool:
+        """Whether a point (2,) lies in the opening (a path may start, end or bend there)."""
+        return not bool(shapely.contains_xy(self._test, q[0], q[1]))
+
+    def _seen_from_cached(self, q: np.ndarray, cut) -> np.ndarray:
+        """:meth:`_seen_from` of a point that paths may bend at, kept for the next path that may."""
+        key = (float(q[0]), float(q[1]), None if cut is None else tuple(np.asarray(cut, dtype=np.float64).ravel().tolist()))
+        if key not in self._seen:
+            self._seen[key] = self._seen_from(q, cut)
+        return self._seen[key]
+
     def escape(self, q: np.ndarray) -> np.ndarray:
         """(2,) float64: the point of the opening nearest to ``q`` (``q`` itself when it lies in the opening).
 
@@ -159,51 +171,98 @@ class OpeningPaths:
         near = shapely.get_coordinates(shapely.shortest_line(self._out, shapely.points(q)))[0]
         return near
 
-    def path(self, a: np.ndarray, b: np.ndarray, cancel: CancelToken = NEVER, cut=None) -> list[np.ndarray] | None:
+    def path(
+        self, a: np.ndarray, b: np.ndarray, cancel: CancelToken = NEVER, cut=None, walls=None, extra=None, limit: float = np.inf
+    ) -> list[np.ndarray] | None:
         """Where the shortest path a -> b in the opening bends (empty: straight), None if there is none.
 
         A path whose ends lie outside the opening (on the grown sheet or in
         a footprint) has none. ``cut``, a pair of (2,) points, is a segment
         no leg of the path may cross: a cut from the sheet out to the
         field's edge picks which way round the sheet the path goes.
+        ``walls``, a pair of (w, 2) arrays, are further segments no leg may
+        cross (the lacing already laid), and ``extra`` (m, 2) further points
+        the path may bend at (their bends); both are optional. A path
+        longer than ``limit`` mm is not looked for (None).
         """
         a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
         if shapely.contains_xy(self._test, [a[0], b[0]], [a[1], b[1]]).any():
             return None
-        if self._free(a[None], b[None])[0] and not _crosses(cut, a[None], b[None])[0]:
+        wa, wb = (np.zeros((0, 2)), np.zeros((0, 2))) if walls is None else walls
+        extra = np.zeros((0, 2)) if extra is None else np.asarray(extra, dtype=np.float64).reshape(-1, 2)
+        n, m = len(self.nodes), len(extra)
+        pts = np.vstack([self.nodes, extra])
+
+        def clear(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+            """(k,) bool: which legs src -> dst[i] cross neither the cut nor a wall."""
+            q = np.broadcast_to(src, dst.shape)
+            ok = ~_crosses(cut, q, dst)
+            if len(wa):
+                ok[ok] = ~legs_cross_any(q[ok], dst[ok], wa, wb)
+            return ok
+
+        # which corners each extra point sees (the tangent test is at the corner, so it holds both ways)
+        sees = np.zeros((m, n), dtype=bool)
+        among = np.zeros((m, m), dtype=bool)
+        for e in range(m):
+            sees[e, self._seen_from_cached(extra[e], cut)] = True
+        if m > 1:
+            i, j = np.triu_indices(m, 1)
+            ok = self._free(extra[i], extra[j])
+            among[i[ok], j[ok]] = among[j[ok], i[ok]] = True
+
+        def seen(q: np.ndarray) -> np.ndarray:
+            """Nodes (tight corners, then extra points) a leg from the end ``q`` reaches."""
+            k = self._seen_from(q, cut)
+            k = k[~legs_cross_any(np.broadcast_to(q, (len(k), 2)), self.nodes[k], wa, wb)]
+            if not m:
+                return k
+            e = np.arange(m)
+            e = e[self._free(np.broadcast_to(q, (m, 2)), extra) & clear(q, extra)]
+            return np.concatenate([k, n + e])
+
+        def reach(k: int) -> np.ndarray:
+            """Nodes a leg from node ``k`` reaches, across no wall and no cut."""
+            if k >= n:
+                nbr = np.concatenate([np.flatnonzero(sees[k - n]), n + np.flatnonzero(among[k - n])])
+            elif m:
+                nbr = np.concatenate([self._adj[k], n + np.flatnonzero(sees[:, k])])
+            else:
+                nbr = self._adj[k]
+            return nbr[clear(pts[k], pts[nbr])]
+
+        if self._free(a[None], b[None])[0] and clear(a, b[None])[0]:
             return []
-        n = len(self.nodes)
-        goal = np.zeros(n, dtype=bool)
-        goal[self._seen_from(b, cut)] = True
-        to_goal = np.hypot(*(self.nodes - b).T)
-        dist = np.full(n, np.inf)
-        prev = np.full(n, -1)
+        goal = np.zeros(n + m, dtype=bool)
+        goal[seen(b)] = True
+        to_goal = np.hypot(*(pts - b).T)
+        dist = np.full(n + m, np.inf)
+        prev = np.full(n + m, -1)
         heap = []
-        for k in self._seen_from(a, cut).tolist():
-            dist[k] = float(np.hypot(*(self.nodes[k] - a)))
+        for k in seen(a).tolist():
+            dist[k] = float(np.hypot(*(pts[k] - a)))
             heapq.heappush(heap, (dist[k] + to_goal[k], k))
         best, best_end = np.inf, -1
         while heap:
             f, k = heapq.heappop(heap)
-            if f >= best:
+            if f >= min(best, limit):
                 break
             if f > dist[k] + to_goal[k] + 1e-9:
                 continue
             cancel.check()
             if goal[k] and dist[k] + to_goal[k] < best:
                 best, best_end = dist[k] + to_goal[k], k
-            nbr = self._adj[k]
-            nbr = nbr[~_crosses(cut, np.broadcast_to(self.nodes[k], (len(nbr), 2)), self.nodes[nbr])]
-            nd = dist[k] + np.hypot(*(self.nodes[nbr] - self.nodes[k]).T)
+            nbr = reach(k)
+            nd = dist[k] + np.hypot(*(pts[nbr] - pts[k]).T)
             better = nd < dist[nbr]
-            for m, d in zip(nbr[better].tolist(), nd[better].tolist(), strict=True):
-                dist[m], prev[m] = d, k
-                heapq.heappush(heap, (d + to_goal[m], m))
+            for j, d in zip(nbr[better].tolist(), nd[better].tolist(), strict=True):
+                dist[j], prev[j] = d, k
+                heapq.heappush(heap, (d + to_goal[j], j))
         if best_end < 0:
             return None
         out = []
         k = best_end
         while k >= 0:
-            out.append(self.nodes[k].copy())
+            out.append(pts[k].copy())
             k = int(prev[k])
         return out[::-1]

@@ -22,7 +22,7 @@ so both stitch points lie just outside the tunnel's own skirt box (the point
 under the tunnel is a polyline vertex that is not a stitch point). Both must
 also lie in the opening, ``OPENING_MARGIN_MM`` outside the cut: where the
 contour curves toward the string they move further along and out across the
-tunnel (:func:`embroform.lacing.passes.pass_ends`).
+tunnel (:func:`_pass_ends`).
 
 Each connection from one tunnel's exit to the next one's entry is first
 routed through the *tight* opening (:class:`embroform.lacing.opening.OpeningPaths`
@@ -55,6 +55,13 @@ upper hull of those points, so the detour stays convex). A detour point that
 would fall on the patch or in a skirt box is not used; that crossing is
 reported with its place and reason.
 
+Untangling
+----------
+Last, each area's connections that cross the area's lacing laid before them
+are routed round it (:func:`_untangle`): a shortest path through the opening
+with that lacing as walls, taken where it costs less; in two sweeps, step by
+step from the apex outward, then by the distance of the two tunnels.
+
 Figures
 -------
 ``lacing_length_mm`` is the polyline's length. ``pull_distance_mm`` is how
@@ -74,7 +81,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..draw import LACING, TUNNEL, Canvas
-from ..geometry2d import polyline_crossings, segments_cross
+from ..geometry2d import legs_cross_any, polyline_crossings, segments_cross
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
@@ -472,6 +479,20 @@ def route(
         segs.append((passes[i][0], passes[i][2]))
         segs.append((passes[i + 1][0], passes[i + 1][2]))
         pts_scanned.extend([*path, passes[i][0], passes[i + 1][2]])
+    progress("route", 0.7, "untangling")
+    step_of = np.zeros(t, dtype=np.int64)
+    step_of[areas.visit_point] = areas.visit_step
+    # a zig-zag's rungs nest step by step from the apex outward, whichever end the lacing enters at
+    nest = sorted(range(n_conn), key=lambda i: (int(max(step_of[visits[i][0]], step_of[visits[i + 1][0]])),
+                                                 int(min(step_of[visits[i][0]], step_of[visits[i + 1][0]]))))
+    walled: set[int] = set()
+    for order in (nest, order_conn):
+        pieces, more = _untangle(ends, pieces, conn_area, passes, order, tight, loose, cuts, patch, in_skirt, cancel)
+        walled |= more
+    in_open |= walled
+    detoured -= walled
+    for i in walled:
+        reasons.pop(i, None)
     pieces = _share_grazed_bends(passes, pieces)
     progress("route", 0.8, "figures")
 
@@ -687,13 +708,8 @@ def _choose_paths(ends, options, fixed: list[np.ndarray], patch, cancel: CancelT
     takes its cheapest path against the others' current ones, for a few
     rounds or until nothing changes.
     """
-    import shapely
-
     legs = [[np.array([a, *w, b]) for w in opts] for (a, b), opts in zip(ends, options, strict=True)]
-    alone = [
-        [float(np.hypot(*np.diff(p, axis=0).T).sum()) + SHEET_COST * float(shapely.intersection(shapely.linestrings(p), patch).length) for p in ps]
-        for ps in legs
-    ]
+    alone = [[_alone_cost(p, patch) for p in ps] for ps in legs]
     choice = [int(np.argmin(c)) if c else -1 for c in alone]
     fixed_a = np.vstack([p[:-1] for p in fixed])
     fixed_b = np.vstack([p[1:] for p in fixed])
@@ -707,10 +723,7 @@ def _choose_paths(ends, options, fixed: list[np.ndarray], patch, cancel: CancelT
             cancel.check()
             oa = np.vstack([fixed_a, *cur_a[:i], *cur_a[i + 1 :]])
             ob = np.vstack([fixed_b, *cur_b[:i], *cur_b[i + 1 :]])
-            cost = [
-                alone[i][k] + CROSSING_COST_MM * sum(int(segments_cross(p, q, oa, ob).sum()) for p, q in zip(path[:-1], path[1:], strict=True))
-                for k, path in enumerate(legs[i])
-            ]
+            cost = [alone[i][k] + CROSSING_COST_MM * _crossings(path, oa, ob) for k, path in enumerate(legs[i])]
             best = int(np.argmin(cost))
             if best != choice[i]:
                 choice[i], changed = best, True
@@ -718,6 +731,91 @@ def _choose_paths(ends, options, fixed: list[np.ndarray], patch, cancel: CancelT
         if not changed:
             break
     return choice
+
+
+def _alone_cost(path: np.ndarray, patch) -> float:
+    """A path's (k, 2) cost on its own: its length plus ``SHEET_COST`` per mm of it on the sheet."""
+    import shapely
+
+    return float(np.hypot(*np.diff(path, axis=0).T).sum()) + SHEET_COST * float(shapely.intersection(shapely.linestrings(path), patch).length)
+
+
+def _crossings(path: np.ndarray, others_a: np.ndarray, others_b: np.ndarray) -> int:
+    """How often a path (k, 2) crosses the segments ``others_a``-``others_b``."""
+    return sum(int(segments_cross(p, q, others_a, others_b).sum()) for p, q in zip(path[:-1], path[1:], strict=True))
+
+
+def _path_cost(path: np.ndarray, others_a: np.ndarray, others_b: np.ndarray, patch) -> float:
+    """What a connection's path (k, 2) costs against the rest of the lacing (segments ``others_a``-``others_b``).
+
+    :func:`_alone_cost` plus ``CROSSING_COST_MM`` per crossing: the measure
+    :func:`_choose_paths` uses.
+    """
+    return _alone_cost(path, patch) + CROSSING_COST_MM * _crossings(path, others_a, others_b)
+
+
+def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose: OpeningPaths, cuts, patch, in_skirt, cancel: CancelToken):
+    """Each area's connections, inside-out, routed round the lacing of the area laid before them where they cross it.
+
+    The paper's detour (section 3.3.3) moves a crossing float outward, away
+    from the patch, beyond the lacing it crosses. Here that is a shortest
+    path through the ``tight`` opening (else the ``loose`` one, with the
+    passes as walls too) on the area's side of its cut, with the area's
+    connections already scanned (in ``order``, the inner ones first) as
+    walls and their bends as further places to bend: it passes
+    outside them, so it crosses none of them, and lies off the sheet. It
+    replaces the connection's path where it costs less (:func:`_path_cost`,
+    crossings with all the rest of the lacing counted), so a connection
+    never trades one crossing for more elsewhere.
+
+    Returns
+    -------
+    pieces : list
+        Each connection's bends.
+    walled : set of int
+        The connections rerouted.
+    """
+    pieces = list(pieces)
+    walled: set[int] = set()
+
+    def legs(i: int) -> np.ndarray:
+        return np.array([ends[i][0], *pieces[i], ends[i][1]])
+
+    fixed = np.array([[p[0], p[1], p[1], p[2]] for p in passes]).reshape(-1, 2, 2)
+    by_area: dict[int, list[int]] = {}
+    for i in order:
+        if conn_area[i] >= 0:
+            by_area.setdefault(conn_area[i], []).append(i)
+    for area, conns in by_area.items():
+        wall_a: list[np.ndarray] = []
+        wall_b: list[np.ndarray] = []
+        bends: list[np.ndarray] = []
+        for i in conns:
+            cancel.check()
+            cur = legs(i)
+            if wall_a and legs_cross_any(cur[:-1], cur[1:], np.array(wall_a), np.array(wall_b)).any():
+                rest = [legs(j) for j in range(len(pieces)) if j != i]
+                oa = np.vstack([fixed[:, 0], *(r[:-1] for r in rest)])
+                ob = np.vstack([fixed[:, 1], *(r[1:] for r in rest)])
+                now = _path_cost(cur, oa, ob, patch)
+                for opening, more in ((tight, None), (loose, fixed)):
+                    extra = [q for q in bends if opening.in_opening(q) and not in_skirt(q)]
+                    wa, wb = np.array(wall_a), np.array(wall_b)
+                    if more is not None:
+                        wa, wb = np.vstack([wa, more[:, 0]]), np.vstack([wb, more[:, 1]])
+                    new = opening.path(cur[0], cur[-1], cancel, cuts.get(area), (wa, wb), extra, limit=now)
+                    if new is None:
+                        continue
+                    cand = np.array([cur[0], *new, cur[-1]])
+                    if _path_cost(cand, oa, ob, patch) < now - 1e-9:
+                        pieces[i] = new
+                        walled.add(i)
+                        cur = cand
+                        break
+            wall_a += list(cur[:-1])
+            wall_b += list(cur[1:])
+            bends += list(cur[1:-1])
+    return pieces, walled
 
 
 def _clean_ladders(conn_area: list[int], rungs, ends, passes) -> set[int]:

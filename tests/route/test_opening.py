@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import shapely
 from shapely.geometry import LineString, box
 
@@ -125,3 +126,50 @@ def test_a_leg_that_grazes_another_connections_bend_bends_there_too() -> None:
     assert len(out[1]) == 1 and np.allclose(out[1][0], c)
     far = _share_grazed_bends(passes, [[np.array([10.0, 5.5])], []])
     assert far[1] == []
+
+
+def test_a_wall_of_laid_lacing_sends_the_path_round_its_end_where_it_may_bend() -> None:
+    from embroform.geometry2d import segments_cross
+
+    op = _paths()
+    a, b = np.array([-2.0, 5.0]), np.array([-2.0, 15.0])
+    assert op.path(a, b) == []
+    # a float already laid from the sheet's edge out to (-20, 10) lies across the straight way
+    wall = (np.array([[0.0, 10.0]]), np.array([[-20.0, 10.0]]))
+    far = op.path(a, b, walls=wall)
+    assert far is not None
+    # where the laid float's own end may be bent at too, the path turns round it there
+    near = op.path(a, b, walls=wall, extra=np.array([[-20.0, 10.0]]))
+    assert near is not None and any(np.allclose(q, [-20.0, 10.0]) for q in near)
+    for bends in (far, near):
+        pts = np.array([a, *bends, b])
+        assert not any(segments_cross(p, q, wall[0], wall[1]).any() for p, q in zip(pts[:-1], pts[1:], strict=True))
+        assert not shapely.intersects(LineString(pts), SHEET)
+    assert _length(a, near, b) < _length(a, far, b)
+    assert _length(a, near, b) == pytest.approx(2 * np.hypot(18.0, 5.0))
+    # and no path is looked for beyond a length limit
+    assert op.path(a, b, walls=wall, extra=np.array([[-20.0, 10.0]]), limit=30.0) is None
+
+
+def test_a_rung_that_crosses_the_rung_inside_it_is_routed_round_it_off_the_sheet() -> None:
+    from embroform.geometry2d import segments_cross
+    from embroform.lacing.route import _untangle
+
+    # three passes left of the sheet; rung 0 runs straight down between the first two, rung 1's
+    # straight way from the second pass to the third crosses it
+    passes = [
+        (np.array([-2.0, 14.0]), np.array([-2.0, 13.0]), np.array([-2.0, 12.0])),
+        (np.array([-2.0, 8.0]), np.array([-1.5, 7.5]), np.array([-1.0, 7.0])),
+        (np.array([-4.0, 13.0]), np.array([-4.0, 14.0]), np.array([-4.0, 15.0])),
+    ]
+    ends = [(passes[0][2], passes[1][0]), (passes[1][2], passes[2][0])]
+    tight = _paths([np.array(p) for p in passes])
+    loose = _paths()
+    assert segments_cross(ends[1][0], ends[1][1], ends[0][0][None], ends[0][1][None]).any()
+    pieces, walled = _untangle(ends, [[], []], [0, 0], passes, [0, 1], tight, loose, {}, SHEET, lambda q: False, NEVER)
+    assert walled == {1} and pieces[0] == []
+    rung = np.array([ends[1][0], *pieces[1], ends[1][1]])
+    assert not any(segments_cross(p, q, ends[0][0][None], ends[0][1][None]).any() for p, q in zip(rung[:-1], rung[1:], strict=True))
+    assert not shapely.intersects(LineString(rung), SHEET)
+    # it goes round the far end of the first pass, above the lacing it would have crossed
+    assert max(q[1] for q in pieces[1]) > 14.0
