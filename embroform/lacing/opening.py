@@ -190,6 +190,13 @@ class OpeningPaths:
             return None
         wa, wb = (np.zeros((0, 2)), np.zeros((0, 2))) if walls is None else walls
         extra = np.zeros((0, 2)) if extra is None else np.asarray(extra, dtype=np.float64).reshape(-1, 2)
+        if np.isfinite(limit):
+            # a path no longer than the limit lies in an ellipse round a and b, within this box
+            grow = 0.5 * float(np.sqrt(max(limit**2 - float(np.hypot(*(b - a))) ** 2, 0.0)))
+            lo, hi = np.minimum(a, b) - grow, np.maximum(a, b) + grow
+            near = (np.maximum(wa, wb) >= lo).all(axis=1) & (np.minimum(wa, wb) <= hi).all(axis=1)
+            wa, wb = wa[near], wb[near]
+            extra = extra[((extra >= lo) & (extra <= hi)).all(axis=1)]
         n, m = len(self.nodes), len(extra)
         pts = np.vstack([self.nodes, extra])
 
@@ -203,13 +210,16 @@ class OpeningPaths:
 
         # which corners each extra point sees (the tangent test is at the corner, so it holds both ways)
         sees = np.zeros((m, n), dtype=bool)
-        among = np.zeros((m, m), dtype=bool)
         for e in range(m):
             sees[e, self._seen_from_cached(extra[e], cut)] = True
-        if m > 1:
-            i, j = np.triu_indices(m, 1)
-            ok = self._free(extra[i], extra[j])
-            among[i[ok], j[ok]] = among[j[ok], i[ok]] = True
+        among: dict[int, np.ndarray] = {}
+
+        def pals(e: int) -> np.ndarray:
+            """The extra points a leg from extra point ``e`` reaches in the opening."""
+            if e not in among:
+                others = np.delete(np.arange(m), e)
+                among[e] = others[self._free(np.broadcast_to(extra[e], (len(others), 2)), extra[others])]
+            return among[e]
 
         def seen(q: np.ndarray) -> np.ndarray:
             """Nodes (tight corners, then extra points) a leg from the end ``q`` reaches."""
@@ -224,7 +234,7 @@ class OpeningPaths:
         def reach(k: int) -> np.ndarray:
             """Nodes a leg from node ``k`` reaches, across no wall and no cut."""
             if k >= n:
-                nbr = np.concatenate([np.flatnonzero(sees[k - n]), n + np.flatnonzero(among[k - n])])
+                nbr = np.concatenate([np.flatnonzero(sees[k - n]), n + pals(k - n)])
             elif m:
                 nbr = np.concatenate([self._adj[k], n + np.flatnonzero(sees[:, k])])
             else:
