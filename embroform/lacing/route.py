@@ -59,8 +59,9 @@ Untangling
 ----------
 Last, each area's connections that cross the area's lacing laid before them
 are routed round it (:func:`_untangle`): a shortest path through the opening
-with that lacing as walls, taken where it costs less; in two sweeps, step by
-step from the apex outward, then by the distance of the two tunnels.
+with that lacing as walls, taken where it costs less; in three sweeps, step
+by step from the apex outward, by the distance of the two tunnels, and step
+by step inward.
 
 Figures
 -------
@@ -480,13 +481,14 @@ def route(
         segs.append((passes[i + 1][0], passes[i + 1][2]))
         pts_scanned.extend([*path, passes[i][0], passes[i + 1][2]])
     progress("route", 0.7, "untangling")
+    # inside-out by steps, then by tunnel distance (fans), then outside-in (a rung crossing one outside it)
     step_of = np.zeros(t, dtype=np.int64)
     step_of[areas.visit_point] = areas.visit_step
     # a zig-zag's rungs nest step by step from the apex outward, whichever end the lacing enters at
     nest = sorted(range(n_conn), key=lambda i: (int(max(step_of[visits[i][0]], step_of[visits[i + 1][0]])),
                                                  int(min(step_of[visits[i][0]], step_of[visits[i + 1][0]]))))
     walled: set[int] = set()
-    for order in (nest, order_conn):
+    for order in (nest, order_conn, nest[::-1]):
         pieces, more = _untangle(ends, pieces, conn_area, passes, order, tight, loose, cuts, patch, in_skirt, cancel)
         walled |= more
     in_open |= walled
