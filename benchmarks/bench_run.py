@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python benchmarks/bench_run.py                    # spot.obj (target: under 60 s)
+    python benchmarks/bench_run.py                    # spot.obj (targets: run at most 45 s, layout at most 15 s)
     python benchmarks/bench_run.py fandisk.obj example:pebble --repeat 2
 
 Each mesh runs the full pipeline (paper schedules, both cores) into a
@@ -23,7 +23,8 @@ from embroform.params import Params
 from embroform.pipeline import STAGES, run_pipeline
 
 MESHES = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
-TARGET_S = {"spot.obj": 60.0}
+TARGET_S = {"spot.obj": {"total": 45.0, "layout": 15.0}}
+"""Issue 14's limits per mesh: the whole run and its stages, seconds."""
 SHOP_FILES = ("design.exp", "design.inf", "design.dst", "design.jef", "cut.gcode", "engrave.gcode",
               "frame.gcode", "laser.pdf", "pattern.svg", "pattern.dxf", "report.pdf", "metrics.json")
 FIGURES = ("patches", "object_max_dim_mm", "tunnels", "lacing_length_mm", "stitches", "jumps", "trims",
@@ -77,9 +78,9 @@ def main(argv: list[str] | None = None) -> int:
         print("  " + "  ".join(f"{s} {times.get(s, 0):.2f}" for s in STAGES))
         print("  files: " + ", ".join(written))
         print("  " + ", ".join(f"{k} {m.get(k)}" for k in FIGURES))
-        target = TARGET_S.get(Path(name).name)
-        if target is not None:
-            print(f"  target: under {target:g} s: {'met' if wall < target else 'NOT met'}")
+        for what, limit in TARGET_S.get(Path(name).name, {}).items():
+            took = wall if what == "total" else times.get(what, 0.0)
+            print(f"  target: {what} at most {limit:g} s: {took:.1f} s, {'met' if took <= limit else 'NOT met'}")
     return status
 
 
