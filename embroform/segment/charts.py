@@ -831,7 +831,7 @@ class Segmenter:
     def refine(self, labels: np.ndarray) -> np.ndarray:
         """Check given disk labels (carried from a simplified copy) on this mesh and split where they fail.
 
-        Every chart is flattened; charts whose flattening is invalid are split,
+        A chart that is no disk on this mesh is split into disks first; every chart is then flattened; charts whose flattening is invalid are split,
         and more while the pooled RMS is above the target and patches remain,
         then those whose largest edge error is above its limit, as in
         :meth:`run`. Returns labels (m,) int64 numbered 0 .. n-1.
@@ -839,6 +839,7 @@ class Segmenter:
         self.labels = np.asarray(labels, dtype=np.int64).copy()
         self.next_label = int(self.labels.max()) + 1
         self.progress("segment", 0.85, "checking the patches on the full mesh")
+        self._make_disks()  # a chart carried back can close round a hole of the copy into a ring
         for r in self._live():
             self.cancel.check()
             self._flatten(r)

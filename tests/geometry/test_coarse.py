@@ -41,3 +41,19 @@ def test_the_simplified_copy_is_closed_and_remembers_where_its_faces_came_from()
     # a face of the copy lies where the face it was made from lies
     gap = np.linalg.norm(coarse.centroids - topo.centroids[birth], axis=1)
     assert np.median(gap) < 3 * np.median(coarse.edge_lengths)
+
+
+def test_a_ring_carried_back_from_the_copy_is_split_into_disks_on_the_full_mesh():
+    from embroform.params import SegmentParams
+    from embroform.progress import NEVER, no_progress
+    from embroform.segment.charts import Segmenter
+    from embroform.segment.grow import DualGraph
+
+    mesh = primitive("icosphere", subdivisions=3)
+    topo = build_topology(mesh.vertices, mesh.faces)
+    z = topo.centroids[:, 2]
+    labels = np.where(z > 0.4, 0, np.where(z < -0.4, 2, 1)).astype(np.int64)  # two caps and the band between
+    assert len(chart_shape(topo, labels == 1).loops) == 2
+    out = Segmenter(topo, DualGraph(topo), SegmentParams(), 0, no_progress, NEVER).refine(labels)
+    assert_all_disks(mesh, out)
+    assert out.max() + 1 >= 4  # the band became at least two patches
