@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from embroform.flatten import flatten
+from embroform.mesh import load_mesh
+from embroform.params import Params
+from embroform.segment import segment
 from embroform.segment.coarse import _face_ring, join_fragments, simplify, unpinch
 from embroform.segment.topology import build_topology, chart_shape
+from tests.conftest import shared_mesh
 from tests.geometry.helpers import assert_all_disks, primitive
 
 
@@ -57,3 +63,18 @@ def test_a_ring_carried_back_from_the_copy_is_split_into_disks_on_the_full_mesh(
     out = Segmenter(topo, DualGraph(topo), SegmentParams(), 0, no_progress, NEVER).refine(labels)
     assert_all_disks(mesh, out)
     assert out.max() + 1 >= 4  # the band became at least two patches
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_the_subdivided_knight_segmented_on_a_copy_gives_disks_that_flatten_as_well_as_its_own():
+    params = Params().replace(segment={"coarse_above": 10_000, "coarse_faces": 6_000})
+    mesh = load_mesh(shared_mesh("decimated-knight.off"), params.mesh)  # subdivided to 16 000 faces
+    assert len(mesh.faces) > params.segment.coarse_above
+    seg = segment(mesh, params.segment, seed=0)
+    assert_all_disks(mesh, seg.labels)
+    assert seg.n_patches > 1  # charts invalid on the full mesh are split even past max_patches, as in segment()
+    flat = flatten(mesh, seg, params.flatten)
+    # the full mesh segmented itself gives 25 patches at RMS 0.038 (README); the copy 27 at 0.025
+    assert flat.rms_edge_error <= 0.038
+    assert flat.flipped == 0 and flat.self_crossing == 0
