@@ -263,7 +263,10 @@ def _run_points(ctx: RunContext) -> list[Path]:
             "merge_added_spacing": ms.added_spacing,
             "merge_dropped_shallow": ms.dropped_shallow,
             "merge_moved_shallow": ms.moved_shallow,
+            "merge_dropped_ends_on_sheet": ms.dropped_ends_on_sheet,
+            "merge_moved_ends_on_sheet": ms.moved_ends_on_sheet,
             "merge_corner_copies_dropped": ms.corner_copies_dropped,
+            "merge_corner_sets_dropped": ms.corner_sets_dropped,
             "merge_long_gaps": ms.long_gaps,
             "merge_max_gap_mm": round(ms.max_gap_mm, 3),
         }

@@ -19,6 +19,7 @@ __all__ = [
     "PASS_TILTS_DEG",
     "Boxes",
     "clearance_outside",
+    "end_room",
     "pass_ends",
     "signed_depth",
 ]
@@ -78,6 +79,46 @@ OPENING_MARGIN_MM = 0.5
 FACE_CLEARANCE_MM = 0.25
 """The string enters a tunnel through its end at least this far from the tunnel's outer edge."""
 
+FLOAT_STEP_MM = 0.1
+"""Spacing of the points at which the float from a tunnel to an end stitch is checked for lying on the sheet
+(the stitch plan holds a bent pass with stitches along it)."""
+
+
+def end_room(line: np.ndarray, q: np.ndarray, own_skirt: Boxes, clearance, clear_q: np.ndarray | None = None) -> np.ndarray:
+    """(k,) float64: how far outside the cut the end stitches ``q`` (k, 2) of a pass through ``line`` lie, mm.
+
+    An end counts as far out as it lies (``clearance``, see
+    :func:`clearance_outside`), and no further than ``OPENING_MARGIN_MM``
+    beyond where its float to the tunnel comes nearest the sheet outside the
+    tunnel's own skirt box ``own_skirt``: an end far along a curved stretch
+    can lie in the opening while its float crosses the sheet. ``clear_q``:
+    the ends' ``clearance`` where it is known. A float shorter outside the
+    box than its end lies outside the cut is off the sheet (the distance to
+    the cut changes by at most the distance moved) and is not sampled.
+    """
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 2)
+    # the float leaves the own skirt box (in which the point under the tunnel lies) at t0 of the way to the end
+    (u0, w0), (u1, w1) = own_skirt.local(line), own_skirt.local(q)
+    t0 = np.ones(len(q))
+    for s0, s1, lo, hi in ((u0[0], u1[:, 0], *own_skirt.lim[0, :2]), (w0[0], w1[:, 0], *own_skirt.lim[0, 2:])):
+        d = s1 - s0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t0 = np.minimum(t0, np.where(d > 0, (hi - s0) / d, np.where(d < 0, (lo - s0) / d, np.inf)))
+    t0 = np.clip(t0, 0.0, 1.0)
+    outside = (1.0 - t0) * np.hypot(*(q - line).T)
+    room = clearance(q) if clear_q is None else np.asarray(clear_q, dtype=np.float64)
+    ask = np.flatnonzero(room < outside)
+    if not len(ask):
+        return room
+    count = np.maximum(np.ceil(outside[ask] / FLOAT_STEP_MM).astype(np.int64), 1)
+    j = np.arange(int(count.max()) + 1)[:, None]
+    t = t0[ask][None] + (1.0 - t0[ask])[None] * np.minimum(j, count[None]) / count[None]
+    run = line[None, None, :] + t[..., None] * (q[ask] - line)[None]
+    on_float = clearance(run.reshape(-1, 2)).reshape(t.shape).min(axis=0)
+    room = room.copy()
+    room[ask] = np.minimum(room[ask], on_float + OPENING_MARGIN_MM)
+    return room
+
 
 def pass_ends(
     line: np.ndarray,
@@ -102,13 +143,17 @@ def pass_ends(
     a little (``PASS_TILTS_DEG``). An end must lie in no skirt box, its float
     to the tunnel must cross no other tunnel's footprint, and it must lie
     ``OPENING_MARGIN_MM`` outside the cut (``clearance`` maps (k, 2) points
-    to their signed distance outside it). Where no pass has both ends that
-    far out, the pass whose nearer end is farthest out is taken.
+    to their signed distance outside it), its float to the tunnel no
+    nearer the sheet than the cut itself (:func:`end_room`). Where no pass
+    has both ends that far out, the pass whose nearer end is farthest out is
+    taken.
     """
     far = reach + 8.0 + max(PASS_LIFTS_MM) + 2.0 * float(np.abs(skirt.lim).max())
     near = np.flatnonzero(np.hypot(*(foot.c - line).T) <= far)
     foot, skirt = (Boxes(b.c[near], b.a[near], b.n[near], b.lim[near]) for b in (foot, skirt))
     others = near != own
+    mine = int(np.flatnonzero(~others)[0])
+    own_skirt = Boxes(skirt.c[mine : mine + 1], skirt.a[mine : mine + 1], skirt.n[mine : mine + 1], skirt.lim[mine : mine + 1])
     further = np.arange(0.0, 8.01, 0.4)
     along, lift = np.repeat(further, len(PASS_LIFTS_MM)), np.tile(PASS_LIFTS_MM, len(further))
     fits = lift * half <= face_room * (reach + along)
@@ -130,8 +175,14 @@ def pass_ends(
             free = ~skirt.contains(q).any(axis=1) & ~(foot.hits(line, q) & others).any(axis=1)
             k = order[free[order]]
             if len(k):
+                room = end_room(line, q[k[:1]], own_skirt, clearance, clear[k[:1]])
+                if room[0] < min(float(clear[k[0]]), OPENING_MARGIN_MM):  # its float crosses the sheet: the first whose float does not
+                    room = end_room(line, q[k], own_skirt, clearance, clear[k])
+                    off = np.flatnonzero(room >= OPENING_MARGIN_MM)
+                    k = k[off] if len(off) else k[np.argsort(-room, kind="stable")]
+                    room = room[off] if len(off) else np.sort(room)[::-1]
                 ends.append(q[k[0]])
-                worst = min(worst, float(clear[k[0]]))
+                worst = min(worst, float(room[0]))
         if len(ends) < 2:
             continue
         if worst >= OPENING_MARGIN_MM:

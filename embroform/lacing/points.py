@@ -39,10 +39,13 @@ Selection, in order (all thresholds in :class:`embroform.params.PointsParams`):
    closer than ``min_spacing_mm``; gaps that stay too long are counted.
 6. **Seats.** Every point's tunnel is seated (``embroform.lacing.seating``).
    A seam set with a tunnel that no seat gives room for its tie-in (a spike,
-   a thin arm) is dropped where its neighbours keep the seam laced within
-   ``max_spacing_mm``, or else moved along its seam to the nearest parameter
-   where its tunnels hold; a corner set of three or more copies loses such a
-   copy if two stay; then all are seated again.
+   a thin arm), or whose pass ends no seat puts in the opening (the closed
+   end of a slit, the tip of a spike), is dropped where its neighbours keep
+   the seam laced within ``max_spacing_mm``, or else moved along its seam to
+   the nearest parameter where its tunnels hold and their pass ends lie off
+   the sheet; a corner set loses such a copy if two stay, or goes as a whole
+   where every copy is laced on both sides within ``max_spacing_mm``; then
+   all are seated again.
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ from ..errors import StageError
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
-from .seating import holds_tie_in, seat_tunnels
+from .seating import ends_on_sheet, holds_tie_in, pass_end_room, seat_tunnels
 
 KIND_CURVATURE = 0
 KIND_CORNER = 1
@@ -148,9 +151,17 @@ class MergeSets:
         for its tie-in while their neighbours keep the seam laced.
     moved_shallow : int
         Seam sets moved along their seam for the same reason (counted once per move).
+    dropped_ends_on_sheet, moved_ends_on_sheet : int
+        Seam sets dropped or moved (as for a shallow tie-in) because a tunnel
+        of theirs, its tie-in held, had no seat whose pass ends lie off the
+        sheet (:func:`embroform.lacing.seating.ends_on_sheet`).
     corner_copies_dropped : int
-        Copies left out of corner sets for the same reason (each at the tip of
+        Copies left out of corner sets for either reason (each at the tip of
         an arm too thin for a tunnel, laced on both sides within the max spacing).
+    corner_sets_dropped : int
+        Corner sets dropped as a whole for either reason, where fewer than two
+        copies would stay and every copy is laced on both sides within the max
+        spacing (a two-copy corner at the closed end of a slit).
     """
 
     point_xy: np.ndarray
@@ -191,7 +202,10 @@ class MergeSets:
     seat_room_mm: np.ndarray | None = None
     dropped_shallow: int = 0
     moved_shallow: int = 0
+    dropped_ends_on_sheet: int = 0
+    moved_ends_on_sheet: int = 0
     corner_copies_dropped: int = 0
+    corner_sets_dropped: int = 0
 
     @property
     def tunnel_xy(self) -> np.ndarray:
@@ -519,25 +533,28 @@ def merge_points(
     added, long_gaps, max_gap = _add_spacing(cm, graph, mesh, layout, accepted, pp.max_spacing_mm, min_spacing, min_gap, near, cancel, tp)
     accepted += added
     progress("points", 0.9, "seating tunnels")
-    dropped_shallow = moved_shallow = corner_copies = rounds = 0
+    counts = dict.fromkeys(("dropped_shallow", "moved_shallow", "dropped_ends_on_sheet", "moved_ends_on_sheet",
+                            "corner_copies_dropped", "corner_sets_dropped"), 0)
+    rounds = 0
     while True:
         ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
         centre, tangent, room = seat_tunnels(
             cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp, keep_apart_mm=min(min_spacing, tunnel_spacing)
         )
-        ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room),
-                     dropped_shallow=dropped_shallow, moved_shallow=moved_shallow, corner_copies_dropped=corner_copies)
-        change = _unholdable_sets(cm, graph, layout, ms, accepted, near, pp, tp)
+        ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room), **counts)
+        ends = pass_end_room(cm.xy, centre, tangent, tp)
+        change, for_ends = _unseatable_sets(cm, graph, layout, ms, ends, accepted, near, pp, tp)
         if not change or rounds == MOVE_ROUNDS:
             return _with_seams(ms, graph, mesh, layout)
         for st in accepted:
             new = change.get(id(st), st)
+            if new is st:
+                continue
+            why = "ends_on_sheet" if id(st) in for_ends else "shallow"
             if st.kind == KIND_CORNER:
-                corner_copies += len(st.copies) - len(new.copies)
-            elif new is None:
-                dropped_shallow += 1
-            elif new is not st:
-                moved_shallow += 1
+                counts["corner_sets_dropped" if new is None else "corner_copies_dropped"] += 1 if new is None else len(st.copies) - len(new.copies)
+            else:
+                counts[f"{'dropped' if new is None else 'moved'}_{why}"] += 1
         accepted = [new for st in accepted if (new := change.get(id(st), st)) is not None]
         rounds += 1
 
@@ -673,32 +690,45 @@ def _copies_gap(cm: ContourMap, b, a0: float, a1: float) -> float:
     return gap
 
 
-def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: list, near: list, pp, tp) -> dict:
-    """Seam sets with a tunnel whose seat does not hold its tie-in, and what becomes of each.
+def _unseatable_sets(cm: ContourMap, graph, layout, ms: MergeSets, ends: np.ndarray, accepted: list, near: list, pp, tp) -> tuple[dict, set]:
+    """Sets with a tunnel that has no good seat, and what becomes of each.
 
-    A seam set (curvature or spacing) with a seat that fails :func:`holds_tie_in`
-    (a spike, a thin arm, a notch) is dropped when its neighbouring anchors on
+    A tunnel has no good seat when its seat does not hold its tie-in
+    (:func:`holds_tie_in`: a spike, a thin arm, a notch) or its pass ends,
+    ``ends`` (:func:`embroform.lacing.seating.pass_end_room`), lie on the
+    sheet (:func:`embroform.lacing.seating.ends_on_sheet`: the closed end of
+    a slit, the tip of a spike, where the opening beside the tunnel is
+    narrower than its pass). A seam set (curvature or spacing) with such a
+    tunnel is dropped when its neighbouring anchors on
     the boundary (other sets, nearly-met points, the ends of the glued span and
     of the chain) stay at most ``max_spacing_mm`` apart on every copy, so the
     seam stays laced without it. Otherwise it moves along its seam to the
     nearest parameter where every copy's tunnel, seated among its neighbours,
-    holds its tie-in, no point comes closer to another set's than ``min_spacing_mm``
+    holds its tie-in with its pass ends off the sheet, no point comes closer to another set's than ``min_spacing_mm``
     along the contour or ``min_gap_mm`` across it, and both gaps to its neighbouring anchors stay within ``max_spacing_mm``.
     One that can do neither stays. Sets are tried worst room first; a dropped
     or moved set is no anchor for the next. A corner set keeps its place but
-    loses the copies that do not hold (the tip of an arm too thin for any
+    loses the copies without a good seat (the tip of an arm too thin for any
     tunnel) when at least two copies stay and each lost copy has a merge point
     within ``max_spacing_mm`` along the contour on both sides, which lace the
-    seams beside it.
+    seams beside it; where fewer would stay, the set goes as a whole when
+    every copy has such merge points (:func:`_corner_without_unseatable`).
 
     Returns
     -------
-    dict
+    change : dict
         ``id`` of each set to change -> its replacement :class:`_Set`, or None to drop it.
+    for_ends : set
+        ``id`` of the changed sets whose tunnels all hold their tie-ins (changed
+        for their pass ends alone).
     """
     room = np.asarray(ms.seat_room_mm)
+    holds = holds_tie_in(room, tp)
+    bad = ~holds | ends_on_sheet(ends)
     worst = np.full(ms.n_sets, np.inf)
-    np.minimum.at(worst, ms.point_set, room)
+    np.minimum.at(worst, ms.point_set, np.where(bad, room, np.inf))
+    only_ends = np.ones(ms.n_sets, bool)
+    np.logical_and.at(only_ends, ms.point_set, holds)
     key = {(st.kind, st.boundary, st.param): st for st in accepted if st.kind != KIND_CORNER}
     corners = {st.vertex: st for st in accepted if st.kind == KIND_CORNER}
     glued = {
@@ -712,14 +742,17 @@ def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: lis
     def current() -> list:
         return [r for o in accepted if (r := change.get(id(o), o)) is not None]
 
+    for_ends: set = set()
     for s in np.argsort(worst, kind="stable"):
-        if holds_tie_in(worst[s], tp):
+        if worst[s] == np.inf:
             break
         if ms.set_kind[s] == KIND_CORNER:
             st = corners.get(int(ms.set_vertex[s]))
-            fewer = _corner_without_unholdable(cm, ms, s, st, max_spacing, tp) if st is not None else None
-            if fewer is not None:
+            fewer = _corner_without_unseatable(cm, ms, s, st, bad, max_spacing) if st is not None else st
+            if fewer is not st:
                 change[id(st)] = fewer
+                if only_ends[s]:
+                    for_ends.add(id(st))
             continue
         st = key.get((int(ms.set_kind[s]), int(ms.set_boundary[s]), float(ms.set_param[s])))
         if st is None:
@@ -736,39 +769,48 @@ def _unholdable_sets(cm: ContourMap, graph, layout, ms: MergeSets, accepted: lis
         after = min((m for m in marks if m > st.param), default=None)
         if before is None or after is None:
             continue
+        if only_ends[s]:
+            for_ends.add(id(st))
         if max_spacing is None or _copies_gap(cm, b, before, after) <= max_spacing:
             change[id(st)] = None
             continue
         moved = _nearest_holding(cm, graph, st, before, after, others, (min_spacing, ms.min_gap_mm, max_spacing), tp)
         if moved is not None:
             change[id(st)] = moved
-    return change
+        else:
+            for_ends.discard(id(st))
+    return change, for_ends
 
 
-def _corner_without_unholdable(cm: ContourMap, ms: MergeSets, s: int, st: _Set, max_spacing, tp) -> _Set | None:
-    """Corner set ``st`` (set ``s`` of ``ms``) without its copies that hold no tie-in, or None (see :func:`_unholdable_sets`)."""
+def _corner_without_unseatable(cm: ContourMap, ms: MergeSets, s: int, st: _Set, bad: np.ndarray, max_spacing) -> _Set | None:
+    """Corner set ``st`` (set ``s`` of ``ms``) without its copies that have no good seat (``bad``), see :func:`_unseatable_sets`.
+
+    Returns the set with fewer copies, None where it goes as a whole, or
+    ``st`` itself where it stays as it is.
+    """
     idx = ms.members(s)
-    bad = idx[~holds_tie_in(ms.seat_room_mm[idx], tp)]
-    if len(idx) - len(bad) < 2:
-        return None
+    lost = idx[bad[idx]]
+    whole = len(idx) - len(lost) < 2
     arc = np.asarray(ms.point_arc)
     order = np.argsort(arc, kind="stable")
     rank = np.empty(len(arc), np.int64)
     rank[order] = np.arange(len(arc))
     length = float(cm.arc[-1])
-    for p in bad:
+    for p in idx if whole else lost:
         prev, nxt = order[(rank[p] - 1) % len(arc)], order[(rank[p] + 1) % len(arc)]
         gaps = ((arc[p] - arc[prev]) % length, (arc[nxt] - arc[p]) % length)
         if max_spacing is not None and max(gaps) > max_spacing:
-            return None
-    lost = {(int(ms.point_edge[p]), float(ms.point_t[p])) for p in bad}
-    return replace(st, copies=[c for c in st.copies if (c[0], float(c[1])) not in lost])
+            return st
+    if whole:
+        return None
+    gone = {(int(ms.point_edge[p]), float(ms.point_t[p])) for p in lost}
+    return replace(st, copies=[c for c in st.copies if (c[0], float(c[1])) not in gone])
 
 
 def _nearest_holding(
     cm: ContourMap, graph, st: _Set, before: float, after: float, others: list, spacing: tuple, tp
 ) -> _Set | None:
-    """The seam set ``st`` moved to the nearest parameter between its anchors where all its tunnels hold (see :func:`_unholdable_sets`)."""
+    """The seam set ``st`` moved to the nearest parameter between its anchors where all its tunnels hold (see :func:`_unseatable_sets`)."""
     min_spacing, min_gap, max_spacing = spacing
     b = graph.boundaries[st.boundary]
     k = len(b.vertices) - 1
@@ -800,7 +842,11 @@ def _nearest_holding(
             c_arc = np.concatenate([arc, taken_arc[near]])
             c_xy = np.vstack([pos, taken[near]])
             c_tan = np.vstack([[_tangent(cm, e, t) for e, t, _ in cand.copies], taken_tan[near].reshape(-1, 2)])
-            if holds_tie_in(seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing, open_ends=False)[2][: len(pos)], tp).all():
+            centre, tangent, room = seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing, open_ends=False)
+            if not holds_tie_in(room[: len(pos)], tp).all():
+                continue
+            centre, tangent, room = seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing)
+            if holds_tie_in(room[: len(pos)], tp).all() and not ends_on_sheet(pass_end_room(cm.xy, centre, tangent, tp, np.arange(len(pos)))).any():
                 return cand
     return None
 

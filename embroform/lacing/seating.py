@@ -58,11 +58,12 @@ from .passes import (
     OPENING_MARGIN_MM,
     Boxes,
     clearance_outside,
+    end_room,
     pass_ends,
     signed_depth,
 )
 
-__all__ = ["holds_tie_in", "seat_tunnels", "tunnel_room"]
+__all__ = ["ends_on_sheet", "holds_tie_in", "pass_end_room", "seat_tunnels", "tunnel_room"]
 
 SETTLED = 0.9
 """A tunnel with this fraction of its full reach where it is stays there unsearched."""
@@ -90,6 +91,39 @@ def holds_tie_in(room: np.ndarray, tp: TunnelParams) -> np.ndarray:
     """
     geo = tp.geometry
     return np.asarray(room) >= geo.full_room_mm * geo.shallow_tie_in_mm / geo.d_in_mm - 1e-9
+
+
+def pass_end_room(
+    contour_mm: np.ndarray, centre: np.ndarray, tangent: np.ndarray, tp: TunnelParams, which: np.ndarray | None = None
+) -> np.ndarray:
+    """(k,) float64: how far outside the cut the nearer pass end of each seated tunnel lies, mm.
+
+    The pass ends are the route's (:func:`embroform.lacing.passes.pass_ends`)
+    among all the tunnels as seated; -inf where no pass has both ends
+    outside every skirt box. ``which`` picks the tunnels asked about (all by default).
+    """
+    import shapely
+
+    xy = np.asarray(contour_mm, dtype=np.float64)
+    poly = shapely.Polygon(xy)
+    if not poly.is_valid:
+        poly = poly.buffer(0)
+    shapely.prepare(poly)
+    clearance = clearance_outside(xy, np.roll(xy, -1, axis=0), poly)
+    c = np.asarray(centre, dtype=np.float64).reshape(-1, 2)
+    t = np.asarray(tangent, dtype=np.float64).reshape(-1, 2)
+    ask = range(len(c)) if which is None else np.asarray(which).reshape(-1).tolist()
+    return np.array([_ends_room(i, c[i], t[i], c, t, clearance, tp.geometry) for i in ask])
+
+
+def ends_on_sheet(ends_room: np.ndarray) -> np.ndarray:
+    """Whether pass ends of the given room (:func:`pass_end_room`) lie on the sheet.
+
+    On the sheet means more than ``OPENING_MARGIN_MM`` inside the cut, the
+    depth from which ``lacing_penetrations_in_sheet`` counts a penetration
+    (../shared/docs/lacing.md); such a tunnel's seat has no pass in the opening.
+    """
+    return np.asarray(ends_room) < -OPENING_MARGIN_MM
 
 
 def _at_arc(xy: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -373,7 +407,8 @@ def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent
     """How far outside the cut the nearer of tunnel ``i``'s pass ends lies with the tunnel at ``c`` along ``t``.
 
     The ends are the route's (:func:`embroform.lacing.passes.pass_ends`),
-    among the other tunnels as seated in ``centre`` and ``tangent``;
+    among the other tunnels as seated in ``centre`` and ``tangent``, each
+    counted no further out than its float (:func:`embroform.lacing.passes.end_room`);
     -inf where no pass has both ends outside every skirt box.
     """
     cc, tt = centre.copy(), tangent.copy()
@@ -383,7 +418,10 @@ def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent
     skirt = Boxes(cc, tt, nn, np.tile(geo.skirt_box, (len(cc), 1)))
     line = cc[i] + nn[i] * geo.pass_offset_mm
     ends = pass_ends(line, tt[i], nn[i], geo.reach_mm, geo.half_length_mm, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, i, clearance)
-    return -np.inf if ends is None else float(clearance(np.array(ends)).min())
+    if ends is None:
+        return -np.inf
+    own = Boxes(cc[i : i + 1], tt[i : i + 1], nn[i : i + 1], geo.skirt_box[None])
+    return float(end_room(line, np.array(ends), own, clearance).min())
 
 
 def _open_the_ends(i, c, t, cost, centre, tangent, room_now, clearance, seg_a, seg_b, poly, tp: TunnelParams) -> int | None:

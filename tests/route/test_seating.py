@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from embroform.lacing.passes import FACE_CLEARANCE_MM
 from embroform.lacing.seating import seat_tunnels, tunnel_room
 from embroform.params import Params
 
@@ -221,3 +222,33 @@ def test_a_tunnel_crowded_beside_a_notch_moves_until_its_pass_ends_lie_in_the_op
     assert not (np.allclose(c[0], c0[0]) and np.allclose(t[0], t0[0]))
     assert np.linalg.norm(c[0] - c0[0]) <= 2 * TP.seat_shift_mm
     assert np.allclose(c[1], c0[1]) and np.allclose(t[1], t0[1])
+
+
+def test_a_pass_end_whose_float_would_cross_the_sheet_goes_where_its_float_stays_off_it():
+    """A tooth of the sheet beside a tunnel: the first end clear of it along the string's line has its float across the tooth.
+
+    The stitch plan holds such a bent pass with stitches along its float,
+    which then go through the sheet; the end must go where the float passes
+    over the tooth instead (lifted into the opening or tilted).
+    """
+    import shapely
+
+    from embroform.lacing.passes import OPENING_MARGIN_MM, Boxes, clearance_outside, pass_ends
+
+    geo = TP.geometry
+    # the sheet below y = 0, counter-clockwise, with a tooth 1 mm wide and 2.2 mm high just beyond the skirt box
+    xy = np.array([[-30.0, -20.0], [30.0, -20.0], [30.0, 0.0], [4.3, 0.0], [4.3, 2.2], [3.3, 2.2], [3.3, 0.0], [-30.0, 0.0]])
+    poly = shapely.Polygon(xy)
+    clearance = clearance_outside(xy, np.roll(xy, -1, axis=0), poly)
+    c, along, across = np.zeros((1, 2)), np.array([[-1.0, 0.0]]), np.array([[0.0, 1.0]])
+    foot = Boxes(c, along, across, geo.box()[None])
+    skirt = Boxes(c, along, across, geo.skirt_box[None])
+    line = c[0] + across[0] * geo.pass_offset_mm
+    ends = pass_ends(line, along[0], across[0], geo.reach_mm, geo.half_length_mm,
+                     geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, 0, clearance)
+    end = max(ends, key=lambda q: q[0])  # the end on the tooth's side
+    assert clearance(end[None])[0] >= OPENING_MARGIN_MM
+    run = line + np.linspace(0.0, 1.0, 400)[:, None] * (end - line)
+    run = run[~skirt.contains(run)[:, 0]]
+    assert len(run) and clearance(run).min() >= -0.05  # the float stays off the sheet (its end excepted, grid 0.05 mm)
+
