@@ -175,14 +175,9 @@ def pass_ends(
             free = ~skirt.contains(q).any(axis=1) & ~(foot.hits(line, q) & others).any(axis=1)
             k = order[free[order]]
             if len(k):
-                room = end_room(line, q[k[:1]], own_skirt, clearance, clear[k[:1]])
-                if room[0] < min(float(clear[k[0]]), OPENING_MARGIN_MM):  # its float crosses the sheet: the first whose float does not
-                    room = end_room(line, q[k], own_skirt, clearance, clear[k])
-                    off = np.flatnonzero(room >= OPENING_MARGIN_MM)
-                    k = k[off] if len(off) else k[np.argsort(-room, kind="stable")]
-                    room = room[off] if len(off) else np.sort(room)[::-1]
-                ends.append(q[k[0]])
-                worst = min(worst, float(room[0]))
+                pick, room = _off_the_sheet(line, q, clear, k, own_skirt, clearance)
+                ends.append(q[pick])
+                worst = min(worst, room)
         if len(ends) < 2:
             continue
         if worst >= OPENING_MARGIN_MM:
@@ -190,6 +185,34 @@ def pass_ends(
         if worst > best_clear:
             best, best_clear = (ends[0], ends[1]), worst
     return best
+
+
+FLOAT_CANDIDATES = 8
+"""End stitches whose floats are checked at a time, in the order of preference, where the first one's crosses the sheet."""
+
+
+def _off_the_sheet(line, q, clear, k, own_skirt: Boxes, clearance) -> tuple[int, float]:
+    """The end ``q[i]`` to take, of the free candidates ``k`` in order of preference, and its :func:`end_room`.
+
+    The first candidate, unless its float crosses the sheet; then the first
+    whose room is ``OPENING_MARGIN_MM`` (looked at ``FLOAT_CANDIDATES`` at a
+    time), else the one with the most room among the first few that many.
+    """
+    room = end_room(line, q[k[:1]], own_skirt, clearance, clear[k[:1]])
+    if room[0] >= min(float(clear[k[0]]), OPENING_MARGIN_MM):
+        return int(k[0]), float(room[0])
+    best, best_room = int(k[0]), float(room[0])
+    for lo in range(0, len(k), FLOAT_CANDIDATES):
+        kk = k[lo : lo + FLOAT_CANDIDATES]
+        room = end_room(line, q[kk], own_skirt, clearance, clear[kk])
+        good = np.flatnonzero(room >= OPENING_MARGIN_MM)
+        if len(good):
+            return int(kk[good[0]]), float(room[good[0]])
+        if room.max() > best_room:
+            best, best_room = int(kk[int(np.argmax(room))]), float(room.max())
+        if lo >= 3 * FLOAT_CANDIDATES or clear[kk[-1]] < OPENING_MARGIN_MM:
+            break
+    return best, best_room
 
 
 def signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, polygon) -> np.ndarray:
