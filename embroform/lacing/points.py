@@ -610,8 +610,12 @@ def seam_closure(ms: MergeSets, laced_sets: np.ndarray) -> tuple[float, float, f
     copies already nearly meet, the ends of its glued span and its end
     corners. A piece counts as laced when both its ends are closed: a laced
     merge set, a nearly-met point, a glued-span end (the span itself is
-    glued), or an end corner whose set is laced or whose copies coincide in
-    the layout. An unlaced set therefore opens both pieces beside it.
+    glued), or an end corner whose set is laced, whose copies coincide in
+    the layout, or whose set :func:`merge_points` dropped for want of a good
+    seat (``corner_sets_dropped``: every copy has merge points within
+    ``max_spacing_mm`` on both sides, which close the seams beside it; no
+    tunnel holds the corner itself). An unlaced set therefore opens both
+    pieces beside it.
     Lengths are 3D arc lengths along the chains times the scale.
 
     Parameters

@@ -186,3 +186,69 @@ def test_a_set_on_a_spike_gets_tunnels_that_hold_their_tie_ins_or_none(cube, mon
         assert ms.n_sets == base.n_sets - ms.dropped_shallow
         outcomes.add("dropped" if ms.dropped_shallow else "moved")
     assert outcomes == {"dropped", "moved"}
+
+
+def _ends_on_sheet_near(monkeypatch, spot: np.ndarray, radius: float):
+    """Make every tunnel seated within ``radius`` of ``spot`` have its pass ends on the sheet (a slit's closed end there)."""
+    import embroform.lacing.points as points
+
+    def near(c):
+        return np.linalg.norm(np.reshape(c, (-1, 2)) - spot, axis=1) < radius
+
+    def ends(contour, centre, tangent, tp, which=None):
+        c = np.reshape(centre, (-1, 2))
+        c = c if which is None else c[np.asarray(which)]
+        return np.where(near(c), -np.inf, 1.0)
+
+    monkeypatch.setattr(points, "pass_end_room", ends)
+    return near
+
+
+def test_a_seam_set_whose_pass_ends_lie_on_the_sheet_moves_off_or_goes(cube, monkeypatch) -> None:
+    """No seat within 3 mm of a chosen point has its pass ends off the sheet: its set moves along the seam or goes.
+
+    Its tie-ins hold, so it counts as ``ends_on_sheet``, not ``shallow``; no
+    tunnel stays there and the seams stay laced within the max spacing.
+    """
+    params = Params().replace(points={"max_spacing_mm": 40.0})
+    base = merge_points(cube.layout, cube.graph, cube.mesh, params)
+    outcomes = set()
+    for s in range(base.n_sets):
+        if base.set_kind[s] == KIND_CORNER:
+            continue
+        near = _ends_on_sheet_near(monkeypatch, base.point_xy[base.members(s)[0]], 3.0)
+        ms = merge_points(cube.layout, cube.graph, cube.mesh, params)
+        assert not near(ms.tunnel_xy).any()
+        laced, total, max_gap = seam_closure(ms, np.ones(ms.n_sets, dtype=bool))
+        assert laced == pytest.approx(total) and max_gap <= 40.0 + 1e-6
+        assert (ms.dropped_shallow, ms.moved_shallow) == (0, 0)
+        assert (ms.dropped_ends_on_sheet, ms.moved_ends_on_sheet) in ((1, 0), (0, 1))
+        assert ms.n_sets == base.n_sets - ms.dropped_ends_on_sheet
+        outcomes.add("dropped" if ms.dropped_ends_on_sheet else "moved")
+    assert outcomes == {"dropped", "moved"}
+
+
+def test_a_corner_copy_whose_pass_ends_lie_on_the_sheet_is_left_out_or_its_set_goes(cube, monkeypatch) -> None:
+    """A corner copy at a slit's closed end: a corner of three copies leaves it out, one of two goes as a whole.
+
+    Either only where every copy left out (or, for a whole set, every copy)
+    has merge points within the max spacing on both sides along the contour.
+    """
+    params = Params().replace(points={"max_spacing_mm": 40.0})
+    base = merge_points(cube.layout, cube.graph, cube.mesh, params)
+    corners = [s for s in range(base.n_sets) if base.set_kind[s] == KIND_CORNER]
+    assert corners
+    seen = set()
+    for s in corners:
+        idx = base.members(s)
+        near = _ends_on_sheet_near(monkeypatch, base.point_xy[idx[0]], 1.0)
+        ms = merge_points(cube.layout, cube.graph, cube.mesh, params)
+        if len(idx) >= 3:
+            assert (ms.corner_copies_dropped, ms.corner_sets_dropped) in ((1, 0), (0, 0))
+        else:
+            assert (ms.corner_copies_dropped, ms.corner_sets_dropped) in ((0, 1), (0, 0))
+        if ms.corner_copies_dropped or ms.corner_sets_dropped:
+            assert not near(ms.tunnel_xy).any()
+            seen.add(len(idx) >= 3)
+        assert ms.n_sets == base.n_sets - ms.corner_sets_dropped
+    assert False in seen  # a two-copy corner of the cube goes as a whole
