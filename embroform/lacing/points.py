@@ -550,10 +550,12 @@ def merge_points(
             new = change.get(id(st), st)
             if new is st:
                 continue
-            why = "ends_on_sheet" if id(st) in for_ends else "shallow"
-            if st.kind == KIND_CORNER:
-                counts["corner_sets_dropped" if new is None else "corner_copies_dropped"] += 1 if new is None else len(st.copies) - len(new.copies)
+            if st.kind == KIND_CORNER and new is None:
+                counts["corner_sets_dropped"] += 1
+            elif st.kind == KIND_CORNER:
+                counts["corner_copies_dropped"] += len(st.copies) - len(new.copies)
             else:
+                why = "ends_on_sheet" if id(st) in for_ends else "shallow"
                 counts[f"{'dropped' if new is None else 'moved'}_{why}"] += 1
         accepted = [new for st in accepted if (new := change.get(id(st), st)) is not None]
         rounds += 1
