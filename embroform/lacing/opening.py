@@ -113,6 +113,8 @@ class OpeningPaths:
         self.nodes, self._prev, self._next = v[keep], prev[keep], nxt[keep]
         self._adj = self._visibility()
         self._seen: dict[tuple, np.ndarray] = {}
+        self._bend_id: dict[tuple[float, float], int] = {}
+        self._bend_free = np.zeros((0, 0), dtype=np.int8)
 
     def _tangent(self, a: np.ndarray, b: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Whether legs a->b leave node k (the b end) with both its neighbours on one side."""
@@ -153,11 +155,30 @@ class OpeningPaths:
         return not bool(shapely.contains_xy(self._test, q[0], q[1]))
 
     def _seen_from_cached(self, q: np.ndarray, cut) -> np.ndarray:
-        """:meth:`_seen_from` of a point that paths may bend at, kept for the next path that may."""
+        """:meth:`_seen_from` of a point, kept for the next path that starts, ends or bends there."""
         key = (float(q[0]), float(q[1]), None if cut is None else tuple(np.asarray(cut, dtype=np.float64).ravel().tolist()))
         if key not in self._seen:
             self._seen[key] = self._seen_from(q, cut)
         return self._seen[key]
+
+    def _bend_ids(self, points: np.ndarray) -> np.ndarray:
+        """(m,) int64: each extra bend point's number among all the extra points paths were given so far."""
+        ids = np.array([self._bend_id.setdefault(key, len(self._bend_id)) for key in map(tuple, points.tolist())], dtype=np.int64)
+        size = len(self._bend_free)
+        if len(self._bend_id) > size:
+            grown = np.zeros((2 * len(self._bend_id),) * 2, dtype=np.int8)
+            grown[:size, :size] = self._bend_free
+            self._bend_free = grown
+        return ids
+
+    def _free_between_bends(self, src: np.ndarray, src_id: int, dst: np.ndarray, dst_ids: np.ndarray) -> np.ndarray:
+        """:meth:`_free` of the legs from one extra bend point to others, each leg tested once for all paths."""
+        known = self._bend_free[src_id, dst_ids]
+        todo = np.flatnonzero(known == 0)
+        if len(todo):
+            known[todo] = np.where(self._free(np.broadcast_to(src, (len(todo), 2)), dst[todo]), 1, -1)
+            self._bend_free[src_id, dst_ids[todo]] = known[todo]
+        return known == 1
 
     def escape(self, q: np.ndarray) -> np.ndarray:
         """(2,) float64: the point of the opening nearest to ``q`` (``q`` itself when it lies in the opening).
@@ -213,17 +234,18 @@ class OpeningPaths:
         for e in range(m):
             sees[e, self._seen_from_cached(extra[e], cut)] = True
         among: dict[int, np.ndarray] = {}
+        ids = self._bend_ids(extra)
 
         def pals(e: int) -> np.ndarray:
             """The extra points a leg from extra point ``e`` reaches in the opening."""
             if e not in among:
                 others = np.delete(np.arange(m), e)
-                among[e] = others[self._free(np.broadcast_to(extra[e], (len(others), 2)), extra[others])]
+                among[e] = others[self._free_between_bends(extra[e], int(ids[e]), extra[others], ids[others])]
             return among[e]
 
         def seen(q: np.ndarray) -> np.ndarray:
             """Nodes (tight corners, then extra points) a leg from the end ``q`` reaches."""
-            k = self._seen_from(q, cut)
+            k = self._seen_from_cached(q, cut)
             k = k[~legs_cross_any(np.broadcast_to(q, (len(k), 2)), self.nodes[k], wa, wb)]
             if not m:
                 return k
@@ -231,15 +253,13 @@ class OpeningPaths:
             e = e[self._free(np.broadcast_to(q, (m, 2)), extra) & clear(q, extra)]
             return np.concatenate([k, n + e])
 
-        def reach(k: int) -> np.ndarray:
-            """Nodes a leg from node ``k`` reaches, across no wall and no cut."""
+        def visible(k: int) -> np.ndarray:
+            """Nodes a leg from node ``k`` reaches in the opening (walls and cut not yet tested)."""
             if k >= n:
-                nbr = np.concatenate([np.flatnonzero(sees[k - n]), n + pals(k - n)])
-            elif m:
-                nbr = np.concatenate([self._adj[k], n + np.flatnonzero(sees[:, k])])
-            else:
-                nbr = self._adj[k]
-            return nbr[clear(pts[k], pts[nbr])]
+                return np.concatenate([np.flatnonzero(sees[k - n]), n + pals(k - n)])
+            if m:
+                return np.concatenate([self._adj[k], n + np.flatnonzero(sees[:, k])])
+            return self._adj[k]
 
         if self._free(a[None], b[None])[0] and clear(a, b[None])[0]:
             return []
@@ -262,10 +282,13 @@ class OpeningPaths:
             cancel.check()
             if goal[k] and dist[k] + to_goal[k] < best:
                 best, best_end = dist[k] + to_goal[k], k
-            nbr = reach(k)
+            nbr = visible(k)
             nd = dist[k] + np.hypot(*(pts[nbr] - pts[k]).T)
             better = nd < dist[nbr]
-            for j, d in zip(nbr[better].tolist(), nd[better].tolist(), strict=True):
+            nbr, nd = nbr[better], nd[better]
+            # only the legs that would shorten a path are tested against the walls and the cut
+            ok = clear(pts[k], pts[nbr])
+            for j, d in zip(nbr[ok].tolist(), nd[ok].tolist(), strict=True):
                 dist[j], prev[j] = d, k
                 heapq.heappush(heap, (d + to_goal[j], j))
         if best_end < 0:
