@@ -18,11 +18,31 @@ def segments_cross(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -
     return (d1 * d2 < -tol) & (d3 * d4 < -tol)
 
 
+BOX_SLACK_MM = 1e-3
+"""Bounding boxes farther apart than this hold no crossing that :func:`segments_cross` finds (coordinates in mm)."""
+
+
 def legs_cross_any(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(m,) bool: which segments p[i]-q[i] properly cross any of the segments a[j]-b[j]."""
+    """(m,) bool: which segments p[i]-q[i] properly cross any of the segments a[j]-b[j].
+
+    Only pairs whose bounding boxes come within ``BOX_SLACK_MM`` of each
+    other are tested: segments farther apart cannot cross, and the slack is
+    far beyond the rounding of the orientation test.
+    """
+    out = np.zeros(len(p), dtype=bool)
     if not len(p) or not len(a):
-        return np.zeros(len(p), dtype=bool)
-    return segments_cross(p[:, None], q[:, None], a[None], b[None]).any(axis=1)
+        return out
+    lo, hi = np.minimum(p, q) - BOX_SLACK_MM, np.maximum(p, q) + BOX_SLACK_MM
+    a_lo, a_hi = np.minimum(a, b), np.maximum(a, b)
+    near = np.flatnonzero((a_hi >= lo.min(axis=0)).all(axis=1) & (a_lo <= hi.max(axis=0)).all(axis=1))
+    a_lo, a_hi = a_lo[near], a_hi[near]
+    i, j = np.nonzero(
+        (lo[:, None, 0] <= a_hi[None, :, 0]) & (hi[:, None, 0] >= a_lo[None, :, 0])
+        & (lo[:, None, 1] <= a_hi[None, :, 1]) & (hi[:, None, 1] >= a_lo[None, :, 1])
+    )
+    j = near[j]
+    out[i[segments_cross(p[i], q[i], a[j], b[j])]] = True
+    return out
 
 
 def polyline_crossings(xy: np.ndarray) -> list[tuple[int, int, np.ndarray]]:

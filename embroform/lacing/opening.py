@@ -112,6 +112,7 @@ class OpeningPaths:
         keep &= np.array([not in_skirt(q) for q in v], dtype=bool)
         self.nodes, self._prev, self._next = v[keep], prev[keep], nxt[keep]
         self._adj = self._visibility()
+        self._adj_len = [np.hypot(*(self.nodes[nbr] - self.nodes[k]).T) for k, nbr in enumerate(self._adj)]
         self._seen: dict[tuple, np.ndarray] = {}
         self._bend_id: dict[tuple[float, float], int] = {}
         self._bend_free = np.zeros((0, 0), dtype=np.int8)
@@ -223,6 +224,8 @@ class OpeningPaths:
 
         def clear(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
             """(k,) bool: which legs src -> dst[i] cross neither the cut nor a wall."""
+            if not len(dst):
+                return np.zeros(0, dtype=bool)
             q = np.broadcast_to(src, dst.shape)
             ok = ~_crosses(cut, q, dst)
             if len(wa):
@@ -233,6 +236,7 @@ class OpeningPaths:
         sees = np.zeros((m, n), dtype=bool)
         for e in range(m):
             sees[e, self._seen_from_cached(extra[e], cut)] = True
+        seen_by = sees.T.copy()
         among: dict[int, np.ndarray] = {}
         ids = self._bend_ids(extra)
 
@@ -253,13 +257,15 @@ class OpeningPaths:
             e = e[self._free(np.broadcast_to(q, (m, 2)), extra) & clear(q, extra)]
             return np.concatenate([k, n + e])
 
-        def visible(k: int) -> np.ndarray:
-            """Nodes a leg from node ``k`` reaches in the opening (walls and cut not yet tested)."""
+        def visible(k: int) -> tuple[np.ndarray, np.ndarray]:
+            """Nodes a leg from node ``k`` reaches in the opening (walls and cut not yet tested), and the legs' lengths."""
             if k >= n:
-                return np.concatenate([np.flatnonzero(sees[k - n]), n + pals(k - n)])
+                nbr = np.concatenate([np.flatnonzero(sees[k - n]), n + pals(k - n)])
+                return nbr, np.hypot(*(pts[nbr] - pts[k]).T)
             if m:
-                return np.concatenate([self._adj[k], n + np.flatnonzero(sees[:, k])])
-            return self._adj[k]
+                more = n + np.flatnonzero(seen_by[k])
+                return np.concatenate([self._adj[k], more]), np.concatenate([self._adj_len[k], np.hypot(*(pts[more] - pts[k]).T)])
+            return self._adj[k], self._adj_len[k]
 
         if self._free(a[None], b[None])[0] and clear(a, b[None])[0]:
             return []
@@ -282,8 +288,8 @@ class OpeningPaths:
             cancel.check()
             if goal[k] and dist[k] + to_goal[k] < best:
                 best, best_end = dist[k] + to_goal[k], k
-            nbr = visible(k)
-            nd = dist[k] + np.hypot(*(pts[nbr] - pts[k]).T)
+            nbr, leg = visible(k)
+            nd = dist[k] + leg
             better = nd < dist[nbr]
             nbr, nd = nbr[better], nd[better]
             # only the legs that would shorten a path are tested against the walls and the cut

@@ -256,7 +256,7 @@ def _shortest_around(
                         nodes.append(c)
         pts = np.array(nodes)
         m = len(pts)
-        dist = [np.inf] * m
+        dist = np.full(m, np.inf)
         prev = [-1] * m
         dist[0] = 0.0
         heap = [(0.0, 0)]
@@ -267,19 +267,17 @@ def _shortest_around(
                 continue
             if i == 1:
                 break
-            for j in range(1, m):
-                if j == i:
-                    continue
-                nd = d + float(np.linalg.norm(pts[j] - pts[i]))
-                if nd >= dist[j]:
-                    continue
-                h = blocked(pts[i], pts[j])
-                if h.any():
-                    blockers.update(np.flatnonzero(h).tolist())
-                    continue
-                dist[j] = nd
+            js = np.delete(np.arange(1, m), i - 1) if i else np.arange(1, m)
+            nd = d + np.linalg.norm(pts[js] - pts[i], axis=1)
+            shorter = nd < dist[js]
+            js, nd = js[shorter], nd[shorter]
+            h = blocked(pts[i], pts[js])
+            hit = h.any(axis=1)
+            blockers.update(np.flatnonzero(h.any(axis=0)).tolist())
+            for j, dj in zip(js[~hit].tolist(), nd[~hit].tolist(), strict=True):
+                dist[j] = dj
                 prev[j] = i
-                heapq.heappush(heap, (nd, j))
+                heapq.heappush(heap, (dj, j))
         if np.isfinite(dist[1]):
             path = []
             j = prev[1]
@@ -792,6 +790,7 @@ def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose
         wall_a: list[np.ndarray] = []
         wall_b: list[np.ndarray] = []
         bends: list[np.ndarray] = []
+        usable: tuple[list[bool], list[bool]] = ([], [])  # which bends each opening may bend at, as far as tested
         for i in conns:
             cancel.check()
             cur = legs(i)
@@ -800,8 +799,9 @@ def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose
                 oa = np.vstack([fixed[:, 0], *(r[:-1] for r in rest)])
                 ob = np.vstack([fixed[:, 1], *(r[1:] for r in rest)])
                 now = _path_cost(cur, oa, ob, patch)
-                for opening, more in ((tight, None), (loose, fixed)):
-                    extra = [q for q in bends if opening.in_opening(q) and not in_skirt(q)]
+                for opening, more, ok in ((tight, None, usable[0]), (loose, fixed, usable[1])):
+                    ok += [opening.in_opening(q) and not in_skirt(q) for q in bends[len(ok) :]]
+                    extra = [q for q, u in zip(bends, ok, strict=True) if u]
                     wa, wb = np.array(wall_a), np.array(wall_b)
                     if more is not None:
                         wa, wb = np.vstack([wa, more[:, 0]]), np.vstack([wb, more[:, 1]])
