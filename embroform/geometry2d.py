@@ -22,27 +22,45 @@ BOX_SLACK_MM = 1e-3
 """Bounding boxes farther apart than this hold no crossing that :func:`segments_cross` finds (coordinates in mm)."""
 
 
-def legs_cross_any(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(m,) bool: which segments p[i]-q[i] properly cross any of the segments a[j]-b[j].
+class Segments:
+    """Segments a[j]-b[j] (each (w, 2)) with their bounding boxes, to test many legs against.
 
     Only pairs whose bounding boxes come within ``BOX_SLACK_MM`` of each
-    other are tested: segments farther apart cannot cross, and the slack is
-    far beyond the rounding of the orientation test.
+    other are tested with :func:`segments_cross`: segments farther apart
+    cannot cross, and the slack is far beyond the rounding of the
+    orientation test.
     """
-    out = np.zeros(len(p), dtype=bool)
-    if not len(p) or not len(a):
+
+    def __init__(self, a: np.ndarray, b: np.ndarray) -> None:
+        self.a, self.b = a, b
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        self._x0, self._y0, self._x1, self._y1 = lo[:, 0].copy(), lo[:, 1].copy(), hi[:, 0].copy(), hi[:, 1].copy()
+
+    def __len__(self) -> int:
+        return len(self.a)
+
+    def crossed_by(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(m,) bool: which legs p[i]-q[i] properly cross any of the segments."""
+        out = np.zeros(len(p), dtype=bool)
+        if not len(p) or not len(self.a):
+            return out
+        lo, hi = np.minimum(p, q) - BOX_SLACK_MM, np.maximum(p, q) + BOX_SLACK_MM
+        (x0, y0), (x1, y1) = lo.min(axis=0), hi.max(axis=0)
+        near = np.flatnonzero((self._x1 >= x0) & (self._y1 >= y0) & (self._x0 <= x1) & (self._y0 <= y1))
+        if not len(near):
+            return out
+        i, j = np.nonzero(
+            (lo[:, None, 0] <= self._x1[near]) & (hi[:, None, 0] >= self._x0[near])
+            & (lo[:, None, 1] <= self._y1[near]) & (hi[:, None, 1] >= self._y0[near])
+        )
+        j = near[j]
+        out[i[segments_cross(p[i], q[i], self.a[j], self.b[j])]] = True
         return out
-    lo, hi = np.minimum(p, q) - BOX_SLACK_MM, np.maximum(p, q) + BOX_SLACK_MM
-    a_lo, a_hi = np.minimum(a, b), np.maximum(a, b)
-    near = np.flatnonzero((a_hi >= lo.min(axis=0)).all(axis=1) & (a_lo <= hi.max(axis=0)).all(axis=1))
-    a_lo, a_hi = a_lo[near], a_hi[near]
-    i, j = np.nonzero(
-        (lo[:, None, 0] <= a_hi[None, :, 0]) & (hi[:, None, 0] >= a_lo[None, :, 0])
-        & (lo[:, None, 1] <= a_hi[None, :, 1]) & (hi[:, None, 1] >= a_lo[None, :, 1])
-    )
-    j = near[j]
-    out[i[segments_cross(p[i], q[i], a[j], b[j])]] = True
-    return out
+
+
+def legs_cross_any(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(m,) bool: which segments p[i]-q[i] properly cross any of the segments a[j]-b[j]."""
+    return Segments(a, b).crossed_by(p, q)
 
 
 def polyline_crossings(xy: np.ndarray) -> list[tuple[int, int, np.ndarray]]:

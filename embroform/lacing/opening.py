@@ -27,7 +27,7 @@ import heapq
 import numpy as np
 import shapely
 
-from ..geometry2d import legs_cross_any, segments_cross
+from ..geometry2d import Segments, segments_cross
 from ..progress import NEVER, CancelToken
 
 __all__ = ["OpeningPaths"]
@@ -221,6 +221,7 @@ class OpeningPaths:
             extra = extra[((extra >= lo) & (extra <= hi)).all(axis=1)]
         n, m = len(self.nodes), len(extra)
         pts = np.vstack([self.nodes, extra])
+        laid = Segments(wa, wb)
 
         def clear(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
             """(k,) bool: which legs src -> dst[i] cross neither the cut nor a wall."""
@@ -228,8 +229,8 @@ class OpeningPaths:
                 return np.zeros(0, dtype=bool)
             q = np.broadcast_to(src, dst.shape)
             ok = ~_crosses(cut, q, dst)
-            if len(wa):
-                ok[ok] = ~legs_cross_any(q[ok], dst[ok], wa, wb)
+            if len(laid):
+                ok[ok] = ~laid.crossed_by(q[ok], dst[ok])
             return ok
 
         # which corners each extra point sees (the tangent test is at the corner, so it holds both ways)
@@ -250,7 +251,7 @@ class OpeningPaths:
         def seen(q: np.ndarray) -> np.ndarray:
             """Nodes (tight corners, then extra points) a leg from the end ``q`` reaches."""
             k = self._seen_from_cached(q, cut)
-            k = k[~legs_cross_any(np.broadcast_to(q, (len(k), 2)), self.nodes[k], wa, wb)]
+            k = k[~laid.crossed_by(np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
             if not m:
                 return k
             e = np.arange(m)
