@@ -40,9 +40,9 @@ class Segments:
         return len(self.a)
 
     def crossed_by(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """(m,) bool: which legs p[i]-q[i] properly cross any of the segments."""
-        out = np.zeros(len(p), dtype=bool)
-        if not len(p) or not len(self.a):
+        """(m,) bool: which legs p[i]-q[i] (q (m, 2), p (m, 2) or one (2,) start for all) properly cross any of the segments."""
+        out = np.zeros(len(q), dtype=bool)
+        if not len(q) or not len(self.a):
             return out
         lo, hi = np.minimum(p, q) - BOX_SLACK_MM, np.maximum(p, q) + BOX_SLACK_MM
         (x0, y0), (x1, y1) = lo.min(axis=0), hi.max(axis=0)
@@ -54,7 +54,7 @@ class Segments:
             & (lo[:, None, 1] <= self._y1[near]) & (hi[:, None, 1] >= self._y0[near])
         )
         j = near[j]
-        out[i[segments_cross(p[i], q[i], self.a[j], self.b[j])]] = True
+        out[i[segments_cross(p if p.ndim == 1 else p[i], q[i], self.a[j], self.b[j])]] = True
         return out
 
 

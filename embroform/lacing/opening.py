@@ -62,9 +62,9 @@ def _convex_corners(ring) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _crosses(cut, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(m,) bool: which segments a[i]->b[i] cross the segment ``cut`` (none when it is None)."""
-    if cut is None or not len(a):
-        return np.zeros(len(a), dtype=bool)
+    """(m,) bool: which segments a[i]->b[i] (or from one start a (2,)) cross the segment ``cut`` (none when it is None)."""
+    if cut is None or not len(b):
+        return np.zeros(len(b), dtype=bool)
     return segments_cross(np.asarray(cut[0]), np.asarray(cut[1]), a, b)
 
 
@@ -227,10 +227,9 @@ class OpeningPaths:
             """(k,) bool: which legs src -> dst[i] cross neither the cut nor a wall."""
             if not len(dst):
                 return np.zeros(0, dtype=bool)
-            q = np.broadcast_to(src, dst.shape)
-            ok = ~_crosses(cut, q, dst)
+            ok = ~_crosses(cut, src, dst)
             if len(laid):
-                ok[ok] = ~laid.crossed_by(q[ok], dst[ok])
+                ok[ok] = ~laid.crossed_by(src, dst[ok])
             return ok
 
         # which corners each extra point sees (the tangent test is at the corner, so it holds both ways)
@@ -251,7 +250,7 @@ class OpeningPaths:
         def seen(q: np.ndarray) -> np.ndarray:
             """Nodes (tight corners, then extra points) a leg from the end ``q`` reaches."""
             k = self._seen_from_cached(q, cut)
-            k = k[~laid.crossed_by(np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
+            k = k[~laid.crossed_by(q, self.nodes[k])]
             if not m:
                 return k
             e = np.arange(m)
