@@ -62,9 +62,9 @@ def _convex_corners(ring) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _crosses(cut, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(m,) bool: which segments a[i]->b[i] (or from one start a (2,)) cross the segment ``cut`` (none when it is None)."""
-    if cut is None or not len(b):
-        return np.zeros(len(b), dtype=bool)
+    """(m,) bool: which segments a[i]->b[i] cross the segment ``cut`` (none when it is None)."""
+    if cut is None or not len(a):
+        return np.zeros(len(a), dtype=bool)
     return segments_cross(np.asarray(cut[0]), np.asarray(cut[1]), a, b)
 
 
@@ -222,15 +222,12 @@ class OpeningPaths:
         n, m = len(self.nodes), len(extra)
         pts = np.vstack([self.nodes, extra])
         laid = Segments(wa, wb)
+        # the cut is one more segment no leg may cross (the crossing test is symmetric in its two segments)
+        barred = laid if cut is None else Segments(np.vstack([wa, np.asarray(cut[0])[None]]), np.vstack([wb, np.asarray(cut[1])[None]]))
 
         def clear(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
             """(k,) bool: which legs src -> dst[i] cross neither the cut nor a wall."""
-            if not len(dst):
-                return np.zeros(0, dtype=bool)
-            ok = ~_crosses(cut, src, dst)
-            if len(laid):
-                ok[ok] = ~laid.crossed_by(src, dst[ok])
-            return ok
+            return ~barred.crossed_by(src, dst)
 
         # which corners each extra point sees (the tangent test is at the corner, so it holds both ways)
         sees = np.zeros((m, n), dtype=bool)
