@@ -113,7 +113,7 @@ class OpeningPaths:
         self.nodes, self._prev, self._next = v[keep], prev[keep], nxt[keep]
         self._adj = self._visibility()
         self._adj_len = [np.hypot(*(self.nodes[nbr] - self.nodes[k]).T) for k, nbr in enumerate(self._adj)]
-        self._seen: dict[tuple, np.ndarray] = {}
+        self._seen: dict[tuple | None, dict[tuple[float, float], np.ndarray]] = {}
         self._bend_id: dict[tuple[float, float], int] = {}
         self._bend_free = np.zeros((0, 0), dtype=np.int8)
 
@@ -155,15 +155,18 @@ class OpeningPaths:
         """Whether a point (2,) lies in the opening (a path may start, end or bend there)."""
         return not bool(shapely.contains_xy(self._test, q[0], q[1]))
 
-    def _seen_from_cached(self, q: np.ndarray, cut) -> np.ndarray:
-        """:meth:`_seen_from` of a point, kept for the next path that starts, ends or bends there."""
-        key = (float(q[0]), float(q[1]), None if cut is None else tuple(np.asarray(cut, dtype=np.float64).ravel().tolist()))
-        if key not in self._seen:
-            self._seen[key] = self._seen_from(q, cut)
-        return self._seen[key]
+    def _seen_from_each(self, points: np.ndarray, cut) -> list[np.ndarray]:
+        """:meth:`_seen_from` of each point (k, 2), kept for the next path that starts, ends or bends there."""
+        table = self._seen.setdefault(None if cut is None else tuple(np.asarray(cut, dtype=np.float64).ravel().tolist()), {})
+        out = []
+        for key in map(tuple, points.tolist()):
+            if key not in table:
+                table[key] = self._seen_from(np.array(key), cut)
+            out.append(table[key])
+        return out
 
     def _bend_ids(self, points: np.ndarray) -> np.ndarray:
-        """(m,) int64: each extra bend point's number among all the extra points paths were given so far."""
+        """(m,) int64: each point's number among all the extra bend points and path ends seen so far."""
         ids = np.array([self._bend_id.setdefault(key, len(self._bend_id)) for key in map(tuple, points.tolist())], dtype=np.int64)
         size = len(self._bend_free)
         if len(self._bend_id) > size:
@@ -173,7 +176,7 @@ class OpeningPaths:
         return ids
 
     def _free_between_bends(self, src: np.ndarray, src_id: int, dst: np.ndarray, dst_ids: np.ndarray) -> np.ndarray:
-        """:meth:`_free` of the legs from one extra bend point to others, each leg tested once for all paths."""
+        """:meth:`_free` of the legs from one numbered point (:meth:`_bend_ids`) to others, each leg tested once for all paths."""
         known = self._bend_free[src_id, dst_ids]
         todo = np.flatnonzero(known == 0)
         if len(todo):
@@ -231,8 +234,8 @@ class OpeningPaths:
 
         # which corners each extra point sees (the tangent test is at the corner, so it holds both ways)
         sees = np.zeros((m, n), dtype=bool)
-        for e in range(m):
-            sees[e, self._seen_from_cached(extra[e], cut)] = True
+        for e, k in enumerate(self._seen_from_each(extra, cut)):
+            sees[e, k] = True
         seen_by = sees.T.copy()
         among: dict[int, np.ndarray] = {}
         ids = self._bend_ids(extra)
@@ -246,12 +249,12 @@ class OpeningPaths:
 
         def seen(q: np.ndarray) -> np.ndarray:
             """Nodes (tight corners, then extra points) a leg from the end ``q`` reaches."""
-            k = self._seen_from_cached(q, cut)
+            k = self._seen_from_each(q[None], cut)[0]
             k = k[~laid.crossed_by(q, self.nodes[k])]
             if not m:
                 return k
             e = np.arange(m)
-            e = e[self._free(np.broadcast_to(q, (m, 2)), extra) & clear(q, extra)]
+            e = e[self._free_between_bends(q, int(self._bend_ids(q[None])[0]), extra, ids) & clear(q, extra)]
             return np.concatenate([k, n + e])
 
         def visible(k: int) -> tuple[np.ndarray, np.ndarray]:
