@@ -113,6 +113,7 @@ class OpeningPaths:
         self.nodes, self._prev, self._next = v[keep], prev[keep], nxt[keep]
         self._adj = self._visibility()
         self._adj_len = [np.hypot(*(self.nodes[nbr] - self.nodes[k]).T) for k, nbr in enumerate(self._adj)]
+        self._adj_cut: dict[tuple, tuple[list[np.ndarray], list[np.ndarray]]] = {}
         self._seen: dict[tuple | None, dict[tuple[float, float], np.ndarray]] = {}
         self._bend_id: dict[tuple[float, float], int] = {}
         self._bend_free = np.zeros((0, 0), dtype=np.int8)
@@ -154,6 +155,22 @@ class OpeningPaths:
     def in_opening(self, q: np.ndarray) -> bool:
         """Whether a point (2,) lies in the opening (a path may start, end or bend there)."""
         return not bool(shapely.contains_xy(self._test, q[0], q[1]))
+
+    def _adjacency(self, cut) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Each node's visible neighbours and the legs' lengths, less the legs that cross ``cut``."""
+        if cut is None:
+            return self._adj, self._adj_len
+        key = tuple(np.asarray(cut, dtype=np.float64).ravel().tolist())
+        if key not in self._adj_cut:
+            sizes = [len(nbr) for nbr in self._adj]
+            src = np.repeat(np.arange(len(self._adj)), sizes)
+            dst = np.concatenate(self._adj) if self._adj else np.zeros(0, dtype=np.int64)
+            keep = np.split(~_crosses(cut, self.nodes[src], self.nodes[dst]), np.cumsum(sizes)[:-1])
+            self._adj_cut[key] = (
+                [nbr[k] for nbr, k in zip(self._adj, keep, strict=True)],
+                [leg[k] for leg, k in zip(self._adj_len, keep, strict=True)],
+            )
+        return self._adj_cut[key]
 
     def _seen_from_each(self, points: np.ndarray, cut) -> list[np.ndarray]:
         """:meth:`_seen_from` of each point (k, 2), kept for the next path that starts, ends or bends there."""
@@ -225,6 +242,7 @@ class OpeningPaths:
         n, m = len(self.nodes), len(extra)
         pts = np.vstack([self.nodes, extra])
         laid = Segments(wa, wb)
+        adj, adj_len = self._adjacency(cut)  # the corners' legs across the cut left out
         # the cut is one more segment no leg may cross (the crossing test is symmetric in its two segments)
         barred = laid if cut is None else Segments(np.vstack([wa, np.asarray(cut[0])[None]]), np.vstack([wb, np.asarray(cut[1])[None]]))
 
@@ -264,8 +282,8 @@ class OpeningPaths:
                 return nbr, np.hypot(*(pts[nbr] - pts[k]).T)
             if m:
                 more = n + np.flatnonzero(seen_by[k])
-                return np.concatenate([self._adj[k], more]), np.concatenate([self._adj_len[k], np.hypot(*(pts[more] - pts[k]).T)])
-            return self._adj[k], self._adj_len[k]
+                return np.concatenate([adj[k], more]), np.concatenate([adj_len[k], np.hypot(*(pts[more] - pts[k]).T)])
+            return adj[k], adj_len[k]
 
         if self._free(a[None], b[None])[0] and clear(a, b[None])[0]:
             return []
@@ -292,9 +310,11 @@ class OpeningPaths:
             nd = dist[k] + leg
             better = nd < dist[nbr]
             nbr, nd = nbr[better], nd[better]
-            # only the legs that would shorten a path are tested against the walls and the cut
-            ok = clear(pts[k], pts[nbr])
-            for j, d in zip(nbr[ok].tolist(), nd[ok].tolist(), strict=True):
+            if len(laid) or m:
+                # only the legs that would shorten a path are tested against the walls and the cut
+                ok = clear(pts[k], pts[nbr])
+                nbr, nd = nbr[ok], nd[ok]
+            for j, d in zip(nbr.tolist(), nd.tolist(), strict=True):
                 dist[j], prev[j] = d, k
                 heapq.heappush(heap, (d + to_goal[j], j))
         if best_end < 0:
