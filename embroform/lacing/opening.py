@@ -61,6 +61,11 @@ def _convex_corners(ring) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return c[k], p[k], n[k]
 
 
+def _cut_key(cut) -> tuple | None:
+    """A cut (a pair of (2,) points, or None) as a dictionary key."""
+    return None if cut is None else tuple(np.asarray(cut, dtype=np.float64).ravel().tolist())
+
+
 def _crosses(cut, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(m,) bool: which segments a[i]->b[i] cross the segment ``cut`` (none when it is None)."""
     if cut is None or not len(a):
@@ -160,7 +165,7 @@ class OpeningPaths:
         """Each node's visible neighbours and the legs' lengths, less the legs that cross ``cut``."""
         if cut is None:
             return self._adj, self._adj_len
-        key = tuple(np.asarray(cut, dtype=np.float64).ravel().tolist())
+        key = _cut_key(cut)
         if key not in self._adj_cut:
             sizes = [len(nbr) for nbr in self._adj]
             src = np.repeat(np.arange(len(self._adj)), sizes)
@@ -174,7 +179,7 @@ class OpeningPaths:
 
     def _seen_from_each(self, points: np.ndarray, cut) -> list[np.ndarray]:
         """:meth:`_seen_from` of each point (k, 2), kept for the next path that starts, ends or bends there."""
-        table = self._seen.setdefault(None if cut is None else tuple(np.asarray(cut, dtype=np.float64).ravel().tolist()), {})
+        table = self._seen.setdefault(_cut_key(cut), {})
         out = []
         for key in map(tuple, points.tolist()):
             if key not in table:
