@@ -18,11 +18,49 @@ def segments_cross(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -
     return (d1 * d2 < -tol) & (d3 * d4 < -tol)
 
 
+BOX_SLACK_MM = 1e-3
+"""Bounding boxes farther apart than this hold no crossing that :func:`segments_cross` finds (coordinates in mm)."""
+
+
+class Segments:
+    """Segments a[j]-b[j] (each (w, 2)) with their bounding boxes, to test many legs against.
+
+    Only pairs whose bounding boxes come within ``BOX_SLACK_MM`` of each
+    other are tested with :func:`segments_cross`: segments farther apart
+    cannot cross, and the slack is far beyond the rounding of the
+    orientation test.
+    """
+
+    def __init__(self, a: np.ndarray, b: np.ndarray) -> None:
+        self.a, self.b = a, b
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        self._x0, self._y0, self._x1, self._y1 = lo[:, 0].copy(), lo[:, 1].copy(), hi[:, 0].copy(), hi[:, 1].copy()
+
+    def __len__(self) -> int:
+        return len(self.a)
+
+    def crossed_by(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """(m,) bool: which legs p[i]-q[i] (q (m, 2), p (m, 2) or one (2,) start for all) properly cross any of the segments."""
+        out = np.zeros(len(q), dtype=bool)
+        if not len(q) or not len(self.a):
+            return out
+        lo, hi = np.minimum(p, q) - BOX_SLACK_MM, np.maximum(p, q) + BOX_SLACK_MM
+        (x0, y0), (x1, y1) = lo.min(axis=0), hi.max(axis=0)
+        near = np.flatnonzero((self._x1 >= x0) & (self._y1 >= y0) & (self._x0 <= x1) & (self._y0 <= y1))
+        if not len(near):
+            return out
+        i, j = np.nonzero(
+            (lo[:, None, 0] <= self._x1[near]) & (hi[:, None, 0] >= self._x0[near])
+            & (lo[:, None, 1] <= self._y1[near]) & (hi[:, None, 1] >= self._y0[near])
+        )
+        j = near[j]
+        out[i[segments_cross(p if p.ndim == 1 else p[i], q[i], self.a[j], self.b[j])]] = True
+        return out
+
+
 def legs_cross_any(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(m,) bool: which segments p[i]-q[i] properly cross any of the segments a[j]-b[j]."""
-    if not len(p) or not len(a):
-        return np.zeros(len(p), dtype=bool)
-    return segments_cross(p[:, None], q[:, None], a[None], b[None]).any(axis=1)
+    return Segments(a, b).crossed_by(p, q)
 
 
 def polyline_crossings(xy: np.ndarray) -> list[tuple[int, int, np.ndarray]]:

@@ -27,7 +27,7 @@ import heapq
 import numpy as np
 import shapely
 
-from ..geometry2d import legs_cross_any, segments_cross
+from ..geometry2d import Segments, segments_cross
 from ..progress import NEVER, CancelToken
 
 __all__ = ["OpeningPaths"]
@@ -59,6 +59,11 @@ def _convex_corners(ring) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     p, n = np.roll(c, 1, axis=0), np.roll(c, -1, axis=0)
     k = _side(p, c, n) > 1e-9
     return c[k], p[k], n[k]
+
+
+def _cut_key(cut) -> tuple | None:
+    """A cut (a pair of (2,) points, or None) as a dictionary key."""
+    return None if cut is None else tuple(np.asarray(cut, dtype=np.float64).ravel().tolist())
 
 
 def _crosses(cut, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -112,7 +117,11 @@ class OpeningPaths:
         keep &= np.array([not in_skirt(q) for q in v], dtype=bool)
         self.nodes, self._prev, self._next = v[keep], prev[keep], nxt[keep]
         self._adj = self._visibility()
-        self._seen: dict[tuple, np.ndarray] = {}
+        self._adj_len = [np.hypot(*(self.nodes[nbr] - self.nodes[k]).T) for k, nbr in enumerate(self._adj)]
+        self._adj_cut: dict[tuple, tuple[list[np.ndarray], list[np.ndarray]]] = {}
+        self._seen: dict[tuple | None, dict[tuple[float, float], np.ndarray]] = {}
+        self._bend_id: dict[tuple[float, float], int] = {}
+        self._bend_free = np.zeros((0, 0), dtype=np.int8)
 
     def _tangent(self, a: np.ndarray, b: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Whether legs a->b leave node k (the b end) with both its neighbours on one side."""
@@ -152,12 +161,50 @@ class OpeningPaths:
         """Whether a point (2,) lies in the opening (a path may start, end or bend there)."""
         return not bool(shapely.contains_xy(self._test, q[0], q[1]))
 
-    def _seen_from_cached(self, q: np.ndarray, cut) -> np.ndarray:
-        """:meth:`_seen_from` of a point that paths may bend at, kept for the next path that may."""
-        key = (float(q[0]), float(q[1]), None if cut is None else tuple(np.asarray(cut, dtype=np.float64).ravel().tolist()))
-        if key not in self._seen:
-            self._seen[key] = self._seen_from(q, cut)
-        return self._seen[key]
+    def _adjacency(self, cut) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Each node's visible neighbours and the legs' lengths, less the legs that cross ``cut``."""
+        if cut is None:
+            return self._adj, self._adj_len
+        key = _cut_key(cut)
+        if key not in self._adj_cut:
+            sizes = [len(nbr) for nbr in self._adj]
+            src = np.repeat(np.arange(len(self._adj)), sizes)
+            dst = np.concatenate(self._adj) if self._adj else np.zeros(0, dtype=np.int64)
+            keep = np.split(~_crosses(cut, self.nodes[src], self.nodes[dst]), np.cumsum(sizes)[:-1])
+            self._adj_cut[key] = (
+                [nbr[k] for nbr, k in zip(self._adj, keep, strict=True)],
+                [leg[k] for leg, k in zip(self._adj_len, keep, strict=True)],
+            )
+        return self._adj_cut[key]
+
+    def _seen_from_each(self, points: np.ndarray, cut) -> list[np.ndarray]:
+        """:meth:`_seen_from` of each point (k, 2), kept for the next path that starts, ends or bends there."""
+        table = self._seen.setdefault(_cut_key(cut), {})
+        out = []
+        for key in map(tuple, points.tolist()):
+            if key not in table:
+                table[key] = self._seen_from(np.array(key), cut)
+            out.append(table[key])
+        return out
+
+    def _bend_ids(self, points: np.ndarray) -> np.ndarray:
+        """(m,) int64: each point's number among all the extra bend points and path ends seen so far."""
+        ids = np.array([self._bend_id.setdefault(key, len(self._bend_id)) for key in map(tuple, points.tolist())], dtype=np.int64)
+        size = len(self._bend_free)
+        if len(self._bend_id) > size:
+            grown = np.zeros((2 * len(self._bend_id),) * 2, dtype=np.int8)
+            grown[:size, :size] = self._bend_free
+            self._bend_free = grown
+        return ids
+
+    def _free_between_bends(self, src: np.ndarray, src_id: int, dst: np.ndarray, dst_ids: np.ndarray) -> np.ndarray:
+        """:meth:`_free` of the legs from one numbered point (:meth:`_bend_ids`) to others, each leg tested once for all paths."""
+        known = self._bend_free[src_id, dst_ids]
+        todo = np.flatnonzero(known == 0)
+        if len(todo):
+            known[todo] = np.where(self._free(np.broadcast_to(src, (len(todo), 2)), dst[todo]), 1, -1)
+            self._bend_free[src_id, dst_ids[todo]] = known[todo]
+        return known == 1
 
     def escape(self, q: np.ndarray) -> np.ndarray:
         """(2,) float64: the point of the opening nearest to ``q`` (``q`` itself when it lies in the opening).
@@ -199,47 +246,49 @@ class OpeningPaths:
             extra = extra[((extra >= lo) & (extra <= hi)).all(axis=1)]
         n, m = len(self.nodes), len(extra)
         pts = np.vstack([self.nodes, extra])
+        laid = Segments(wa, wb)
+        adj, adj_len = self._adjacency(cut)  # the corners' legs across the cut left out
+        # the cut is one more segment no leg may cross (the crossing test is symmetric in its two segments)
+        barred = laid if cut is None else Segments(np.vstack([wa, np.asarray(cut[0])[None]]), np.vstack([wb, np.asarray(cut[1])[None]]))
 
         def clear(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
             """(k,) bool: which legs src -> dst[i] cross neither the cut nor a wall."""
-            q = np.broadcast_to(src, dst.shape)
-            ok = ~_crosses(cut, q, dst)
-            if len(wa):
-                ok[ok] = ~legs_cross_any(q[ok], dst[ok], wa, wb)
-            return ok
+            return ~barred.crossed_by(src, dst)
 
         # which corners each extra point sees (the tangent test is at the corner, so it holds both ways)
         sees = np.zeros((m, n), dtype=bool)
-        for e in range(m):
-            sees[e, self._seen_from_cached(extra[e], cut)] = True
+        for e, k in enumerate(self._seen_from_each(extra, cut)):
+            sees[e, k] = True
+        seen_by = sees.T.copy()
         among: dict[int, np.ndarray] = {}
+        ids = self._bend_ids(extra)
 
         def pals(e: int) -> np.ndarray:
             """The extra points a leg from extra point ``e`` reaches in the opening."""
             if e not in among:
                 others = np.delete(np.arange(m), e)
-                among[e] = others[self._free(np.broadcast_to(extra[e], (len(others), 2)), extra[others])]
+                among[e] = others[self._free_between_bends(extra[e], int(ids[e]), extra[others], ids[others])]
             return among[e]
 
         def seen(q: np.ndarray) -> np.ndarray:
             """Nodes (tight corners, then extra points) a leg from the end ``q`` reaches."""
-            k = self._seen_from(q, cut)
-            k = k[~legs_cross_any(np.broadcast_to(q, (len(k), 2)), self.nodes[k], wa, wb)]
+            k = self._seen_from_each(q[None], cut)[0]
+            k = k[~laid.crossed_by(q, self.nodes[k])]
             if not m:
                 return k
             e = np.arange(m)
-            e = e[self._free(np.broadcast_to(q, (m, 2)), extra) & clear(q, extra)]
+            e = e[self._free_between_bends(q, int(self._bend_ids(q[None])[0]), extra, ids) & clear(q, extra)]
             return np.concatenate([k, n + e])
 
-        def reach(k: int) -> np.ndarray:
-            """Nodes a leg from node ``k`` reaches, across no wall and no cut."""
+        def visible(k: int) -> tuple[np.ndarray, np.ndarray]:
+            """Nodes a leg from node ``k`` reaches in the opening (walls and cut not yet tested), and the legs' lengths."""
             if k >= n:
                 nbr = np.concatenate([np.flatnonzero(sees[k - n]), n + pals(k - n)])
-            elif m:
-                nbr = np.concatenate([self._adj[k], n + np.flatnonzero(sees[:, k])])
-            else:
-                nbr = self._adj[k]
-            return nbr[clear(pts[k], pts[nbr])]
+                return nbr, np.hypot(*(pts[nbr] - pts[k]).T)
+            if m:
+                more = n + np.flatnonzero(seen_by[k])
+                return np.concatenate([adj[k], more]), np.concatenate([adj_len[k], np.hypot(*(pts[more] - pts[k]).T)])
+            return adj[k], adj_len[k]
 
         if self._free(a[None], b[None])[0] and clear(a, b[None])[0]:
             return []
@@ -262,10 +311,15 @@ class OpeningPaths:
             cancel.check()
             if goal[k] and dist[k] + to_goal[k] < best:
                 best, best_end = dist[k] + to_goal[k], k
-            nbr = reach(k)
-            nd = dist[k] + np.hypot(*(pts[nbr] - pts[k]).T)
+            nbr, leg = visible(k)
+            nd = dist[k] + leg
             better = nd < dist[nbr]
-            for j, d in zip(nbr[better].tolist(), nd[better].tolist(), strict=True):
+            nbr, nd = nbr[better], nd[better]
+            if len(laid) or m:
+                # only the legs that would shorten a path are tested against the walls and the cut
+                ok = clear(pts[k], pts[nbr])
+                nbr, nd = nbr[ok], nd[ok]
+            for j, d in zip(nbr.tolist(), nd.tolist(), strict=True):
                 dist[j], prev[j] = d, k
                 heapq.heappush(heap, (d + to_goal[j], j))
         if best_end < 0:
