@@ -15,6 +15,8 @@ from collections import Counter
 from collections.abc import Mapping
 from typing import Any
 
+from ..lacing.route import BETWEEN_AREAS
+from ..lacing.strings import TAIL_CROSSING
 from ..params import LacingTargets
 
 _SHOWN = 3
@@ -26,8 +28,10 @@ def _places(items: list[Mapping[str, Any]]) -> str:
     return shown + (f" and {len(items) - _SHOWN} more" if len(items) > _SHOWN else "")
 
 
-def _crossings_blame(m: Mapping[str, Any]) -> str:
+def _crossings_blame(m: Mapping[str, Any], in_areas: bool = False) -> str:
     listed = m.get("lacing_crossing_list", [])
+    if in_areas:  # leave out the causes that only cross between areas
+        listed = [c for c in listed if c["reason"] not in (BETWEEN_AREAS, TAIL_CROSSING)]
     causes = Counter(c["reason"] for c in listed).most_common(_SHOWN)
     text = "; ".join(f"{n} {why}" for why, n in causes)
     return f"causes: {text} (every crossing's place and cause in lacing_crossing_list)" if text else ""
@@ -76,7 +80,8 @@ def check_lacing(m: Mapping[str, Any], targets: LacingTargets) -> list[dict[str,
     rows = [
         ("lacing_over_sheet_fraction", m["lacing_over_sheet_fraction"], targets.over_sheet_fraction_max, _sheet_blame),
         ("lacing_crossings", m["lacing_crossings"], round(targets.crossings_per_tunnel_max * tunnels, 1), _crossings_blame),
-        ("lacing_crossings_in_areas", m["lacing_crossings_in_areas"], targets.crossings_in_areas_max, _crossings_blame),
+        ("lacing_crossings_in_areas", m["lacing_crossings_in_areas"], targets.crossings_in_areas_max,
+         lambda m: _crossings_blame(m, in_areas=True)),
         ("string_per_tunnel_mm", m["string_per_tunnel_mm"], targets.string_per_tunnel_max_mm, _seams_blame),
         ("lacing_penetrations_in_sheet", m["lacing_penetrations_in_sheet"], targets.penetrations_in_sheet_max,
          lambda m: "at " + _places(m.get("lacing_penetrations_in_sheet_list", []))),

@@ -102,6 +102,9 @@ VERTEX_TAIL = 5
 TRANSIT = -1
 """Area of a run of the lacing that joins two areas."""
 
+BETWEEN_AREAS = "between lacing of different areas"
+"""The reason of a crossing whose two floats belong to different areas, or one to none."""
+
 DETOUR_ROUNDS = 8
 """Rounds of re-detouring a connection that still crosses the scanned lacing."""
 
@@ -540,7 +543,7 @@ def route(
         why = next((reasons[c] for c in (ci, cj) if c in reasons), None)
         if why is None:
             ai, aj = (conn_area[c] if c >= 0 else -1 for c in (ci, cj))
-            why = "between lacing of different areas" if ai != aj or ai < 0 else _in_area_reason((ci, cj), through, in_open)
+            why = BETWEEN_AREAS if ai != aj or ai < 0 else _in_area_reason((ci, cj), through, in_open)
         crossing_xy.append(where)
         crossing_reason.append(why)
     length = float(np.linalg.norm(np.diff(lac, axis=0), axis=1).sum()) if len(lac) > 1 else 0.0

@@ -53,7 +53,15 @@ from ..progress import NEVER, CancelToken
 from ..results import freeze
 from ..tunnel import TunnelGeometry
 from .opening import SIMPLIFY_MM, OpeningPaths
-from .route import OPENING_MARGIN_MM, TRANSIT, VERTEX_TAIL, Route, _field, string_parts
+from .route import (
+    BETWEEN_AREAS,
+    OPENING_MARGIN_MM,
+    TRANSIT,
+    VERTEX_TAIL,
+    Route,
+    _field,
+    string_parts,
+)
 
 TAIL_SHEET_MARGIN_MM = 1.0
 """A tail's serpentine stays this far outside the cut (its way only off the sheet)."""
@@ -90,6 +98,9 @@ TAIL_CANDIDATES = 12
 
 TAIL_CROSSING_COST_MM = 5.0
 """What one crossing of a tail's way with another float costs, in mm of float."""
+
+TAIL_CROSSING = "a string's tail crosses the lacing"
+"""The reason of a crossing where a string's tail lies over the lacing."""
 
 
 class StringsError(StageError):
@@ -577,10 +588,10 @@ def _crossings(route: Route, xy: np.ndarray, strings: np.ndarray, kind: np.ndarr
             continue
         where.append(at)
         if tail[i] or tail[j]:
-            why.append("a string's tail crosses the lacing")
+            why.append(TAIL_CROSSING)
             continue
         near = np.flatnonzero(np.hypot(*(old - at).T) < 1e-6) if len(old) else []
-        why.append(route.crossing_reason[int(near[0])] if len(near) else "between lacing of different areas")
+        why.append(route.crossing_reason[int(near[0])] if len(near) else BETWEEN_AREAS)
     return {"crossing_xy": freeze(np.asarray(where, np.float64).reshape(-1, 2)), "crossing_reason": tuple(why)}
 
 

@@ -6,6 +6,8 @@ import pytest
 
 from embroform.errors import ParamsError
 from embroform.export.lacing_check import check_lacing, missed_lines
+from embroform.lacing.route import BETWEEN_AREAS
+from embroform.lacing.strings import TAIL_CROSSING
 from embroform.params import LacingTargets, Params
 from tui.cli.pipeline_cmds import _summary
 
@@ -38,6 +40,11 @@ def test_crossings_over_the_limit_name_their_causes_most_first() -> None:
     assert not c["lacing_crossings"]["met"] and not c["lacing_crossings_in_areas"]["met"]
     assert c["lacing_crossings"]["blame"].startswith("causes: 4 detour failed; 2 fan")
     assert missed_lines(check_lacing(m, LacingTargets()))[0].startswith("lacing_crossings 6 > 5.0: causes: 4 detour failed")
+    # the crossings inside areas leave out the causes that only cross between areas
+    listed += [{"x_mm": 2.0, "y_mm": 2.0, "reason": BETWEEN_AREAS}] * 9 + [{"x_mm": 3.0, "y_mm": 3.0, "reason": TAIL_CROSSING}] * 8
+    m = {**m, "lacing_crossings": 23, "lacing_crossing_list": listed}
+    assert by_figure(m)["lacing_crossings"]["blame"].startswith(f"causes: 9 {BETWEEN_AREAS}; 8 {TAIL_CROSSING}; 4 detour failed")
+    assert by_figure(m)["lacing_crossings_in_areas"]["blame"].startswith("causes: 4 detour failed; 2 fan (")
 
 
 def test_a_long_string_per_tunnel_blames_the_seams_without_a_v() -> None:
