@@ -256,6 +256,12 @@ class SegmentParams:
         (:mod:`embroform.segment.coarse`); 0 = always the full mesh.
     coarse_faces : int
         Face count of that simplified copy.
+    coarse_rms_fraction : float
+        The copy is segmented to this fraction of ``max_rms_edge_error``, so
+        that its patches, carried back, flatten within the target on the full
+        mesh, where each further split flattens large charts (spot
+        subdivided twice: 19 patches at RMS 0.0153 in 28 s at 0.9, 20 at
+        0.0152 in 37 s at 1.0).
     min_angle_deg : float
         Clean-up: a patch corner sharper than this (degrees) that is not a
         3D corner gives its faces to the neighbouring patch.
@@ -285,6 +291,7 @@ class SegmentParams:
     merge: bool = True
     coarse_above: int = 20_000
     coarse_faces: int = 6_000
+    coarse_rms_fraction: float = 0.9
     min_angle_deg: float = 75.0
     corner_window: float = 0.016
     clean_passes: int = 3
@@ -767,6 +774,11 @@ class Params:
                 f"segment.coarse_faces must be positive and below segment.coarse_above ({seg.coarse_above}); "
                 f"got {seg.coarse_faces}.",
                 "Use for example --set segment.coarse_faces=6000, or --set segment.coarse_above=0 to segment the full mesh.",
+            )
+        if not 0 < seg.coarse_rms_fraction <= 1:
+            raise ParamsError(
+                f"segment.coarse_rms_fraction must be above 0 and at most 1; got {seg.coarse_rms_fraction!r}.",
+                "Use for example --set segment.coarse_rms_fraction=0.9 (1 segments the copy to the full target).",
             )
         if self.layout.split not in SPLIT_MODES:
             raise ParamsError(

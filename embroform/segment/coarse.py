@@ -8,7 +8,10 @@ about ``SegmentParams.coarse_faces`` faces (shortest-edge collapse to the
 edge midpoint, libigl's ``decimate``: unlike quadric simplification it keeps
 the triangles well shaped, which the charts' flattening needs; on spot
 subdivided twice, 10 000 faces, it gives 16 patches at RMS 0.019 where
-``qslim`` gives 25 at 0.032), and the labels are carried back:
+``qslim`` gives 25 at 0.032). The copy is segmented to
+``SegmentParams.coarse_rms_fraction`` of the error target, since its patches
+flatten a little worse on the full mesh and each split there flattens large
+charts; the labels are carried back:
 
 1. the face of the full mesh that each face of the copy was made from takes
    its label, and every other face the label of the nearest of these along
@@ -31,6 +34,8 @@ topological disk.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -308,7 +313,8 @@ def segment_coarse(topo: Topology, params: SegmentParams, seed: int, progress: P
     def on_copy(stage: str, fraction: float, message: str = "") -> None:
         progress(stage, 0.8 * fraction, f"copy: {message}")
 
-    labels = Segmenter(coarse, DualGraph(coarse), params, seed, on_copy, cancel).run()
+    tighter = replace(params, max_rms_edge_error=params.coarse_rms_fraction * params.max_rms_edge_error)
+    labels = Segmenter(coarse, DualGraph(coarse), tighter, seed, on_copy, cancel).run()
     cancel.check()
     progress("segment", 0.8, "carrying the labels to the full mesh")
     labels = transfer_labels(birth, labels, topo)

@@ -78,3 +78,12 @@ def test_the_subdivided_knight_segmented_on_a_copy_gives_disks_that_flatten_as_w
     # the full mesh segmented itself gives 25 patches at RMS 0.038 (README); the copy 27 at 0.025
     assert flat.rms_edge_error <= 0.038
     assert flat.flipped == 0 and flat.self_crossing == 0
+
+
+def test_the_copy_s_error_fraction_must_be_a_fraction():
+    from embroform.errors import ParamsError
+
+    for bad in (0.0, -0.5, 1.5):
+        with pytest.raises(ParamsError, match="coarse_rms_fraction"):
+            Params().replace(segment={"coarse_rms_fraction": bad})
+    assert Params().replace(segment={"coarse_rms_fraction": 1.0}).segment.coarse_rms_fraction == 1.0
