@@ -95,19 +95,15 @@ LACING_COLUMNS = (
 
 
 def lacing_targets(m: dict) -> list[str]:
-    """The issue 14 targets this run misses, each with its figure."""
-    checks = [
-        ("lacing_over_sheet_fraction <= 0.10", m["lacing_over_sheet_fraction"] <= 0.10, m["lacing_over_sheet_fraction"]),
-        ("lacing_crossings <= tunnels / 10", m["lacing_crossings"] <= m["tunnels"] / 10, f"{m['lacing_crossings']} > {m['tunnels'] / 10:.1f}"),
-        ("lacing_crossings_in_areas = 0", m["lacing_crossings_in_areas"] == 0, m["lacing_crossings_in_areas"]),
-        ("string_per_tunnel_mm <= 45", m["string_per_tunnel_mm"] <= 45, m["string_per_tunnel_mm"]),
-        ("lacing_penetrations_in_sheet = 0", m["lacing_penetrations_in_sheet"] == 0, m["lacing_penetrations_in_sheet"]),
+    """The issue 14 targets this run misses, each with its figure: the run's own lacing check, then the route's invariants."""
+    missed = [f"{c['figure']} <= {c['limit']} ({c['value']})" for c in m["lacing_targets"] if not c["met"]]
+    invariants = [
         ("seams_laced_fraction = 1", m["seams_laced_fraction"] >= 1.0 - 1e-9, m["seams_laced_fraction"]),
         ("no skirt violation", m["skirt_violations"] == 0, m["skirt_violations"]),
         ("no extra tunnel pass", m["extra_tunnel_passes"] == 0, m["extra_tunnel_passes"]),
         ("no tunnel overlap", m["tunnel_overlaps"] == 0, m["tunnel_overlaps"]),
     ]
-    return [f"{name} ({value})" for name, ok, value in checks if not ok]
+    return missed + [f"{name} ({value})" for name, ok, value in invariants if not ok]
 
 
 def bench_lacing(mesh_path: Path, out: Path) -> dict:

@@ -23,9 +23,13 @@ _SHOWN = 3
 """Causes, areas, seams or places named in one target's blame."""
 
 
+def _first(texts: list[str]) -> str:
+    """The first ``_SHOWN`` texts joined, and how many more there are."""
+    return ", ".join(texts[:_SHOWN]) + (f" and {len(texts) - _SHOWN} more" if len(texts) > _SHOWN else "")
+
+
 def _places(items: list[Mapping[str, Any]]) -> str:
-    shown = ", ".join(f"({p['x_mm']:.0f}, {p['y_mm']:.0f})" for p in items[:_SHOWN])
-    return shown + (f" and {len(items) - _SHOWN} more" if len(items) > _SHOWN else "")
+    return _first([f"({p['x_mm']:.0f}, {p['y_mm']:.0f})" for p in items])
 
 
 def _crossings_blame(m: Mapping[str, Any], in_areas: bool = False) -> str:
@@ -46,10 +50,9 @@ def _seams_blame(m: Mapping[str, Any]) -> str:
             return f"the open seams farthest apart join patches {pairs}"
         return (f"no open seam lies far from its copy in the layout (mean gap {m.get('layout_seam_gap_mean_mm', 0.0):.0f} mm): "
                 "the rungs across the openings are long or cross (route.png, lacing_crossing_list)")
-    pairs = ", ".join(f"{a}-{b}" for s in seams[:_SHOWN] for a, b in [s["patches"]])
-    more = f" and {len(seams) - _SHOWN} more" if len(seams) > _SHOWN else ""
+    pairs = _first([f"{a}-{b}" for s in seams for a, b in [s["patches"]]])
     share = m.get("layout_lacing_share_without_v", 0.0)
-    return (f"{len(seams)} open seams no spanning tree can open as a V (patches {pairs}{more}) carry "
+    return (f"{len(seams)} open seams no spanning tree can open as a V (patches {pairs}) carry "
             f"{share:.0%} of the layout's lacing cost: the segmentation has no corner where they are")
 
 
