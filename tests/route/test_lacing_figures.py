@@ -185,7 +185,7 @@ def test_the_string_stays_off_the_sheet(run) -> None:
     name, out, m = run
     # the route's own length figure is the string's length in the file (the export adds no float)
     assert m["lacing_string_mm"] == pytest.approx(m["lacing_length_mm"], rel=0.01)
-    assert m["lacing_over_sheet_fraction"] <= 0.10
+    assert m["lacing_over_sheet_fraction"] <= Params().targets.over_sheet_fraction_max == 0.10
 
 
 CROSSING_IN_AREAS = ("example:egg", "example:cone", "fandisk.obj")
