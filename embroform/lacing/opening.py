@@ -122,6 +122,7 @@ class OpeningPaths:
         self._seen: dict[tuple | None, dict[tuple[float, float], np.ndarray]] = {}
         self._bend_id: dict[tuple[float, float], int] = {}
         self._bend_free = np.zeros((0, 0), dtype=np.int8)
+        self._parts: np.ndarray | None = None
 
     def _tangent(self, a: np.ndarray, b: np.ndarray, k: np.ndarray) -> np.ndarray:
         """Whether legs a->b leave node k (the b end) with both its neighbours on one side."""
@@ -156,6 +157,21 @@ class OpeningPaths:
         k = k[self._tangent(np.broadcast_to(q, self.nodes.shape), self.nodes, k)]
         k = k[self._free(np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
         return k[~_crosses(cut, np.broadcast_to(q, (len(k), 2)), self.nodes[k])]
+
+    def reached(self, q: np.ndarray) -> np.ndarray:
+        """(n,) bool: the corners that some path through the opening from ``q`` (2,) reaches."""
+        if self._parts is None:
+            from scipy.sparse import coo_matrix
+            from scipy.sparse.csgraph import connected_components
+
+            n = len(self.nodes)
+            src = np.repeat(np.arange(n), [len(nbr) for nbr in self._adj])
+            dst = np.concatenate(self._adj) if n else np.zeros(0, dtype=np.int64)
+            graph = coo_matrix((np.ones(len(src)), (src, dst)), shape=(n, n))
+            self._parts = connected_components(graph, directed=False)[1]
+        if not self.in_opening(q):
+            return np.zeros(len(self.nodes), dtype=bool)
+        return np.isin(self._parts, self._parts[self._seen_from_each(np.asarray(q, dtype=np.float64)[None], None)[0]])
 
     def in_opening(self, q: np.ndarray) -> bool:
         """Whether a point (2,) lies in the opening (a path may start, end or bend there)."""

@@ -426,8 +426,10 @@ def route(
         through.append([w for k, w in enumerate(ways) if not any(_same(w, v) for v in ways[:k])])
         own = (visits[i][0], visits[i + 1][0])
         way = _shortest_around(a, b, foot, skirt, cancel, own, in_opening)
-        if not through[i]:  # no path through the opening: step out into it beside each end
+        if not through[i]:  # no path through the opening: step out into it beside each end, else hop over the sheet
             out = _escaped(a, b, (tight, loose), foot, own, in_skirt, cancel)
+            if out is None:
+                out = _hopped(a, b, loose, foot, own, cancel)
             if out is not None:
                 through[i].append(out)
             elif way is None:  # bends on the sheet only where nothing else is left
@@ -938,6 +940,44 @@ def _escaped(a, b, ways, foot: Boxes, own: tuple[int, ...], in_skirt, cancel: Ca
             last = [] if np.allclose(b2, b) else [b2]
             return [*first, *mid, *last]
     return None
+
+
+HOP_TRIES = 40
+"""How many corners of the opening, cheapest first, are tried as the far end of a hop over the sheet."""
+
+
+def _hopped(a, b, opening: OpeningPaths, foot: Boxes, own: tuple[int, ...], cancel: CancelToken) -> list[np.ndarray] | None:
+    """Bends of a connection with one end walled in: one straight hop over the sheet, then a path through the opening.
+
+    Where tunnels wall in the part of the opening round one end (a narrow
+    pocket), the string still leaves with no stitch on the sheet: one
+    straight float from that end over the sheet to a corner of the opening
+    that a path to the other end reaches. The hop crosses no footprint but
+    the ``own`` tunnels'. Corners are tried by the lower bound of the cost
+    (``SHEET_COST`` per mm of hop on top of its length, plus the straight
+    distance on), the first ``HOP_TRIES``; the cheapest found is taken.
+    None if neither end can hop.
+    """
+    free = np.ones(len(foot.c), dtype=bool)
+    free[list(own)] = False
+    best, best_cost = None, np.inf
+    for walled, other in ((a, b), (b, a)):
+        corners = opening.nodes[opening.reached(other) & ~opening.reached(walled)]
+        hop = np.hypot(*(corners - walled).T)
+        bound = (1.0 + SHEET_COST) * hop + np.hypot(*(corners - other).T)
+        for k in np.argsort(bound, kind="stable")[:HOP_TRIES]:
+            if bound[k] >= best_cost:
+                break
+            c = corners[k]
+            if (foot.hits(walled, c) & free).any():
+                continue
+            mid = opening.path(c, other, cancel)
+            if mid is None:
+                continue
+            cost = (1.0 + SHEET_COST) * hop[k] + float(np.hypot(*np.diff([c, *mid, other], axis=0).T).sum())
+            if cost < best_cost:
+                best_cost, best = cost, [c, *mid] if walled is a else [*mid[::-1], c]
+    return best
 
 
 def _around_all(

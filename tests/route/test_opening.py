@@ -173,3 +173,28 @@ def test_a_rung_that_crosses_the_rung_inside_it_is_routed_round_it_off_the_sheet
     assert not shapely.intersects(LineString(rung), SHEET)
     # it goes round the far end of the first pass, above the lacing it would have crossed
     assert max(q[1] for q in pieces[1]) > 14.0
+
+
+def test_a_walled_in_end_hops_over_the_sheet_with_no_stitch_on_it() -> None:
+    from embroform.lacing.passes import Boxes
+    from embroform.lacing.route import _hopped
+
+    # a slot cut into the sheet from its top edge, walled in at its mouth by one tunnel's footprint
+    sheet = box(0.0, 0.0, 60.0, 40.0).difference(box(20.0, 10.0, 30.0, 45.0))
+    foot = Boxes(np.array([[25.0, 36.0]]), np.array([[1.0, 0.0]]), np.array([[0.0, 1.0]]), np.array([[-6.0, 6.0, -1.5, 1.5]]))
+    wall = shapely.polygons(foot.corners(0, 0.0))
+    op = OpeningPaths(sheet, 0.6, [wall], np.zeros((0, 4, 2)), lambda q: False, FIELD)
+    a, b = np.array([25.0, 15.0]), np.array([75.0, 20.0])
+    assert op.path(a, b) is None
+    for ends in ((a, b), (b, a)):
+        bends = _hopped(*ends, op, foot, (), NEVER)
+        assert bends is not None and bends
+        # every bend (a stitch point) lies in the opening; the hop from the walled-in end misses the tunnel
+        assert all(op.in_opening(q) and not sheet.contains(shapely.Point(q)) for q in bends)
+        hop = bends[0] if ends[0] is a else bends[-1]
+        assert not foot.hits(a, hop).any()
+        # past the hop the string stays off the sheet
+        rest = [*bends, b] if ends[0] is a else [b, *bends]
+        assert shapely.intersection(LineString(rest), sheet).length < 1e-6
+    # without the tunnel nothing walls the slot in
+    assert OpeningPaths(sheet, 0.6, [], np.zeros((0, 4, 2)), lambda q: False, FIELD).path(a, b) is not None
