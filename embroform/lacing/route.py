@@ -437,7 +437,7 @@ def route(
         options.append([*through[i], *([way] if way is not None else [])])
     unrouted = sum(1 for o in options if not o)
     fixed = [np.array([e, passes[k][1], x]) for k, (e, _, x) in enumerate(passes)]
-    choice = _choose_paths(ends, options, fixed, patch, cancel)
+    choice = _choose_paths(ends, options, conn_area, fixed, patch, cancel)
     pieces = [options[i][choice[i]] if options[i] else [] for i in range(n_conn)]
     in_open = {i for i in range(n_conn) if choice[i] < len(through[i])}
     progress("route", 0.5, "detouring")
@@ -700,13 +700,21 @@ CROSSING_COST_MM = 50.0
 """What one crossing costs when a connection's path is chosen, in mm of string."""
 
 SHEET_COST = 3.0
-"""Extra cost of each mm of string on the sheet when a connection's path is chosen (on top of its length)."""
+"""Extra cost of each mm of a transit's string on the sheet when its path is chosen (on top of its length)."""
+
+SHEET_COST_IN_AREA = 25.0
+"""The same for a connection inside a lacing area: a rung on the sheet cannot shorten, so its seam stays open."""
 
 
-def _choose_paths(ends, options, fixed: list[np.ndarray], patch, cancel: CancelToken, rounds: int = 3) -> list[int]:
+def _sheet_cost(area: int) -> float:
+    """What each mm on the sheet adds to a connection's cost: ``SHEET_COST_IN_AREA`` inside an area, else ``SHEET_COST``."""
+    return SHEET_COST if area < 0 else SHEET_COST_IN_AREA
+
+
+def _choose_paths(ends, options, conn_area: list[int], fixed: list[np.ndarray], patch, cancel: CancelToken, rounds: int = 3) -> list[int]:
     """Which of its candidate paths each connection takes.
 
-    A path costs its length, plus ``SHEET_COST`` per mm of it on the sheet,
+    A path costs its length, plus :func:`_sheet_cost` per mm of it on the sheet,
     plus ``CROSSING_COST_MM`` per crossing with the rest of the lacing (the
     passes ``fixed`` and the other connections' current paths). Starting
     from the cheapest path of each connection alone, each connection in turn
@@ -714,7 +722,7 @@ def _choose_paths(ends, options, fixed: list[np.ndarray], patch, cancel: CancelT
     rounds or until nothing changes.
     """
     legs = [[np.array([a, *w, b]) for w in opts] for (a, b), opts in zip(ends, options, strict=True)]
-    alone = [[_alone_cost(p, patch) for p in ps] for ps in legs]
+    alone = [[_alone_cost(p, patch, area) for p in ps] for ps, area in zip(legs, conn_area, strict=True)]
     choice = [int(np.argmin(c)) if c else -1 for c in alone]
     fixed_a = np.vstack([p[:-1] for p in fixed])
     fixed_b = np.vstack([p[1:] for p in fixed])
@@ -738,11 +746,11 @@ def _choose_paths(ends, options, fixed: list[np.ndarray], patch, cancel: CancelT
     return choice
 
 
-def _alone_cost(path: np.ndarray, patch) -> float:
-    """A path's (k, 2) cost on its own: its length plus ``SHEET_COST`` per mm of it on the sheet."""
+def _alone_cost(path: np.ndarray, patch, area: int) -> float:
+    """A path's (k, 2) cost on its own: its length plus :func:`_sheet_cost` per mm of it on the sheet."""
     import shapely
 
-    return float(np.hypot(*np.diff(path, axis=0).T).sum()) + SHEET_COST * float(shapely.intersection(shapely.linestrings(path), patch).length)
+    return float(np.hypot(*np.diff(path, axis=0).T).sum()) + _sheet_cost(area) * float(shapely.intersection(shapely.linestrings(path), patch).length)
 
 
 def _crossings(path: np.ndarray, others_a: np.ndarray, others_b: np.ndarray) -> int:
@@ -750,13 +758,13 @@ def _crossings(path: np.ndarray, others_a: np.ndarray, others_b: np.ndarray) -> 
     return sum(int(segments_cross(p, q, others_a, others_b).sum()) for p, q in zip(path[:-1], path[1:], strict=True))
 
 
-def _path_cost(path: np.ndarray, others_a: np.ndarray, others_b: np.ndarray, patch) -> float:
+def _path_cost(path: np.ndarray, others_a: np.ndarray, others_b: np.ndarray, patch, area: int) -> float:
     """What a connection's path (k, 2) costs against the rest of the lacing (segments ``others_a``-``others_b``).
 
     :func:`_alone_cost` plus ``CROSSING_COST_MM`` per crossing: the measure
     :func:`_choose_paths` uses.
     """
-    return _alone_cost(path, patch) + CROSSING_COST_MM * _crossings(path, others_a, others_b)
+    return _alone_cost(path, patch, area) + CROSSING_COST_MM * _crossings(path, others_a, others_b)
 
 
 def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose: OpeningPaths, cuts, patch, in_skirt, cancel: CancelToken):
@@ -803,7 +811,7 @@ def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose
                 rest = [legs(j) for j in range(len(pieces)) if j != i]
                 oa = np.vstack([fixed[:, 0], *(r[:-1] for r in rest)])
                 ob = np.vstack([fixed[:, 1], *(r[1:] for r in rest)])
-                now = _path_cost(cur, oa, ob, patch)
+                now = _path_cost(cur, oa, ob, patch, area)
                 for opening, more, ok in ((tight, None, usable[0]), (loose, fixed, usable[1])):
                     ok += [opening.in_opening(q) and not in_skirt(q) for q in bends[len(ok) :]]
                     extra = [q for q, u in zip(bends, ok, strict=True) if u]
@@ -814,7 +822,7 @@ def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose
                     if new is None:
                         continue
                     cand = np.array([cur[0], *new, cur[-1]])
-                    if _path_cost(cand, oa, ob, patch) < now - 1e-9:
+                    if _path_cost(cand, oa, ob, patch, area) < now - 1e-9:
                         pieces[i] = new
                         walled.add(i)
                         cur = cand
