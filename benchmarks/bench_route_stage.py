@@ -55,10 +55,10 @@ def time_route(run: Path, out: Path) -> str:
     )
 
 
-def differences(a: Path, b: Path) -> list[str]:
-    """What differs between the results saved in ``a`` and in ``b`` (empty: the same bytes)."""
+def differences(a: Path, b: Path, names: tuple[str, ...] = RESULTS) -> list[str]:
+    """What differs between the results ``names`` saved in ``a`` and in ``b`` (empty: the same bytes)."""
     out = []
-    for name in RESULTS:
+    for name in names:
         if (a / f"{name}.json").read_bytes() != (b / f"{name}.json").read_bytes():
             out.append(f"{name}.json")
         with np.load(a / f"{name}.npz") as x, np.load(b / f"{name}.npz") as y:
@@ -70,22 +70,27 @@ def differences(a: Path, b: Path) -> list[str]:
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("runs", nargs="+", type=Path, help="run folders saved with --until areas")
+def bench(doc: str, runs_help: str, time_one, names: tuple[str, ...], argv: list[str] | None) -> int:
+    """Time ``time_one(run, out)`` on each run named in ``argv``, with ``--save`` and ``--against`` for the results ``names``."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path, help=runs_help)
     ap.add_argument("--save", type=Path, default=None, help="keep the results here, one folder per run")
-    ap.add_argument("--against", type=Path, default=None, help="compare with the results an earlier build saved here")
+    ap.add_argument("--against", type=Path, default=None, help="compare with the results an earlier build saved here, one folder per run")
     args = ap.parse_args(argv)
-    base = args.save or Path(tempfile.mkdtemp(prefix="bench_route_stage_"))
+    base = args.save or Path(tempfile.mkdtemp(prefix="bench_stage_"))
     same = True
     for run in args.runs:
         out = base / run.name
-        print(time_route(run, out))
+        print(time_one(run, out), flush=True)
         if args.against is not None:
-            diff = differences(args.against / run.name, out)
+            diff = differences(args.against / run.name, out, names)
             same &= not diff
             print(f"    {'the same as' if not diff else 'differs from'} {args.against / run.name}" + "".join(f"\n    {d}" for d in diff))
     return 0 if same else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    return bench(__doc__, "run folders saved with --until areas", time_route, RESULTS, argv)
 
 
 if __name__ == "__main__":
