@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from .nearest import SegmentIndex, segment_distances
+
 __all__ = [
     "FACE_CLEARANCE_MM",
     "OPENING_MARGIN_MM",
     "PASS_LIFTS_MM",
     "PASS_TILTS_DEG",
     "Boxes",
+    "capped_depth",
     "clearance_outside",
     "end_room",
     "pass_ends",
@@ -216,16 +219,40 @@ def _off_the_sheet(line, q, clear, k, own_skirt: Boxes, clearance) -> tuple[int,
 
 
 def signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, polygon) -> np.ndarray:
-    """Distance of each point to the given segments, positive inside ``polygon``."""
+    """Distance of each point to the given segments, positive inside ``polygon``: every pair computed."""
     import shapely
 
     d = seg_b - seg_a
-    ll = np.maximum(np.einsum("ij,ij->i", d, d), 1e-24)
-    rel = points[:, None, :] - seg_a[None, :, :]
-    u = np.clip(np.einsum("pij,ij->pi", rel, d) / ll, 0.0, 1.0)
-    near = seg_a[None] + u[..., None] * d[None]
-    dist = np.linalg.norm(points[:, None, :] - near, axis=2).min(axis=1)
+    ll = np.maximum(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1], 1e-24)
+    dist = segment_distances(points[:, None, :], seg_a[None], d[None], ll[None]).min(axis=1)
     inside = shapely.contains_xy(polygon, points[:, 0], points[:, 1])
+    return np.where(inside, dist, -dist)
+
+
+def capped_depth(
+    index: SegmentIndex, polygon, points: np.ndarray, box: tuple, reach: float, inside_cap: float = np.inf, outside_cap: float = np.inf
+) -> np.ndarray:
+    """(k,) float64: :func:`signed_depth` of ``points`` (k, 2) to the segments of ``index`` that meet ``box``, capped.
+
+    The depth is capped at ``inside_cap`` inside ``polygon`` and at
+    ``-outside_cap`` outside it. ``box``, a pair of (2,) corners, contains
+    every point with ``reach`` to spare, so every segment within ``reach``
+    of a point meets it: the nearest segment is found through the index
+    where it lies that near or the side is capped within ``reach``; only
+    the points farther from the cut, on an uncapped side, are measured
+    against all the segments that meet the box (none: an infinite depth).
+    """
+    import shapely
+
+    inside = shapely.contains_xy(polygon, points[:, 0], points[:, 1])
+    cap = np.where(inside, inside_cap, outside_cap)
+    dist = index.nearest(points, np.minimum(cap, reach))
+    far = np.flatnonzero(np.isinf(dist) & (cap > reach))
+    if len(far):
+        seg = index.meeting(*box)
+        if len(seg):
+            dist[far] = segment_distances(points[far][:, None, :], index.a[seg][None], index.d[seg][None], index.ll[seg][None]).min(axis=1)
+    dist = np.minimum(dist, cap)
     return np.where(inside, dist, -dist)
 
 
@@ -233,19 +260,31 @@ CLEARANCE_REACH_MM = 10.0
 """The pass ends' distance outside the cut is measured up to this far (the seats only compare nearer ones)."""
 
 
-def clearance_outside(seg_a: np.ndarray, seg_b: np.ndarray, poly):
-    """Signed distance outside ``poly`` (contour segments ``seg_a``-``seg_b``) of points (k, 2), mm, capped at ``CLEARANCE_REACH_MM``."""
+def clearance_outside(seg_a: np.ndarray, seg_b: np.ndarray, poly, index: SegmentIndex | None = None):
+    """Signed distance outside ``poly`` (contour segments ``seg_a``-``seg_b``) of points (k, 2), mm, capped at ``CLEARANCE_REACH_MM``.
+
+    A point deeper inside than ``CLEARANCE_REACH_MM`` is measured to the
+    segments near the points asked about together (within that reach of
+    their bounding box), and where there are none, the points count as
+    ``CLEARANCE_REACH_MM`` outside. ``index``: the segments' index, where
+    one is at hand. The function keeps every answer: the seating asks about
+    the same pass ends again for every seat it tries nearby.
+    """
+    index = SegmentIndex(seg_a, seg_b) if index is None else index
+    known: dict[bytes, np.ndarray] = {}
 
     def clearance(q: np.ndarray) -> np.ndarray:
-        lo, hi = q.min(axis=0) - CLEARANCE_REACH_MM, q.max(axis=0) + CLEARANCE_REACH_MM
-        near = ~(
-            (np.maximum(seg_a[:, 0], seg_b[:, 0]) < lo[0])
-            | (np.minimum(seg_a[:, 0], seg_b[:, 0]) > hi[0])
-            | (np.maximum(seg_a[:, 1], seg_b[:, 1]) < lo[1])
-            | (np.minimum(seg_a[:, 1], seg_b[:, 1]) > hi[1])
-        )
-        if not near.any():
+        q = np.ascontiguousarray(q, dtype=np.float64).reshape(-1, 2)
+        key = q.tobytes()
+        if key not in known:
+            known[key] = _clearance(q)
+        return known[key].copy()
+
+    def _clearance(q: np.ndarray) -> np.ndarray:
+        box = (q.min(axis=0) - CLEARANCE_REACH_MM, q.max(axis=0) + CLEARANCE_REACH_MM)
+        depth = capped_depth(index, poly, q, box, CLEARANCE_REACH_MM, outside_cap=CLEARANCE_REACH_MM)
+        if np.isinf(depth).any():  # no segment near the points at all
             return np.full(len(q), CLEARANCE_REACH_MM)
-        return np.minimum(-signed_depth(q, seg_a[near], seg_b[near], poly), CLEARANCE_REACH_MM)
+        return np.minimum(-depth, CLEARANCE_REACH_MM)
 
     return clearance

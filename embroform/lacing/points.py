@@ -60,7 +60,7 @@ from ..errors import StageError
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
-from .seating import ends_on_sheet, holds_tie_in, pass_end_room, seat_tunnels
+from .seating import Cut, ends_on_sheet, holds_tie_in, pass_end_room, seat_tunnels
 
 KIND_CURVATURE = 0
 KIND_CORNER = 1
@@ -536,14 +536,15 @@ def merge_points(
     counts = dict.fromkeys(("dropped_shallow", "moved_shallow", "dropped_ends_on_sheet", "moved_ends_on_sheet",
                             "corner_copies_dropped", "corner_sets_dropped"), 0)
     rounds = 0
+    cut = Cut(cm.xy)
     while True:
         ms = _assemble(cm, accepted, near, candidates, dropped_close, dropped_crowded, len(added), long_gaps, max_gap, min_spacing, min_gap)
         centre, tangent, room = seat_tunnels(
-            cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp, keep_apart_mm=min(min_spacing, tunnel_spacing)
+            cm.xy, ms.point_arc, ms.point_xy, ms.point_tangent, tp, keep_apart_mm=min(min_spacing, tunnel_spacing), cut=cut
         )
         ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room), **counts)
-        ends = pass_end_room(cm.xy, centre, tangent, tp)
-        change, for_ends = _unseatable_sets(cm, graph, layout, ms, ends, accepted, near, pp, tp)
+        ends = pass_end_room(cm.xy, centre, tangent, tp, cut=cut)
+        change, for_ends = _unseatable_sets(cm, graph, layout, ms, ends, accepted, near, pp, tp, cut)
         if not change or rounds == MOVE_ROUNDS:
             return _with_seams(ms, graph, mesh, layout)
         for st in accepted:
@@ -696,7 +697,9 @@ def _copies_gap(cm: ContourMap, b, a0: float, a1: float) -> float:
     return gap
 
 
-def _unseatable_sets(cm: ContourMap, graph, layout, ms: MergeSets, ends: np.ndarray, accepted: list, near: list, pp, tp) -> tuple[dict, set]:
+def _unseatable_sets(
+    cm: ContourMap, graph, layout, ms: MergeSets, ends: np.ndarray, accepted: list, near: list, pp, tp, cut: Cut
+) -> tuple[dict, set]:
     """Sets with a tunnel that has no good seat, and what becomes of each.
 
     A tunnel has no good seat when its seat does not hold its tie-in
@@ -780,7 +783,7 @@ def _unseatable_sets(cm: ContourMap, graph, layout, ms: MergeSets, ends: np.ndar
         if max_spacing is None or _copies_gap(cm, b, before, after) <= max_spacing:
             change[id(st)] = None
             continue
-        moved = _nearest_holding(cm, graph, st, before, after, others, (min_spacing, ms.min_gap_mm, max_spacing), tp)
+        moved = _nearest_holding(cm, graph, st, before, after, others, (min_spacing, ms.min_gap_mm, max_spacing), tp, cut)
         if moved is not None:
             change[id(st)] = moved
         else:
@@ -814,9 +817,12 @@ def _corner_without_unseatable(cm: ContourMap, ms: MergeSets, s: int, st: _Set, 
 
 
 def _nearest_holding(
-    cm: ContourMap, graph, st: _Set, before: float, after: float, others: list, spacing: tuple, tp
+    cm: ContourMap, graph, st: _Set, before: float, after: float, others: list, spacing: tuple, tp, cut: Cut
 ) -> _Set | None:
-    """The seam set ``st`` moved to the nearest parameter between its anchors where all its tunnels hold (see :func:`_unseatable_sets`)."""
+    """The seam set ``st`` moved to the nearest parameter between its anchors where all its tunnels hold (see :func:`_unseatable_sets`).
+
+    ``cut``: the :class:`embroform.lacing.seating.Cut` of the contour.
+    """
     min_spacing, min_gap, max_spacing = spacing
     b = graph.boundaries[st.boundary]
     k = len(b.vertices) - 1
@@ -848,11 +854,13 @@ def _nearest_holding(
             c_arc = np.concatenate([arc, taken_arc[near]])
             c_xy = np.vstack([pos, taken[near]])
             c_tan = np.vstack([[_tangent(cm, e, t) for e, t, _ in cand.copies], taken_tan[near].reshape(-1, 2)])
-            centre, tangent, room = seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing, open_ends=False)
+            centre, tangent, room = seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing, open_ends=False, cut=cut)
             if not holds_tie_in(room[: len(pos)], tp).all():
                 continue
-            centre, tangent, room = seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing)
-            if holds_tie_in(room[: len(pos)], tp).all() and not ends_on_sheet(pass_end_room(cm.xy, centre, tangent, tp, np.arange(len(pos)))).any():
+            centre, tangent, room = seat_tunnels(cm.xy, c_arc, c_xy, c_tan, tp, keep_apart_mm=min_spacing, cut=cut)
+            if not holds_tie_in(room[: len(pos)], tp).all():
+                continue
+            if not ends_on_sheet(pass_end_room(cm.xy, centre, tangent, tp, np.arange(len(pos)), cut=cut)).any():
                 return cand
     return None
 

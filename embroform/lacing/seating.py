@@ -53,17 +53,18 @@ from __future__ import annotations
 import numpy as np
 
 from ..params import TunnelParams
+from .nearest import SegmentIndex
 from .passes import (
     FACE_CLEARANCE_MM,
     OPENING_MARGIN_MM,
     Boxes,
+    capped_depth,
     clearance_outside,
     end_room,
     pass_ends,
-    signed_depth,
 )
 
-__all__ = ["ends_on_sheet", "holds_tie_in", "pass_end_room", "seat_tunnels", "tunnel_room"]
+__all__ = ["Cut", "ends_on_sheet", "holds_tie_in", "pass_end_room", "seat_tunnels", "tunnel_room"]
 
 SETTLED = 0.9
 """A tunnel with this fraction of its full reach where it is stays there unsearched."""
@@ -93,27 +94,56 @@ def holds_tie_in(room: np.ndarray, tp: TunnelParams) -> np.ndarray:
     return np.asarray(room) >= geo.full_room_mm * geo.shallow_tie_in_mm / geo.d_in_mm - 1e-9
 
 
+class Cut:
+    """The cut contour made ready for the seating's measurements, to share among the calls on one contour.
+
+    Attributes
+    ----------
+    xy : (c, 2) float64
+        The contour, mm.
+    poly : shapely Polygon
+        Inside it (made valid where the contour touches itself), prepared.
+    index : SegmentIndex
+        Its segments, from point ``e`` to ``e + 1``.
+    clearance : callable
+        :func:`embroform.lacing.passes.clearance_outside` of the contour,
+        which keeps its answers for every later call.
+    """
+
+    def __init__(self, contour_mm: np.ndarray) -> None:
+        import shapely
+
+        self.xy = np.asarray(contour_mm, dtype=np.float64)
+        poly = shapely.Polygon(self.xy)
+        if not poly.is_valid:
+            poly = poly.buffer(0)
+        shapely.prepare(poly)
+        self.poly = poly
+        seg_b = np.roll(self.xy, -1, axis=0)
+        self.index = SegmentIndex(self.xy, seg_b)
+        self.clearance = clearance_outside(self.xy, seg_b, poly, self.index)
+
+
 def pass_end_room(
-    contour_mm: np.ndarray, centre: np.ndarray, tangent: np.ndarray, tp: TunnelParams, which: np.ndarray | None = None
+    contour_mm: np.ndarray,
+    centre: np.ndarray,
+    tangent: np.ndarray,
+    tp: TunnelParams,
+    which: np.ndarray | None = None,
+    cut: Cut | None = None,
 ) -> np.ndarray:
     """(k,) float64: how far outside the cut the nearer pass end of each seated tunnel lies, mm.
 
     The pass ends are the route's (:func:`embroform.lacing.passes.pass_ends`)
     among all the tunnels as seated; -inf where no pass has both ends
-    outside every skirt box. ``which`` picks the tunnels asked about (all by default).
+    outside every skirt box. ``which`` picks the tunnels asked about (all by
+    default); ``cut``, the :class:`Cut` of ``contour_mm`` where one is at hand.
     """
-    import shapely
-
-    xy = np.asarray(contour_mm, dtype=np.float64)
-    poly = shapely.Polygon(xy)
-    if not poly.is_valid:
-        poly = poly.buffer(0)
-    shapely.prepare(poly)
-    clearance = clearance_outside(xy, np.roll(xy, -1, axis=0), poly)
+    cut = Cut(contour_mm) if cut is None else cut
     c = np.asarray(centre, dtype=np.float64).reshape(-1, 2)
     t = np.asarray(tangent, dtype=np.float64).reshape(-1, 2)
     ask = range(len(c)) if which is None else np.asarray(which).reshape(-1).tolist()
-    return np.array([_ends_room(i, c[i], t[i], c, t, clearance, tp.geometry) for i in ask])
+    return np.array([_ends_room(i, c[i], t[i], c, t, cut.clearance, tp.geometry) for i in ask])
 
 
 def ends_on_sheet(ends_room: np.ndarray) -> np.ndarray:
@@ -151,16 +181,18 @@ def tunnel_room(
     xy = np.asarray(contour_mm, dtype=np.float64)
     poly = polygon if polygon is not None else shapely.Polygon(xy)
     shapely.prepare(poly)
+    return _tunnel_rooms(centre, tangent, SegmentIndex(xy, np.roll(xy, -1, axis=0)), poly, tp)
+
+
+def _tunnel_rooms(centre: np.ndarray, tangent: np.ndarray, index: SegmentIndex, poly, tp: TunnelParams) -> np.ndarray:
+    """:func:`tunnel_room` of each tunnel, measured through the contour's ``index``."""
     c = np.asarray(centre, dtype=np.float64).reshape(-1, 2)
     a = np.asarray(tangent, dtype=np.float64).reshape(-1, 2)
-    seg_b = np.roll(xy, -1, axis=0)
-    # one tunnel at a time: _room keeps only the contour segments near the frames it is given
-    return np.array([_room(c[i : i + 1], a[i : i + 1], xy, seg_b, poly, tp)[0] for i in range(len(c))])
+    # one tunnel at a time: _room looks only at the contour segments near the frames it is given
+    return np.array([_room(c[i : i + 1], a[i : i + 1], index, poly, tp)[0] for i in range(len(c))])
 
 
-def _room(
-    c: np.ndarray, a: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, poly, tp: TunnelParams
-) -> np.ndarray:
+def _room(c: np.ndarray, a: np.ndarray, index: SegmentIndex, poly, tp: TunnelParams) -> np.ndarray:
     """Room (see :func:`tunnel_room`) of candidate frames ``c`` (k, 2) with tangents ``a`` (k, 2)."""
     geo = tp.geometry
     s, (inner, outer) = geo.stations_mm, geo.box()[2:]
@@ -168,22 +200,15 @@ def _room(
     base = c[:, None, :] + s[None, :, None] * a[:, None, :]
     pin = (base + inner * nrm[:, None, :]).reshape(-1, 2)
     pout = (base + outer * nrm[:, None, :]).reshape(-1, 2)
+    # the segments within this reach of a stitch (or of any of them, where none lies within it of one)
     reach = geo.half_length_mm + max(geo.d_in_mm, geo.d_out_mm) + 1.0
-    lo = np.minimum(pin.min(axis=0), pout.min(axis=0)) - reach
-    hi = np.maximum(pin.max(axis=0), pout.max(axis=0)) + reach
-    keep = ~(
-        (np.maximum(seg_a[:, 0], seg_b[:, 0]) < lo[0])
-        | (np.minimum(seg_a[:, 0], seg_b[:, 0]) > hi[0])
-        | (np.maximum(seg_a[:, 1], seg_b[:, 1]) < lo[1])
-        | (np.minimum(seg_a[:, 1], seg_b[:, 1]) > hi[1])
-    )
-    sa, sb = seg_a[keep], seg_b[keep]
+    box = (np.minimum(pin.min(axis=0), pout.min(axis=0)) - reach, np.maximum(pin.max(axis=0), pout.max(axis=0)) + reach)
     unit = geo.full_room_mm
     k = len(c)
-    din = np.minimum(signed_depth(pin, sa, sb, poly) / geo.d_in_mm, 1.0).reshape(k, -1).min(axis=1)
-    dout = (
-        np.minimum(-signed_depth(pout, sa, sb, poly) / geo.d_out_mm, 1.0).reshape(k, -1).min(axis=1)
-    )
+    depth_in = capped_depth(index, poly, pin, box, reach, inside_cap=geo.d_in_mm)
+    depth_out = capped_depth(index, poly, pout, box, reach, outside_cap=geo.d_out_mm)
+    din = np.minimum(depth_in / geo.d_in_mm, 1.0).reshape(k, -1).min(axis=1)
+    dout = np.minimum(-depth_out / geo.d_out_mm, 1.0).reshape(k, -1).min(axis=1)
     return unit * np.minimum(din, dout)
 
 
@@ -248,6 +273,7 @@ def seat_tunnels(
     tp: TunnelParams,
     keep_apart_mm: float | None = None,
     open_ends: bool = True,
+    cut: Cut | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where to stitch each merge point's tunnel.
 
@@ -270,6 +296,9 @@ def seat_tunnels(
         Move a tunnel whose pass has no entry and exit stitch in the opening
         where one has (:func:`_open_the_ends`); False when only the rooms
         are asked for.
+    cut : Cut, optional
+        The :class:`Cut` of ``contour_mm``, where one is at hand (it keeps
+        the pass ends' clearances for the next call on the same contour).
 
     Returns
     -------
@@ -281,8 +310,6 @@ def seat_tunnels(
     room : (p,) float64
         The chosen seat's room (see :func:`tunnel_room`).
     """
-    import shapely
-
     xy = np.asarray(contour_mm, dtype=np.float64)
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1))])
     total = float(arc[-1])
@@ -293,11 +320,8 @@ def seat_tunnels(
     centre, tangent, room = pxy.copy(), ptan.copy(), np.zeros(m)
     if m == 0 or total <= 0:
         return centre, tangent, room
-    poly = shapely.Polygon(xy)
-    if not poly.is_valid:
-        poly = poly.buffer(0)
-    shapely.prepare(poly)
-    seg_a, seg_b = xy, np.roll(xy, -1, axis=0)
+    cut = Cut(xy) if cut is None else cut
+    poly, index = cut.poly, cut.index
     # neighbours along the contour (cyclic); seats are tracked by their signed arc offset
     by_arc = np.argsort(parc, kind="stable")
     rank = np.empty(m, dtype=np.int64)
@@ -339,7 +363,7 @@ def seat_tunnels(
     # coarse (0.5 mm, 10 degrees), then fine (0.25 mm, 5 degrees) around the best coarse seat
     coarse_turns = np.unique(np.concatenate([np.arange(0.0, max_turn + 1e-9, np.deg2rad(10.0)), [max_turn]]))
     coarse_turns = np.unique(np.concatenate([-coarse_turns, coarse_turns]))
-    room[:] = tunnel_room(pxy, ptan, xy, tp, polygon=poly)
+    room[:] = _tunnel_rooms(pxy, ptan, index, poly, tp)
     # the tunnels with least room choose first; each may use all the slack its neighbours leave
     for i in (int(k) for k in np.argsort(room, kind="stable")):
         here = room[i]
@@ -349,7 +373,7 @@ def seat_tunnels(
             lim_lo = min(shift, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
             lim_hi = min(shift, max(0.0, gap(i, int(next_of[i])) - keep_apart))
             c, t, sh, tu = frames(parc[i], grid(lim_lo, lim_hi, 0.5), coarse_turns, ptan[i])
-            r = _room(c, t, seg_a, seg_b, poly, tp)
+            r = _room(c, t, index, poly, tp)
             if holds_tie_in(r.max(), tp):  # its tie-in holds within this reach: search no further
                 break
         k = int(np.argmax(np.round(r, 2) - 1e-3 * np.abs(sh) - 1e-4 * np.degrees(np.abs(tu))))
@@ -361,7 +385,7 @@ def seat_tunnels(
         cand_t = np.vstack([ptan[i : i + 1], t, t2])
         cand_shift = np.concatenate([[0.0], sh, sh2])
         cand_turn = np.concatenate([[0.0], tu, tu2])
-        r_all = np.concatenate([[here], r, _room(c2, t2, seg_a, seg_b, poly, tp)])
+        r_all = np.concatenate([[here], r, _room(c2, t2, index, poly, tp)])
         # never onto another tunnel: a seat whose footprint meets a neighbour's (across a notch) is out;
         # nor where its string and a neighbour's skirt box would meet when they do not at the merge point
         # (two tunnels turning toward each other across a corner leave no room for the end stitches)
@@ -380,7 +404,7 @@ def seat_tunnels(
             out_t = np.tile(cand_t, (len(ws), 1))
             out_sh, out_tu = np.tile(cand_shift, len(ws)), np.tile(cand_turn, len(ws))
             out_w = np.repeat(ws, k0)
-            out_r = _room(out_c, out_t, seg_a, seg_b, poly, tp)
+            out_r = _room(out_c, out_t, index, poly, tp)
             score = np.concatenate([score, _score(out_c, out_t, out_sh, out_tu, out_w, out_r, others, tp)])
             cand_c, cand_t = np.vstack([cand_c, out_c]), np.vstack([cand_t, out_t])
             cand_shift, r_all = np.concatenate([cand_shift, out_sh]), np.concatenate([r_all, out_r])
@@ -389,16 +413,16 @@ def seat_tunnels(
         offset[i] = cand_shift[best]
     if not open_ends:
         return centre, tangent, room
-    clearance = clearance_outside(seg_a, seg_b, poly)
+    clearance = cut.clearance
     for i in range(m):
         if _ends_room(i, centre[i], tangent[i], centre, tangent, clearance, geo) >= OPENING_MARGIN_MM:
             continue
         lim_lo = min(FAR_SHIFT * tp.seat_shift_mm, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
         lim_hi = min(FAR_SHIFT * tp.seat_shift_mm, max(0.0, gap(i, int(next_of[i])) - keep_apart))
         c, t, sh, tu = frames(parc[i], grid(lim_lo, lim_hi, 0.5), coarse_turns, ptan[i])
-        k = _open_the_ends(i, c, t, np.abs(sh) + 0.01 * np.degrees(np.abs(tu)), centre, tangent, room[i], clearance, seg_a, seg_b, poly, tp)
+        k = _open_the_ends(i, c, t, np.abs(sh) + 0.01 * np.degrees(np.abs(tu)), centre, tangent, room[i], clearance, index, poly, tp)
         if k is not None:
-            centre[i], tangent[i], room[i] = c[k], t[k], _room(c[k : k + 1], t[k : k + 1], seg_a, seg_b, poly, tp)[0]
+            centre[i], tangent[i], room[i] = c[k], t[k], _room(c[k : k + 1], t[k : k + 1], index, poly, tp)[0]
             offset[i] = sh[k]
     return centre, tangent, room
 
@@ -424,7 +448,7 @@ def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent
     return float(end_room(line, np.array(ends), own, clearance).min())
 
 
-def _open_the_ends(i, c, t, cost, centre, tangent, room_now, clearance, seg_a, seg_b, poly, tp: TunnelParams) -> int | None:
+def _open_the_ends(i, c, t, cost, centre, tangent, room_now, clearance, index, poly, tp: TunnelParams) -> int | None:
     """The candidate seat ``(c[k], t[k])`` that puts tunnel ``i``'s pass ends furthest into the opening, or None.
 
     A tunnel beside a corner or a slit, crowded by a neighbour, can have
@@ -438,7 +462,7 @@ def _open_the_ends(i, c, t, cost, centre, tangent, room_now, clearance, seg_a, s
     out, if that is further out than now.
     """
     geo = tp.geometry
-    r = _room(c, t, seg_a, seg_b, poly, tp)
+    r = _room(c, t, index, poly, tp)
     near = np.flatnonzero(np.linalg.norm(centre - centre[i], axis=1) < 4.0 * geo.spacing_mm)
     near = near[near != i]
     ok = holds_tie_in(r, tp) | (r >= room_now - 1e-9)

@@ -195,7 +195,7 @@ def _ends_on_sheet_near(monkeypatch, spot: np.ndarray, radius: float):
     def near(c):
         return np.linalg.norm(np.reshape(c, (-1, 2)) - spot, axis=1) < radius
 
-    def ends(contour, centre, tangent, tp, which=None):
+    def ends(contour, centre, tangent, tp, which=None, cut=None):
         c = np.reshape(centre, (-1, 2))
         c = c if which is None else c[np.asarray(which)]
         return np.where(near(c), -np.inf, 1.0)
