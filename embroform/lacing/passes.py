@@ -24,6 +24,7 @@ __all__ = [
     "clearance_outside",
     "end_room",
     "pass_ends",
+    "pass_neighbours",
     "signed_depth",
 ]
 
@@ -123,6 +124,16 @@ def end_room(line: np.ndarray, q: np.ndarray, own_skirt: Boxes, clearance, clear
     return room
 
 
+def pass_neighbours(line: np.ndarray, reach: float, skirt_lim: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """(j,) int64: the tunnels, centred at ``centres`` (t, 2), whose boxes :func:`pass_ends` looks at for a pass through ``line``.
+
+    Those whose centres lie within the farthest end's reach (``reach``, 8 mm
+    further, the largest lift) and two skirt boxes (``skirt_lim`` (t, 4) or (4,)).
+    """
+    far = reach + 8.0 + max(PASS_LIFTS_MM) + 2.0 * float(np.abs(skirt_lim).max())
+    return np.flatnonzero(np.hypot(*(centres - line).T) <= far)
+
+
 def pass_ends(
     line: np.ndarray,
     d: np.ndarray,
@@ -151,8 +162,7 @@ def pass_ends(
     has both ends that far out, the pass whose nearer end is farthest out is
     taken.
     """
-    far = reach + 8.0 + max(PASS_LIFTS_MM) + 2.0 * float(np.abs(skirt.lim).max())
-    near = np.flatnonzero(np.hypot(*(foot.c - line).T) <= far)
+    near = pass_neighbours(line, reach, skirt.lim, foot.c)
     foot, skirt = (Boxes(b.c[near], b.a[near], b.n[near], b.lim[near]) for b in (foot, skirt))
     others = near != own
     mine = int(np.flatnonzero(~others)[0])
@@ -231,8 +241,8 @@ def signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, polyg
 
 def capped_depth(
     index: SegmentIndex, polygon, points: np.ndarray, box: tuple, reach: float, inside_cap: float = np.inf, outside_cap: float = np.inf
-) -> np.ndarray:
-    """(k,) float64: :func:`signed_depth` of ``points`` (k, 2) to the segments of ``index`` that meet ``box``, capped.
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`signed_depth` of ``points`` (k, 2) to the segments of ``index`` that meet ``box``, capped.
 
     The depth is capped at ``inside_cap`` inside ``polygon`` and at
     ``-outside_cap`` outside it. ``box``, a pair of (2,) corners, contains
@@ -241,19 +251,27 @@ def capped_depth(
     where it lies that near or the side is capped within ``reach``; only
     the points farther from the cut, on an uncapped side, are measured
     against all the segments that meet the box (none: an infinite depth).
+
+    Returns
+    -------
+    depth : (k,) float64
+    boxed : (k,) bool
+        The points measured against the box's segments: their depth
+        depends on the box, the others' on the point alone.
     """
     import shapely
 
     inside = shapely.contains_xy(polygon, points[:, 0], points[:, 1])
     cap = np.where(inside, inside_cap, outside_cap)
     dist = index.nearest(points, np.minimum(cap, reach))
-    far = np.flatnonzero(np.isinf(dist) & (cap > reach))
-    if len(far):
+    boxed = np.isinf(dist) & (cap > reach)
+    if boxed.any():
         seg = index.meeting(*box)
         if len(seg):
-            dist[far] = segment_distances(points[far][:, None, :], index.a[seg][None], index.d[seg][None], index.ll[seg][None]).min(axis=1)
+            far = points[boxed][:, None, :]
+            dist[boxed] = segment_distances(far, index.a[seg][None], index.d[seg][None], index.ll[seg][None]).min(axis=1)
     dist = np.minimum(dist, cap)
-    return np.where(inside, dist, -dist)
+    return np.where(inside, dist, -dist), boxed
 
 
 CLEARANCE_REACH_MM = 10.0
@@ -282,7 +300,7 @@ def clearance_outside(seg_a: np.ndarray, seg_b: np.ndarray, poly, index: Segment
 
     def _clearance(q: np.ndarray) -> np.ndarray:
         box = (q.min(axis=0) - CLEARANCE_REACH_MM, q.max(axis=0) + CLEARANCE_REACH_MM)
-        depth = capped_depth(index, poly, q, box, CLEARANCE_REACH_MM, outside_cap=CLEARANCE_REACH_MM)
+        depth = capped_depth(index, poly, q, box, CLEARANCE_REACH_MM, outside_cap=CLEARANCE_REACH_MM)[0]
         if np.isinf(depth).any():  # no segment near the points at all
             return np.full(len(q), CLEARANCE_REACH_MM)
         return np.minimum(-depth, CLEARANCE_REACH_MM)

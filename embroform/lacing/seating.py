@@ -62,6 +62,7 @@ from .passes import (
     clearance_outside,
     end_room,
     pass_ends,
+    pass_neighbours,
 )
 
 __all__ = ["Cut", "ends_on_sheet", "holds_tie_in", "pass_end_room", "seat_tunnels", "tunnel_room"]
@@ -97,6 +98,12 @@ def holds_tie_in(room: np.ndarray, tp: TunnelParams) -> np.ndarray:
 class Cut:
     """The cut contour made ready for the seating's measurements, to share among the calls on one contour.
 
+    It keeps what it has measured: the seating asks again about the same
+    seats, and about the same pass ends among the same neighbours, for
+    every seat it tries nearby and every set it moves. Each answer is the
+    one the measurement gives (a seat's room only where it depends on the
+    seat alone, see :meth:`rooms`).
+
     Attributes
     ----------
     xy : (c, 2) float64
@@ -107,21 +114,78 @@ class Cut:
         Its segments, from point ``e`` to ``e + 1``.
     clearance : callable
         :func:`embroform.lacing.passes.clearance_outside` of the contour,
-        which keeps its answers for every later call.
+        which keeps its answers too.
     """
 
-    def __init__(self, contour_mm: np.ndarray) -> None:
+    def __init__(self, contour_mm: np.ndarray, polygon=None) -> None:
         import shapely
 
         self.xy = np.asarray(contour_mm, dtype=np.float64)
-        poly = shapely.Polygon(self.xy)
-        if not poly.is_valid:
-            poly = poly.buffer(0)
-        shapely.prepare(poly)
-        self.poly = poly
+        if polygon is None:
+            polygon = shapely.Polygon(self.xy)
+            if not polygon.is_valid:
+                polygon = polygon.buffer(0)
+        shapely.prepare(polygon)
+        self.poly = polygon
         seg_b = np.roll(self.xy, -1, axis=0)
         self.index = SegmentIndex(self.xy, seg_b)
-        self.clearance = clearance_outside(self.xy, seg_b, poly, self.index)
+        self.clearance = clearance_outside(self.xy, seg_b, polygon, self.index)
+        # per tunnel geometry (held, so that its id stays its own) and per kind of answer
+        self._known: dict[int, tuple[object, dict[str, dict]]] = {}
+
+    def _table(self, geo, kind: str) -> dict:
+        """The answers of one ``kind`` for tunnels of geometry ``geo``."""
+        return self._known.setdefault(id(geo), (geo, {}))[1].setdefault(kind, {})
+
+    def meet(self, c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarray, tp: TunnelParams) -> np.ndarray:
+        """:func:`_footprints_meet` of the frames ``c``, ``t`` among the tunnels ``oc``, ``ot``, kept per frame."""
+        return self._among(_footprints_meet, c, t, oc, ot, tp)
+
+    def blocked(self, c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarray, tp: TunnelParams) -> np.ndarray:
+        """:func:`_passes_blocked` of the frames ``c``, ``t`` among the tunnels ``oc``, ``ot``, kept per frame."""
+        return self._among(_passes_blocked, c, t, oc, ot, tp)
+
+    def _among(self, measure, c, t, oc, ot, tp: TunnelParams) -> np.ndarray:
+        """(k,) bool: ``measure`` of each frame among the other tunnels, which it tests frame by frame."""
+        known = self._table(tp.geometry, measure.__name__)
+        others = oc.tobytes() + ot.tobytes()
+        keys = [(others, row.tobytes()) for row in np.hstack([c, t])]
+        miss = [j for j, key in enumerate(keys) if key not in known]
+        if miss:
+            known.update(zip((keys[j] for j in miss), measure(c[miss], t[miss], oc, ot, tp).tolist(), strict=True))
+        return np.array([known[key] for key in keys], dtype=bool)
+
+    def rooms(self, c: np.ndarray, a: np.ndarray, tp: TunnelParams) -> np.ndarray:
+        """(k,) float64: :func:`_room` of the frames ``c``, ``a`` (k, 2) asked about together.
+
+        A frame's room is kept where none of its stitches lies farther from
+        the cut than the search reach on its uncapped side (:func:`capped_depth`),
+        as then it depends on the frame alone; the others are measured with
+        all the frames asked about, as :func:`_room` measures them.
+        """
+        known = self._table(tp.geometry, "room")
+        keys = [row.tobytes() for row in np.hstack([c, a])]
+        miss = [j for j, key in enumerate(keys) if key not in known]
+        if miss:
+            room, alone = _room(c[miss], a[miss], self.index, self.poly, tp)
+            if not alone.all():
+                room, alone = _room(c, a, self.index, self.poly, tp)
+                for key, r, keep in zip(keys, room.tolist(), alone.tolist(), strict=True):
+                    if keep:
+                        known[key] = r
+                return room
+            known.update(zip((keys[j] for j in miss), room.tolist(), strict=True))
+        return np.array([known[key] for key in keys], dtype=np.float64)
+
+    def ends_room(self, i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent: np.ndarray, geo) -> float:
+        """:func:`_ends_room` of tunnel ``i`` at ``c`` along ``t``, kept for the same tunnels about it (:func:`pass_neighbours`)."""
+        known = self._table(geo, "ends")
+        cc, tt, _, line = _with_seat(i, c, t, centre, tangent, geo)
+        near = pass_neighbours(line, geo.reach_mm, geo.skirt_box, cc)
+        key = (cc[near].tobytes(), tt[near].tobytes(), int(np.searchsorted(near, i)))
+        if key not in known:
+            known[key] = _ends_room(i, c, t, centre, tangent, self.clearance, geo)
+        return known[key]
 
 
 def pass_end_room(
@@ -143,7 +207,7 @@ def pass_end_room(
     c = np.asarray(centre, dtype=np.float64).reshape(-1, 2)
     t = np.asarray(tangent, dtype=np.float64).reshape(-1, 2)
     ask = range(len(c)) if which is None else np.asarray(which).reshape(-1).tolist()
-    return np.array([_ends_room(i, c[i], t[i], c, t, cut.clearance, tp.geometry) for i in ask])
+    return np.array([cut.ends_room(i, c[i], t[i], c, t, tp.geometry) for i in ask])
 
 
 def ends_on_sheet(ends_room: np.ndarray) -> np.ndarray:
@@ -178,22 +242,25 @@ def tunnel_room(
     """
     import shapely
 
-    xy = np.asarray(contour_mm, dtype=np.float64)
-    poly = polygon if polygon is not None else shapely.Polygon(xy)
-    shapely.prepare(poly)
-    return _tunnel_rooms(centre, tangent, SegmentIndex(xy, np.roll(xy, -1, axis=0)), poly, tp)
+    cut = Cut(contour_mm, shapely.Polygon(np.asarray(contour_mm, dtype=np.float64)) if polygon is None else polygon)
+    return _tunnel_rooms(centre, tangent, cut, tp)
 
 
-def _tunnel_rooms(centre: np.ndarray, tangent: np.ndarray, index: SegmentIndex, poly, tp: TunnelParams) -> np.ndarray:
-    """:func:`tunnel_room` of each tunnel, measured through the contour's ``index``."""
+def _tunnel_rooms(centre: np.ndarray, tangent: np.ndarray, cut: Cut, tp: TunnelParams) -> np.ndarray:
+    """:func:`tunnel_room` of each tunnel, measured on ``cut``."""
     c = np.asarray(centre, dtype=np.float64).reshape(-1, 2)
     a = np.asarray(tangent, dtype=np.float64).reshape(-1, 2)
     # one tunnel at a time: _room looks only at the contour segments near the frames it is given
-    return np.array([_room(c[i : i + 1], a[i : i + 1], index, poly, tp)[0] for i in range(len(c))])
+    return np.array([cut.rooms(c[i : i + 1], a[i : i + 1], tp)[0] for i in range(len(c))])
 
 
-def _room(c: np.ndarray, a: np.ndarray, index: SegmentIndex, poly, tp: TunnelParams) -> np.ndarray:
-    """Room (see :func:`tunnel_room`) of candidate frames ``c`` (k, 2) with tangents ``a`` (k, 2)."""
+def _room(c: np.ndarray, a: np.ndarray, index: SegmentIndex, poly, tp: TunnelParams) -> tuple[np.ndarray, np.ndarray]:
+    """Room (see :func:`tunnel_room`) of candidate frames ``c`` (k, 2) with tangents ``a`` (k, 2).
+
+    Also (k,) bool: the frames whose room depends on theirs alone, none of
+    their stitches measured to the contour near all the frames together
+    (:func:`embroform.lacing.passes.capped_depth`).
+    """
     geo = tp.geometry
     s, (inner, outer) = geo.stations_mm, geo.box()[2:]
     nrm = np.stack([a[:, 1], -a[:, 0]], axis=1)
@@ -205,11 +272,12 @@ def _room(c: np.ndarray, a: np.ndarray, index: SegmentIndex, poly, tp: TunnelPar
     box = (np.minimum(pin.min(axis=0), pout.min(axis=0)) - reach, np.maximum(pin.max(axis=0), pout.max(axis=0)) + reach)
     unit = geo.full_room_mm
     k = len(c)
-    depth_in = capped_depth(index, poly, pin, box, reach, inside_cap=geo.d_in_mm)
-    depth_out = capped_depth(index, poly, pout, box, reach, outside_cap=geo.d_out_mm)
+    depth_in, boxed_in = capped_depth(index, poly, pin, box, reach, inside_cap=geo.d_in_mm)
+    depth_out, boxed_out = capped_depth(index, poly, pout, box, reach, outside_cap=geo.d_out_mm)
     din = np.minimum(depth_in / geo.d_in_mm, 1.0).reshape(k, -1).min(axis=1)
     dout = np.minimum(-depth_out / geo.d_out_mm, 1.0).reshape(k, -1).min(axis=1)
-    return unit * np.minimum(din, dout)
+    alone = ~(boxed_in.reshape(k, -1).any(axis=1) | boxed_out.reshape(k, -1).any(axis=1))
+    return unit * np.minimum(din, dout), alone
 
 
 def _footprints_meet(c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarray, tp: TunnelParams) -> np.ndarray:
@@ -247,7 +315,7 @@ def _passes_blocked(c: np.ndarray, t: np.ndarray, oc: np.ndarray, ot: np.ndarray
     return shapely.intersects(passes, shapely.union_all(o_skirts)) | shapely.intersects(skirts, shapely.union_all(o_passes))
 
 
-def _score(c, t, shift, turn, out, room, others, tp: TunnelParams) -> np.ndarray:
+def _score(c, t, shift, turn, out, room, others, cut: Cut, tp: TunnelParams) -> np.ndarray:
     """(k,) float64: how good each candidate seat is; the best is taken.
 
     Full room is full room (rounded to 0.01 mm): then the smallest move, step
@@ -260,8 +328,8 @@ def _score(c, t, shift, turn, out, room, others, tp: TunnelParams) -> np.ndarray
     sc = np.round(room, 2) - 1e-3 * (np.abs(shift) + out) - 1e-4 * np.degrees(np.abs(turn))
     if len(oc):
         if not own_blocked:
-            sc[_passes_blocked(c, t, oc, ot, tp)] -= PASS_BLOCK_PENALTY_MM
-        sc[_footprints_meet(c, t, oc, ot, tp)] = -np.inf
+            sc[cut.blocked(c, t, oc, ot, tp)] -= PASS_BLOCK_PENALTY_MM
+        sc[cut.meet(c, t, oc, ot, tp)] = -np.inf
     return sc
 
 
@@ -321,7 +389,6 @@ def seat_tunnels(
     if m == 0 or total <= 0:
         return centre, tangent, room
     cut = Cut(xy) if cut is None else cut
-    poly, index = cut.poly, cut.index
     # neighbours along the contour (cyclic); seats are tracked by their signed arc offset
     by_arc = np.argsort(parc, kind="stable")
     rank = np.empty(m, dtype=np.int64)
@@ -363,7 +430,7 @@ def seat_tunnels(
     # coarse (0.5 mm, 10 degrees), then fine (0.25 mm, 5 degrees) around the best coarse seat
     coarse_turns = np.unique(np.concatenate([np.arange(0.0, max_turn + 1e-9, np.deg2rad(10.0)), [max_turn]]))
     coarse_turns = np.unique(np.concatenate([-coarse_turns, coarse_turns]))
-    room[:] = _tunnel_rooms(pxy, ptan, index, poly, tp)
+    room[:] = _tunnel_rooms(pxy, ptan, cut, tp)
     # the tunnels with least room choose first; each may use all the slack its neighbours leave
     for i in (int(k) for k in np.argsort(room, kind="stable")):
         here = room[i]
@@ -373,7 +440,7 @@ def seat_tunnels(
             lim_lo = min(shift, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
             lim_hi = min(shift, max(0.0, gap(i, int(next_of[i])) - keep_apart))
             c, t, sh, tu = frames(parc[i], grid(lim_lo, lim_hi, 0.5), coarse_turns, ptan[i])
-            r = _room(c, t, index, poly, tp)
+            r = cut.rooms(c, t, tp)
             if holds_tie_in(r.max(), tp):  # its tie-in holds within this reach: search no further
                 break
         k = int(np.argmax(np.round(r, 2) - 1e-3 * np.abs(sh) - 1e-4 * np.degrees(np.abs(tu))))
@@ -385,15 +452,15 @@ def seat_tunnels(
         cand_t = np.vstack([ptan[i : i + 1], t, t2])
         cand_shift = np.concatenate([[0.0], sh, sh2])
         cand_turn = np.concatenate([[0.0], tu, tu2])
-        r_all = np.concatenate([[here], r, _room(c2, t2, index, poly, tp)])
+        r_all = np.concatenate([[here], r, cut.rooms(c2, t2, tp)])
         # never onto another tunnel: a seat whose footprint meets a neighbour's (across a notch) is out;
         # nor where its string and a neighbour's skirt box would meet when they do not at the merge point
         # (two tunnels turning toward each other across a corner leave no room for the end stitches)
         near = np.flatnonzero(np.linalg.norm(centre - pxy[i], axis=1) < FAR_SHIFT * tp.seat_shift_mm + 3 * geo.length_mm)
         near = near[near != i]
-        own_blocked = bool(len(near)) and bool(_passes_blocked(pxy[i : i + 1], ptan[i : i + 1], centre[near], tangent[near], tp)[0])
+        own_blocked = bool(len(near)) and bool(cut.blocked(pxy[i : i + 1], ptan[i : i + 1], centre[near], tangent[near], tp)[0])
         others = (centre[near], tangent[near], own_blocked)
-        score = _score(cand_c, cand_t, cand_shift, cand_turn, 0.0, r_all, others, tp)
+        score = _score(cand_c, cand_t, cand_shift, cand_turn, 0.0, r_all, others, cut, tp)
         score[0] = np.round(here, 2) + 1e-3  # the merge point's own frame stays possible and wins ties
         best = int(np.argmax(score))
         if not holds_tie_in(r_all[best], tp):  # a thin arm: step out until the tie-ins sit within it
@@ -404,8 +471,8 @@ def seat_tunnels(
             out_t = np.tile(cand_t, (len(ws), 1))
             out_sh, out_tu = np.tile(cand_shift, len(ws)), np.tile(cand_turn, len(ws))
             out_w = np.repeat(ws, k0)
-            out_r = _room(out_c, out_t, index, poly, tp)
-            score = np.concatenate([score, _score(out_c, out_t, out_sh, out_tu, out_w, out_r, others, tp)])
+            out_r = cut.rooms(out_c, out_t, tp)
+            score = np.concatenate([score, _score(out_c, out_t, out_sh, out_tu, out_w, out_r, others, cut, tp)])
             cand_c, cand_t = np.vstack([cand_c, out_c]), np.vstack([cand_t, out_t])
             cand_shift, r_all = np.concatenate([cand_shift, out_sh]), np.concatenate([r_all, out_r])
             best = int(np.argmax(score))
@@ -413,18 +480,25 @@ def seat_tunnels(
         offset[i] = cand_shift[best]
     if not open_ends:
         return centre, tangent, room
-    clearance = cut.clearance
     for i in range(m):
-        if _ends_room(i, centre[i], tangent[i], centre, tangent, clearance, geo) >= OPENING_MARGIN_MM:
+        if cut.ends_room(i, centre[i], tangent[i], centre, tangent, geo) >= OPENING_MARGIN_MM:
             continue
         lim_lo = min(FAR_SHIFT * tp.seat_shift_mm, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
         lim_hi = min(FAR_SHIFT * tp.seat_shift_mm, max(0.0, gap(i, int(next_of[i])) - keep_apart))
         c, t, sh, tu = frames(parc[i], grid(lim_lo, lim_hi, 0.5), coarse_turns, ptan[i])
-        k = _open_the_ends(i, c, t, np.abs(sh) + 0.01 * np.degrees(np.abs(tu)), centre, tangent, room[i], clearance, index, poly, tp)
+        k = _open_the_ends(i, c, t, np.abs(sh) + 0.01 * np.degrees(np.abs(tu)), centre, tangent, room[i], cut, tp)
         if k is not None:
-            centre[i], tangent[i], room[i] = c[k], t[k], _room(c[k : k + 1], t[k : k + 1], index, poly, tp)[0]
+            centre[i], tangent[i], room[i] = c[k], t[k], cut.rooms(c[k : k + 1], t[k : k + 1], tp)[0]
             offset[i] = sh[k]
     return centre, tangent, room
+
+
+def _with_seat(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent: np.ndarray, geo) -> tuple:
+    """The tunnels' centres, tangents and normals (t, 2) with tunnel ``i`` at ``c`` along ``t``, and its pass's line (2,)."""
+    cc, tt = centre.copy(), tangent.copy()
+    cc[i], tt[i] = c, t
+    nn = np.stack([tt[:, 1], -tt[:, 0]], axis=1)
+    return cc, tt, nn, cc[i] + nn[i] * geo.pass_offset_mm
 
 
 def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent: np.ndarray, clearance, geo) -> float:
@@ -435,12 +509,9 @@ def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent
     counted no further out than its float (:func:`embroform.lacing.passes.end_room`);
     -inf where no pass has both ends outside every skirt box.
     """
-    cc, tt = centre.copy(), tangent.copy()
-    cc[i], tt[i] = c, t
-    nn = np.stack([tt[:, 1], -tt[:, 0]], axis=1)
+    cc, tt, nn, line = _with_seat(i, c, t, centre, tangent, geo)
     foot = Boxes(cc, tt, nn, np.tile(geo.box(), (len(cc), 1)))
     skirt = Boxes(cc, tt, nn, np.tile(geo.skirt_box, (len(cc), 1)))
-    line = cc[i] + nn[i] * geo.pass_offset_mm
     ends = pass_ends(line, tt[i], nn[i], geo.reach_mm, geo.half_length_mm, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, i, clearance)
     if ends is None:
         return -np.inf
@@ -448,7 +519,7 @@ def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent
     return float(end_room(line, np.array(ends), own, clearance).min())
 
 
-def _open_the_ends(i, c, t, cost, centre, tangent, room_now, clearance, index, poly, tp: TunnelParams) -> int | None:
+def _open_the_ends(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: TunnelParams) -> int | None:
     """The candidate seat ``(c[k], t[k])`` that puts tunnel ``i``'s pass ends furthest into the opening, or None.
 
     A tunnel beside a corner or a slit, crowded by a neighbour, can have
@@ -462,21 +533,21 @@ def _open_the_ends(i, c, t, cost, centre, tangent, room_now, clearance, index, p
     out, if that is further out than now.
     """
     geo = tp.geometry
-    r = _room(c, t, index, poly, tp)
+    r = cut.rooms(c, t, tp)
     near = np.flatnonzero(np.linalg.norm(centre - centre[i], axis=1) < 4.0 * geo.spacing_mm)
     near = near[near != i]
     ok = holds_tie_in(r, tp) | (r >= room_now - 1e-9)
     if len(near):
-        ok &= ~_footprints_meet(c, t, centre[near], tangent[near], tp)
-    keep = {j: min(OPENING_MARGIN_MM, _ends_room(j, centre[j], tangent[j], centre, tangent, clearance, geo)) for j in near.tolist()}
-    best, best_room = None, _ends_room(i, centre[i], tangent[i], centre, tangent, clearance, geo)
+        ok &= ~cut.meet(c, t, centre[near], tangent[near], tp)
+    keep = {j: min(OPENING_MARGIN_MM, cut.ends_room(j, centre[j], tangent[j], centre, tangent, geo)) for j in near.tolist()}
+    best, best_room = None, cut.ends_room(i, centre[i], tangent[i], centre, tangent, geo)
     for k in np.flatnonzero(ok)[np.argsort(cost[ok], kind="stable")].tolist():
-        here = _ends_room(i, c[k], t[k], centre, tangent, clearance, geo)
+        here = cut.ends_room(i, c[k], t[k], centre, tangent, geo)
         if here <= best_room + 1e-6:
             continue
         moved_c, moved_t = centre.copy(), tangent.copy()
         moved_c[i], moved_t[i] = c[k], t[k]
-        if all(_ends_room(j, centre[j], tangent[j], moved_c, moved_t, clearance, geo) >= lim - 1e-6 for j, lim in keep.items()):
+        if all(cut.ends_room(j, centre[j], tangent[j], moved_c, moved_t, geo) >= lim - 1e-6 for j, lim in keep.items()):
             best, best_room = k, here
             if here >= OPENING_MARGIN_MM:
                 break

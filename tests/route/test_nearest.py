@@ -74,9 +74,9 @@ def test_the_capped_depth_is_the_depth_to_the_segments_near_the_box_capped():
         if not len(near):
             continue
         depth = signed_depth(q, a[near], b[near], poly)
-        got_in = capped_depth(index, poly, q, box, reach, inside_cap=2.0)
+        got_in = capped_depth(index, poly, q, box, reach, inside_cap=2.0)[0]
         assert np.array_equal(got_in, np.minimum(depth, 2.0))
-        got_out = capped_depth(index, poly, q, box, reach, outside_cap=2.0)
+        got_out = capped_depth(index, poly, q, box, reach, outside_cap=2.0)[0]
         assert np.array_equal(got_out, np.maximum(depth, -2.0))
 
 
