@@ -252,3 +252,60 @@ def test_a_pass_end_whose_float_would_cross_the_sheet_goes_where_its_float_stays
     run = run[~skirt.contains(run)[:, 0]]
     assert len(run) and clearance(run).min() >= -0.05  # the float stays off the sheet (its end excepted, grid 0.05 mm)
 
+
+
+def test_a_cut_shared_by_several_seatings_answers_as_a_fresh_one_does():
+    """The seats, rooms and pass ends' rooms of one shared Cut, asked again after other seatings, equal a fresh Cut's."""
+    from embroform.lacing.seating import Cut, pass_end_room
+
+    xy = _notch(45.0)
+    arc = _arc(xy)
+    right = (xy[3] - xy[2]) / np.linalg.norm(xy[3] - xy[2])
+    left = (xy[4] - xy[3]) / np.linalg.norm(xy[4] - xy[3])
+    shared = Cut(xy)
+    asked = []
+    for before, after in ((3.0, 5.0), (2.0, 6.0), (3.0, 3.5), (3.0, 5.0), (1.0, 7.0), (3.0, 4.0), (2.0, 6.0)):
+        pts = np.array([xy[3] - before * right, xy[3] + after * left])
+        s = np.array([arc[3] - before, arc[3] + after])
+        tan = np.array([right, left])
+        asked.append((seat_tunnels(xy, s, pts, tan, TP, cut=shared), seat_tunnels(xy, s, pts, tan, TP)))
+    for (mine, fresh) in asked:
+        for x, y in zip(mine, fresh, strict=True):
+            assert np.array_equal(x, y)
+        c, t, _ = mine
+        assert np.array_equal(pass_end_room(xy, c, t, TP, cut=shared), pass_end_room(xy, c, t, TP))
+    assert not all(np.array_equal(asked[0][0][0], a[0][0]) for a in asked)  # the seatings differ
+
+
+def test_a_cut_keeps_the_footprint_and_pass_tests_per_set_of_neighbours():
+    """The same seats tested beside a neighbour far off, then near, then far again: each answer is the test's own."""
+    from embroform.lacing.seating import Cut, _footprints_meet, _passes_blocked
+
+    cut = Cut(np.array([[-50.0, -50.0], [50.0, -50.0], [50.0, 50.0], [-50.0, 50.0]]))
+    c = np.stack([np.linspace(0.0, 10.0, 21), np.zeros(21)], axis=1)
+    t = np.tile([1.0, 0.0], (21, 1))
+    answers = []
+    for x in (40.0, 6.0, 40.0, 3.0, 6.0):
+        oc, ot = np.array([[x, 0.0]]), np.array([[0.0, 1.0]])
+        meet, blocked = cut.meet(c, t, oc, ot, TP), cut.blocked(c, t, oc, ot, TP)
+        assert np.array_equal(meet, _footprints_meet(c, t, oc, ot, TP))
+        assert np.array_equal(blocked, _passes_blocked(c, t, oc, ot, TP))
+        answers.append((meet.sum(), blocked.sum()))
+    assert answers[0] == (0, 0) and answers[1][0] > 0 and answers[3] != answers[1]
+
+
+def test_a_cut_keeps_a_seats_room_only_where_it_depends_on_the_seat_alone():
+    """A seat far off the sheet is measured to the segments near all the seats asked with it, so its room is not kept."""
+    from embroform.lacing.seating import Cut, _room
+
+    xy = _spike(60.0)
+    cut = Cut(xy)
+    near, far = np.array([[20.0, xy[1][1] * 0.5]]), np.array([[-12.0, 0.0]])
+    t = np.array([[1.0, 0.0]])
+    both = np.vstack([near, far])
+    got = cut.rooms(both, np.vstack([t, t]), TP)
+    assert np.array_equal(got, _room(both, np.vstack([t, t]), cut.index, cut.poly, TP)[0])
+    alone = cut.rooms(far, t, TP)
+    assert np.array_equal(alone, _room(far, t, cut.index, cut.poly, TP)[0])
+    assert alone[0] != got[1]
+    assert np.array_equal(cut.rooms(near, t, TP), _room(near, t, cut.index, cut.poly, TP)[0])
