@@ -48,8 +48,9 @@ def _seams_blame(m: Mapping[str, Any]) -> str:
         pairs = ", ".join(f"{a}-{b} ({s['gap_mean_mm']:.0f} mm apart)" for s in far for a, b in [s["patches"]])
         if pairs:
             return f"the open seams farthest apart join patches {pairs}"
-        return (f"no open seam lies far from its copy in the layout (mean gap {m.get('layout_seam_gap_mean_mm', 0.0):.0f} mm): "
-                "the rungs across the openings are long or cross (route.png, lacing_crossing_list)")
+        return (f"every seam is glued or opens as a V beside a touching edge, but matched points of the V's two sides "
+                f"lie {m.get('layout_lacing_cost', 0.0):.0f} mm apart on average (layout_lacing_cost): "
+                "the V's are wide (route.png)")
     pairs = _first([f"{a}-{b}" for s in seams for a, b in [s["patches"]]])
     share = m.get("layout_lacing_share_without_v", 0.0)
     return (f"{len(seams)} open seams no spanning tree can open as a V (patches {pairs}) carry "

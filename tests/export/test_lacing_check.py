@@ -56,6 +56,9 @@ def test_a_long_string_per_tunnel_blames_the_seams_without_a_v() -> None:
     far = [{"boundary": 3, "patches": [2, 7], "gap_mean_mm": 180.4}]
     m = {**GOOD, "string_per_tunnel_mm": 60.0, "layout_farthest_seams": far}
     assert by_figure(m)["string_per_tunnel_mm"]["blame"] == "the open seams farthest apart join patches 2-7 (180 mm apart)"
+    # every seam glued or a V (one patch cut open, say): the V's themselves are wide
+    m = {**GOOD, "string_per_tunnel_mm": 221.0, "layout_lacing_cost": 244.1}
+    assert "V's two sides lie 244 mm apart on average" in by_figure(m)["string_per_tunnel_mm"]["blame"]
 
 
 def test_string_on_the_sheet_and_penetrations_are_placed() -> None:
