@@ -8,6 +8,7 @@ from ..errors import SegmentationError
 from ..flatten import FlatPatch, flatten_faces
 from ..params import SegmentParams
 from ..progress import CancelToken, Progress
+from .flatcache import FlatCache
 from .grow import (
     DualGraph,
     cone_factors,
@@ -63,6 +64,9 @@ class Segmenter:
         self.flats: dict[int, FlatPatch] = {}
         self.stuck: set[int] = set()
         self.next_label = 1
+        # no fall-backs: a chart whose boundary crosses itself is split, not
+        # flattened worse
+        self._flat_cache = FlatCache(topo, (params.arap_iterations, params.polish_iterations, False))
         f = topo.faces
         order = np.argsort(f.reshape(-1), kind="stable")
         self._vf_order = order // 3
@@ -187,7 +191,7 @@ class Segmenter:
         union = (self.labels == a) | (self.labels == b)
         if not chart_shape(topo, union).is_disk:
             return None
-        joined = flatten_faces(topo, np.flatnonzero(union), a, *self._iterations())
+        joined = self._flat_cache.flatten(np.flatnonzero(union), a)
         if joined.flipped or not joined.boundary_simple:
             return None
         if joined.max_edge_error > max(limit, self.flats[a].max_edge_error, self.flats[b].max_edge_error):
@@ -339,7 +343,7 @@ class Segmenter:
                 return False
             for c in charts:
                 if c not in flats or not np.array_equal(flats[c].faces, np.flatnonzero(new == c)):
-                    flats[c] = flatten_faces(topo, np.flatnonzero(new == c), c, *self._iterations())
+                    flats[c] = self._flat_cache.flatten(np.flatnonzero(new == c), c)
             growth = {}
             for c in charts:
                 f = flats[c]
@@ -397,14 +401,9 @@ class Segmenter:
 
     def _flatten(self, r: int) -> FlatPatch:
         fids = np.flatnonzero(self.labels == r)
-        flat = flatten_faces(self.topo, fids, r, *self._iterations())
+        flat = self._flat_cache.flatten(fids, r)
         self.flats[r] = flat
         return flat
-
-    def _iterations(self) -> tuple[int, int, bool]:
-        # no fall-backs: a chart whose boundary crosses itself is split, not
-        # flattened worse
-        return self.params.arap_iterations, self.params.polish_iterations, False
 
     def _badness(self, r: int) -> float:
         flat = self.flats[r]
@@ -476,8 +475,8 @@ class Segmenter:
             return False
         if min(pa.sum(), pb.sum()) < min(self.params.min_patch_faces, len(self.flats[a].faces), len(self.flats[b].faces)):
             return False
-        fa = flatten_faces(topo, np.flatnonzero(pa), a, *self._iterations())
-        fb = flatten_faces(topo, np.flatnonzero(pb), b, *self._iterations())
+        fa = self._flat_cache.flatten(np.flatnonzero(pa), a)
+        fb = self._flat_cache.flatten(np.flatnonzero(pb), b)
         if fa.flipped or fb.flipped or not (fa.boundary_simple and fb.boundary_simple):
             return False
         old = self._score(self.flats[a]) + self._score(self.flats[b])
@@ -666,10 +665,10 @@ class Segmenter:
                 continue
             bound = current if best is None or by_max else min(current, best[0])
             big, small = (pa, pb) if pa.sum() >= pb.sum() else (pb, pa)
-            f_big = flatten_faces(self.topo, np.flatnonzero(big), r if big is pa else lab_new, *self._iterations())
+            f_big = self._flat_cache.flatten(np.flatnonzero(big), r if big is pa else lab_new)
             if self._score(f_big) >= bound:
                 continue  # the larger part alone is already no better
-            f_small = flatten_faces(self.topo, np.flatnonzero(small), r if small is pa else lab_new, *self._iterations())
+            f_small = self._flat_cache.flatten(np.flatnonzero(small), r if small is pa else lab_new)
             fa, fb = (f_big, f_small) if big is pa else (f_small, f_big)
             score = self._score(fa) + self._score(fb)
             if by_max:
