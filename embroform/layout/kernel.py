@@ -9,8 +9,8 @@ vectorised reference methods of :class:`embroform.layout.anneal.Annealer`
 which tests compare them against.
 
 The kernels write into buffers the caller owns (no allocation per state) and
-are compiled once per machine (see :func:`_compiled` for where the machine
-code is kept).
+are compiled once per machine (see :func:`embroform.jit.compiled` for where the
+machine code is kept).
 
 Arrays of a problem (see :func:`pack`)::
 
@@ -39,7 +39,8 @@ and of the lacing term (:func:`lacing`, :mod:`embroform.layout.lacing`)::
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from ..jit import compiled
 
 (S_WIDTH, S_HEIGHT, S_SIZE_LB, S_AREA, S_CLEAR_MM, S_FIXED, S_CAP, S_FAR, S_OVERLAP_W, S_BBOX, S_LACING,
  S_SHEET, S_DEPTH) = range(13)
@@ -51,19 +52,6 @@ term), the surcharge of a rung over the sheet, and the probe depth in field cell
 :mod:`embroform.layout.lacing`)."""
 
 BIG = 1e30
-
-
-def _compiled(fn):
-    """``fn`` compiled with numba, its machine code cached when a cache folder is writable.
-
-    numba keeps the cache in ``__pycache__`` beside this file, or else in the
-    user's cache folder (``NUMBA_CACHE_DIR`` chooses another); where neither
-    can be written, the kernels are compiled again on each run (about 5 s).
-    """
-    try:
-        return njit(cache=True, nogil=True)(fn)
-    except RuntimeError:  # no cache locator: nowhere to keep the machine code
-        return njit(nogil=True)(fn)
 
 
 def pack(
@@ -97,7 +85,7 @@ def pack(
     )
 
 
-@_compiled
+@compiled
 def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """``out = a @ b`` for two (3, 3) rigid motions (last rows ``(0, 0, 1)``); ``out`` may not be ``b``."""
     for i in range(2):
@@ -107,7 +95,7 @@ def _compose(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     out[2, 2] = 1.0
 
 
-@_compiled
+@compiled
 def box_size(ext: np.ndarray, box: np.ndarray, scal: np.ndarray) -> float:
     """Hoop-aspect box size (mesh units per usable mm) from per-patch extents (n, k)."""
     n, k_n = ext.shape
@@ -128,7 +116,7 @@ def box_size(ext: np.ndarray, box: np.ndarray, scal: np.ndarray) -> float:
     return best
 
 
-@_compiled
+@compiled
 def move(
     t: np.ndarray,
     ext: np.ndarray,
@@ -166,7 +154,7 @@ def move(
     return box_size(ext_out, box, scal)
 
 
-@_compiled
+@compiled
 def _one_way(
     t: np.ndarray, own: int, oth: int, fpar: np.ndarray, values: np.ndarray, samples: np.ndarray, s_range: np.ndarray
 ) -> tuple[float, float]:
@@ -199,7 +187,7 @@ def _one_way(
     return dmin, pen
 
 
-@_compiled
+@compiled
 def _field_at(fpar: np.ndarray, values: np.ndarray, own: int, x: float, y: float) -> float:
     """Bilinear value of patch ``own``'s distance field at its local point ``(x, y)``; ``BIG`` off its grid."""
     ic = fpar[own, 2]
@@ -217,7 +205,7 @@ def _field_at(fpar: np.ndarray, values: np.ndarray, own: int, x: float, y: float
     )
 
 
-@_compiled
+@compiled
 def _rung(
     t: np.ndarray, i: int, seam_pat: np.ndarray, seam_uv: np.ndarray, probes: np.ndarray, fpar: np.ndarray,
     values: np.ndarray, scal: np.ndarray,
@@ -242,7 +230,7 @@ def _rung(
     return np.sqrt(dx * dx + dy * dy) * (1.0 + scal[S_SHEET] * cover)
 
 
-@_compiled
+@compiled
 def lacing(
     t: np.ndarray,
     in_sub: np.ndarray,
@@ -286,7 +274,7 @@ def lacing(
     return scal[S_LACING] * total
 
 
-@_compiled
+@compiled
 def pair_terms(
     t: np.ndarray, a: int, b: int, fpar: np.ndarray, values: np.ndarray, samples: np.ndarray, s_range: np.ndarray
 ) -> tuple[float, float]:
@@ -296,7 +284,7 @@ def pair_terms(
     return min(d1, d2), p1 + p2
 
 
-@_compiled
+@compiled
 def pairs_and_cost(
     t: np.ndarray,
     ext: np.ndarray,
@@ -374,7 +362,7 @@ def pairs_and_cost(
     return base, pen
 
 
-@_compiled
+@compiled
 def place(root: int, eu: np.ndarray, ev: np.ndarray, mot: np.ndarray, choice: np.ndarray, t: np.ndarray) -> None:
     """Compose the hinges: ``t[v] = t[u] @ mot[e, choice[e]]`` for tree edges in BFS order."""
     for a in range(3):  # the root stays put; every other patch is reached by a tree edge
@@ -384,7 +372,7 @@ def place(root: int, eu: np.ndarray, ev: np.ndarray, mot: np.ndarray, choice: np
         _compose(t[eu[e]], mot[e, choice[e]], t[ev[e]])
 
 
-@_compiled
+@compiled
 def hinge_delta(t_parent: np.ndarray, m: np.ndarray, t_child: np.ndarray) -> np.ndarray:
     """The rigid motion ``t_parent @ m @ inverse(t_child)`` that re-hinges a child (3, 3)."""
     a = np.empty((3, 3))

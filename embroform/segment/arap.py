@@ -22,6 +22,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
+from ..jit import compiled
+
 _AREA_EPS = 1e-14
 
 
@@ -103,31 +105,49 @@ def _max_safe_step(uv: np.ndarray, step: np.ndarray, tris: np.ndarray) -> float:
 
     Each doubled signed area is ``q0 + q1 alpha + q2 alpha^2`` with ``q0 > 0``.
     If every one stays positive on [0, 1] the full step is taken; otherwise
-    0.8 times the smallest positive root.
+    0.8 times the smallest positive root (:func:`_first_root`).
     """
-    t0, t1, t2 = tris[:, 0], tris[:, 1], tris[:, 2]
-    ea, eb = uv[t1] - uv[t0], uv[t2] - uv[t0]
-    da, db = step[t1] - step[t0], step[t2] - step[t0]
-    q0 = ea[:, 0] * eb[:, 1] - ea[:, 1] * eb[:, 0]
-    q2 = da[:, 0] * db[:, 1] - da[:, 1] * db[:, 0]
-    q1 = ea[:, 0] * db[:, 1] - ea[:, 1] * db[:, 0] + da[:, 0] * eb[:, 1] - da[:, 1] * eb[:, 0]
-    # a triangle can reach zero area on [0, 1] only if its area at 1 is not
-    # positive, or if a convex parabola has its minimum inside (0, 1) at or below 0
-    dips = (q2 > 0) & (q1 < 0) & (-q1 < 2 * q2)
-    bad = (q0 + q1 + q2 <= 0) | (dips & (4 * q0 * q2 - q1 * q1 <= 0))
-    if not bad.any():
-        return 1.0
-    q0, q1, q2 = q0[bad], q1[bad], q2[bad]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        sq = np.sqrt(np.maximum(q1 * q1 - 4 * q2 * q0, 0.0))
-        quad = np.abs(q2) > 1e-14 * np.maximum(np.abs(q1), np.abs(q0))
-        r1 = np.where(quad, (-q1 - sq) / (2 * q2), -q0 / q1)
-        r2 = np.where(quad, (-q1 + sq) / (2 * q2), np.inf)
-    roots = np.concatenate([r1, r2])
-    roots = roots[np.isfinite(roots) & (roots > 0)]
-    if len(roots) == 0:
-        return 1.0
-    return float(min(1.0, 0.8 * roots.min()))
+    root = _first_root(uv, step, tris)
+    return 1.0 if root == np.inf else float(min(1.0, 0.8 * root))
+
+
+@compiled
+def _first_root(uv: np.ndarray, step: np.ndarray, tris: np.ndarray) -> float:
+    """Smallest positive finite root of the areas of the triangles that can reach zero on [0, 1] (inf: none).
+
+    One pass over the triangles, with the arithmetic of each in the order
+    of the vectorised formulas it replaces, so the step is the same to the
+    last bit.
+    """
+    best = np.inf
+    for t in range(tris.shape[0]):
+        i0, i1, i2 = tris[t, 0], tris[t, 1], tris[t, 2]
+        ea0, ea1 = uv[i1, 0] - uv[i0, 0], uv[i1, 1] - uv[i0, 1]
+        eb0, eb1 = uv[i2, 0] - uv[i0, 0], uv[i2, 1] - uv[i0, 1]
+        da0, da1 = step[i1, 0] - step[i0, 0], step[i1, 1] - step[i0, 1]
+        db0, db1 = step[i2, 0] - step[i0, 0], step[i2, 1] - step[i0, 1]
+        q0 = ea0 * eb1 - ea1 * eb0
+        q2 = da0 * db1 - da1 * db0
+        q1 = ea0 * db1 - ea1 * db0 + da0 * eb1 - da1 * eb0
+        # a triangle can reach zero area on [0, 1] only if its area at 1 is not
+        # positive, or if a convex parabola has its minimum inside (0, 1) at or below 0
+        dips = q2 > 0 and q1 < 0 and -q1 < 2 * q2
+        if not (q0 + q1 + q2 <= 0 or (dips and 4 * q0 * q2 - q1 * q1 <= 0)):
+            continue
+        disc = q1 * q1 - 4 * q2 * q0
+        sq = np.sqrt(0.0 if disc < 0.0 else disc)
+        a1, a0 = abs(q1), abs(q0)
+        scale = np.nan if (a1 != a1 or a0 != a0) else (a1 if a1 >= a0 else a0)
+        if abs(q2) > 1e-14 * scale:
+            roots = ((-q1 - sq) / (2 * q2), (-q1 + sq) / (2 * q2))
+        elif q1 != 0.0:
+            roots = (-q0 / q1, np.inf)
+        else:
+            continue  # no root: the area is the constant q0
+        for r in roots:
+            if np.isfinite(r) and r > 0 and r < best:
+                best = r
+    return best
 
 
 def _pinned_solver(lap: sp.csc_matrix):
@@ -270,11 +290,11 @@ def flatten_disk(points: np.ndarray, tris: np.ndarray, loop: np.ndarray, iterati
         count = 3 * iterations  # Tutte's start is far from isometric
     uv = run(uv, count, safe=True)
     if polish > 0:
-        uv = polish_edge_lengths(points, tris, uv, polish)
+        uv = polish_edge_lengths(points, tris, areas, uv, polish)
     return uv
 
 
-def polish_edge_lengths(points: np.ndarray, tris: np.ndarray, uv: np.ndarray, iterations: int, tol: float = 1e-10) -> np.ndarray:
+def polish_edge_lengths(points: np.ndarray, tris: np.ndarray, areas: np.ndarray, uv: np.ndarray, iterations: int, tol: float = 1e-10) -> np.ndarray:
     """Lower the area-weighted squared relative edge-length error directly.
 
     Local/global iterations on ``sum_e w_e |u_i - u_j - l_e d_e|^2 / l_e^2``:
@@ -288,6 +308,8 @@ def polish_edge_lengths(points: np.ndarray, tris: np.ndarray, uv: np.ndarray, it
     ----------
     points : (p, 3) float64
     tris : (k, 3) int64
+    areas : (k,) float64
+        3D triangle areas (:func:`local_frames`).
     uv : (p, 2) float64
         Flip-free start.
     iterations : int
@@ -299,7 +321,6 @@ def polish_edge_lengths(points: np.ndarray, tris: np.ndarray, uv: np.ndarray, it
     (p, 2) float64
     """
     n = len(points)
-    _, areas = local_frames(points, tris)
     half = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
     hw = np.tile(areas / 3.0, 3)
     lo, hi = half.min(axis=1), half.max(axis=1)

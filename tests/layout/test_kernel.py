@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from embroform import jit
 from embroform.layout import kernel, prepare
 from embroform.layout.anneal import BIG, Annealer
 from embroform.params import Params
@@ -98,7 +99,7 @@ def test_kernels_still_compile_where_no_cache_folder_can_be_written(monkeypatch)
             raise RuntimeError("cannot cache function 'f': no locator available for file 'x.py'")
         return lambda fn: fn
 
-    monkeypatch.setattr(kernel, "njit", fake_njit)
-    f = kernel._compiled(lambda x: x + 1)
+    monkeypatch.setattr(jit, "njit", fake_njit)
+    f = jit.compiled(lambda x: x + 1)
     assert f(1) == 2
     assert calls == [{"cache": True, "nogil": True}, {"nogil": True}]
