@@ -183,23 +183,25 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
     # which are among these fall-backs. Of the maps with a simple boundary
     # the one with the least error is kept.
     tries = [(iterations, polish), (iterations, 0), (10, 5), (10, 0), (0, 0)] if fallbacks else [(iterations, polish)]
-    best = None
+    best = None  # (RMS, map, its edge_figures, whether its boundary is simple)
     for it, po in dict.fromkeys(tries):
         cand = flatten_disk(points, tris, loop, it, po)
         cand = cand * best_scale(points, cand, tris, areas)
+        simple = boundary_is_simple(cand, loop)
         if best is None:
-            best = (np.inf, cand)  # kept only if no map has a simple boundary
-        if boundary_is_simple(cand, loop):
-            err = _rms(points, cand, tris, areas)
-            if err < best[0]:
-                best = (err, cand)
+            best = (np.inf, cand, None, simple)  # kept only if no map has a simple boundary
+        if simple:
+            figures = edge_figures(points, cand, tris, areas)
+            if figures[0] < best[0]:
+                best = (figures[0], cand, figures, simple)
             if it == iterations and po == polish:
                 break  # the requested map is fine
-    uv = best[1]
+    _, uv, figures, simple = best
     sa = signed_areas(uv, tris)
     if _polygon_area(uv[loop]) < 0:
         loop = loop[::-1]
-    rms, max_err, area_ratio = edge_figures(points, uv, tris, areas)
+        simple = boundary_is_simple(uv, loop)
+    rms, max_err, area_ratio = edge_figures(points, uv, tris, areas) if figures is None else figures
     return FlatPatch(
         index=index,
         faces=np.asarray(fids, dtype=np.int64),
@@ -211,7 +213,7 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
         max_edge_error=max_err,
         area_ratio=area_ratio,
         flipped=int(np.count_nonzero(sa <= 0)),
-        boundary_simple=boundary_is_simple(uv, loop),
+        boundary_simple=simple,
         area=float(areas.sum()),
     )
 
@@ -233,10 +235,6 @@ def edge_figures(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np
         return 0.0, float(err.max()) if err.size else 0.0, 1.0
     rms = float(np.sqrt(np.sum(areas * np.mean(err**2, axis=1)) / total))
     return rms, float(err.max()) if err.size else 0.0, float(signed_areas(uv, tris).sum() / total)
-
-
-def _rms(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.ndarray) -> float:
-    return edge_figures(points, uv, tris, areas)[0]
 
 
 def _polygon_area(poly: np.ndarray) -> float:
