@@ -132,7 +132,7 @@ def best_scale(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.n
     -------
     float
     """
-    nxt = np.roll(tris, -1, axis=1)
+    nxt = tris[:, [1, 2, 0]]
     ratio = np.linalg.norm(uv[nxt] - uv[tris], axis=2) / np.maximum(np.linalg.norm(points[nxt] - points[tris], axis=2), 1e-300)
     w = np.repeat(areas[:, None], 3, axis=1)
     den = float(np.sum(w * ratio**2))

@@ -364,7 +364,7 @@ def edge_errors(points: np.ndarray, uv: np.ndarray, tris: np.ndarray) -> np.ndar
     (k, 3) float64
         ``|uv length / 3D length - 1|`` for edges ``(0,1), (1,2), (2,0)``.
     """
-    nxt = np.roll(tris, -1, axis=1)
+    nxt = tris[:, [1, 2, 0]]
     l3 = np.linalg.norm(points[nxt] - points[tris], axis=2)
     l2 = np.linalg.norm(uv[nxt] - uv[tris], axis=2)
     return np.abs(l2 / np.maximum(l3, 1e-300) - 1.0)

@@ -178,7 +178,7 @@ def chart_boundary_halfedges(topo: Topology, mask: np.ndarray) -> np.ndarray:
     out_mask = ~mask[nb]
     f = topo.faces[fids]
     start = f[out_mask]
-    end = np.roll(f, -1, axis=1)[out_mask]
+    end = f[:, [1, 2, 0]][out_mask]
     return np.stack([start, end], axis=1)
 
 
@@ -197,12 +197,13 @@ def chart_shape(topo: Topology, mask: np.ndarray) -> ChartShape:
     fids = np.flatnonzero(mask)
     half = chart_boundary_halfedges(topo, mask)
     n_e = (3 * len(fids) + len(half)) // 2  # interior edges twice, boundary edges once
-    n_v = len(np.unique(topo.faces[fids]))
+    used = np.zeros(len(topo.vertices), dtype=bool)
+    used[topo.faces[fids]] = True
+    n_v = int(np.count_nonzero(used))
     loops: list[np.ndarray] = []
     pinched = np.zeros(0, dtype=np.int64)
     if len(half):
-        starts, counts = np.unique(half[:, 0], return_counts=True)
-        pinched = starts[counts > 1].astype(np.int64)
+        pinched = np.flatnonzero(np.bincount(half[:, 0]) > 1).astype(np.int64)
         if len(pinched) == 0:
             nxt = dict(zip(half[:, 0].tolist(), half[:, 1].tolist(), strict=True))
             seen: set[int] = set()
