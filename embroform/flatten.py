@@ -28,7 +28,7 @@ from .errors import FlattenError
 from .params import FlattenParams
 from .progress import NEVER, CancelToken, Progress, no_progress
 from .segment.arap import edge_errors, flatten_disk, signed_areas
-from .segment.topology import Topology, build_topology, chart_shape, local_mesh
+from .segment.topology import ChartShape, Topology, build_topology, chart_shape, local_mesh
 
 
 @dataclass(frozen=True)
@@ -139,7 +139,9 @@ def best_scale(points: np.ndarray, uv: np.ndarray, tris: np.ndarray, areas: np.n
     return float(np.sum(w * ratio)) / den if den > 0 else 1.0
 
 
-def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int, polish: int = 0, fallbacks: bool = True) -> FlatPatch:
+def flatten_faces(
+    topo: Topology, fids: np.ndarray, index: int, iterations: int, polish: int = 0, fallbacks: bool = True, shape: ChartShape | None = None
+) -> FlatPatch:
     """Flatten the patch made of faces ``fids`` (a topological disk).
 
     Parameters
@@ -156,6 +158,9 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
     fallbacks : bool
         If the boundary crosses itself, retry with fewer iterations (down to
         LSCM alone) and keep the first map whose boundary is simple.
+    shape : ChartShape, optional
+        :func:`~embroform.segment.topology.chart_shape` of the patch, where
+        the caller has it already.
 
     Returns
     -------
@@ -166,9 +171,10 @@ def flatten_faces(topo: Topology, fids: np.ndarray, index: int, iterations: int,
     FlattenError
         If the faces are not one topological disk.
     """
-    mask = np.zeros(topo.n_faces, dtype=bool)
-    mask[fids] = True
-    shape = chart_shape(topo, mask)
+    if shape is None:
+        mask = np.zeros(topo.n_faces, dtype=bool)
+        mask[fids] = True
+        shape = chart_shape(topo, mask)
     if not shape.is_disk:
         raise FlattenError(
             f"Patch {index} {shape.defect()}, so it cannot be flattened.",

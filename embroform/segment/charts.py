@@ -189,9 +189,10 @@ class Segmenter:
         if sharp[shared].mean() > 0.5:
             return None  # keep seams on creases
         union = (self.labels == a) | (self.labels == b)
-        if not chart_shape(topo, union).is_disk:
+        shape = chart_shape(topo, union)
+        if not shape.is_disk:
             return None
-        joined = self._flat_cache.flatten(np.flatnonzero(union), a)
+        joined = self._flat_cache.flatten(np.flatnonzero(union), a, shape)
         if joined.flipped or not joined.boundary_simple:
             return None
         if joined.max_edge_error > max(limit, self.flats[a].max_edge_error, self.flats[b].max_edge_error):
@@ -335,7 +336,8 @@ class Segmenter:
             self.cancel.check()
             moved = new != old
             charts = sorted(set(old[moved].tolist()) | set(new[moved].tolist()))
-            broken = [c for c in charts if not np.any(new == c) or not chart_shape(topo, new == c).is_disk]
+            shapes = {c: chart_shape(topo, new == c) for c in charts if np.any(new == c)}
+            broken = [c for c in charts if c not in shapes or not shapes[c].is_disk]
             if broken:
                 self._undo_breaking(old, new, broken[0])
                 continue
@@ -343,7 +345,7 @@ class Segmenter:
                 return False
             for c in charts:
                 if c not in flats or not np.array_equal(flats[c].faces, np.flatnonzero(new == c)):
-                    flats[c] = self._flat_cache.flatten(np.flatnonzero(new == c), c)
+                    flats[c] = self._flat_cache.flatten(np.flatnonzero(new == c), c, shapes[c])
             growth = {}
             for c in charts:
                 f = flats[c]
@@ -471,12 +473,14 @@ class Segmenter:
         pa, pb = new == a, new == b
         if not (pa.any() and pb.any()):
             return False
-        if not (chart_shape(topo, pa).is_disk and chart_shape(topo, pb).is_disk):
+        sa = chart_shape(topo, pa)
+        sb = chart_shape(topo, pb) if sa.is_disk else None
+        if not (sa.is_disk and sb.is_disk):
             return False
         if min(pa.sum(), pb.sum()) < min(self.params.min_patch_faces, len(self.flats[a].faces), len(self.flats[b].faces)):
             return False
-        fa = self._flat_cache.flatten(np.flatnonzero(pa), a)
-        fb = self._flat_cache.flatten(np.flatnonzero(pb), b)
+        fa = self._flat_cache.flatten(np.flatnonzero(pa), a, sa)
+        fb = self._flat_cache.flatten(np.flatnonzero(pb), b, sb)
         if fa.flipped or fb.flipped or not (fa.boundary_simple and fb.boundary_simple):
             return False
         old = self._score(self.flats[a]) + self._score(self.flats[b])
@@ -661,15 +665,17 @@ class Segmenter:
             seen.add(key)
             if min(pa.sum(), pb.sum()) < min_faces:
                 continue
-            if not (chart_shape(self.topo, pa).is_disk and chart_shape(self.topo, pb).is_disk):
+            sa = chart_shape(self.topo, pa)
+            sb = chart_shape(self.topo, pb) if sa.is_disk else None
+            if not (sa.is_disk and sb.is_disk):
                 continue
             bound = current if best is None or by_max else min(current, best[0])
-            big, small = (pa, pb) if pa.sum() >= pb.sum() else (pb, pa)
-            f_big = self._flat_cache.flatten(np.flatnonzero(big), r if big is pa else lab_new)
+            big, small = ((pa, sa), (pb, sb)) if pa.sum() >= pb.sum() else ((pb, sb), (pa, sa))
+            f_big = self._flat_cache.flatten(np.flatnonzero(big[0]), r if big[0] is pa else lab_new, big[1])
             if self._score(f_big) >= bound:
                 continue  # the larger part alone is already no better
-            f_small = self._flat_cache.flatten(np.flatnonzero(small), r if small is pa else lab_new)
-            fa, fb = (f_big, f_small) if big is pa else (f_small, f_big)
+            f_small = self._flat_cache.flatten(np.flatnonzero(small[0]), r if small[0] is pa else lab_new, small[1])
+            fa, fb = (f_big, f_small) if big[0] is pa else (f_small, f_big)
             score = self._score(fa) + self._score(fb)
             if by_max:
                 worst_max = max(fa.max_edge_error, fb.max_edge_error)

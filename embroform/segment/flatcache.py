@@ -16,7 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..flatten import FlatPatch, flatten_faces
-from .topology import Topology
+from .topology import ChartShape, Topology
 
 CACHE_FACES = 500_000
 """Faces of all flattenings kept, together (about 50 MB); the least recently used are forgotten first."""
@@ -41,7 +41,7 @@ class FlatCache:
         self._kept: OrderedDict[bytes, FlatPatch] = OrderedDict()
         self._faces = 0
 
-    def flatten(self, fids: np.ndarray, index: int) -> FlatPatch:
+    def flatten(self, fids: np.ndarray, index: int, shape: ChartShape | None = None) -> FlatPatch:
         """The flattening of faces ``fids`` recorded as patch ``index``.
 
         Parameters
@@ -49,6 +49,8 @@ class FlatCache:
         fids : (k,) int64
             Global face ids (a topological disk).
         index : int
+        shape : ChartShape, optional
+            :func:`~.topology.chart_shape` of the faces, where the caller has it.
 
         Returns
         -------
@@ -58,7 +60,7 @@ class FlatCache:
         key = fids.tobytes()
         flat = self._kept.get(key)
         if flat is None:
-            flat = flatten_faces(self.topo, fids, index, *self.iterations)
+            flat = flatten_faces(self.topo, fids, index, *self.iterations, shape=shape)
             self._keep(key, flat)
         else:
             self._kept.move_to_end(key)
