@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..jit import compiled
+
 
 @dataclass(frozen=True)
 class Topology:
@@ -205,19 +207,8 @@ def chart_shape(topo: Topology, mask: np.ndarray) -> ChartShape:
     if len(half):
         pinched = np.flatnonzero(np.bincount(half[:, 0]) > 1).astype(np.int64)
         if len(pinched) == 0:
-            nxt = dict(zip(half[:, 0].tolist(), half[:, 1].tolist(), strict=True))
-            seen: set[int] = set()
-            for s in half[:, 0].tolist():
-                if s in seen:
-                    continue
-                loop = [s]
-                seen.add(s)
-                cur = nxt[s]
-                while cur != s:
-                    loop.append(cur)
-                    seen.add(cur)
-                    cur = nxt[cur]
-                loops.append(np.asarray(loop, dtype=np.int64))
+            order, cuts = _trace_loops(np.ascontiguousarray(half[:, 0]), np.ascontiguousarray(half[:, 1]), len(topo.vertices))
+            loops = [order[a:b].copy() for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True)]
     euler = n_v - n_e + len(fids)
     if len(loops) == 1 and len(pinched) == 0 and euler == 1:
         # every piece of a proper subset of a connected closed mesh has a
@@ -227,6 +218,40 @@ def chart_shape(topo: Topology, mask: np.ndarray) -> ChartShape:
         comp = face_components(topo, mask)
         n_comp = int(comp.max() + 1) if len(fids) else 0
     return ChartShape(n_comp, euler, loops, pinched)
+
+
+@compiled
+def _trace_loops(starts: np.ndarray, ends: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Closed loops of directed edges ``starts[i] -> ends[i]``, each vertex the start of one edge.
+
+    Loops are traced in the order their first vertex comes in ``starts``.
+    Returns the vertices of all loops one after another, (h,) int64, and
+    where each loop starts and the last one ends, (loops + 1,) int64.
+    """
+    nxt = np.full(n, -1, dtype=np.int64)
+    for i in range(len(starts)):
+        nxt[starts[i]] = ends[i]
+    seen = np.zeros(n, dtype=np.bool_)
+    order = np.empty(len(starts), dtype=np.int64)
+    cuts = np.zeros(len(starts) + 1, dtype=np.int64)
+    k = 0
+    count = 0
+    for s in starts:
+        if seen[s]:
+            continue
+        cur = s
+        while True:
+            order[k] = cur
+            k += 1
+            seen[cur] = True
+            cur = nxt[cur]
+            if cur == s:
+                break
+            if cur < 0 or seen[cur]:
+                raise ValueError("boundary edges do not close into loops")
+        count += 1
+        cuts[count] = k
+    return order, cuts[: count + 1]
 
 
 def vertex_angle_sums(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
