@@ -115,9 +115,10 @@ def _max_safe_step(uv: np.ndarray, step: np.ndarray, tris: np.ndarray) -> float:
 def _first_root(uv: np.ndarray, step: np.ndarray, tris: np.ndarray) -> float:
     """Smallest positive finite root of the areas of the triangles that can reach zero on [0, 1] (inf: none).
 
-    One pass over the triangles, with the arithmetic of each in the order
-    of the vectorised formulas it replaces, so the step is the same to the
-    last bit.
+    One compiled pass over the triangles (a few array operations each would
+    cost more in call overhead than in arithmetic for charts of a few hundred
+    triangles); ``tests/geometry/test_speedups.py`` checks it against the
+    vectorised formulas, to the last bit.
     """
     best = np.inf
     for t in range(tris.shape[0]):
