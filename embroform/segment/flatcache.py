@@ -18,8 +18,11 @@ import numpy as np
 from ..flatten import FlatPatch, flatten_faces
 from .topology import ChartShape, Topology
 
-CACHE_FACES = 500_000
-"""Faces of all flattenings kept, together (about 50 MB); the least recently used are forgotten first."""
+CACHE_MESHES = 16
+"""Faces of all flattenings kept, together, as a multiple of the mesh's faces (on spot, the bunny and the knight every repeat is still found)."""
+
+CACHE_FACES = 300_000
+"""At most this many faces of flattenings kept (about 16 MB), whatever the mesh."""
 
 
 class FlatCache:
@@ -30,14 +33,16 @@ class FlatCache:
     topo : Topology
     iterations : tuple of (int, int, bool)
         ``iterations, polish, fallbacks`` of every flattening.
-    limit : int
-        Faces of all kept flattenings together, at most.
+    limit : int, optional
+        Faces of all kept flattenings together, at most; by default
+        ``CACHE_MESHES`` times the mesh's, and at most ``CACHE_FACES``. The
+        least recently used are forgotten first.
     """
 
-    def __init__(self, topo: Topology, iterations: tuple[int, int, bool], limit: int = CACHE_FACES) -> None:
+    def __init__(self, topo: Topology, iterations: tuple[int, int, bool], limit: int | None = None) -> None:
         self.topo = topo
         self.iterations = iterations
-        self.limit = limit
+        self.limit = min(CACHE_MESHES * topo.n_faces, CACHE_FACES) if limit is None else limit
         self._kept: OrderedDict[bytes, FlatPatch] = OrderedDict()
         self._faces = 0
 
