@@ -136,3 +136,18 @@ def test_cache_forgets_the_least_recently_used_beyond_its_limit(capsule_topo, mo
     assert len(calls) == 2
     cache.flatten(top, 0)
     assert len(calls) == 3
+
+
+def test_the_sameness_check_names_each_kind_of_difference():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("same_geometry", Path(__file__).resolve().parents[2] / "benchmarks" / "same_geometry.py")
+    same = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(same)
+    saved = {"labels": np.array([0, 0, 1]), "uv0": np.zeros((3, 2)), "vertices0": np.arange(3), "triangles0": np.array([[0, 1, 2]])}
+    assert same.difference(saved, {k: v.copy() for k, v in saved.items()}) == "IDENTICAL"
+    moved = dict(saved, uv0=saved["uv0"] + 1e-12)
+    assert same.difference(saved, moved).startswith("labels identical, uv differ by up to 1e-12")
+    assert same.difference(saved, dict(saved, labels=np.array([0, 1, 1]))) == "DIFFERENT labels on 1 faces"
+    assert same.difference(saved, dict(saved, triangles0=np.array([[0, 2, 1]]))) == "DIFFERENT triangles0"
