@@ -8,6 +8,7 @@ from ..errors import SegmentationError
 from ..flatten import FlatPatch, flatten_faces
 from ..params import SegmentParams
 from ..progress import CancelToken, Progress
+from .flatcache import FlatCache
 from .grow import (
     DualGraph,
     cone_factors,
@@ -63,6 +64,9 @@ class Segmenter:
         self.flats: dict[int, FlatPatch] = {}
         self.stuck: set[int] = set()
         self.next_label = 1
+        # no fall-backs: a chart whose boundary crosses itself is split, not
+        # flattened worse
+        self._flat_cache = FlatCache(topo, (params.arap_iterations, params.polish_iterations, False))
         f = topo.faces
         order = np.argsort(f.reshape(-1), kind="stable")
         self._vf_order = order // 3
@@ -185,9 +189,10 @@ class Segmenter:
         if sharp[shared].mean() > 0.5:
             return None  # keep seams on creases
         union = (self.labels == a) | (self.labels == b)
-        if not chart_shape(topo, union).is_disk:
+        shape = chart_shape(topo, union)
+        if not shape.is_disk:
             return None
-        joined = flatten_faces(topo, np.flatnonzero(union), a, *self._iterations())
+        joined = self._flat_cache.flatten(np.flatnonzero(union), a, shape)
         if joined.flipped or not joined.boundary_simple:
             return None
         if joined.max_edge_error > max(limit, self.flats[a].max_edge_error, self.flats[b].max_edge_error):
@@ -331,7 +336,8 @@ class Segmenter:
             self.cancel.check()
             moved = new != old
             charts = sorted(set(old[moved].tolist()) | set(new[moved].tolist()))
-            broken = [c for c in charts if not np.any(new == c) or not chart_shape(topo, new == c).is_disk]
+            shapes = {c: chart_shape(topo, new == c) for c in charts if np.any(new == c)}
+            broken = [c for c in charts if c not in shapes or not shapes[c].is_disk]
             if broken:
                 self._undo_breaking(old, new, broken[0])
                 continue
@@ -339,7 +345,7 @@ class Segmenter:
                 return False
             for c in charts:
                 if c not in flats or not np.array_equal(flats[c].faces, np.flatnonzero(new == c)):
-                    flats[c] = flatten_faces(topo, np.flatnonzero(new == c), c, *self._iterations())
+                    flats[c] = self._flat_cache.flatten(np.flatnonzero(new == c), c, shapes[c])
             growth = {}
             for c in charts:
                 f = flats[c]
@@ -397,14 +403,9 @@ class Segmenter:
 
     def _flatten(self, r: int) -> FlatPatch:
         fids = np.flatnonzero(self.labels == r)
-        flat = flatten_faces(self.topo, fids, r, *self._iterations())
+        flat = self._flat_cache.flatten(fids, r)
         self.flats[r] = flat
         return flat
-
-    def _iterations(self) -> tuple[int, int, bool]:
-        # no fall-backs: a chart whose boundary crosses itself is split, not
-        # flattened worse
-        return self.params.arap_iterations, self.params.polish_iterations, False
 
     def _badness(self, r: int) -> float:
         flat = self.flats[r]
@@ -472,12 +473,14 @@ class Segmenter:
         pa, pb = new == a, new == b
         if not (pa.any() and pb.any()):
             return False
-        if not (chart_shape(topo, pa).is_disk and chart_shape(topo, pb).is_disk):
+        sa = chart_shape(topo, pa)
+        sb = chart_shape(topo, pb) if sa.is_disk else None
+        if not (sa.is_disk and sb.is_disk):
             return False
         if min(pa.sum(), pb.sum()) < min(self.params.min_patch_faces, len(self.flats[a].faces), len(self.flats[b].faces)):
             return False
-        fa = flatten_faces(topo, np.flatnonzero(pa), a, *self._iterations())
-        fb = flatten_faces(topo, np.flatnonzero(pb), b, *self._iterations())
+        fa = self._flat_cache.flatten(np.flatnonzero(pa), a, sa)
+        fb = self._flat_cache.flatten(np.flatnonzero(pb), b, sb)
         if fa.flipped or fb.flipped or not (fa.boundary_simple and fb.boundary_simple):
             return False
         old = self._score(self.flats[a]) + self._score(self.flats[b])
@@ -662,15 +665,17 @@ class Segmenter:
             seen.add(key)
             if min(pa.sum(), pb.sum()) < min_faces:
                 continue
-            if not (chart_shape(self.topo, pa).is_disk and chart_shape(self.topo, pb).is_disk):
+            sa = chart_shape(self.topo, pa)
+            sb = chart_shape(self.topo, pb) if sa.is_disk else None
+            if not (sa.is_disk and sb.is_disk):
                 continue
             bound = current if best is None or by_max else min(current, best[0])
-            big, small = (pa, pb) if pa.sum() >= pb.sum() else (pb, pa)
-            f_big = flatten_faces(self.topo, np.flatnonzero(big), r if big is pa else lab_new, *self._iterations())
+            big, small = ((pa, sa), (pb, sb)) if pa.sum() >= pb.sum() else ((pb, sb), (pa, sa))
+            f_big = self._flat_cache.flatten(np.flatnonzero(big[0]), r if big[0] is pa else lab_new, big[1])
             if self._score(f_big) >= bound:
                 continue  # the larger part alone is already no better
-            f_small = flatten_faces(self.topo, np.flatnonzero(small), r if small is pa else lab_new, *self._iterations())
-            fa, fb = (f_big, f_small) if big is pa else (f_small, f_big)
+            f_small = self._flat_cache.flatten(np.flatnonzero(small[0]), r if small[0] is pa else lab_new, small[1])
+            fa, fb = (f_big, f_small) if big[0] is pa else (f_small, f_big)
             score = self._score(fa) + self._score(fb)
             if by_max:
                 worst_max = max(fa.max_edge_error, fb.max_edge_error)
