@@ -19,9 +19,10 @@ stitch beside its first (last) tunnel: a way to a serpentine of floats on the
 stabiliser (:class:`_Room`). The serpentine lies wholly
 ``TAIL_SHEET_MARGIN_MM`` outside the cut, clear of every tunnel's skirt box,
 inside the hoop's field and ``TAIL_CLEAR_MM`` clear of every other float; its
-way follows the dropped transit (its half of it) while that stays off the
-sheet, else it is the shortest path through the opening, and its crossings
-with other floats are counted (a tail has a free end and lifts off them).
+way is the one that crosses fewer other floats of two: along the dropped
+transit (its half of it) while that stays off the sheet, or the shortest path
+through the opening; its crossings with other floats are counted (a tail has
+a free end and lifts off them).
 Where a tail finds no room, the lacing is not cut there after all and the
 strings are chosen again; only the design's very first and last stitch may
 keep the thread's own end as their tail, as with one string. After washing,
@@ -366,13 +367,14 @@ class _Room:
             cost = _length(way) + TAIL_CROSSING_COST_MM * crossings
             if cost < best_cost:
                 best, best_cost, best_hull = (np.vstack([*bends, pts]).reshape(-1, 2), crossings), cost, hull
-        return self._take(end, best, best_hull)
+        return None if best is None else (*best, best_hull)
 
-    def _take(self, end: np.ndarray, best, hull):
-        if best is not None:
-            self.floats.append(np.vstack([end, best[0]]))
-            self.taken.append(hull)
-        return best
+    def take(self, end: np.ndarray, tail: tuple) -> tuple[np.ndarray, int]:
+        """Lay ``tail`` (from :meth:`tail` or :meth:`along`) from ``end``: later tails keep clear of it."""
+        points, crossings, hull = tail
+        self.floats.append(np.vstack([end, points]))
+        self.taken.append(hull)
+        return points, crossings
 
     def along(self, way: np.ndarray, length: float, cancel: CancelToken) -> tuple[np.ndarray, int] | None:
         """A tail that follows ``way`` (the dropped transit, from the string's end stitch on) to a free serpentine.
@@ -401,7 +403,7 @@ class _Room:
                 if shapely.length(shapely.intersection(conn, self.sheet_and_boxes)) >= EDGE_TOUCH_MM:
                     continue
                 crossings = len(tree.query(shapely.linestrings(np.vstack([way[0], lead, pts[0]])), predicate="crosses"))
-                return self._take(way[0], (np.vstack([lead, pts]).reshape(-1, 2), crossings), hull)
+                return np.vstack([lead, pts]).reshape(-1, 2), crossings, hull
         return None
 
 
@@ -523,8 +525,9 @@ def _laid(route: Route, layout, params: Params, spans: list[tuple[int, int]], ca
     by_hand = np.zeros((n, 2), bool)
     for s, (a, b) in enumerate(spans):
         for k, end in enumerate((xy[a], xy[b])):
-            got = room.along(ways[(s, k)], TAIL_MM, cancel) if (s, k) in ways else None
-            got = got or room.tail(end, TAIL_MM, cancel)
+            found = [room.along(ways[(s, k)], TAIL_MM, cancel) if (s, k) in ways else None, room.tail(end, TAIL_MM, cancel)]
+            found = [f for f in found if f is not None]
+            got = room.take(end, min(found, key=lambda f: f[1])) if found else None
             if got is None:
                 outer = (s, k) in ((0, 0), (n - 1, 1))  # the design's first and last lacing stitch
                 by_hand[s, k] = outer
