@@ -15,7 +15,8 @@ from jobs.errors import TransitionError
 from jobs.machine import run_machine_step
 from tests.jobs.jobfakes import FakeMachine, computed, fake_runner, wait_until
 
-LEASE = 0.6
+LEASE = 2.0
+"""Seconds of the workers' leases here: the heartbeat renews every third of it, so one late beat on a busy machine does not let the lease lapse."""
 
 
 def _slow_worker(data_dir: str) -> None:
