@@ -341,11 +341,12 @@ class _Room:
         out.sort(key=lambda c: c[0])
         return out
 
-    def tail(self, end: np.ndarray, length: float, cancel: CancelToken) -> tuple[np.ndarray, int] | None:
-        """The cheapest tail from ``end``: its points after ``end`` and its way's crossings (None: no room).
+    def tail(self, end: np.ndarray, length: float, cancel: CancelToken) -> tuple[np.ndarray, int, object] | None:
+        """The cheapest tail from ``end``, not yet laid (:meth:`take`); None: no room.
 
         Cheapest: the shortest way through the opening to a free serpentine,
         each crossing of it with another float counting ``TAIL_CROSSING_COST_MM``.
+        Returns its points after ``end``, its way's crossings and its serpentine's hull.
         """
         import shapely
 
@@ -376,13 +377,14 @@ class _Room:
         self.taken.append(hull)
         return points, crossings
 
-    def along(self, way: np.ndarray, length: float, cancel: CancelToken) -> tuple[np.ndarray, int] | None:
+    def along(self, way: np.ndarray, length: float, cancel: CancelToken) -> tuple[np.ndarray, int, object] | None:
         """A tail that follows ``way`` (the dropped transit, from the string's end stitch on) to a free serpentine.
 
         The serpentine sits a straight float away from a point of ``way``
         (tried every ``TAIL_ALONG_STEP_MM``, nearest first); the tail runs
         along ``way`` to that point, so it crosses only what the transit
-        crossed. None if no point of ``way`` has a serpentine near it.
+        crossed. Returned as :meth:`tail` returns its tail, not yet laid;
+        None if no point of ``way`` has a serpentine near it.
         """
         import shapely
 
