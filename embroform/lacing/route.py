@@ -237,11 +237,10 @@ def _shortest_around(
     (a predicate on a (2,) float64 point), when given, further restricts
     which corners may be used.
     """
-    free = np.zeros(len(foot.c), dtype=bool)
-    free[list(own)] = True
+    others = _other_feet(foot, own)
 
     def blocked(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return foot.hits(a, b) & ~free
+        return foot.hits(a, b) & others
 
     if not blocked(p, q).any():
         return []
@@ -936,11 +935,10 @@ def _escaped(a, b, ways, foot: Boxes, own: tuple[int, ...], in_skirt, cancel: Ca
     the opening and outside every skirt box, and the steps cross no
     footprint but the ``own`` tunnels'. None if no way does.
     """
-    free = np.ones(len(foot.c), dtype=bool)
-    free[list(own)] = False
+    others = _other_feet(foot, own)
     for op in ways:
         a2, b2 = op.escape(a), op.escape(b)
-        if in_skirt(a2) or in_skirt(b2) or (foot.hits(a, a2) & free).any() or (foot.hits(b2, b) & free).any():
+        if in_skirt(a2) or in_skirt(b2) or (foot.hits(a, a2) & others).any() or (foot.hits(b2, b) & others).any():
             continue
         mid = op.path(a2, b2, cancel)
         if mid is not None:
@@ -966,18 +964,18 @@ def _hopped(a, b, opening: OpeningPaths, foot: Boxes, own: tuple[int, ...], canc
     distance on), the first ``HOP_TRIES``; the cheapest found is taken.
     None if neither end can hop.
     """
-    free = np.ones(len(foot.c), dtype=bool)
-    free[list(own)] = False
+    others = _other_feet(foot, own)
+    from_a, from_b = opening.reached(a), opening.reached(b)
     best, best_cost = None, np.inf
-    for walled, other in ((a, b), (b, a)):
-        corners = opening.nodes[opening.reached(other) & ~opening.reached(walled)]
+    for walled, other, inner, outer in ((a, b, from_a, from_b), (b, a, from_b, from_a)):
+        corners = opening.nodes[outer & ~inner]
         hop = np.hypot(*(corners - walled).T)
         bound = (1.0 + SHEET_COST) * hop + np.hypot(*(corners - other).T)
         for k in np.argsort(bound, kind="stable")[:HOP_TRIES]:
             if bound[k] >= best_cost:
                 break
             c = corners[k]
-            if (foot.hits(walled, c) & free).any():
+            if (foot.hits(walled, c) & others).any():
                 continue
             mid = opening.path(c, other, cancel)
             if mid is None:
@@ -986,6 +984,13 @@ def _hopped(a, b, opening: OpeningPaths, foot: Boxes, own: tuple[int, ...], canc
             if cost < best_cost:
                 best_cost, best = cost, [c, *mid] if walled is a else [*mid[::-1], c]
     return best
+
+
+def _other_feet(foot: Boxes, own: tuple[int, ...]) -> np.ndarray:
+    """(t,) bool: every tunnel's footprint but the ``own`` ones' (those a connection may cross)."""
+    others = np.ones(len(foot.c), dtype=bool)
+    others[list(own)] = False
+    return others
 
 
 def _around_all(
