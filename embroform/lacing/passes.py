@@ -25,7 +25,6 @@ __all__ = [
     "end_room",
     "pass_ends",
     "pass_neighbours",
-    "signed_depth",
 ]
 
 
@@ -228,21 +227,10 @@ def _off_the_sheet(line, q, clear, k, own_skirt: Boxes, clearance) -> tuple[int,
     return best, best_room
 
 
-def signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, polygon) -> np.ndarray:
-    """Distance of each point to the given segments, positive inside ``polygon``: every pair computed."""
-    import shapely
-
-    d = seg_b - seg_a
-    ll = np.maximum(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1], 1e-24)
-    dist = segment_distances(points[:, None, :], seg_a[None], d[None], ll[None]).min(axis=1)
-    inside = shapely.contains_xy(polygon, points[:, 0], points[:, 1])
-    return np.where(inside, dist, -dist)
-
-
 def capped_depth(
     index: SegmentIndex, polygon, points: np.ndarray, box: tuple, reach: float, inside_cap: float = np.inf, outside_cap: float = np.inf
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`signed_depth` of ``points`` (k, 2) to the segments of ``index`` that meet ``box``, capped.
+    """Depth of ``points`` (k, 2): distance to the nearest segment of ``index`` that meets ``box``, positive inside ``polygon``, capped.
 
     The depth is capped at ``inside_cap`` inside ``polygon`` and at
     ``-outside_cap`` outside it. ``box``, a pair of (2,) corners, contains

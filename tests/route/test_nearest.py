@@ -11,8 +11,16 @@ from embroform.lacing.passes import (
     CLEARANCE_REACH_MM,
     capped_depth,
     clearance_outside,
-    signed_depth,
 )
+
+
+def signed_depth(points: np.ndarray, seg_a: np.ndarray, seg_b: np.ndarray, polygon) -> np.ndarray:
+    """The brute force: distance of each point to every given segment, the nearest, positive inside ``polygon``."""
+    d = seg_b - seg_a
+    ll = np.maximum(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1], 1e-24)
+    dist = segment_distances(points[:, None, :], seg_a[None], d[None], ll[None]).min(axis=1)
+    inside = shapely.contains_xy(polygon, points[:, 0], points[:, 1])
+    return np.where(inside, dist, -dist)
 
 
 def _comb() -> np.ndarray:
