@@ -86,9 +86,9 @@ def reference_loops(half: np.ndarray) -> list[list[int]]:
 
 
 def test_chart_shape_traces_every_loop_in_order():
-    from embroform.segment.topology import chart_boundary_halfedges
-
     import trimesh
+
+    from embroform.segment.topology import chart_boundary_halfedges
 
     torus = trimesh.creation.torus(1.0, 0.35, major_sections=24, minor_sections=8)  # intake refuses genus 1; the chart tables do not
     topo = build_topology(torus.vertices, torus.faces)
