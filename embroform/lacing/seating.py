@@ -230,9 +230,7 @@ def _at_arc(xy: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
     return a + t * (b - a)
 
 
-def tunnel_room(
-    centre: np.ndarray, tangent: np.ndarray, contour_mm: np.ndarray, tp: TunnelParams, polygon=None
-) -> np.ndarray:
+def tunnel_room(centre: np.ndarray, tangent: np.ndarray, contour_mm: np.ndarray, tp: TunnelParams) -> np.ndarray:
     """(t,) float64: each tunnel's room, mm; ``d_in``/``d_out``-capped, negative when a stitch is on the wrong side.
 
     The room of a tunnel is the smallest, over its stitches, of the inner
@@ -240,10 +238,7 @@ def tunnel_room(
     outside it, each relative to its full reach (``d_in`` and ``d_out``), in
     mm of the smaller reach.
     """
-    import shapely
-
-    cut = Cut(contour_mm, shapely.Polygon(np.asarray(contour_mm, dtype=np.float64)) if polygon is None else polygon)
-    return _tunnel_rooms(centre, tangent, cut, tp)
+    return _tunnel_rooms(centre, tangent, Cut(contour_mm), tp)
 
 
 def _tunnel_rooms(centre: np.ndarray, tangent: np.ndarray, cut: Cut, tp: TunnelParams) -> np.ndarray:
