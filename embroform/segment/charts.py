@@ -236,7 +236,8 @@ class Segmenter:
         As :meth:`_clean`, but judged on the flattened outline too (where a
         slit flattens sharper than its 3D angle), each corner adopted on its
         own (:meth:`_adopt`), corners whose mending lowers the error first,
-        and passes that alternate between filling slits and opening them.
+        and passes that alternate between filling slits (at their whole
+        bottom) and opening them.
         The error bound is the target for the flattening the flatten stage
         makes (finer than the segmentation's own), so the squared error may
         grow to the target times the ratio of the two.
@@ -248,7 +249,7 @@ class Segmenter:
         refused: dict[tuple, tuple] = {}  # a move refused while its charts stay as they were is not tried again
         for k in range(MEND_PASSES * self.params.clean_passes):
             self.cancel.check()
-            new = sharp_corners(self.topo, self.labels, *judge, self.flats, widen=bool(k % 2))
+            new = sharp_corners(self.topo, self.labels, *judge, self.flats, widen=bool(k % 2), whole_bottom=True)
             kept = False
             for cap in (None, budget):
                 if cap is not None and cap <= sum(self._score(f) for f in self.flats.values()):
@@ -270,8 +271,10 @@ class Segmenter:
     def _mend(self, faces: np.ndarray, to: np.ndarray, cap: float | None, judge: tuple) -> bool:
         """Move ``faces`` to charts ``to`` if :meth:`_adopt` takes it and the charts it touches get less sharp.
 
-        ``cap`` is the error budget (None: the error may not grow); ``judge``
-        is :meth:`_corner_judge`.
+        Less sharp: their corners' turning beyond the limit, summed, falls (a
+        move may leave two blunt corners where one was sharp). ``cap`` is the
+        error budget (None: the error may not grow); ``judge`` is
+        :meth:`_corner_judge`.
         """
         charts = set(self.labels[faces].tolist()) | set(to.tolist())
         old_labels, old_flats = self.labels, {c: self.flats[c] for c in charts}
@@ -281,7 +284,7 @@ class Segmenter:
         now = sum(self._score(f) for f in self.flats.values())
         if not self._adopt(trial, now if cap is None else max(now, cap)):
             return False
-        if sharpness(self.topo, self.labels, *judge, self.flats, charts) < before:
+        if sharpness(self.topo, self.labels, *judge, self.flats, charts)[1] < before[1]:
             return True
         self.labels = old_labels
         self.flats.update(old_flats)
@@ -365,13 +368,22 @@ class Segmenter:
     def _undo_breaking(self, old: np.ndarray, new: np.ndarray, c: int) -> None:
         """Undo (in place in ``new``) moves that keep chart ``c`` from being a disk.
 
-        What left the chart is undone first; otherwise the first face that
-        entered it and whose undoing alone makes it a disk, else everything
-        that entered it.
+        What left the chart is undone first: the first edge-connected part
+        of it whose undoing alone makes the chart a disk, else all of it;
+        otherwise the first face that entered it and whose undoing alone
+        makes it a disk, else everything that entered it.
         """
         moved = new != old
         leaving = moved & (old == c)
         if leaving.any():
+            parts = face_components(self.topo, leaving)
+            for part in range(int(parts.max()) + 1):
+                undo = parts == part
+                moved_to = new[undo]
+                new[undo] = old[undo]
+                if chart_shape(self.topo, new == c).is_disk:
+                    return
+                new[undo] = moved_to
             new[leaving] = old[leaving]
             return
         entering = np.flatnonzero(moved & (new == c))

@@ -39,6 +39,7 @@ def sharp_corners(
     window: float,
     flats: dict | None = None,
     widen: bool = False,
+    whole_bottom: bool = False,
 ) -> np.ndarray:
     """Relabelling that removes the chart corners sharper than ``limit``.
 
@@ -76,6 +77,11 @@ def sharp_corners(
         are the chart's.
     widen : bool
         Open slits instead of filling them.
+    whole_bottom : bool
+        Fill a slit at its whole bottom, the loop's vertices within half of
+        ``window`` of its tip, not at its tip alone (a slit that is sharp
+        only over the window, as a notch as wide as a few edges is, keeps
+        its sides when only its tip is filled).
 
     Returns
     -------
@@ -105,12 +111,23 @@ def sharp_corners(
                 own_v = at_v[labels[at_v] == r]
                 spikes[own_v[(labels[topo.neighbors[own_v]] != r).any(axis=1)]] = True
             else:
+                if whole_bottom:
+                    at_v = np.concatenate([order[starts[u] : starts[u + 1]] // 3 for u in _window_vertices(topo, loop, tip, window).tolist()])
                 others = at_v[labels[at_v] != r]
                 out[others] = r
                 closing[others] = True
     given = give_away(topo, labels, spikes & ~closing)
     out[~closing] = given[~closing]
     return out
+
+
+def _window_vertices(topo: Topology, loop: np.ndarray, tip: int, window: float) -> np.ndarray:
+    """The vertices of a boundary ``loop`` within half of ``window`` of arc length (in 3D) of ``loop[tip]``, the tip included."""
+    seg = np.linalg.norm(topo.vertices[np.roll(loop, -1)] - topo.vertices[loop], axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+    d = np.abs(s - s[tip])
+    d = np.minimum(d, seg.sum() - d)
+    return loop[d <= 0.5 * window]
 
 
 def sharpness(

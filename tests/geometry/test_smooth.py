@@ -182,3 +182,52 @@ def test_mending_outlines_leaves_fewer_sharp_corners_and_disks_within_the_bound(
     assert sharpness(seg.topo, seg.labels, *judge, seg.flats, seg._live())[0] < before[0]
     assert_all_disks(mesh, seg._compact())
     assert sum(seg._score(f) for f in seg.flats.values()) <= budget * (1 + 1e-9)
+
+
+def _notched_cube():
+    """A unit cube (an 8 x 8 grid on each side) whose top is chart 0 but for a tongue of chart 1: two cells wide, one deep, from one edge.
+
+    Chart 0's outline dents around the tongue: two corners of -90 degrees
+    one cell apart, a slit only over a window that holds both.
+    """
+    import trimesh
+
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    v, f = box.vertices, box.faces
+    for _ in range(3):
+        v, f = trimesh.remesh.subdivide(v, f)
+    topo = build_topology(v, f)
+    c = topo.centroids
+    top = c[:, 2] > 0.5 - 1e-9
+    tongue = top & (c[:, 1] < -0.375) & (np.abs(c[:, 0]) < 0.125)
+    labels = np.where(top & ~tongue, 0, 1).astype(np.int64)
+    return topo, labels, tongue
+
+
+def test_a_slit_wider_than_a_vertex_is_filled_at_its_whole_bottom():
+    topo, labels, tongue = _notched_cube()
+    assert tongue.sum() == 4
+    none = np.zeros(len(topo.vertices), bool)
+    at_tip = sharp_corners(topo, labels, corner_angles(topo), LIMIT, none, 0.3)
+    assert 0 < np.sum(at_tip[tongue] == 0) < 4, "filled at its tip, the tongue keeps a side"
+    out = sharp_corners(topo, labels, corner_angles(topo), LIMIT, none, 0.3, whole_bottom=True)
+    assert np.all(out[tongue] == 0), "the whole tongue goes to the chart it dents"
+    assert np.array_equal(out[~tongue], labels[~tongue])
+
+
+def test_only_the_part_of_a_move_that_breaks_a_chart_is_undone():
+    topo, _, _ = _notched_cube()
+    c = topo.centroids
+    labels = (c[:, 2] < 0.5 - 1e-9).astype(np.int64)  # the top is chart 0
+    seg = Segmenter(topo, DualGraph(topo), SegmentParams(), 0, no_progress, NEVER)
+    strip = (labels == 0) & (np.abs(c[:, 0] - 0.0625) < 0.0625)  # across the top: chart 0 falls in two
+    new = labels.copy()
+    new[strip] = 1
+    tooth = np.flatnonzero((labels == 0) & ~strip & (labels[topo.neighbors] == 1).any(axis=1) & (c[:, 0] < -0.375))[0]
+    new[tooth] = 1
+    assert not chart_shape(topo, new == 0).is_disk
+    seg._undo_breaking(labels, new, 0)
+    assert np.array_equal(new[strip], labels[strip]), "the strip that cut chart 0 in two goes back"
+    assert new[tooth] == 1, "the face that left chart 0 elsewhere stays moved"
+    assert chart_shape(topo, new == 0).is_disk
+
