@@ -272,9 +272,10 @@ class Segmenter:
         """Move ``faces`` to charts ``to`` if :meth:`_adopt` takes it and the charts it touches get less sharp.
 
         Less sharp: their corners' turning beyond the limit, summed, falls (a
-        move may leave two blunt corners where one was sharp). ``cap`` is the
-        error budget (None: the error may not grow); ``judge`` is
-        :meth:`_corner_judge`.
+        move may leave two blunt corners where one was sharp). The move holds
+        the moves of corners that share a vertex, so where it pinches a chart
+        only the part that does goes back. ``cap`` is the error budget (None:
+        the error may not grow); ``judge`` is :meth:`_corner_judge`.
         """
         charts = set(self.labels[faces].tolist()) | set(to.tolist())
         old_labels, old_flats = self.labels, {c: self.flats[c] for c in charts}
@@ -282,7 +283,7 @@ class Segmenter:
         trial = old_labels.copy()
         trial[faces] = to
         now = sum(self._score(f) for f in self.flats.values())
-        if not self._adopt(trial, now if cap is None else max(now, cap)):
+        if not self._adopt(trial, now if cap is None else max(now, cap), by_parts=True):
             return False
         if sharpness(self.topo, self.labels, *judge, self.flats, charts)[1] < before[1]:
             return True
@@ -309,7 +310,7 @@ class Segmenter:
         n, group = connected_components(incidence @ incidence.T, directed=False)
         return [moved[group == g] for g in range(n)]
 
-    def _adopt(self, new: np.ndarray, budget: float) -> bool:
+    def _adopt(self, new: np.ndarray, budget: float, by_parts: bool = False) -> bool:
         """Take as much of the relabelling ``new`` as keeps every chart a disk within the error bound.
 
         Changes that keep a chart from being a disk are undone first
@@ -324,6 +325,8 @@ class Segmenter:
         new : (m,) int64
         budget : float
             Largest pooled squared error (area times RMS squared).
+        by_parts : bool
+            Passed to :meth:`_undo_breaking`.
 
         Returns
         -------
@@ -342,7 +345,7 @@ class Segmenter:
             shapes = {c: chart_shape(topo, new == c) for c in charts if np.any(new == c)}
             broken = [c for c in charts if c not in shapes or not shapes[c].is_disk]
             if broken:
-                self._undo_breaking(old, new, broken[0])
+                self._undo_breaking(old, new, broken[0], by_parts)
                 continue
             if not charts:
                 return False
@@ -365,19 +368,19 @@ class Segmenter:
             new[undo] = old[undo]
         return False
 
-    def _undo_breaking(self, old: np.ndarray, new: np.ndarray, c: int) -> None:
+    def _undo_breaking(self, old: np.ndarray, new: np.ndarray, c: int, by_parts: bool = False) -> None:
         """Undo (in place in ``new``) moves that keep chart ``c`` from being a disk.
 
-        What left the chart is undone first: the first edge-connected part
-        of it whose undoing alone makes the chart a disk, else all of it;
-        otherwise the first face that entered it and whose undoing alone
-        makes it a disk, else everything that entered it.
+        What left the chart is undone first (with ``by_parts``, the first
+        edge-connected part of it whose undoing alone makes the chart a
+        disk, else all of it); otherwise the first face that entered it and
+        whose undoing alone makes it a disk, else everything that entered it.
         """
         moved = new != old
         leaving = moved & (old == c)
         if leaving.any():
-            parts = face_components(self.topo, leaving)
-            for part in range(int(parts.max()) + 1):
+            parts = face_components(self.topo, leaving) if by_parts else np.zeros(0, dtype=np.int64)
+            for part in range(int(parts.max(initial=-1)) + 1):
                 undo = parts == part
                 moved_to = new[undo]
                 new[undo] = old[undo]

@@ -226,8 +226,10 @@ def test_only_the_part_of_a_move_that_breaks_a_chart_is_undone():
     tooth = np.flatnonzero((labels == 0) & ~strip & (labels[topo.neighbors] == 1).any(axis=1) & (c[:, 0] < -0.375))[0]
     new[tooth] = 1
     assert not chart_shape(topo, new == 0).is_disk
-    seg._undo_breaking(labels, new, 0)
+    whole = new.copy()
+    seg._undo_breaking(labels, whole, 0)
+    assert np.array_equal(whole, labels), "by default all that left the chart goes back"
+    seg._undo_breaking(labels, new, 0, by_parts=True)
     assert np.array_equal(new[strip], labels[strip]), "the strip that cut chart 0 in two goes back"
     assert new[tooth] == 1, "the face that left chart 0 elsewhere stays moved"
     assert chart_shape(topo, new == 0).is_disk
-
