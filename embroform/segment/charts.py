@@ -271,21 +271,26 @@ class Segmenter:
     def _mend(self, faces: np.ndarray, to: np.ndarray, cap: float | None, judge: tuple) -> bool:
         """Move ``faces`` to charts ``to`` if :meth:`_adopt` takes it and the charts it touches get less sharp.
 
-        Less sharp: their corners' turning beyond the limit, summed, falls (a
-        move may leave two blunt corners where one was sharp). The move holds
-        the moves of corners that share a vertex, so where it pinches a chart
+        Less sharp: fewer corners sharper than the angle the outline figures
+        count (``FlattenParams.spike_angle_deg``), or as many and less
+        turning beyond the limit, summed (a move may leave two corners
+        within that angle where there was one sharper). The move holds the
+        moves of corners that share a vertex, so where it pinches a chart
         only the part that does goes back. ``cap`` is the error budget (None:
         the error may not grow); ``judge`` is :meth:`_corner_judge`.
         """
+        from ..params import FlattenParams
+
+        spike = np.radians(FlattenParams().spike_angle_deg)
         charts = set(self.labels[faces].tolist()) | set(to.tolist())
         old_labels, old_flats = self.labels, {c: self.flats[c] for c in charts}
-        before = sharpness(self.topo, old_labels, *judge, self.flats, charts)
+        before = sharpness(self.topo, old_labels, *judge, self.flats, charts, spike)
         trial = old_labels.copy()
         trial[faces] = to
         now = sum(self._score(f) for f in self.flats.values())
         if not self._adopt(trial, now if cap is None else max(now, cap), by_parts=True):
             return False
-        if sharpness(self.topo, self.labels, *judge, self.flats, charts)[1] < before[1]:
+        if sharpness(self.topo, self.labels, *judge, self.flats, charts, spike) < before:
             return True
         self.labels = old_labels
         self.flats.update(old_flats)

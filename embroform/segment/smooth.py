@@ -131,24 +131,36 @@ def _window_vertices(topo: Topology, loop: np.ndarray, tip: int, window: float) 
 
 
 def sharpness(
-    topo: Topology, labels: np.ndarray, angles: np.ndarray, limit: float, exempt: np.ndarray, window: float, flats: dict, charts
+    topo: Topology,
+    labels: np.ndarray,
+    angles: np.ndarray,
+    limit: float,
+    exempt: np.ndarray,
+    window: float,
+    flats: dict,
+    charts,
+    count_limit: float | None = None,
 ) -> tuple[int, float]:
     """How sharp the given charts' corners are, as :func:`sharp_corners` judges them.
 
     Returns
     -------
     count : int
-        Corners sharper than ``limit`` that are not at ``exempt`` vertices.
+        Corners sharper than ``count_limit`` (radians; default ``limit``)
+        that are not at ``exempt`` vertices.
     excess : float
-        Their turning beyond ``pi - limit`` summed over those vertices, radians.
+        The turning beyond ``pi - limit`` summed over the loops' vertices
+        that are not ``exempt``, radians.
     """
     from ..flatten import run_tips
 
+    count_limit = limit if count_limit is None else count_limit
     count, excess = 0, 0.0
     for _, loop, total in _loop_turnings(topo, labels, angles, window, flats, charts):
-        over = np.where(exempt[loop], 0.0, np.maximum(np.abs(total) - (np.pi - limit), 0.0))
-        count += len(run_tips(np.sign(total) * (over > 0), over))
-        excess += float(over.sum())
+        turn = np.where(exempt[loop], 0.0, np.abs(total))
+        deep = np.maximum(turn - (np.pi - count_limit), 0.0)
+        count += len(run_tips(np.sign(total) * (deep > 0), deep))
+        excess += float(np.maximum(turn - (np.pi - limit), 0.0).sum())
     return count, excess
 
 
