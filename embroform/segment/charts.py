@@ -384,14 +384,15 @@ class Segmenter:
         moved = new != old
         leaving = moved & (old == c)
         if leaving.any():
-            parts = face_components(self.topo, leaving) if by_parts else np.zeros(0, dtype=np.int64)
-            for part in range(int(parts.max(initial=-1)) + 1):
-                undo = parts == part
-                moved_to = new[undo]
-                new[undo] = old[undo]
-                if chart_shape(self.topo, new == c).is_disk:
-                    return
-                new[undo] = moved_to
+            if by_parts:
+                parts = face_components(self.topo, leaving)
+                for part in range(int(parts.max()) + 1):
+                    undo = parts == part
+                    moved_to = new[undo]
+                    new[undo] = old[undo]
+                    if chart_shape(self.topo, new == c).is_disk:
+                        return
+                    new[undo] = moved_to
             new[leaving] = old[leaving]
             return
         entering = np.flatnonzero(moved & (new == c))

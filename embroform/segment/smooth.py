@@ -131,14 +131,7 @@ def _window_vertices(topo: Topology, loop: np.ndarray, tip: int, window: float) 
 
 
 def sharpness(
-    topo: Topology,
-    labels: np.ndarray,
-    angles: np.ndarray,
-    limit: float,
-    exempt: np.ndarray,
-    window: float,
-    flats: dict,
-    charts,
+    topo: Topology, labels: np.ndarray, angles: np.ndarray, limit: float, exempt: np.ndarray, window: float, flats: dict, charts,
     count_limit: float | None = None,
 ) -> tuple[int, float]:
     """How sharp the given charts' corners are, as :func:`sharp_corners` judges them.
