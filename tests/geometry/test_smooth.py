@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from embroform.params import SegmentParams
 from embroform.progress import NEVER, no_progress
@@ -233,3 +234,14 @@ def test_only_the_part_of_a_move_that_breaks_a_chart_is_undone():
     assert np.array_equal(new[strip], labels[strip]), "the strip that cut chart 0 in two goes back"
     assert new[tooth] == 1, "the face that left chart 0 elsewhere stays moved"
     assert chart_shape(topo, new == 0).is_disk
+
+
+def test_corners_are_counted_at_their_own_limit_and_their_excess_at_the_judges():
+    topo, _, _ = _notched_cube()
+    labels = (topo.centroids[:, 2] < 0.5 - 1e-9).astype(np.int64)  # the top is a square: four right-angled corners
+    angles = corner_angles(topo)
+    none = np.zeros(len(topo.vertices), bool)
+    limit = np.radians(100.0)
+    count, excess = sharpness(topo, labels, angles, limit, none, 0.0, {}, {0})
+    assert count == 4 and excess == pytest.approx(4 * np.radians(10.0))
+    assert sharpness(topo, labels, angles, limit, none, 0.0, {}, {0}, np.radians(60.0)) == (0, pytest.approx(excess))
