@@ -544,7 +544,7 @@ def merge_points(
         )
         ms = replace(ms, seat_xy=freeze(centre), seat_tangent=freeze(tangent), seat_room_mm=freeze(room), **counts)
         ends = pass_end_room(cm.xy, centre, tangent, tp, cut=cut)
-        change, for_ends = _unseatable_sets(cm, graph, layout, ms, ends, accepted, near, pp, tp, cut)
+        change, for_ends, stand_ins = _unseatable_sets(cm, graph, layout, ms, ends, accepted, near, pp, tp, cut)
         if not change or rounds == MOVE_ROUNDS:
             return _with_seams(ms, graph, mesh, layout)
         for st in accepted:
@@ -558,7 +558,8 @@ def merge_points(
             else:
                 why = "ends_on_sheet" if id(st) in for_ends else "shallow"
                 counts[f"{'dropped' if new is None else 'moved'}_{why}"] += 1
-        accepted = [new for st in accepted if (new := change.get(id(st), st)) is not None]
+        accepted = [new for st in accepted if (new := change.get(id(st), st)) is not None] + stand_ins
+        added += stand_ins
         rounds += 1
 
 
@@ -699,7 +700,7 @@ def _copies_gap(cm: ContourMap, b, a0: float, a1: float) -> float:
 
 def _unseatable_sets(
     cm: ContourMap, graph, layout, ms: MergeSets, ends: np.ndarray, accepted: list, near: list, pp, tp, cut: Cut
-) -> tuple[dict, set]:
+) -> tuple[dict, set, list]:
     """Sets with a tunnel that has no good seat, and what becomes of each.
 
     A tunnel has no good seat when its seat does not hold its tie-in
@@ -722,6 +723,11 @@ def _unseatable_sets(
     within ``max_spacing_mm`` along the contour on both sides, which lace the
     seams beside it; where fewer would stay, the set goes as a whole when
     every copy has such merge points (:func:`_corner_without_unseatable`).
+    Where a lost copy has none on a side, the seam of that side may be
+    laced by its anchor next to the corner, as a dropped seam set's
+    neighbours lace, or else by a spacing set at the nearest parameter from
+    the corner where its tunnels hold (as a moved seam set's); the copy
+    stays if neither is there (:func:`_stand_ins`).
 
     Returns
     -------
@@ -730,6 +736,8 @@ def _unseatable_sets(
     for_ends : set
         ``id`` of the changed sets whose tunnels all hold their tie-ins (changed
         for their pass ends alone).
+    stand_ins : list of _Set
+        Spacing sets to add, which lace the seams beside dropped corner copies.
     """
     room = np.asarray(ms.seat_room_mm)
     holds = holds_tie_in(room, tp)
@@ -751,13 +759,27 @@ def _unseatable_sets(
     def current() -> list:
         return [r for o in accepted if (r := change.get(id(o), o)) is not None]
 
+    def marks(b: int, others: list) -> list:
+        """Seam parameters of the anchors on boundary ``b``: ``others``' sets, nearly-met points, glued-span and chain ends (a loop's shifted by its length)."""
+        k = len(graph.boundaries[b].vertices) - 1
+        out = [o.param for o in others if o.boundary == b]
+        out += [x for bb, x in near if bb == b]
+        out += list(glued.get(b, ()))
+        loop = bool(graph.boundaries[b].vertices[0] == graph.boundaries[b].vertices[-1])
+        return out + ([0.0, float(k)] if not loop else [m + sh for m in out for sh in (-k, k)])
+
+    spacing = (min_spacing, ms.min_gap_mm, max_spacing)
     for_ends: set = set()
+    stand_ins: list = []
     for s in np.argsort(worst, kind="stable"):
         if worst[s] == np.inf:
             break
         if ms.set_kind[s] == KIND_CORNER:
             st = corners.get(int(ms.set_vertex[s]))
             fewer = _corner_without_unseatable(cm, ms, s, st, bad, max_spacing) if st is not None else st
+            if fewer is st and st is not None:
+                fewer, extra = _stand_ins(cm, graph, ms, s, st, bad, [*current(), *stand_ins], marks, spacing, tp, cut)
+                stand_ins += extra
             if fewer is not st:
                 change[id(st)] = fewer
                 if only_ends[s]:
@@ -767,15 +789,10 @@ def _unseatable_sets(
         if st is None:
             continue
         b = graph.boundaries[st.boundary]
-        k = len(b.vertices) - 1
-        loop = bool(b.vertices[0] == b.vertices[-1])
         others = [o for o in current() if o is not st]
-        marks = [o.param for o in others if o.boundary == st.boundary]
-        marks += [x for bb, x in near if bb == st.boundary]
-        marks += list(glued.get(st.boundary, ()))
-        marks += [0.0, float(k)] if not loop else [m + sh for m in marks for sh in (-k, k)]
-        before = max((m for m in marks if m < st.param), default=None)
-        after = min((m for m in marks if m > st.param), default=None)
+        anchors = marks(st.boundary, others)
+        before = max((m for m in anchors if m < st.param), default=None)
+        after = min((m for m in anchors if m > st.param), default=None)
         if before is None or after is None:
             continue
         if only_ends[s]:
@@ -783,12 +800,12 @@ def _unseatable_sets(
         if max_spacing is None or _copies_gap(cm, b, before, after) <= max_spacing:
             change[id(st)] = None
             continue
-        moved = _nearest_holding(cm, graph, st, before, after, others, (min_spacing, ms.min_gap_mm, max_spacing), tp, cut)
+        moved = _nearest_holding(cm, graph, st, before, after, others, spacing, tp, cut)
         if moved is not None:
             change[id(st)] = moved
         else:
             for_ends.discard(id(st))
-    return change, for_ends
+    return change, for_ends, stand_ins
 
 
 def _corner_without_unseatable(cm: ContourMap, ms: MergeSets, s: int, st: _Set, bad: np.ndarray, max_spacing) -> _Set | None:
@@ -800,20 +817,74 @@ def _corner_without_unseatable(cm: ContourMap, ms: MergeSets, s: int, st: _Set, 
     idx = ms.members(s)
     lost = idx[bad[idx]]
     whole = len(idx) - len(lost) < 2
+    if max_spacing is not None and any(_point_gaps(cm, ms, p).max() > max_spacing for p in (idx if whole else lost)):
+        return st
+    return None if whole else _without_points(ms, st, lost)
+
+
+def _point_gaps(cm: ContourMap, ms: MergeSets, p: int) -> np.ndarray:
+    """(2,) float64: contour arc from merge point ``p`` back to the merge point before it and on to the one after, mm."""
     arc = np.asarray(ms.point_arc)
     order = np.argsort(arc, kind="stable")
-    rank = np.empty(len(arc), np.int64)
-    rank[order] = np.arange(len(arc))
+    rank = int(np.flatnonzero(order == p)[0])
+    prev, nxt = order[(rank - 1) % len(arc)], order[(rank + 1) % len(arc)]
     length = float(cm.arc[-1])
-    for p in idx if whole else lost:
-        prev, nxt = order[(rank[p] - 1) % len(arc)], order[(rank[p] + 1) % len(arc)]
-        gaps = ((arc[p] - arc[prev]) % length, (arc[nxt] - arc[p]) % length)
-        if max_spacing is not None and max(gaps) > max_spacing:
-            return st
-    if whole:
-        return None
-    gone = {(int(ms.point_edge[p]), float(ms.point_t[p])) for p in lost}
+    return np.array([(arc[p] - arc[prev]) % length, (arc[nxt] - arc[p]) % length])
+
+
+def _without_points(ms: MergeSets, st: _Set, points: np.ndarray) -> _Set:
+    """Set ``st`` without the copies at merge points ``points`` of ``ms``."""
+    gone = {(int(ms.point_edge[p]), float(ms.point_t[p])) for p in points}
     return replace(st, copies=[c for c in st.copies if (c[0], float(c[1])) not in gone])
+
+
+def _stand_ins(cm: ContourMap, graph, ms: MergeSets, s: int, st: _Set, bad: np.ndarray, current: list, marks, spacing: tuple, tp, cut: Cut):
+    """Corner set ``st`` (set ``s`` of ``ms``) without its copies that have no good seat, and spacing sets that lace beside them.
+
+    Where a lost copy has no merge point within ``max_spacing_mm`` along the
+    contour on a side, the seam of that side (the boundary of the contour
+    edge there) must have its anchor next to the corner (``marks(boundary,
+    others)``: a set, a nearly-met point, the end of the glued span or of the
+    chain) within ``max_spacing_mm`` on every copy, as a dropped seam set's
+    neighbours must, or else it gets a set at the nearest parameter from the
+    corner, short of that anchor, where its tunnels hold
+    (:func:`_nearest_holding`). Only where at least two copies stay; ``st``
+    and no sets where a side finds neither.
+
+    Returns
+    -------
+    corner : _Set
+        The set with fewer copies, or ``st``.
+    added : list of _Set
+    """
+    min_spacing, min_gap, max_spacing = spacing
+    idx = ms.members(s)
+    lost = idx[bad[idx]]
+    if max_spacing is None or len(idx) - len(lost) < 2:
+        return st, []
+    corner = _without_points(ms, st, lost)
+    added: list = []
+    for p in lost:
+        e = int(ms.point_edge[p])
+        for side, gap in zip((-1, 1), _point_gaps(cm, ms, int(p)), strict=True):
+            if gap <= max_spacing:
+                continue
+            edge = (e - 1) % cm.n if side < 0 else e
+            b = int(cm.edge_boundary[edge])
+            end = cm.param(edge, 1.0 if side < 0 else 0.0)
+            others = [o for o in current if o is not st] + [corner, *added]
+            inner = [m for m in marks(b, others) if abs(m - end) > 1e-9]
+            anchor = min(inner, key=lambda m: abs(m - end), default=None)
+            if anchor is None:
+                return st, []
+            if _copies_gap(cm, graph.boundaries[b], min(end, anchor), max(end, anchor)) <= max_spacing:
+                continue
+            seed = _seam_set(cm, graph, b, end, KIND_SPACING, 0.0)
+            moved = None if seed is None else _nearest_holding(cm, graph, seed, min(end, anchor), max(end, anchor), others, spacing, tp, cut)
+            if moved is None:
+                return st, []
+            added.append(moved)
+    return corner, added
 
 
 def _nearest_holding(

@@ -15,6 +15,7 @@ from embroform.lacing.points import (
     seam_closure,
     turning_angles,
 )
+from embroform.lacing.seating import holds_tie_in
 from embroform.params import CRITERIA, Params
 from embroform.results import load_result, save_result
 from tests.route.layouts import cube_case, cylinder_case
@@ -252,3 +253,26 @@ def test_a_corner_copy_whose_pass_ends_lie_on_the_sheet_is_left_out_or_its_set_g
             seen.add(len(idx) >= 3)
         assert ms.n_sets == base.n_sets - ms.corner_sets_dropped
     assert False in seen  # a two-copy corner of the cube goes as a whole
+
+
+def test_a_corner_copy_without_a_merge_point_near_on_one_side_is_left_out_with_a_stand_in(cube, monkeypatch) -> None:
+    """A three-copy corner copy with no good seat, whose neighbour along the contour is beyond the max spacing, still goes.
+
+    The seam on that side gets a spacing set near the corner whose tunnels
+    hold, so no tunnel stays at the spot and the seams stay laced within the
+    max spacing; on the cube at 20 mm one corner needs such a stand-in.
+    """
+    params = Params().replace(points={"max_spacing_mm": 20.0})
+    base = merge_points(cube.layout, cube.graph, cube.mesh, params)
+    stand_ins = 0
+    for s in [s for s in range(base.n_sets) if base.set_kind[s] == KIND_CORNER and len(base.members(s)) >= 3]:
+        near = _ends_on_sheet_near(monkeypatch, base.point_xy[base.members(s)[0]], 4.0)
+        ms = merge_points(cube.layout, cube.graph, cube.mesh, params)
+        assert (ms.corner_copies_dropped, ms.corner_sets_dropped) == (1, 0)
+        assert not near(ms.tunnel_xy).any()
+        laced, total, max_gap = seam_closure(ms, np.ones(ms.n_sets, dtype=bool))
+        assert laced == pytest.approx(total) and max_gap <= 20.0 + 1e-6
+        assert holds_tie_in(ms.seat_room_mm[~near(ms.seat_xy)], params.tunnel).all()
+        stand_ins += ms.n_sets - base.n_sets
+        assert ms.added_spacing - base.added_spacing == ms.n_sets - base.n_sets
+    assert stand_ins == 1
