@@ -50,10 +50,17 @@ class Segmenter:
     seed : int
     progress : Progress
     cancel : CancelToken
+    copy : bool
+        ``topo`` is a simplified copy whose labels are carried back to the
+        full mesh (:mod:`.coarse`), so its outlines are not the ones cut:
+        :meth:`_mend` judges them as the clean-up does.
     """
 
-    def __init__(self, topo: Topology, graph: DualGraph, params: SegmentParams, seed: int, progress: Progress, cancel: CancelToken) -> None:
+    def __init__(
+        self, topo: Topology, graph: DualGraph, params: SegmentParams, seed: int, progress: Progress, cancel: CancelToken, copy: bool = False
+    ) -> None:
         self.topo = topo
+        self.copy = copy
         self.graph = graph
         self.params = params
         self.rng = np.random.default_rng(seed)
@@ -276,19 +283,25 @@ class Segmenter:
         turning beyond the limit, summed (a move may leave two corners
         within that angle where there was one sharper). The move holds the
         moves of corners that share a vertex, so where it pinches a chart
-        only the part that does goes back. ``cap`` is the error budget (None:
-        the error may not grow); ``judge`` is :meth:`_corner_judge`.
+        only the part that does goes back. On a simplified copy (``copy``)
+        corners count at the limit itself and a pinching move goes back
+        whole, as in the clean-up: the outlines cut are those of the full
+        mesh, where the mode filter of the carried labels smooths away the
+        copy's fine outline, and the charts such mending leaves on the copy
+        flatten past the target there (spot subdivided twice: 22 patches
+        instead of 19, each further split flattening large charts). ``cap`` is the error budget
+        (None: the error may not grow); ``judge`` is :meth:`_corner_judge`.
         """
         from ..params import FlattenParams
 
-        spike = np.radians(FlattenParams().spike_angle_deg)
+        spike = judge[1] if self.copy else np.radians(FlattenParams().spike_angle_deg)
         charts = set(self.labels[faces].tolist()) | set(to.tolist())
         old_labels, old_flats = self.labels, {c: self.flats[c] for c in charts}
         before = sharpness(self.topo, old_labels, *judge, self.flats, charts, spike)
         trial = old_labels.copy()
         trial[faces] = to
         now = sum(self._score(f) for f in self.flats.values())
-        if not self._adopt(trial, now if cap is None else max(now, cap), by_parts=True):
+        if not self._adopt(trial, now if cap is None else max(now, cap), by_parts=not self.copy):
             return False
         if sharpness(self.topo, self.labels, *judge, self.flats, charts, spike) < before:
             return True

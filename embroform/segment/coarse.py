@@ -11,7 +11,9 @@ subdivided twice, 10 000 faces, it gives 16 patches at RMS 0.019 where
 ``qslim`` gives 25 at 0.032). The copy is segmented to
 ``SegmentParams.coarse_rms_fraction`` of the error target, since its patches
 flatten a little worse on the full mesh and each split there flattens large
-charts; the labels are carried back:
+charts, and its outlines are mended as the clean-up judges corners
+(``Segmenter(copy=True)``), not as the cut outlines are; the labels are
+carried back:
 
 1. the face of the full mesh that each face of the copy was made from takes
    its label, and every other face the label of the nearest of these along
@@ -314,7 +316,7 @@ def segment_coarse(topo: Topology, params: SegmentParams, seed: int, progress: P
         progress(stage, 0.8 * fraction, f"copy: {message}")
 
     tighter = replace(params, max_rms_edge_error=params.coarse_rms_fraction * params.max_rms_edge_error)
-    labels = Segmenter(coarse, DualGraph(coarse), tighter, seed, on_copy, cancel).run()
+    labels = Segmenter(coarse, DualGraph(coarse), tighter, seed, on_copy, cancel, copy=True).run()
     cancel.check()
     progress("segment", 0.8, "carrying the labels to the full mesh")
     labels = transfer_labels(birth, labels, topo)

@@ -64,10 +64,10 @@ def test_a_spike_at_a_3d_corner_stays():
     assert np.array_equal(out, spiky)
 
 
-def _segmenter(mesh, **kw) -> Segmenter:
+def _segmenter(mesh, copy: bool = False, **kw) -> Segmenter:
     topo = build_topology(mesh.vertices, mesh.faces)
     params = SegmentParams(max_patches=12, max_rms_edge_error=0.03, **kw)
-    seg = Segmenter(topo, DualGraph(topo), params, 0, no_progress, NEVER)
+    seg = Segmenter(topo, DualGraph(topo), params, 0, no_progress, NEVER, copy=copy)
     seg._initial()
     seg._make_disks()
     for r in seg._live():
@@ -170,9 +170,11 @@ def test_sharpness_counts_the_sharp_corners_of_the_given_charts():
     assert sharpness(topo, labels, angles, LIMIT, exempt, 0.0, {0: spiky}, {0}) == (0, 0.0)
 
 
-def test_mending_outlines_leaves_fewer_sharp_corners_and_disks_within_the_bound():
+@pytest.mark.parametrize("copy", [False, True], ids=["cut outlines", "simplified copy"])
+def test_mending_outlines_leaves_fewer_sharp_corners_and_disks_within_the_bound(copy):
+    """Fewer corners sharper than the limit, every chart a disk, the error within the bound; on a simplified copy too."""
     mesh = perturbed(primitive("capsule", count=(12, 12)), 0.3, seed=5)
-    seg = _segmenter(mesh)
+    seg = _segmenter(mesh, copy=copy)
     p = seg.params
     judge = seg._corner_judge()
     before = sharpness(seg.topo, seg.labels, *judge, seg.flats, seg._live())
