@@ -50,10 +50,17 @@ class Segmenter:
     seed : int
     progress : Progress
     cancel : CancelToken
+    copy : bool
+        ``topo`` is a simplified copy whose labels are carried back to the
+        full mesh (:mod:`.coarse`), so its outlines are not the ones cut:
+        :meth:`_mend` judges them as the clean-up does.
     """
 
-    def __init__(self, topo: Topology, graph: DualGraph, params: SegmentParams, seed: int, progress: Progress, cancel: CancelToken) -> None:
+    def __init__(
+        self, topo: Topology, graph: DualGraph, params: SegmentParams, seed: int, progress: Progress, cancel: CancelToken, copy: bool = False
+    ) -> None:
         self.topo = topo
+        self.copy = copy
         self.graph = graph
         self.params = params
         self.rng = np.random.default_rng(seed)
@@ -236,7 +243,8 @@ class Segmenter:
         As :meth:`_clean`, but judged on the flattened outline too (where a
         slit flattens sharper than its 3D angle), each corner adopted on its
         own (:meth:`_adopt`), corners whose mending lowers the error first,
-        and passes that alternate between filling slits and opening them.
+        and passes that alternate between filling slits (at their whole
+        bottom) and opening them.
         The error bound is the target for the flattening the flatten stage
         makes (finer than the segmentation's own), so the squared error may
         grow to the target times the ratio of the two.
@@ -248,7 +256,7 @@ class Segmenter:
         refused: dict[tuple, tuple] = {}  # a move refused while its charts stay as they were is not tried again
         for k in range(MEND_PASSES * self.params.clean_passes):
             self.cancel.check()
-            new = sharp_corners(self.topo, self.labels, *judge, self.flats, widen=bool(k % 2))
+            new = sharp_corners(self.topo, self.labels, *judge, self.flats, widen=bool(k % 2), whole_bottom=True)
             kept = False
             for cap in (None, budget):
                 if cap is not None and cap <= sum(self._score(f) for f in self.flats.values()):
@@ -270,18 +278,32 @@ class Segmenter:
     def _mend(self, faces: np.ndarray, to: np.ndarray, cap: float | None, judge: tuple) -> bool:
         """Move ``faces`` to charts ``to`` if :meth:`_adopt` takes it and the charts it touches get less sharp.
 
-        ``cap`` is the error budget (None: the error may not grow); ``judge``
-        is :meth:`_corner_judge`.
+        Less sharp: fewer corners sharper than the angle the outline figures
+        count (``FlattenParams.spike_angle_deg``), or as many and less
+        turning beyond the limit, summed (a move may leave two corners
+        within that angle where there was one sharper). The move holds the
+        moves of corners that share a vertex, so where it pinches a chart
+        only the part that does goes back. On a simplified copy (``copy``)
+        corners count at the limit itself and a pinching move goes back
+        whole, as in the clean-up: the outlines cut are those of the full
+        mesh, where the mode filter of the carried labels smooths away the
+        copy's fine outline, and the charts such mending leaves on the copy
+        flatten past the target there (spot subdivided twice: 22 patches
+        instead of 19, each further split flattening large charts). ``cap`` is the error budget
+        (None: the error may not grow); ``judge`` is :meth:`_corner_judge`.
         """
+        from ..params import FlattenParams
+
+        spike = judge[1] if self.copy else np.radians(FlattenParams().spike_angle_deg)
         charts = set(self.labels[faces].tolist()) | set(to.tolist())
         old_labels, old_flats = self.labels, {c: self.flats[c] for c in charts}
-        before = sharpness(self.topo, old_labels, *judge, self.flats, charts)
+        before = sharpness(self.topo, old_labels, *judge, self.flats, charts, spike)
         trial = old_labels.copy()
         trial[faces] = to
         now = sum(self._score(f) for f in self.flats.values())
-        if not self._adopt(trial, now if cap is None else max(now, cap)):
+        if not self._adopt(trial, now if cap is None else max(now, cap), by_parts=not self.copy):
             return False
-        if sharpness(self.topo, self.labels, *judge, self.flats, charts) < before:
+        if sharpness(self.topo, self.labels, *judge, self.flats, charts, spike) < before:
             return True
         self.labels = old_labels
         self.flats.update(old_flats)
@@ -306,7 +328,7 @@ class Segmenter:
         n, group = connected_components(incidence @ incidence.T, directed=False)
         return [moved[group == g] for g in range(n)]
 
-    def _adopt(self, new: np.ndarray, budget: float) -> bool:
+    def _adopt(self, new: np.ndarray, budget: float, by_parts: bool = False) -> bool:
         """Take as much of the relabelling ``new`` as keeps every chart a disk within the error bound.
 
         Changes that keep a chart from being a disk are undone first
@@ -321,6 +343,8 @@ class Segmenter:
         new : (m,) int64
         budget : float
             Largest pooled squared error (area times RMS squared).
+        by_parts : bool
+            Passed to :meth:`_undo_breaking`.
 
         Returns
         -------
@@ -339,7 +363,7 @@ class Segmenter:
             shapes = {c: chart_shape(topo, new == c) for c in charts if np.any(new == c)}
             broken = [c for c in charts if c not in shapes or not shapes[c].is_disk]
             if broken:
-                self._undo_breaking(old, new, broken[0])
+                self._undo_breaking(old, new, broken[0], by_parts)
                 continue
             if not charts:
                 return False
@@ -362,16 +386,26 @@ class Segmenter:
             new[undo] = old[undo]
         return False
 
-    def _undo_breaking(self, old: np.ndarray, new: np.ndarray, c: int) -> None:
+    def _undo_breaking(self, old: np.ndarray, new: np.ndarray, c: int, by_parts: bool = False) -> None:
         """Undo (in place in ``new``) moves that keep chart ``c`` from being a disk.
 
-        What left the chart is undone first; otherwise the first face that
-        entered it and whose undoing alone makes it a disk, else everything
-        that entered it.
+        What left the chart is undone first (with ``by_parts``, the first
+        edge-connected part of it whose undoing alone makes the chart a
+        disk, else all of it); otherwise the first face that entered it and
+        whose undoing alone makes it a disk, else everything that entered it.
         """
         moved = new != old
         leaving = moved & (old == c)
         if leaving.any():
+            if by_parts:
+                parts = face_components(self.topo, leaving)
+                for part in range(int(parts.max()) + 1):
+                    undo = parts == part
+                    moved_to = new[undo]
+                    new[undo] = old[undo]
+                    if chart_shape(self.topo, new == c).is_disk:
+                        return
+                    new[undo] = moved_to
             new[leaving] = old[leaving]
             return
         entering = np.flatnonzero(moved & (new == c))

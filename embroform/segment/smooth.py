@@ -39,6 +39,7 @@ def sharp_corners(
     window: float,
     flats: dict | None = None,
     widen: bool = False,
+    whole_bottom: bool = False,
 ) -> np.ndarray:
     """Relabelling that removes the chart corners sharper than ``limit``.
 
@@ -76,6 +77,11 @@ def sharp_corners(
         are the chart's.
     widen : bool
         Open slits instead of filling them.
+    whole_bottom : bool
+        Fill a slit at its whole bottom, the loop's vertices within half of
+        ``window`` of its tip, not at its tip alone (a slit that is sharp
+        only over the window, as a notch as wide as a few edges is, keeps
+        its sides when only its tip is filled).
 
     Returns
     -------
@@ -105,6 +111,8 @@ def sharp_corners(
                 own_v = at_v[labels[at_v] == r]
                 spikes[own_v[(labels[topo.neighbors[own_v]] != r).any(axis=1)]] = True
             else:
+                if whole_bottom:
+                    at_v = np.concatenate([order[starts[u] : starts[u + 1]] // 3 for u in _window_vertices(topo, loop, tip, window).tolist()])
                 others = at_v[labels[at_v] != r]
                 out[others] = r
                 closing[others] = True
@@ -113,25 +121,39 @@ def sharp_corners(
     return out
 
 
+def _window_vertices(topo: Topology, loop: np.ndarray, tip: int, window: float) -> np.ndarray:
+    """The vertices of a boundary ``loop`` within half of ``window`` of arc length (in 3D) of ``loop[tip]``, the tip included."""
+    seg = np.linalg.norm(topo.vertices[np.roll(loop, -1)] - topo.vertices[loop], axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+    d = np.abs(s - s[tip])
+    d = np.minimum(d, seg.sum() - d)
+    return loop[d <= 0.5 * window]
+
+
 def sharpness(
-    topo: Topology, labels: np.ndarray, angles: np.ndarray, limit: float, exempt: np.ndarray, window: float, flats: dict, charts
+    topo: Topology, labels: np.ndarray, angles: np.ndarray, limit: float, exempt: np.ndarray, window: float, flats: dict, charts,
+    count_limit: float | None = None,
 ) -> tuple[int, float]:
     """How sharp the given charts' corners are, as :func:`sharp_corners` judges them.
 
     Returns
     -------
     count : int
-        Corners sharper than ``limit`` that are not at ``exempt`` vertices.
+        Corners sharper than ``count_limit`` (radians; default ``limit``)
+        that are not at ``exempt`` vertices.
     excess : float
-        Their turning beyond ``pi - limit`` summed over those vertices, radians.
+        The turning beyond ``pi - limit`` summed over the loops' vertices
+        that are not ``exempt``, radians.
     """
     from ..flatten import run_tips
 
+    count_limit = limit if count_limit is None else count_limit
     count, excess = 0, 0.0
     for _, loop, total in _loop_turnings(topo, labels, angles, window, flats, charts):
-        over = np.where(exempt[loop], 0.0, np.maximum(np.abs(total) - (np.pi - limit), 0.0))
-        count += len(run_tips(np.sign(total) * (over > 0), over))
-        excess += float(over.sum())
+        turn = np.where(exempt[loop], 0.0, np.abs(total))
+        deep = np.maximum(turn - (np.pi - count_limit), 0.0)
+        count += len(run_tips(np.sign(total) * (deep > 0), deep))
+        excess += float(np.maximum(turn - (np.pi - limit), 0.0).sum())
     return count, excess
 
 
