@@ -23,6 +23,9 @@ way is the one that crosses fewer other floats of two: along the dropped
 transit (its half of it) while that stays off the sheet, or the shortest path
 through the opening; its crossings with other floats are counted (a tail has
 a free end and lifts off them).
+Where the end stitch is walled in (a pocket the opening closes) and neither way
+finds a serpentine, the tail hops: one straight float over the sheet that
+touches no skirt box, as the route's hop out of a walled-in end does.
 Where a tail finds no room, the lacing is not cut there after all and the
 strings are chosen again; only the design's very first and last stitch may
 keep the thread's own end as their tail, as with one string. After washing,
@@ -65,7 +68,7 @@ from .route import (
 )
 
 TAIL_SHEET_MARGIN_MM = 1.0
-"""A tail's serpentine stays this far outside the cut (its way only off the sheet)."""
+"""A tail's serpentine stays this far outside the cut (its way off the sheet but for a hop, :meth:`_Room.tail`)."""
 
 TAIL_PITCH_MM = 2.0
 """Distance between the rungs of a tail's serpentine."""
@@ -293,7 +296,8 @@ class _Room:
 
         self.keep_off = shapely.union_all([sheet.buffer(TAIL_SHEET_MARGIN_MM), *boxes])
         self.sheet_and_boxes = shapely.union_all([sheet, *boxes])
-        for g in (self.keep_off, self.sheet_and_boxes, field):
+        self.boxes = shapely.union_all(boxes)
+        for g in (self.keep_off, self.sheet_and_boxes, self.boxes, field):
             shapely.prepare(g)
         self.field = field
         self.opening = opening
@@ -341,11 +345,17 @@ class _Room:
         out.sort(key=lambda c: c[0])
         return out
 
-    def tail(self, end: np.ndarray, length: float, cancel: CancelToken) -> tuple[np.ndarray, int, object] | None:
+    def tail(
+        self, end: np.ndarray, length: float, cancel: CancelToken, hop: bool = False
+    ) -> tuple[np.ndarray, int, object] | None:
         """The cheapest tail from ``end``, not yet laid (:meth:`take`); None: no room.
 
         Cheapest: the shortest way through the opening to a free serpentine,
         each crossing of it with another float counting ``TAIL_CROSSING_COST_MM``.
+        Where ``end`` lies in a pocket that the opening closes, the way is
+        one straight float, off the sheet; with ``hop`` it may cross the
+        sheet, as the route's hop out of a walled-in end does, touching no
+        skirt box.
         Returns its points after ``end``, its way's crossings and its serpentine's hull.
         """
         import shapely
@@ -360,7 +370,8 @@ class _Room:
             bends = self.opening.path(end, pts[0], cancel)
             if bends is None:  # an end stitch in a pocket the opening's grown sheet closes: straight, if off the sheet
                 straight = shapely.linestrings(np.vstack([end, pts[0]]))
-                if shapely.length(shapely.intersection(straight, self.sheet_and_boxes)) >= EDGE_TOUCH_MM:
+                wall = self.boxes if hop else self.sheet_and_boxes
+                if shapely.length(shapely.intersection(straight, wall)) >= EDGE_TOUCH_MM:
                     continue
                 bends = []
             way = np.vstack([end, *bends, pts[0]])
@@ -529,6 +540,8 @@ def _laid(route: Route, layout, params: Params, spans: list[tuple[int, int]], ca
         for k, end in enumerate((xy[a], xy[b])):
             found = [room.along(ways[(s, k)], TAIL_MM, cancel) if (s, k) in ways else None, room.tail(end, TAIL_MM, cancel)]
             found = [f for f in found if f is not None]
+            if not found:  # a walled-in end: its tail hops over the sheet
+                found = [f for f in (room.tail(end, TAIL_MM, cancel, hop=True),) if f is not None]
             got = room.take(end, min(found, key=lambda f: f[1])) if found else None
             if got is None:
                 outer = (s, k) in ((0, 0), (n - 1, 1))  # the design's first and last lacing stitch

@@ -4,8 +4,8 @@ Unit tests pin the grouping of areas into strings and the encoding of
 several strings in the embroidery file (read back by the project's decoder);
 the pipeline tests run the pebble (short layout schedule) with
 ``--strings areas`` and ``--strings 3`` and check, from ``design.exp`` and
-``cut.gcode``, the number of strings, that every tail lies off the sheet and
-is long enough to grip, and each string's pull distance.
+``cut.gcode``, the number of strings, that every tail lies off the sheet (but
+for a hop out of a walled-in end) and is long enough to grip, and each string's pull distance.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import json
 
 import numpy as np
 import pytest
+import shapely
 
 from embroform.errors import ParamsError
 from embroform.export import centre_design
@@ -24,9 +25,21 @@ from embroform.export.errors import VerificationError
 from embroform.export.lacing_figures import lacing_figures, strings_from_exp
 from embroform.export.laser import contour_rings
 from embroform.fabrication import TAIL_MM, StepContext, step, string_lines
-from embroform.lacing.route import Route, string_parts
-from embroform.lacing.strings import Strings, StringsError, _area_groups, _balanced_groups
+from embroform.lacing.opening import SIMPLIFY_MM, OpeningPaths
+from embroform.lacing.passes import OPENING_MARGIN_MM
+from embroform.lacing.route import VERTEX_TAIL, Route, string_parts
+from embroform.lacing.strings import (
+    EDGE_TOUCH_MM,
+    TAIL_SHEET_MARGIN_MM,
+    Strings,
+    StringsError,
+    _area_groups,
+    _balanced_groups,
+    _Room,
+)
+from embroform.layout import Layout
 from embroform.params import Params, StringsParams, params_from_recipe, strings_mode
+from embroform.progress import NEVER
 from embroform.results import load_result
 from embroform.stitches import StitchKind, build_stitch_plan
 from tests.export.designs import circle_contour, circle_tunnels, zigzag_lacing
@@ -103,6 +116,25 @@ def test_more_strings_than_areas_is_refused() -> None:
         _area_groups(6, np.array([4, 4, 4]), _additive(np.ones(3)), 1)
     assert "more strings than the lacing has areas (3)" in err.value.message
     assert "--strings 3" in err.value.hint
+
+
+def test_a_tail_from_a_walled_in_end_hops_over_the_sheet_and_touches_no_skirt_box() -> None:
+    # the string ends at the bottom of a slit whose mouth a tunnel's skirt box closes
+    sheet = shapely.box(0, 0, 100, 100).difference(shapely.box(48, 40, 52, 101))
+    skirt = shapely.box(46, 90, 54, 96)
+    corners = np.asarray(skirt.exterior.coords)[:4][None]
+    field = shapely.box(-150, -150, 250, 250)
+    opening = OpeningPaths(sheet, OPENING_MARGIN_MM + SIMPLIFY_MM, [skirt], corners,
+                           lambda q: bool(skirt.contains(shapely.Point(q))), field)
+    room = _Room(sheet, [skirt], field, opening, [np.array([[-100.0, -100.0], [-100.0, -90.0]])])
+    end = np.array([50.0, 45.0])
+    assert room.tail(end, TAIL_MM, NEVER) is None
+    points, _, hull = room.tail(end, TAIL_MM, NEVER, hop=True)
+    way = shapely.LineString(np.vstack([end, points]))
+    assert way.intersection(sheet).length > 10.0
+    assert way.intersection(skirt).length < EDGE_TOUCH_MM
+    assert not hull.intersects(sheet.buffer(TAIL_SHEET_MARGIN_MM))
+    assert way.length >= TAIL_MM
 
 
 # ------------------------------------------------------------------ the files
@@ -230,11 +262,19 @@ def test_the_run_has_the_strings_asked_for_in_the_file(run) -> None:
 
 
 @pytest.mark.timeout(900)
-def test_every_tail_lies_off_the_sheet_and_is_long_enough_to_grip(run) -> None:
-    _, _, m = run
+def test_every_tail_lies_off_the_sheet_but_for_a_hop_and_is_long_enough_to_grip(run) -> None:
+    _, out, m = run
     for f in m["string_figures"]:
         assert f["tail_outside_mm"] > 0.5, f
-        assert f["tails_over_sheet_mm"] == 0.0, f
+    assert m["lacing_penetrations_in_sheet"] == 0
+    # a tail reaches the sheet only in the float from the string's end stitch (a hop out of a walled-in end)
+    rt = load_result(Route, out, "route")
+    sheet = shapely.make_valid(shapely.Polygon(np.asarray(load_result(Layout, out, "layout").contour_mm)))
+    xy, tail, string = np.asarray(rt.lacing_xy), np.asarray(rt.lacing_kind) == VERTEX_TAIL, np.asarray(rt.lacing_string)
+    # floats between two vertices of one tail: all of it but its first float
+    later = tail[:-1] & tail[1:] & (string[:-1] == string[1:])
+    floats = shapely.linestrings(np.stack([xy[:-1], xy[1:]], axis=1))[later]
+    assert shapely.length(shapely.intersection(floats, sheet)).max(initial=0.0) < EDGE_TOUCH_MM
     tails = [t for s in m["string_list"] for t in s["tails"]]
     assert len(tails) == 2 * m["strings"]
     # only the design's first or last lacing stitch may leave its tail to the operator's hands
