@@ -261,6 +261,46 @@ def seams_without_v(hinges: list[Hinge], pruned: tuple[int, ...]) -> frozenset[i
     return frozenset(out)
 
 
+def v_blockers(
+    hinges: list[Hinge], pruned: tuple[int, ...], without_v: np.ndarray, lengths: dict[int, float]
+) -> list[tuple[int, float]]:
+    """Pruned boundaries ranked by the open seams without a V they keep from opening at a corner.
+
+    An open seam without a V (:func:`seams_without_v`) has a pruned boundary
+    among the others ending at each of its corners. Each such pruned
+    boundary is charged the seam's mean gap times its length (its share of
+    the lacing cost, as :func:`lacing_cost` weighs it) once per seam; a
+    split that makes it usable, or takes it away from the corner, is what
+    could let the seam open as a V there.
+
+    Parameters
+    ----------
+    hinges : list of Hinge
+    pruned : tuple of int
+    without_v : (m, 4) float64
+        The layout's open seams without a V: boundary, its two patches, mean gap.
+    lengths : dict
+        Boundary index -> its 3D length.
+
+    Returns
+    -------
+    list of (boundary, charge)
+        Highest charge first, then lowest boundary index.
+    """
+    at: dict[int, list[int]] = {}
+    for h in hinges:
+        for c in _corners(h):
+            at.setdefault(c, []).append(h.boundary)
+    bad = set(pruned)
+    charge: dict[int, float] = {}
+    for row in without_v:
+        seam = int(row[0])
+        blockers = {o for c in _corners(hinges[seam]) for o in at[c] if o != seam and o in bad}
+        for o in blockers:
+            charge[o] = charge.get(o, 0.0) + float(row[3]) * lengths[seam]
+    return sorted(charge.items(), key=lambda kv: (-kv[1], kv[0]))
+
+
 FARTHEST_SEAMS = 3
 """Open seams named in a layout's figures as the ones whose copies lie farthest apart."""
 

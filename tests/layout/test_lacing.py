@@ -22,6 +22,7 @@ from embroform.layout.lacing import (
     lacing_figures,
     seam_gaps,
     seams_without_v,
+    v_blockers,
 )
 from embroform.params import Params, params_from_recipe
 from embroform.segment import segment
@@ -249,6 +250,28 @@ def test_a_seam_cannot_open_as_a_v_when_each_corner_has_a_pruned_boundary(box_pr
     figs = lacing_figures(prep.problem.seams, t, prep.problem.fields, kept, blocked)
     assert figs.without_v[:, 0].astype(int).tolist() == [seam.boundary]
     assert figs.without_v[0, 3] > 0 and 0.0 < figs.without_v_share < 1.0
+
+
+def test_pruned_boundaries_are_charged_the_lacing_of_the_seams_they_block(box_prep):
+    _mesh, _flat, _graph, prep = box_prep
+    hinges = prep.hinges
+    seam = hinges[0]
+    c0, c1 = int(seam.chain[0]), int(seam.chain[-1])
+    at_c0 = [h.boundary for h in hinges if h.boundary != seam.boundary and c0 in (h.chain[0], h.chain[-1])]
+    at_c1 = [h.boundary for h in hinges if h.boundary != seam.boundary and c1 in (h.chain[0], h.chain[-1])]
+    p0, other = at_c0  # a box corner: three boundaries
+    p1 = at_c1[0]
+    far = next(h.boundary for h in hinges if not {c0, c1} & {int(h.chain[0]), int(h.chain[-1])})
+    lengths = {h.boundary: 1.0 + h.boundary for h in hinges}
+    rows = np.asarray([[seam.boundary, seam.a, seam.b, 10.0]])
+    one = 10.0 * lengths[seam.boundary]
+    # both blockers carry the seam's lacing; a pruned boundary at neither corner carries nothing
+    assert v_blockers(hinges, (p0, p1, far), rows, lengths) == sorted([(p0, one), (p1, one)])
+    # a second seam blocked by p0 at the same corner adds to it, and p0 comes first
+    rows2 = np.vstack([rows, [[other, hinges[other].a, hinges[other].b, 5.0]]])
+    ranked = v_blockers(hinges, (p0, p1), rows2, lengths)
+    assert ranked == [(p0, one + 5.0 * lengths[other]), (p1, one)]
+    assert v_blockers(hinges, (), rows2, lengths) == []
 
 
 def test_objective_is_chosen_by_name_and_checked():
