@@ -464,6 +464,24 @@ class LayoutParams:
         box term ``size / size_lb``, which is about 1.2 to 1.6). At weight 1
         a mean gap of a tenth of that side costs as much as a box 10 % of
         ``size_lb`` larger.
+    lacing_splits : int
+        With ``split="auto"``, at most this many patches are cut in two after
+        the layout packs, each so that an open seam that cannot open as a V
+        gets a free corner, and kept only if the lacing cost falls
+        (docs/layout.md, "Splitting for the lacing"); 0 keeps the
+        segmentation's patches.
+    lacing_split_candidates : int
+        Pruned boundaries tried per such split (those blocking the costliest
+        seams without a V), each by cutting either of its two patches.
+    lacing_split_gain : float
+        Fraction by which a split must lower the layout's lacing cost (in mesh
+        units, so whatever the scale), with the short schedule it is tried at
+        and with the full one, to be kept. The route's string per tunnel
+        varies by about a tenth between layouts of nearly equal lacing cost,
+        so a smaller fall is not worth a patch.
+    lacing_split_min_size : float
+        Fraction of the object size before a split that the layout after it
+        must keep.
     """
 
     spanning_trees: int = 20
@@ -480,6 +498,10 @@ class LayoutParams:
     glue_band_mm: float = 0.5
     objective: str = "lacing"
     lacing_weight: float = 2.0
+    lacing_splits: int = 1
+    lacing_split_candidates: int = 2
+    lacing_split_gain: float = 0.1
+    lacing_split_min_size: float = 0.95
 
 
 @dataclass(frozen=True)
@@ -789,6 +811,12 @@ class Params:
             raise ParamsError(
                 f"layout.lacing_weight must be zero or positive; got {self.layout.lacing_weight!r}.",
                 "Use for example --set layout.lacing_weight=1.",
+            )
+        if self.layout.lacing_splits < 0 or self.layout.lacing_split_candidates < 1:
+            raise ParamsError(
+                f"layout.lacing_splits must be zero or more and layout.lacing_split_candidates at least 1; got "
+                f"{self.layout.lacing_splits!r} and {self.layout.lacing_split_candidates!r}.",
+                "Use for example --set layout.lacing_splits=0 (no splits for the lacing).",
             )
 
     @property

@@ -50,7 +50,6 @@ from ..graph import PatchGraph
 from ..mesh import Mesh
 from ..params import Hoop, Params, tolerances
 from ..progress import NEVER, CancelToken, Progress, no_progress
-from ..segment import Segmentation
 from .anneal import (
     Problem,
     Schedule,
@@ -79,7 +78,7 @@ from .geometry import (
     rotation,
 )
 from .lacing import fan_tree, lacing_figures, seam_samples, seams_without_v
-from .split import Collision, hinge_collisions, pick_collision, split_patch
+from .split import Collision
 
 
 @dataclass(frozen=True)
@@ -788,81 +787,6 @@ def _collisions(prep: Prepared, flat: FlatPatches, pl: Placed, i: int, j: int) -
     return out[0], out[1]
 
 
-def layout_with_splits(
-    flat: FlatPatches,
-    graph: PatchGraph,
-    mesh: Mesh,
-    params: Params,
-    progress: Progress = no_progress,
-    cancel: CancelToken = NEVER,
-    max_splits: int = 12,
-) -> tuple[Layout, FlatPatches, PatchGraph, Segmentation | None]:
-    """:func:`layout`, splitting offending patches until the shape packs (the paper's remedy).
-
-    Each time the patches cannot be packed, one of the two colliding patches
-    is cut in two (:func:`embroform.layout.split.split_patch`) and the layout
-    is tried again, at most ``max_splits`` times. For a pruned boundary every
-    touching edge and both patches are candidates; the one cut is the one
-    whose best chord frees the touching edge of the overlap at least cost
-    (:func:`embroform.layout.split.pick_collision`).
-
-    Returns
-    -------
-    layout : Layout
-        With ``splits`` saying what was split.
-    flat, graph : FlatPatches, PatchGraph
-        The patches and graph the layout refers to (new ones if anything was split).
-    segmentation : Segmentation or None
-        The new labels, or ``None`` if nothing was split.
-
-    Raises
-    ------
-    LayoutError
-        If the shape still does not pack after ``max_splits`` splits, or a
-        split is impossible.
-    """
-    splits: list[str] = []
-    seg = None
-    lp = params.layout
-    # while splitting, collisions are found with a short schedule; the result gets the full one
-    quick = params.replace(
-        layout={"anneal_max_iter": max(200, lp.anneal_max_iter // 4), "spanning_trees": min(lp.spanning_trees, 8)}
-    )
-    for _round in range(max_splits + 1):
-        try:
-            if splits:
-                layout(flat, graph, mesh, quick, progress, cancel)
-            lay = layout(flat, graph, mesh, params, progress, cancel)
-            return replace(lay, splits=tuple(splits)), flat, graph, seg
-        except UnpackableError as err:
-            if len(splits) == max_splits:
-                raise with_mesh_advice(UnpackableError(
-                    f"{err.message} (after {len(splits)} splits: {'; '.join(splits)})",
-                    f"Splitting did not make the shape packable. {RESEGMENT_HINT}",
-                    err.hinge, err.collisions, err.part,
-                ), mesh) from err
-            if err.collisions:
-                cols = list(err.collisions)
-            elif err.hinge is not None:
-                cols = hinge_collisions(flat, err.hinge, err.hinge.a) + hinge_collisions(flat, err.hinge, err.hinge.b)
-            else:
-                raise with_mesh_advice(UnpackableError(
-                    err.message, f"Splitting cannot help: no boundary of the patches collides. {RESEGMENT_HINT}",
-                    err.hinge, err.collisions, err.part,
-                ), mesh) from err
-            col = pick_collision(flat, cols)
-            if col is None:
-                done = f" (after {len(splits)} splits: {'; '.join(splits)})" if splits else ""
-                raise with_mesh_advice(UnpackableError(
-                    f"{err.message}{done} Neither patch of the collision can be cut further.", RESEGMENT_HINT,
-                    err.hinge, err.collisions, err.part,
-                ), mesh) from err
-            flat, graph, seg, report = split_patch(mesh, flat, col)
-            splits.append(report)
-            progress("layout", 0.0, report)
-    raise AssertionError("unreachable")
-
-
 def _to_layout(
     prep: Prepared, flat: FlatPatches, params: Params, pl: Placed, results: list[TreeResult], rate: float, best_tree: int
 ) -> Layout:
@@ -938,4 +862,4 @@ def _to_layout(
     )
 
 
-__all__ = ["Layout", "UnpackableError", "draw_layout", "fit_scale", "layout", "layout_with_splits", "prepare"]
+__all__ = ["Layout", "UnpackableError", "draw_layout", "fit_scale", "layout", "prepare"]
