@@ -90,7 +90,7 @@ LACING_COLUMNS = (
     ("skirt", "skirt_violations", "{}"),
     ("xpass", "extra_tunnel_passes", "{}"),
     ("overlap", "tunnel_overlaps", "{}"),
-    ("route_s", "route_s", "{:.1f}"),
+    ("areas+route_s", "areas_route_s", "{:.1f}"),
 )
 
 
@@ -110,7 +110,7 @@ def bench_lacing(mesh_path: Path, out: Path) -> dict:
     """The whole pipeline at the default options; its metrics.json."""
     res = run_pipeline(mesh_path, out, Params())
     m = dict(res.metrics)
-    m["route_s"] = m["timings_s"]["route"]
+    m["areas_route_s"] = m["timings_s"]["areas"] + m["timings_s"]["route"]  # the areas stage routes its orders
     m["mesh"] = mesh_path.name
     return m
 

@@ -277,14 +277,23 @@ def _run_points(ctx: RunContext) -> list[Path]:
 
 
 def _run_areas(ctx: RunContext) -> list[Path]:
-    from .lacing.areas import draw_areas, lacing_areas
+    from .lacing.areas import draw_areas
+    from .lacing.order import areas_by_route
 
     ms = ctx.results["points"]
-    la = lacing_areas(ms, ctx.results["layout"], ctx.params, seed=ctx.params.seed, progress=ctx.sub_progress("areas"), cancel=ctx.cancel)
+    la, rt, trials = areas_by_route(
+        ms, ctx.results["layout"], ctx.params, seed=ctx.params.seed, progress=ctx.sub_progress("areas"), cancel=ctx.cancel
+    )
     ctx.results["areas"] = la
+    ctx.results["route_of_areas"] = (la, rt)  # the route stage lays this route rather than routing again
     ctx.metrics.update(
         {
             "lacing_areas": la.n_areas,
+            "areas_orders_tried": [
+                {"crossing_cost_mm": t.crossing_cost_mm, "crossings": t.crossings,
+                 "crossings_in_areas": t.crossings_in_areas, "lacing_length_mm": round(t.lacing_length_mm, 3)}
+                for t in trials
+            ],
             "areas_connect_length_mm": round(la.connect_length_mm, 3),
             "areas_merged_single": la.merged_single,
             "areas_direction_conflicts": la.direction_conflicts,
@@ -304,7 +313,10 @@ def _run_route(ctx: RunContext) -> list[Path]:
     from .lacing.strings import draw_strings, split_strings, string_metrics
 
     layout = ctx.results["layout"]
-    rt = route(ctx.results["areas"], ctx.results["points"], layout, ctx.params, progress=ctx.sub_progress("route"), cancel=ctx.cancel)
+    areas = ctx.results["areas"]
+    routed, rt = ctx.results.pop("route_of_areas", (None, None))
+    if routed is not areas:
+        rt = route(areas, ctx.results["points"], layout, ctx.params, progress=ctx.sub_progress("route"), cancel=ctx.cancel)
     rt, strings = split_strings(rt, ctx.results["points"], layout, ctx.params, cancel=ctx.cancel)
     ctx.results["route"] = rt
     ctx.results["strings"] = strings

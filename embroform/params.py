@@ -553,11 +553,19 @@ class AreasParams:
     ----------
     anneal_t0, anneal_cooling, anneal_max_iter
         Simulated annealing over area order and entry points (paper: 1, 0.99, 3000).
+    crossing_cost_mm : float
+        A second order is tried, annealed with each connection between two
+        areas paying, besides its length, this many mm for each rung of any
+        area (the straight segment between two consecutive tunnels of a
+        zig-zag) that it crosses; both orders are routed and the one whose
+        lacing crosses itself less is kept (docs/route.md, "Order"). 0 keeps
+        the paper's order alone.
     """
 
     anneal_t0: float = 1.0
     anneal_cooling: float = 0.99
     anneal_max_iter: int = 3000
+    crossing_cost_mm: float = 50.0
 
 
 @dataclass(frozen=True)
@@ -817,6 +825,11 @@ class Params:
                 f"layout.lacing_splits must be zero or more and layout.lacing_split_candidates at least 1; got "
                 f"{self.layout.lacing_splits!r} and {self.layout.lacing_split_candidates!r}.",
                 "Use for example --set layout.lacing_splits=0 (no splits for the lacing).",
+            )
+        if not self.areas.crossing_cost_mm >= 0:
+            raise ParamsError(
+                f"areas.crossing_cost_mm must be zero or positive; got {self.areas.crossing_cost_mm!r}.",
+                "Use for example --set areas.crossing_cost_mm=0 (the paper's order alone).",
             )
 
     @property

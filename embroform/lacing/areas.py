@@ -63,6 +63,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..draw import TUNNEL, Canvas, colour
+from ..geometry2d import segments_cross
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
@@ -513,6 +514,7 @@ def lacing_areas(
     seed: int = 0,
     progress: Progress = no_progress,
     cancel: CancelToken = NEVER,
+    crossing_cost_mm: float = 0.0,
 ) -> LacingAreas:
     """Group the merge points into lacing areas and order them.
 
@@ -527,6 +529,9 @@ def lacing_areas(
         Seed of the annealing.
     progress, cancel
         Progress callback (stage ``"areas"``) and cancel token.
+    crossing_cost_mm : float
+        Price of each area's rung that a connection crosses, in mm of its
+        length (:func:`_rungs_crossed`; 0 = the length alone).
 
     Returns
     -------
@@ -584,6 +589,8 @@ def lacing_areas(
             ends[ai, k, 1] = ms.point_xy[seq[-1][0]]
             endpoints[ai, k] = ends[ai, k, 0]
     cost = np.linalg.norm(ends[:, None, :, None, 1, :] - ends[None, :, None, :, 0, :], axis=-1)
+    if crossing_cost_mm:
+        cost += crossing_cost_mm * _rungs_crossed(draft, ms, ends)
     for i in range(a):
         cost[i, i] = np.inf
     allowed = np.zeros((a, 4), dtype=bool)
@@ -606,6 +613,28 @@ def lacing_areas(
         unassigned=freeze(np.array(un_sets, np.int64)),
         unassigned_xy=freeze(np.array(un_xy, np.float64).reshape(-1, 2)),
     )
+
+
+def _rungs_crossed(draft: LacingAreas, ms: MergeSets, ends: np.ndarray) -> np.ndarray:
+    """(a, a, 4, 4) float64: rungs of all areas that each straight connection between two areas crosses.
+
+    A rung is the straight segment between two consecutive tunnels of an
+    area's zig-zag (entered at its first step); ``ends[i, k]`` holds the
+    first and last point of area ``i`` entered at ``k``.
+    """
+    a = len(ends)
+    rungs = []
+    for ai in range(a):
+        xy = ms.point_xy[[p for p, _ in draft.sequence(ai, 0)]]
+        rungs.append(np.stack([xy[:-1], xy[1:]], axis=1))
+    seg = np.concatenate(rungs) if rungs else np.zeros((0, 2, 2))
+    out = np.zeros((a, a, 4, 4))
+    starts = ends[:, :, 0].reshape(-1, 1, 2)  # (a * 4, 1, 2): every entry of every area
+    for i in range(a):  # one leaving area at a time, so memory grows with the areas, not their square
+        for k in range(4):
+            hit = segments_cross(ends[i, k, 1], starts, seg[None, :, 0], seg[None, :, 1])
+            out[i, :, k, :] = hit.sum(axis=1).reshape(a, 4)
+    return out
 
 
 def draw_areas(areas: LacingAreas, merge_sets: MergeSets, layout, title: str = "") -> Canvas:

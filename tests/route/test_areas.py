@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from embroform.errors import Cancelled
+from embroform.errors import Cancelled, ParamsError
 from embroform.lacing.areas import anneal_order, exact_order, lacing_areas
 from embroform.lacing.points import MergeSets, merge_points
 from embroform.params import Params
@@ -141,3 +141,9 @@ def test_cancel_is_honoured() -> None:
     ms = word_sets([0, 1, 1, 0, 2, 2])
     with pytest.raises(Cancelled):
         lacing_areas(dataclasses.replace(ms), None, Params(), cancel=tok)
+
+
+def test_a_negative_price_of_a_crossed_rung_is_refused() -> None:
+    with pytest.raises(ParamsError) as err:
+        Params().replace(areas={"crossing_cost_mm": -1.0})
+    assert "areas.crossing_cost_mm" in err.value.message

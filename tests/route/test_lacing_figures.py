@@ -164,6 +164,18 @@ def test_metrics_are_the_figures_of_the_files_and_agree_with_the_plan(run) -> No
 
 
 @pytest.mark.timeout(600)
+def test_the_order_kept_is_the_one_tried_whose_route_crosses_itself_least(run) -> None:
+    _, out, m = run
+    tried = m["areas_orders_tried"]
+    assert [t["crossing_cost_mm"] for t in tried][:1] == [0.0]  # the paper's order is always tried
+    assert len(tried) <= 2
+    best = min(tried, key=lambda t: (t["crossings"], t["crossings_in_areas"], t["lacing_length_mm"]))
+    rt = load_result(Route, out, "route")
+    assert rt.lacing_crossings == best["crossings"]
+    assert rt.lacing_length_mm == pytest.approx(best["lacing_length_mm"], abs=1e-3)
+
+
+@pytest.mark.timeout(600)
 def test_no_lacing_stitch_goes_through_the_sheet(run) -> None:
     name, out, m = run
     assert m["lacing_penetrations_in_sheet"] <= SLIT_END_TUNNELS.get(name, 0)
