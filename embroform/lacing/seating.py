@@ -117,14 +117,13 @@ class Cut:
         which keeps its answers too.
     """
 
-    def __init__(self, contour_mm: np.ndarray, polygon=None) -> None:
+    def __init__(self, contour_mm: np.ndarray) -> None:
         import shapely
 
         self.xy = np.asarray(contour_mm, dtype=np.float64)
-        if polygon is None:
-            polygon = shapely.Polygon(self.xy)
-            if not polygon.is_valid:
-                polygon = polygon.buffer(0)
+        polygon = shapely.Polygon(self.xy)
+        if not polygon.is_valid:
+            polygon = polygon.buffer(0)
         shapely.prepare(polygon)
         self.poly = polygon
         seg_b = np.roll(self.xy, -1, axis=0)
