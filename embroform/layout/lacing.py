@@ -248,17 +248,7 @@ def seams_without_v(hinges: list[Hinge], pruned: tuple[int, ...]) -> frozenset[i
     frozenset of int
         Boundary indices (pruned ones included: their copies can still form a V).
     """
-    at: dict[int, list[int]] = {}
-    for h in hinges:
-        for c in _corners(h):
-            at.setdefault(c, []).append(h.boundary)
-    bad = set(pruned)
-    out = set()
-    for h in hinges:
-        free = [c for c in _corners(h) if not any(b in bad for b in at[c] if b != h.boundary)]
-        if not free:
-            out.add(h.boundary)
-    return frozenset(out)
+    return frozenset(b for b, corners in _pruned_at_corners(hinges, pruned).items() if all(corners))
 
 
 def v_blockers(
@@ -287,16 +277,11 @@ def v_blockers(
     list of (boundary, charge)
         Highest charge first, then lowest boundary index.
     """
-    at: dict[int, list[int]] = {}
-    for h in hinges:
-        for c in _corners(h):
-            at.setdefault(c, []).append(h.boundary)
-    bad = set(pruned)
+    blocked = _pruned_at_corners(hinges, pruned)
     charge: dict[int, float] = {}
     for row in without_v:
         seam = int(row[0])
-        blockers = {o for c in _corners(hinges[seam]) for o in at[c] if o != seam and o in bad}
-        for o in blockers:
+        for o in set().union(*blocked[seam]):
             charge[o] = charge.get(o, 0.0) + float(row[3]) * lengths[seam]
     return sorted(charge.items(), key=lambda kv: (-kv[1], kv[0]))
 
@@ -370,6 +355,16 @@ def fan_tree(
         in_tree[h.a] = in_tree[h.b] = True
         out.append((b, h.a, h.b))
     return out
+
+
+def _pruned_at_corners(hinges: list[Hinge], pruned: tuple[int, ...]) -> dict[int, list[set[int]]]:
+    """Boundary index -> per corner of its chain, the other pruned boundaries ending there."""
+    at: dict[int, list[int]] = {}
+    for h in hinges:
+        for c in _corners(h):
+            at.setdefault(c, []).append(h.boundary)
+    bad = set(pruned)
+    return {h.boundary: [{b for b in at[c] if b != h.boundary and b in bad} for c in _corners(h)] for h in hinges}
 
 
 def _corners(h: Hinge) -> tuple[int, ...]:
