@@ -50,7 +50,7 @@ def areas_by_route(
     same as one tried already is not routed again.
     """
     prices = (0.0, params.areas.crossing_cost_mm) if params.areas.crossing_cost_mm else (0.0,)
-    best: tuple[LacingAreas, Route] | None = None
+    best: tuple[tuple, LacingAreas, Route] | None = None
     trials: list[OrderTrial] = []
     seen: list[LacingAreas] = []
     for k, price in enumerate(prices):
@@ -65,11 +65,11 @@ def areas_by_route(
         trial = OrderTrial(
             price, rt.lacing_crossings, sum(r != BETWEEN_AREAS for r in rt.crossing_reason), rt.lacing_length_mm
         )
-        if best is None or trial.key() < min(t.key() for t in trials):
-            best = (la, rt)
         trials.append(trial)
+        if best is None or trial.key() < best[0]:
+            best = (trial.key(), la, rt)
     assert best is not None
-    return best[0], best[1], tuple(trials)
+    return best[1], best[2], tuple(trials)
 
 
 def _same_order(a: LacingAreas, b: LacingAreas) -> bool:
