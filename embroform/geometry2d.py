@@ -1,8 +1,13 @@
-"""Plane geometry shared by the route and the lacing figures: proper segment crossings."""
+"""Plane geometry shared by the route, the strings, the stitch plan and the lacing figures: proper segment crossings, polyline lengths."""
 
 from __future__ import annotations
 
 import numpy as np
+
+
+def polyline_length(xy: np.ndarray) -> float:
+    """Length of the polyline through the points ``xy`` (k, 2); 0 for fewer than two."""
+    return float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
 
 
 def segments_cross(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

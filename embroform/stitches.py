@@ -52,6 +52,7 @@ import numpy as np
 
 from .errors import StageError
 from .fabrication import COLOUR_STOP_INSTRUCTION
+from .geometry2d import polyline_length
 from .params import Params, StitchParams, TunnelParams
 from .progress import NEVER, CancelToken, Progress, no_progress
 from .results import freeze
@@ -248,10 +249,6 @@ class StitchPlan:
 # ------------------------------------------------------------------ lacing
 
 
-def _polyline_length(xy: np.ndarray) -> float:
-    return float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
-
-
 def _chord_deviation(run: np.ndarray) -> float:
     a, b = run[0], run[-1]
     d = b - a
@@ -288,7 +285,7 @@ def _hold_run(run: np.ndarray, spacing_mm: float) -> list[np.ndarray]:
     for k, (i, j) in enumerate(zip(corners[:-1], corners[1:], strict=True)):
         piece = run[i : j + 1]
         if len(piece) > 2 and _chord_deviation(piece) > STRAIGHT_TOLERANCE_MM:
-            count = max(2, math.ceil(_polyline_length(piece) / spacing_mm))
+            count = max(2, math.ceil(polyline_length(piece) / spacing_mm))
             out.extend(_resample(piece, count))
         if k < len(corners) - 2:
             out.append(run[j])

@@ -82,7 +82,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..draw import LACING, TUNNEL, Canvas
-from ..geometry2d import legs_cross_any, polyline_crossings, segments_cross
+from ..geometry2d import legs_cross_any, polyline_crossings, polyline_length, segments_cross
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
@@ -749,7 +749,7 @@ def _alone_cost(path: np.ndarray, patch, area: int) -> float:
     """A path's (k, 2) cost on its own: its length plus :func:`_sheet_cost` per mm of it on the sheet."""
     import shapely
 
-    return float(np.hypot(*np.diff(path, axis=0).T).sum()) + _sheet_cost(area) * float(shapely.intersection(shapely.linestrings(path), patch).length)
+    return polyline_length(path) + _sheet_cost(area) * float(shapely.intersection(shapely.linestrings(path), patch).length)
 
 
 def _crossings(path: np.ndarray, others_a: np.ndarray, others_b: np.ndarray) -> int:
@@ -980,7 +980,7 @@ def _hopped(a, b, opening: OpeningPaths, foot: Boxes, own: tuple[int, ...], canc
             mid = opening.path(c, other, cancel)
             if mid is None:
                 continue
-            cost = (1.0 + SHEET_COST) * hop[k] + float(np.hypot(*np.diff([c, *mid, other], axis=0).T).sum())
+            cost = (1.0 + SHEET_COST) * hop[k] + polyline_length(np.array([c, *mid, other]))
             if cost < best_cost:
                 best_cost, best = cost, [c, *mid] if walled is a else [*mid[::-1], c]
     return best

@@ -51,7 +51,7 @@ import numpy as np
 
 from ..errors import StageError
 from ..fabrication import TAIL_MM
-from ..geometry2d import polyline_crossings
+from ..geometry2d import polyline_crossings, polyline_length
 from ..params import Params
 from ..progress import NEVER, CancelToken
 from ..results import freeze
@@ -376,7 +376,7 @@ class _Room:
                 bends = []
             way = np.vstack([end, *bends, pts[0]])
             crossings = len(tree.query(shapely.linestrings(way), predicate="crosses"))
-            cost = _length(way) + TAIL_CROSSING_COST_MM * crossings
+            cost = polyline_length(way) + TAIL_CROSSING_COST_MM * crossings
             if cost < best_cost:
                 best, best_cost, best_hull = (np.vstack([*bends, pts]).reshape(-1, 2), crossings), cost, hull
         return None if best is None else (*best, best_hull)
@@ -483,7 +483,7 @@ def split_strings(
         areas=tuple(tuple(order[i] for i in g) for g in groups),
         tunnels=freeze(np.array([int(tunnels[g].sum()) for g in groups], np.int64)),
         pull_mm=freeze(np.array([costs(g[0], g[-1]) for g in groups])),
-        length_mm=freeze(np.array([_length(laid.lacing_xy[part]) for part in string_parts(laid)])),
+        length_mm=freeze(np.array([polyline_length(laid.lacing_xy[part]) for part in string_parts(laid)])),
         one_string_pull_mm=one, closed_mm=freeze(np.array([closed(g[0], g[-1]) for g in groups])),
         joined=tuple(sorted(order[i] for i in shut)), **tails,
     )
@@ -572,10 +572,10 @@ def _laid(route: Route, layout, params: Params, spans: list[tuple[int, int]], ca
         add_tail(s, foot)
         for k, (end, t) in enumerate(((xy[a], head), (xy[b], foot))):
             tail_xy[s, k] = t[-1] if len(t) else end
-            tail_len[s, k] = _length(np.vstack([end, t]))
+            tail_len[s, k] = polyline_length(np.vstack([end, t]))
     out = {name: np.concatenate(v) for name, v in cols.items()}
     string = out["string"].astype(np.int64)
-    lengths = [_length(out["xy"][string == s]) for s in range(n)]
+    lengths = [polyline_length(out["xy"][string == s]) for s in range(n)]
     laid = replace(
         route,
         lacing_xy=freeze(out["xy"]), lacing_stitch=freeze(out["stitch"].astype(bool)),
@@ -589,10 +589,6 @@ def _laid(route: Route, layout, params: Params, spans: list[tuple[int, int]], ca
         "tail_patch": freeze(_nearest_patch(layout, tail_xy.reshape(-1, 2)).reshape(-1, 2)),
         "tail_crossings": int(crossings), "short": short, "tail_by_hand": freeze(by_hand),
     }
-
-
-def _length(xy: np.ndarray) -> float:
-    return float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
 
 
 def _crossings(route: Route, xy: np.ndarray, strings: np.ndarray, kind: np.ndarray) -> dict:
