@@ -70,13 +70,17 @@ def legs_cross_any(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -
 
 def polyline_crossings(xy: np.ndarray) -> list[tuple[int, int, np.ndarray]]:
     """All proper crossings between non-adjacent segments of a polyline."""
-    a, b = xy[:-1], xy[1:]
+    return segment_crossings(xy[:-1], xy[1:], skip=2)
+
+
+def segment_crossings(a: np.ndarray, b: np.ndarray, skip: int = 1) -> list[tuple[int, int, np.ndarray]]:
+    """Proper crossings (i, j, point) with i + skip <= j between the segments a[k]-b[k] ((n, 2) each)."""
     out = []
     lo = np.minimum(a, b)
     hi = np.maximum(a, b)
     for i in range(len(a)):
         cand = np.flatnonzero(
-            (np.arange(len(a)) > i + 1) & (lo[:, 0] <= hi[i, 0]) & (hi[:, 0] >= lo[i, 0]) & (lo[:, 1] <= hi[i, 1]) & (hi[:, 1] >= lo[i, 1])
+            (np.arange(len(a)) >= i + skip) & (lo[:, 0] <= hi[i, 0]) & (hi[:, 0] >= lo[i, 0]) & (lo[:, 1] <= hi[i, 1]) & (hi[:, 1] >= lo[i, 1])
         )
         if not len(cand):
             continue
