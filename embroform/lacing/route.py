@@ -91,6 +91,7 @@ from .areas import LacingAreas
 from .opening import SIMPLIFY_MM, OpeningPaths
 from .passes import FACE_CLEARANCE_MM, OPENING_MARGIN_MM, Boxes, clearance_outside, pass_ends
 from .points import MergeSets, seam_closure
+from .uncross import swap_double_crossings
 
 VERTEX_PASS_END = 0
 VERTEX_TUNNEL = 1
@@ -490,9 +491,19 @@ def route(
     nest = sorted(range(n_conn), key=lambda i: (int(max(step_of[visits[i][0]], step_of[visits[i + 1][0]])),
                                                  int(min(step_of[visits[i][0]], step_of[visits[i + 1][0]]))))
     walled: set[int] = set()
-    for order in (nest, order_conn, nest[::-1]):
-        pieces, more = _untangle(ends, pieces, conn_area, passes, order, tight, loose, cuts, patch, in_skirt, cancel)
-        walled |= more
+    fixed = np.array([[p[0], p[1], p[1], p[2]] for p in passes]).reshape(-1, 2, 2)
+    fixed_area = [v[2] for v in visits for _ in (0, 1)]
+    for _ in range(UNTANGLE_ROUNDS):  # a trade moves stretches, after which a reroute may clear more
+        for order in (nest, order_conn, nest[::-1]):
+            pieces, more = _untangle(ends, pieces, conn_area, passes, order, tight, loose, cuts, patch, in_skirt, cancel)
+            walled |= more
+        paths, traded = swap_double_crossings(
+            [np.array([a, *w, b]) for (a, b), w in zip(ends, pieces, strict=True)],
+            conn_area, fixed, fixed_area, lambda q: in_opening(q) and not in_skirt(q), cancel,
+        )
+        pieces = [list(p[1:-1]) for p in paths]
+        if not traded:
+            break
     in_open |= walled
     detoured -= walled
     for i in walled:
@@ -541,10 +552,11 @@ def route(
     crossing_xy, crossing_reason = [], []
     for i, j, where in cx:
         ci, cj = seg_conn[i], seg_conn[j]
-        why = next((reasons[c] for c in (ci, cj) if c in reasons), None)
-        if why is None:
-            ai, aj = (conn_area[c] if c >= 0 else -1 for c in (ci, cj))
-            why = BETWEEN_AREAS if ai != aj or ai < 0 else _in_area_reason((ci, cj), through, in_open)
+        ai, aj = (int(run_area[k]) for k in (i, j))
+        if ai != aj or ai < 0:
+            why = BETWEEN_AREAS
+        else:
+            why = next((reasons[c] for c in (ci, cj) if c in reasons), None) or _in_area_reason((ci, cj), through, in_open)
         crossing_xy.append(where)
         crossing_reason.append(why)
     length = float(np.linalg.norm(np.diff(lac, axis=0), axis=1).sum()) if len(lac) > 1 else 0.0
@@ -828,7 +840,7 @@ def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose
                         break
             wall_a += list(cur[:-1])
             wall_b += list(cur[1:])
-            bends += list(cur[1:-1])
+            bends += list(cur)
     return pieces, walled
 
 
@@ -893,22 +905,22 @@ def _path_crosses(path: list[np.ndarray], segs: list[tuple[np.ndarray, np.ndarra
     return any(segments_cross(p, q, a, b).any() for p, q in zip(path[:-1], path[1:], strict=True))
 
 
+UNTANGLE_ROUNDS = 3
+"""At most this many rounds of untangling each followed by trading the stretches between double crossings."""
+
 GRAZE_MM = 0.1
 """A leg passing this close to another connection's bend bends there too (the files' grid is 0.1 mm)."""
 
 
 def _share_grazed_bends(passes, pieces: list[list[np.ndarray]]) -> list[list[np.ndarray]]:
-    """Each connection's bends, with every other connection's bend that one of its legs grazes added in order.
+    """Each connection's bends, with every other stitch point that one of its legs grazes added in order.
 
     Paths through the opening run tangent past the corners that other paths
-    bend at; on the files' 0.1 mm grid such a touch may become a crossing.
-    Bending at the shared point makes the two floats meet at one stitch
-    point instead.
+    bend at, and past the stitch beside a neighbouring tunnel; on the files'
+    0.1 mm grid such a touch may become a crossing. Bending at the shared
+    point makes the two floats meet at one stitch point instead.
     """
-    bends = [np.array(p).reshape(-1, 2) for p in pieces]
-    allb = np.vstack(bends) if bends else np.zeros((0, 2))
-    if not len(allb):
-        return pieces
+    allb = np.vstack([np.array(p).reshape(-1, 2) for p in pieces] + [np.array([p[0], p[2]]) for p in passes])
     out = []
     for i, piece in enumerate(pieces):
         pts = [passes[i][2], *piece, passes[i + 1][0]]

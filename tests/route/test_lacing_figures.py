@@ -200,17 +200,8 @@ def test_the_string_stays_off_the_sheet(run) -> None:
     assert m["lacing_over_sheet_fraction"] <= Params().targets.over_sheet_fraction_max == 0.10
 
 
-CROSSING_IN_AREAS = ("example:egg", "fandisk.obj")
-"""Meshes whose lacing still crosses itself inside an area (issue 14): the pebble's and the cone's no longer do."""
-
-
 @pytest.mark.timeout(600)
-def test_no_crossing_and_no_string_on_the_sheet_inside_an_area(run, request) -> None:
-    name, out, m = run
-    if name in CROSSING_IN_AREAS:
-        request.applymarker(pytest.mark.xfail(
-            reason="issue 14: zig-zags that are no clean ladder (fans round one corner, a rung whose pass end lies "
-                   "in a slit no path through the opening reaches) still cross, and such rungs run over a patch "
-                   "(each crossing's cause in lacing_crossing_list, figures in docs/route.md)", strict=True))
+def test_no_crossing_and_no_string_on_the_sheet_inside_an_area(run) -> None:
+    _, _, m = run
     assert m["lacing_crossings_in_areas"] == 0
     assert m["lacing_over_sheet_by_area"] == {}
