@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry2d import Segments
 from .nearest import SegmentIndex, segment_distances
 
 __all__ = [
@@ -144,6 +145,7 @@ def pass_ends(
     foot: Boxes,
     own: int,
     clearance,
+    walls: Segments | None = None,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Entry and exit stitch points of a pass, outside every skirt box and in the opening (None if none).
 
@@ -159,7 +161,9 @@ def pass_ends(
     to their signed distance outside it), its float to the tunnel no
     nearer the sheet than the cut itself (:func:`end_room`). Where no pass
     has both ends that far out, the pass whose nearer end is farthest out is
-    taken.
+    taken. With ``walls`` (the passes laid before), a float to the tunnel
+    may cross none of them either, and only a pass with both ends in the
+    opening is returned.
     """
     near = pass_neighbours(line, reach, skirt.lim, foot.c)
     foot, skirt = (Boxes(b.c[near], b.a[near], b.n[near], b.lim[near]) for b in (foot, skirt))
@@ -185,6 +189,8 @@ def pass_ends(
             rest = np.setdiff1d(np.arange(len(q)), good)
             order = np.concatenate([good, rest[np.argsort(-clear[rest], kind="stable")]])
             free = ~skirt.contains(q).any(axis=1) & ~(foot.hits(line, q) & others).any(axis=1)
+            if walls is not None:
+                free &= ~walls.crossed_by(line, q)
             k = order[free[order]]
             if len(k):
                 pick, room = _off_the_sheet(line, q, clear, k, own_skirt, clearance)
@@ -196,7 +202,7 @@ def pass_ends(
             return ends[0], ends[1]
         if worst > best_clear:
             best, best_clear = (ends[0], ends[1]), worst
-    return best
+    return None if walls is not None else best
 
 
 FLOAT_CANDIDATES = 8

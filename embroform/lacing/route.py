@@ -82,7 +82,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..draw import LACING, TUNNEL, Canvas
-from ..geometry2d import legs_cross_any, polyline_crossings, polyline_length, segments_cross
+from ..geometry2d import Segments, legs_cross_any, polyline_crossings, polyline_length, segments_cross
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
@@ -374,18 +374,19 @@ def route(
 
     # pass segments with skirted stitch points
     passes = []
-    skirt_bad = 0
+    laid: list[np.ndarray] = []  # the passes' floats so far: a pass crosses none of them where it can
     for p, sgn, _ in visits:
         cancel.check()
         line = t_xy[p] + t_across[p] * geo.pass_offset_mm
-        ends = pass_ends(
-            line, sgn * t_along[p], t_across[p], reach, half, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, p, clearance
-        )
+        args = (line, sgn * t_along[p], t_across[p], reach, half, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, p, clearance)
+        ends = pass_ends(*args, walls=Segments(*np.array(laid).transpose(1, 0, 2))) if laid else None
+        if ends is None:
+            ends = pass_ends(*args)
         if ends is None:
             d = sgn * t_along[p]
             ends = (line - d * reach, line + d * reach)
-            skirt_bad += 1
         passes.append((ends[0], line, ends[1]))
+        laid += [(ends[0], line), (line, ends[1]), (ends[0], ends[1])]
 
     # connections: the shortest path through the opening, else straight and around the footprints
     progress("route", 0.3, "paths through the opening")

@@ -254,6 +254,33 @@ def test_a_pass_end_whose_float_would_cross_the_sheet_goes_where_its_float_stays
 
 
 
+def test_a_pass_keeps_its_floats_off_the_passes_laid_before_or_gives_way():
+    """A float laid before lies across the way to a pass's plain exit: with it as a wall the exit moves, in the opening."""
+    import shapely
+
+    from embroform.geometry2d import Segments, segments_cross
+    from embroform.lacing.passes import OPENING_MARGIN_MM, Boxes, clearance_outside, pass_ends
+
+    geo = TP.geometry
+    xy = np.array([[-30.0, -20.0], [30.0, -20.0], [30.0, 0.0], [-30.0, 0.0]])  # the sheet below y = 0
+    clearance = clearance_outside(xy, np.roll(xy, -1, axis=0), shapely.Polygon(xy))
+    c, along, across = np.zeros((1, 2)), np.array([[1.0, 0.0]]), np.array([[0.0, 1.0]])
+    foot = Boxes(c, along, across, geo.box()[None])
+    skirt = Boxes(c, along, across, geo.skirt_box[None])
+    line = c[0] + across[0] * geo.pass_offset_mm
+    args = (line, along[0], across[0], geo.reach_mm, geo.half_length_mm, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, 0, clearance)
+    plain = pass_ends(*args)
+    x = 0.5 * (line[0] + plain[1][0])  # a float laid before, across the way to the plain exit
+    wall = np.array([[x, line[1] - 0.3], [x, line[1] + 0.3]])
+    assert segments_cross(line, plain[1], wall[0], wall[1])
+    ends = pass_ends(*args, walls=Segments(wall[:1], wall[1:]))
+    assert ends is not None
+    assert not any(segments_cross(line, q, wall[0], wall[1]) for q in ends)
+    assert clearance(np.array(ends)).min() >= OPENING_MARGIN_MM
+    high = np.array([[x, -1.0], [x, 20.0]])  # nothing gets past this one: no pass, the caller lays the plain one
+    assert pass_ends(*args, walls=Segments(high[:1], high[1:])) is None
+
+
 def test_a_cut_shared_by_several_seatings_answers_as_a_fresh_one_does():
     """The seats, rooms and pass ends' rooms of one shared Cut, asked again after other seatings, equal a fresh Cut's."""
     from embroform.lacing.seating import Cut, pass_end_room
