@@ -9,7 +9,8 @@ A1, B1, A2, B2, and each new string takes two neighbouring ones. Each trade
 removes two crossings; one is made only where both crossing points are valid
 stitch points (in the opening, in no skirt box) and the crossings inside
 lacing areas do not grow in number (stretches that move from a transit to a
-rung, or between areas, carry their other crossings with them).
+rung, or between areas, carry their other crossings with them). A path that
+crosses itself first loses the loop.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def swap_double_crossings(
     swaps : int
         Trades made (each removed two crossings).
     """
-    paths = [np.asarray(p, dtype=np.float64) for p in paths]
+    paths = [_without_loops(np.asarray(p, dtype=np.float64), usable) for p in paths]
     swaps = 0
     tried: set[tuple[int, int, int]] = set()  # (a, b, number of their crossings) found not to trade
     while True:
@@ -80,6 +81,22 @@ def swap_double_crossings(
         a, b, pa, pb = trade
         paths[a], paths[b] = pa, pb
         swaps += 1
+
+
+def _without_loops(path: np.ndarray, usable: Callable[[np.ndarray], bool]) -> np.ndarray:
+    """The path with every loop cut off where it crosses itself (at a point that may be a stitch).
+
+    Cutting a loop keeps only parts of the path's own legs, so it crosses
+    nothing new; a loop round nothing would only pull tight.
+    """
+    while True:
+        for i, j, xy in segment_crossings(path[:-1], path[1:], skip=2):
+            cut = np.vstack([path[: i + 1], xy, path[j + 1 :]])
+            if usable(xy) and np.hypot(*np.diff(cut, axis=0).T).min() >= MIN_FLOAT_MM:
+                path = cut
+                break
+        else:
+            return path
 
 
 def _hits(paths: list[np.ndarray], fixed: np.ndarray) -> list[_Hit]:

@@ -48,3 +48,11 @@ def test_a_fixed_segment_never_moves_and_counts_for_the_areas():
     assert swaps == 0
     (a, b), swaps = swap_double_crossings([A, B], [0, -1], fixed, [1], lambda q: True)
     assert swaps == 1 and _crossings(a, b) == 0
+
+
+def test_a_path_that_crosses_itself_loses_the_loop():
+    loop = np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 3.0], [3.0, 3.0], [3.0, -2.0], [10.0, -2.0]])  # crosses itself at (3, 0)
+    (p,), _ = swap_double_crossings([loop], [0], NO_FIXED, [], lambda q: True)
+    assert np.allclose(p, [[0.0, 0.0], [3.0, 0.0], [3.0, -2.0], [10.0, -2.0]])
+    (p,), _ = swap_double_crossings([loop], [0], NO_FIXED, [], lambda q: False)  # no stitch may go there
+    assert np.array_equal(p, loop)
