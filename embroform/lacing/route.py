@@ -91,7 +91,7 @@ from .areas import LacingAreas
 from .opening import SIMPLIFY_MM, OpeningPaths
 from .passes import FACE_CLEARANCE_MM, OPENING_MARGIN_MM, Boxes, clearance_outside, pass_ends
 from .points import MergeSets, seam_closure
-from .uncross import swap_double_crossings
+from .uncross import in_area_crossers, swap_double_crossings
 
 VERTEX_PASS_END = 0
 VERTEX_TUNNEL = 1
@@ -491,20 +491,10 @@ def route(
     # a zig-zag's rungs nest step by step from the apex outward, whichever end the lacing enters at
     nest = sorted(range(n_conn), key=lambda i: (int(max(step_of[visits[i][0]], step_of[visits[i + 1][0]])),
                                                  int(min(step_of[visits[i][0]], step_of[visits[i + 1][0]]))))
-    walled: set[int] = set()
-    fixed = np.array([[p[0], p[1], p[1], p[2]] for p in passes]).reshape(-1, 2, 2)
-    fixed_area = [v[2] for v in visits for _ in (0, 1)]
-    for _ in range(UNTANGLE_ROUNDS):  # a trade moves stretches, after which a reroute may clear more
-        for order in (nest, order_conn, nest[::-1]):
-            pieces, more = _untangle(ends, pieces, conn_area, passes, order, tight, loose, cuts, patch, in_skirt, cancel)
-            walled |= more
-        paths, traded = swap_double_crossings(
-            [np.array([a, *w, b]) for (a, b), w in zip(ends, pieces, strict=True)],
-            conn_area, fixed, fixed_area, lambda q: in_opening(q) and not in_skirt(q), cancel,
-        )
-        pieces = [list(p[1:-1]) for p in paths]
-        if not traded:
-            break
+    pieces, walled = _untangle_and_trade(
+        ends, pieces, conn_area, passes, [v[2] for v in visits], (nest, order_conn, nest[::-1]),
+        tight, loose, cuts, patch, lambda q: in_opening(q) and not in_skirt(q), in_skirt, cancel,
+    )
     in_open |= walled
     detoured -= walled
     for i in walled:
@@ -779,19 +769,58 @@ def _path_cost(path: np.ndarray, others_a: np.ndarray, others_b: np.ndarray, pat
     return _alone_cost(path, patch, area) + CROSSING_COST_MM * _crossings(path, others_a, others_b)
 
 
-def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose: OpeningPaths, cuts, patch, in_skirt, cancel: CancelToken):
+def pass_segments(passes) -> np.ndarray:
+    """(2 p, 2, 2): the two segments of each pass (entry stitch to the point under the tunnel, and on to the exit)."""
+    return np.array([[e, c, c, x] for e, c, x in passes]).reshape(-1, 2, 2)
+
+
+def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tight, loose, cuts, patch, usable, in_skirt, cancel):
+    """Each connection's bends after rounds of untangling (:func:`_untangle`) and trading double crossings.
+
+    Each round untangles in each of ``orders``, then once more with the
+    connections still crossing in their area last (each rerouted round all the
+    rest of its area), then trades (:func:`embroform.lacing.uncross.swap_double_crossings`;
+    ``usable``: whether a point may be a stitch). A trade moves stretches, after
+    which a reroute may clear more; rounds stop when nothing trades, at most
+    ``UNTANGLE_ROUNDS``. ``pass_area`` is each pass's area. Returns
+    ``(pieces, walled)`` as :func:`_untangle` does, over all the rounds.
+    """
+    fixed = pass_segments(passes)
+    fixed_area = [a for a in pass_area for _ in (0, 1)]
+    walled: set[int] = set()
+
+    def paths_of(pieces) -> list[np.ndarray]:
+        return [np.array([a, *w, b]) for (a, b), w in zip(ends, pieces, strict=True)]
+
+    for _ in range(UNTANGLE_ROUNDS):
+        for order in orders:
+            pieces, more = _untangle(ends, pieces, conn_area, fixed, order, tight, loose, cuts, patch, in_skirt, cancel)
+            walled |= more
+        crossing = in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area)
+        last = [i for i in orders[0] if i not in crossing] + [i for i in orders[0] if i in crossing]
+        pieces, more = _untangle(ends, pieces, conn_area, fixed, last, tight, loose, cuts, patch, in_skirt, cancel)
+        walled |= more
+        paths, traded = swap_double_crossings(paths_of(pieces), conn_area, fixed, fixed_area, usable, cancel)
+        pieces = [list(p[1:-1]) for p in paths]
+        if not traded:
+            break
+    return pieces, walled
+
+
+def _untangle(ends, pieces, conn_area, fixed, order, tight: OpeningPaths, loose: OpeningPaths, cuts, patch, in_skirt, cancel: CancelToken):
     """Each area's connections, inside-out, routed round the lacing of the area laid before them where they cross it.
 
     The paper's detour (section 3.3.3) moves a crossing float outward, away
     from the patch, beyond the lacing it crosses. Here that is a shortest
     path through the ``tight`` opening (else the ``loose`` one, with the
-    passes as walls too) on the area's side of its cut, with the area's
-    connections already scanned (in ``order``, the inner ones first) as
-    walls and their bends as further places to bend: it passes
-    outside them, so it crosses none of them, and lies off the sheet. It
-    replaces the connection's path where it costs less (:func:`_path_cost`,
-    crossings with all the rest of the lacing counted), so a connection
-    never trades one crossing for more elsewhere.
+    passes, ``fixed`` (m, 2, 2), as walls too) on the area's side of its
+    cut, with the area's connections already scanned (in ``order``, the
+    inner ones first) as walls and their bends and end stitches as further
+    places to bend: it passes outside them, so it crosses none of them, and
+    lies off the sheet. A connection is rerouted where it crosses the
+    scanned ones or a pass. It takes the new path where that costs less
+    (:func:`_path_cost`, crossings with all the rest of the lacing counted),
+    so a connection never trades one crossing for more elsewhere.
 
     Returns
     -------
@@ -806,7 +835,6 @@ def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose
     def legs(i: int) -> np.ndarray:
         return np.array([ends[i][0], *pieces[i], ends[i][1]])
 
-    fixed = np.array([[p[0], p[1], p[1], p[2]] for p in passes]).reshape(-1, 2, 2)
     by_area: dict[int, list[int]] = {}
     for i in order:
         if conn_area[i] >= 0:
@@ -819,7 +847,8 @@ def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose
         for i in conns:
             cancel.check()
             cur = legs(i)
-            if wall_a and legs_cross_any(cur[:-1], cur[1:], np.array(wall_a), np.array(wall_b)).any():
+            walls = (np.array([*fixed[:, 0], *wall_a]), np.array([*fixed[:, 1], *wall_b]))
+            if legs_cross_any(cur[:-1], cur[1:], *walls).any():
                 rest = [legs(j) for j in range(len(pieces)) if j != i]
                 oa = np.vstack([fixed[:, 0], *(r[:-1] for r in rest)])
                 ob = np.vstack([fixed[:, 1], *(r[1:] for r in rest)])
@@ -827,7 +856,7 @@ def _untangle(ends, pieces, conn_area, passes, order, tight: OpeningPaths, loose
                 for opening, more, ok in ((tight, None, usable[0]), (loose, fixed, usable[1])):
                     ok += [opening.in_opening(q) and not in_skirt(q) for q in bends[len(ok) :]]
                     extra = [q for q, u in zip(bends, ok, strict=True) if u]
-                    wa, wb = np.array(wall_a), np.array(wall_b)
+                    wa, wb = np.array(wall_a).reshape(-1, 2), np.array(wall_b).reshape(-1, 2)
                     if more is not None:
                         wa, wb = np.vstack([wa, more[:, 0]]), np.vstack([wb, more[:, 1]])
                     new = opening.path(cur[0], cur[-1], cancel, cuts.get(area), (wa, wb), extra, limit=now)

@@ -83,6 +83,16 @@ def swap_double_crossings(
         swaps += 1
 
 
+def in_area_crossers(paths: list[np.ndarray], area: list[int], fixed: np.ndarray, fixed_area: list[int]) -> set[int]:
+    """The connections with a crossing inside their lacing area (with a connection or a fixed segment of that area)."""
+    out = set()
+    for h in _hits(paths, fixed):
+        other = area[h.b] if h.b >= 0 else fixed_area[-1 - h.b]
+        if area[h.a] >= 0 and area[h.a] == other:
+            out |= {h.a, *([h.b] if h.b >= 0 else [])}
+    return out
+
+
 def _without_loops(path: np.ndarray, usable: Callable[[np.ndarray], bool]) -> np.ndarray:
     """The path with every loop cut off where it crosses itself (at a point that may be a stitch).
 

@@ -153,7 +153,7 @@ def test_a_wall_of_laid_lacing_sends_the_path_round_its_end_where_it_may_bend() 
 
 def test_a_rung_that_crosses_the_rung_inside_it_is_routed_round_it_off_the_sheet() -> None:
     from embroform.geometry2d import segments_cross
-    from embroform.lacing.route import _untangle
+    from embroform.lacing.route import _untangle, pass_segments
 
     # three passes left of the sheet; rung 0 runs straight down between the first two, rung 1's
     # straight way from the second pass to the third crosses it
@@ -166,13 +166,34 @@ def test_a_rung_that_crosses_the_rung_inside_it_is_routed_round_it_off_the_sheet
     tight = _paths([np.array(p) for p in passes])
     loose = _paths()
     assert segments_cross(ends[1][0], ends[1][1], ends[0][0][None], ends[0][1][None]).any()
-    pieces, walled = _untangle(ends, [[], []], [0, 0], passes, [0, 1], tight, loose, {}, SHEET, lambda q: False, NEVER)
+    pieces, walled = _untangle(ends, [[], []], [0, 0], pass_segments(passes), [0, 1], tight, loose, {}, SHEET, lambda q: False, NEVER)
     assert walled == {1} and pieces[0] == []
     rung = np.array([ends[1][0], *pieces[1], ends[1][1]])
     assert not any(segments_cross(p, q, ends[0][0][None], ends[0][1][None]).any() for p, q in zip(rung[:-1], rung[1:], strict=True))
     assert not shapely.intersects(LineString(rung), SHEET)
     # it goes round the far end of the first pass, above the lacing it would have crossed
     assert max(q[1] for q in pieces[1]) > 14.0
+
+
+def test_a_rung_that_crosses_only_a_pass_is_routed_round_it() -> None:
+    from embroform.geometry2d import segments_cross
+    from embroform.lacing.route import _untangle, pass_segments
+
+    # a rung straight down beside the sheet, from the first pass to the second, across a third tunnel's pass
+    passes = [
+        (np.array([-2.0, 14.0]), np.array([-2.0, 13.0]), np.array([-2.0, 12.0])),
+        (np.array([-2.0, 4.0]), np.array([-2.0, 3.0]), np.array([-2.0, 2.0])),
+        (np.array([-3.5, 8.0]), np.array([-2.6, 8.0]), np.array([-0.5, 8.0])),
+    ]
+    fixed = pass_segments(passes)
+    ends = [(passes[0][2], passes[1][0])]
+    assert segments_cross(ends[0][0], ends[0][1], fixed[:, 0], fixed[:, 1]).any()
+    pieces, walled = _untangle(ends, [[]], [0], fixed, [0], _paths([np.array(p) for p in passes]), _paths(), {}, SHEET,
+                               lambda q: False, NEVER)
+    assert walled == {0}
+    rung = np.array([ends[0][0], *pieces[0], ends[0][1]])
+    assert not any(segments_cross(p, q, fixed[:, 0], fixed[:, 1]).any() for p, q in zip(rung[:-1], rung[1:], strict=True))
+    assert min(q[0] for q in pieces[0]) < -3.5  # round the pass's far end, away from the sheet
 
 
 def test_a_walled_in_end_hops_over_the_sheet_with_no_stitch_on_it() -> None:
