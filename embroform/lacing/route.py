@@ -788,18 +788,20 @@ def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tigh
     fixed = pass_segments(passes)
     fixed_area = [a for a in pass_area for _ in (0, 1)]
     walled: set[int] = set()
+    tried: dict = {}
 
     def paths_of(pieces) -> list[np.ndarray]:
         return [np.array([a, *w, b]) for (a, b), w in zip(ends, pieces, strict=True)]
 
     for _ in range(UNTANGLE_ROUNDS):
         for order in orders:
-            pieces, more = _untangle(ends, pieces, conn_area, fixed, order, tight, loose, cuts, patch, in_skirt, cancel)
+            pieces, more = _untangle(ends, pieces, conn_area, fixed, order, tight, loose, cuts, patch, in_skirt, cancel, tried)
             walled |= more
         crossing = in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area)
-        last = [i for i in orders[0] if i not in crossing] + [i for i in orders[0] if i in crossing]
-        pieces, more = _untangle(ends, pieces, conn_area, fixed, last, tight, loose, cuts, patch, in_skirt, cancel)
-        walled |= more
+        if crossing:
+            last = [i for i in orders[0] if i not in crossing] + [i for i in orders[0] if i in crossing]
+            pieces, more = _untangle(ends, pieces, conn_area, fixed, last, tight, loose, cuts, patch, in_skirt, cancel, tried)
+            walled |= more
         paths, traded = swap_double_crossings(paths_of(pieces), conn_area, fixed, fixed_area, usable, cancel)
         pieces = [list(p[1:-1]) for p in paths]
         if not traded:
@@ -807,7 +809,10 @@ def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tigh
     return pieces, walled
 
 
-def _untangle(ends, pieces, conn_area, fixed, order, tight: OpeningPaths, loose: OpeningPaths, cuts, patch, in_skirt, cancel: CancelToken):
+def _untangle(
+    ends, pieces, conn_area, fixed, order, tight: OpeningPaths, loose: OpeningPaths, cuts, patch, in_skirt, cancel: CancelToken,
+    tried: dict | None = None,
+):
     """Each area's connections, inside-out, routed round the lacing of the area laid before them where they cross it.
 
     The paper's detour (section 3.3.3) moves a crossing float outward, away
@@ -820,7 +825,8 @@ def _untangle(ends, pieces, conn_area, fixed, order, tight: OpeningPaths, loose:
     lies off the sheet. A connection is rerouted where it crosses the
     scanned ones or a pass. It takes the new path where that costs less
     (:func:`_path_cost`, crossings with all the rest of the lacing counted),
-    so a connection never trades one crossing for more elsewhere.
+    so a connection never trades one crossing for more elsewhere. ``tried``
+    keeps the paths looked for, by what they were asked with, across calls.
 
     Returns
     -------
@@ -831,6 +837,7 @@ def _untangle(ends, pieces, conn_area, fixed, order, tight: OpeningPaths, loose:
     """
     pieces = list(pieces)
     walled: set[int] = set()
+    tried = {} if tried is None else tried
 
     def legs(i: int) -> np.ndarray:
         return np.array([ends[i][0], *pieces[i], ends[i][1]])
@@ -859,7 +866,10 @@ def _untangle(ends, pieces, conn_area, fixed, order, tight: OpeningPaths, loose:
                     wa, wb = np.array(wall_a).reshape(-1, 2), np.array(wall_b).reshape(-1, 2)
                     if more is not None:
                         wa, wb = np.vstack([wa, more[:, 0]]), np.vstack([wb, more[:, 1]])
-                    new = opening.path(cur[0], cur[-1], cancel, cuts.get(area), (wa, wb), extra, limit=now)
+                    key = hash((i, id(opening), cur.tobytes(), wa.tobytes(), wb.tobytes(), np.array(extra).tobytes(), now))
+                    if key not in tried:  # a later sweep asks the same again where nothing near it changed
+                        tried[key] = opening.path(cur[0], cur[-1], cancel, cuts.get(area), (wa, wb), extra, limit=now)
+                    new = tried[key]
                     if new is None:
                         continue
                     cand = np.array([cur[0], *new, cur[-1]])
