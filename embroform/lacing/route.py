@@ -777,9 +777,10 @@ def pass_segments(passes) -> np.ndarray:
 def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tight, loose, cuts, patch, usable, in_skirt, cancel):
     """Each connection's bends after rounds of untangling (:func:`_untangle`) and trading double crossings.
 
-    Each round untangles in each of ``orders``, then once more with the
-    connections still crossing in their area last (each rerouted round all the
-    rest of its area), then trades (:func:`embroform.lacing.uncross.swap_double_crossings`;
+    Each round untangles in each of ``orders``, routes the transits round
+    the rest of the lacing (:func:`_untangle_transits`), untangles once more
+    with the connections still crossing in their area last (each rerouted
+    round all the rest of its area), then trades (:func:`embroform.lacing.uncross.swap_double_crossings`;
     ``usable``: whether a point may be a stitch). A trade moves stretches, after
     which a reroute may clear more; rounds stop when nothing trades, at most
     ``UNTANGLE_ROUNDS``. ``pass_area`` is each pass's area. Returns
@@ -797,6 +798,8 @@ def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tigh
         for order in orders:
             pieces, more = _untangle(ends, pieces, conn_area, fixed, order, tight, loose, cuts, patch, in_skirt, cancel, tried)
             walled |= more
+        pieces, more = _untangle_transits(ends, pieces, conn_area, fixed, tight, loose, patch, cancel)
+        walled |= more
         crossing = in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area)
         if crossing:
             last = [i for i in orders[0] if i not in crossing] + [i for i in orders[0] if i in crossing]
@@ -806,6 +809,48 @@ def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tigh
         pieces = [list(p[1:-1]) for p in paths]
         if not traded:
             break
+    return pieces, walled
+
+
+def _cheaper(cur: np.ndarray, new, oa: np.ndarray, ob: np.ndarray, patch, area: int, now: float) -> np.ndarray | None:
+    """The path with bends ``new`` (None: no path) between the ends of ``cur``, if it costs less than ``now`` (:func:`_path_cost`), else None."""
+    if new is None:
+        return None
+    cand = np.array([cur[0], *new, cur[-1]])
+    return cand if _path_cost(cand, oa, ob, patch, area) < now - 1e-9 else None
+
+
+def _untangle_transits(ends, pieces, conn_area, fixed, tight: OpeningPaths, loose: OpeningPaths, patch, cancel: CancelToken):
+    """Each transit that crosses the rest of the lacing, routed round all of it where that costs less.
+
+    The shortest path through the ``tight`` opening, else the ``loose`` one,
+    with every other connection and every pass (``fixed``) as walls and
+    their bends as further places to bend; it replaces the transit's path where :func:`_path_cost` is lower. Returns
+    ``(pieces, walled)`` as :func:`_untangle` does.
+    """
+    pieces = list(pieces)
+    walled: set[int] = set()
+
+    def legs(i: int) -> np.ndarray:
+        return np.array([ends[i][0], *pieces[i], ends[i][1]])
+
+    for i in [k for k, area in enumerate(conn_area) if area < 0]:
+        cancel.check()
+        cur = legs(i)
+        rest = [legs(j) for j in range(len(pieces)) if j != i]
+        oa = np.vstack([fixed[:, 0], *(r[:-1] for r in rest)])
+        ob = np.vstack([fixed[:, 1], *(r[1:] for r in rest)])
+        if not legs_cross_any(cur[:-1], cur[1:], oa, ob).any():
+            continue
+        now = _path_cost(cur, oa, ob, patch, TRANSIT)
+        bends = np.vstack(rest)
+        for opening in (tight, loose):
+            extra = [q for q in bends if opening.in_opening(q)]
+            new = opening.path(cur[0], cur[-1], cancel, None, (oa, ob), extra, limit=now)
+            if _cheaper(cur, new, oa, ob, patch, TRANSIT, now) is not None:
+                pieces[i] = new
+                walled.add(i)
+                break
     return pieces, walled
 
 
@@ -870,10 +915,8 @@ def _untangle(
                     if key not in tried:  # a later sweep asks the same again where nothing near it changed
                         tried[key] = opening.path(cur[0], cur[-1], cancel, cuts.get(area), (wa, wb), extra, limit=now)
                     new = tried[key]
-                    if new is None:
-                        continue
-                    cand = np.array([cur[0], *new, cur[-1]])
-                    if _path_cost(cand, oa, ob, patch, area) < now - 1e-9:
+                    cand = _cheaper(cur, new, oa, ob, patch, area, now)
+                    if cand is not None:
                         pieces[i] = new
                         walled.add(i)
                         cur = cand

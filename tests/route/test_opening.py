@@ -196,6 +196,27 @@ def test_a_rung_that_crosses_only_a_pass_is_routed_round_it() -> None:
     assert min(q[0] for q in pieces[0]) < -3.5  # round the pass's far end, away from the sheet
 
 
+def test_a_transit_that_crosses_a_rung_goes_round_its_bend() -> None:
+    from embroform.geometry2d import segments_cross
+    from embroform.lacing.route import TRANSIT, _untangle_transits, pass_segments
+
+    # a rung (area 0) beside the sheet bends out to x = -6; a transit straight down beside it crosses it twice
+    passes = [
+        (np.array([-1.0, 18.0]), np.array([-1.0, 17.0]), np.array([-1.0, 16.0])),
+        (np.array([-1.0, 4.0]), np.array([-1.0, 3.0]), np.array([-1.0, 2.0])),
+        (np.array([-3.0, 19.0]), np.array([-3.0, 18.5]), np.array([-3.0, 17.0])),
+        (np.array([-3.0, 1.0]), np.array([-3.0, 0.5]), np.array([-3.0, -1.0])),
+    ]
+    ends = [(passes[0][2], passes[1][0]), (passes[2][2], passes[3][0])]
+    rung = np.array([ends[0][0], [-6.0, 10.0], ends[0][1]])
+    pieces, walled = _untangle_transits(ends, [[rung[1]], []], [0, TRANSIT], pass_segments(passes),
+                                        _paths([np.array(p) for p in passes]), _paths(), SHEET, NEVER)
+    assert walled == {1} and len(pieces[0]) == 1
+    transit = np.array([ends[1][0], *pieces[1], ends[1][1]])
+    assert not any(segments_cross(p, q, rung[:-1], rung[1:]).any() for p, q in zip(transit[:-1], transit[1:], strict=True))
+    assert min(q[0] for q in pieces[1]) <= -6.0  # outside the rung's bend
+
+
 def test_a_walled_in_end_hops_over_the_sheet_with_no_stitch_on_it() -> None:
     from embroform.lacing.passes import Boxes
     from embroform.lacing.route import _hopped
