@@ -82,7 +82,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..draw import LACING, TUNNEL, Canvas
-from ..geometry2d import Segments, legs_cross_any, polyline_crossings, polyline_length, segments_cross
+from ..geometry2d import (
+    Segments,
+    legs_cross_any,
+    polyline_crossings,
+    polyline_length,
+    segments_cross,
+)
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
@@ -346,7 +352,6 @@ def route(
 
     ms, geo = merge_sets, params.tunnel.geometry
     t = ms.n_points
-    half, reach = geo.half_length_mm, geo.reach_mm
     # the seats, read once (MergeSets.tunnel_normal is derived on every access)
     t_xy, t_along, t_across = ms.tunnel_xy, ms.tunnel_tangent, ms.tunnel_normal
     foot = Boxes(t_xy, t_along, t_across, np.tile(geo.box(), (t, 1)))
@@ -373,20 +378,7 @@ def route(
     progress("route", 0.2, f"{len(visits)} tunnels")
 
     # pass segments with skirted stitch points
-    passes = []
-    laid: list[np.ndarray] = []  # the passes' floats so far: a pass crosses none of them where it can
-    for p, sgn, _ in visits:
-        cancel.check()
-        line = t_xy[p] + t_across[p] * geo.pass_offset_mm
-        args = (line, sgn * t_along[p], t_across[p], reach, half, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, p, clearance)
-        ends = pass_ends(*args, walls=Segments(*np.array(laid).transpose(1, 0, 2))) if laid else None
-        if ends is None:
-            ends = pass_ends(*args)
-        if ends is None:
-            d = sgn * t_along[p]
-            ends = (line - d * reach, line + d * reach)
-        passes.append((ends[0], line, ends[1]))
-        laid += [(ends[0], line), (line, ends[1]), (ends[0], ends[1])]
+    passes = _lay_passes(visits, t_xy, t_along, t_across, geo, skirt, foot, clearance, cancel)
 
     # connections: the shortest path through the opening, else straight and around the footprints
     progress("route", 0.3, "paths through the opening")
@@ -595,6 +587,31 @@ def route(
         max_laced_gap_mm=float(max_gap),
         merge_sets_unlaced=int((~laced_sets).sum()),
     )
+
+
+def _lay_passes(visits, t_xy, t_along, t_across, geo: TunnelGeometry, skirt: Boxes, foot: Boxes, clearance, cancel: CancelToken):
+    """Each visited tunnel's pass (entry stitch, point under the tunnel, exit stitch), in lacing order.
+
+    Each pass is chosen by :func:`pass_ends` with the passes laid before it
+    as walls where it can be (both ends in the opening), else by the plain
+    rule. A tunnel with no pass at all gets the straight one along it.
+    """
+    passes = []
+    laid: list[tuple[np.ndarray, np.ndarray]] = []  # the passes' floats so far
+    for p, sgn, _ in visits:
+        cancel.check()
+        line = t_xy[p] + t_across[p] * geo.pass_offset_mm
+        args = (line, sgn * t_along[p], t_across[p], geo.reach_mm, geo.half_length_mm,
+                geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, p, clearance)
+        ends = pass_ends(*args, walls=Segments(*np.array(laid).transpose(1, 0, 2))) if laid else None
+        if ends is None:
+            ends = pass_ends(*args)
+        if ends is None:
+            d = sgn * t_along[p]
+            ends = (line - d * geo.reach_mm, line + d * geo.reach_mm)
+        passes.append((ends[0], line, ends[1]))
+        laid += [(ends[0], line), (line, ends[1]), (ends[0], ends[1])]
+    return passes
 
 
 def area_arcs(areas: LacingAreas, ms: MergeSets, total: float) -> np.ndarray:
