@@ -795,7 +795,7 @@ def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tigh
     """Each connection's bends after rounds of untangling (:func:`_untangle`) and trading double crossings.
 
     Each round untangles in each of ``orders``, routes the transits round
-    the rest of the lacing (:func:`_untangle_transits`), untangles once more
+    the rest of the lacing (:func:`_round_all`), untangles once more
     with the connections still crossing in their area last (each rerouted
     round all the rest of its area), then trades (:func:`embroform.lacing.uncross.swap_double_crossings`;
     ``usable``: whether a point may be a stitch). A trade moves stretches, after
@@ -815,12 +815,16 @@ def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tigh
         for order in orders:
             pieces, more = _untangle(ends, pieces, conn_area, fixed, order, tight, loose, cuts, patch, in_skirt, cancel, tried)
             walled |= more
-        pieces, more = _untangle_transits(ends, pieces, conn_area, fixed, tight, loose, patch, cancel)
+        transits = [i for i, area in enumerate(conn_area) if area < 0]
+        pieces, more = _round_all(ends, pieces, conn_area, fixed, transits, tight, loose, cuts, patch, cancel)
         walled |= more
         crossing = in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area)
         if crossing:
             last = [i for i in orders[0] if i not in crossing] + [i for i in orders[0] if i in crossing]
             pieces, more = _untangle(ends, pieces, conn_area, fixed, last, tight, loose, cuts, patch, in_skirt, cancel, tried)
+            walled |= more
+            crossing = sorted(in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area))
+            pieces, more = _round_all(ends, pieces, conn_area, fixed, crossing, tight, loose, cuts, patch, cancel)
             walled |= more
         paths, traded = swap_double_crossings(paths_of(pieces), conn_area, fixed, fixed_area, usable, cancel)
         pieces = [list(p[1:-1]) for p in paths]
@@ -837,13 +841,14 @@ def _cheaper(cur: np.ndarray, new, oa: np.ndarray, ob: np.ndarray, patch, area: 
     return cand if _path_cost(cand, oa, ob, patch, area) < now - 1e-9 else None
 
 
-def _untangle_transits(ends, pieces, conn_area, fixed, tight: OpeningPaths, loose: OpeningPaths, patch, cancel: CancelToken):
-    """Each transit that crosses the rest of the lacing, routed round all of it where that costs less.
+def _round_all(ends, pieces, conn_area, fixed, which, tight: OpeningPaths, loose: OpeningPaths, cuts, patch, cancel: CancelToken):
+    """The connections ``which`` that cross the rest of the lacing, each routed round all of it where that costs less.
 
-    The shortest path through the ``tight`` opening, else the ``loose`` one,
-    with every other connection and every pass (``fixed``) as walls and
-    their bends as further places to bend; it replaces the transit's path where :func:`_path_cost` is lower. Returns
-    ``(pieces, walled)`` as :func:`_untangle` does.
+    The shortest path through the ``tight`` opening, else the ``loose`` one
+    (on its area's side of the area's cut), with every other connection and
+    every pass (``fixed``) as walls and their bends as further places to
+    bend; it replaces the connection's path where :func:`_path_cost` is
+    lower. Returns ``(pieces, walled)`` as :func:`_untangle` does.
     """
     pieces = list(pieces)
     walled: set[int] = set()
@@ -851,7 +856,7 @@ def _untangle_transits(ends, pieces, conn_area, fixed, tight: OpeningPaths, loos
     def legs(i: int) -> np.ndarray:
         return np.array([ends[i][0], *pieces[i], ends[i][1]])
 
-    for i in [k for k, area in enumerate(conn_area) if area < 0]:
+    for i in which:
         cancel.check()
         cur = legs(i)
         rest = [legs(j) for j in range(len(pieces)) if j != i]
@@ -859,12 +864,13 @@ def _untangle_transits(ends, pieces, conn_area, fixed, tight: OpeningPaths, loos
         ob = np.vstack([fixed[:, 1], *(r[1:] for r in rest)])
         if not legs_cross_any(cur[:-1], cur[1:], oa, ob).any():
             continue
-        now = _path_cost(cur, oa, ob, patch, TRANSIT)
+        area = conn_area[i]
+        now = _path_cost(cur, oa, ob, patch, area)
         bends = np.vstack(rest)
         for opening in (tight, loose):
             extra = [q for q in bends if opening.in_opening(q)]
-            new = opening.path(cur[0], cur[-1], cancel, None, (oa, ob), extra, limit=now)
-            if _cheaper(cur, new, oa, ob, patch, TRANSIT, now) is not None:
+            new = opening.path(cur[0], cur[-1], cancel, cuts.get(area), (oa, ob), extra, limit=now)
+            if _cheaper(cur, new, oa, ob, patch, area, now) is not None:
                 pieces[i] = new
                 walled.add(i)
                 break

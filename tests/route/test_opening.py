@@ -198,7 +198,7 @@ def test_a_rung_that_crosses_only_a_pass_is_routed_round_it() -> None:
 
 def test_a_transit_that_crosses_a_rung_goes_round_its_bend() -> None:
     from embroform.geometry2d import segments_cross
-    from embroform.lacing.route import TRANSIT, _untangle_transits, pass_segments
+    from embroform.lacing.route import TRANSIT, _round_all, pass_segments
 
     # a rung (area 0) beside the sheet bends out to x = -6; a transit straight down beside it crosses it twice
     passes = [
@@ -209,8 +209,8 @@ def test_a_transit_that_crosses_a_rung_goes_round_its_bend() -> None:
     ]
     ends = [(passes[0][2], passes[1][0]), (passes[2][2], passes[3][0])]
     rung = np.array([ends[0][0], [-6.0, 10.0], ends[0][1]])
-    pieces, walled = _untangle_transits(ends, [[rung[1]], []], [0, TRANSIT], pass_segments(passes),
-                                        _paths([np.array(p) for p in passes]), _paths(), SHEET, NEVER)
+    pieces, walled = _round_all(ends, [[rung[1]], []], [0, TRANSIT], pass_segments(passes), [1],
+                                _paths([np.array(p) for p in passes]), _paths(), {}, SHEET, NEVER)
     assert walled == {1} and len(pieces[0]) == 1
     transit = np.array([ends[1][0], *pieces[1], ends[1][1]])
     assert not any(segments_cross(p, q, rung[:-1], rung[1:]).any() for p, q in zip(transit[:-1], transit[1:], strict=True))
