@@ -40,9 +40,10 @@ from embroform.examples import example_mesh
 from embroform.flatten import flatten
 from embroform.graph import build_graph
 from embroform.layout import finish, layout, layout_with_splits, prepare
-from embroform.layout.anneal import Schedule, anneal_trees, default_workers, states_per_second
+from embroform.layout.anneal import Schedule, anneal_trees, states_per_second
 from embroform.mesh import load_mesh
 from embroform.params import LAYOUT_OBJECTIVES, Params, parse_hoop
+from embroform.procpool import default_workers
 from embroform.progress import NEVER, no_progress
 from embroform.segment import segment
 

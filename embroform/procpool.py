@@ -90,6 +90,15 @@ def describe_exit(exitcode: int | None) -> str:
     return f"exit code {exitcode}"
 
 
+def default_workers() -> int:
+    """Worker processes for a stage's parallel parts: the usable cores, at most 2."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(2, cores))
+
+
 def context() -> Any:
     """The multiprocessing context of :data:`START_METHOD`."""
     return multiprocessing.get_context(START_METHOD)

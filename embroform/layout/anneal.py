@@ -44,7 +44,6 @@ gives the same answer as one process.
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -738,15 +737,6 @@ class Annealer:
 def _anneal_job(problem: Problem, job: tuple[int, Tree, int, Schedule, str]) -> TreeResult:
     index, tree, seed, schedule, objective = job
     return Annealer(problem, tree, objective).run(schedule, seed, index)
-
-
-def default_workers() -> int:
-    """Worker processes for the trees: the usable cores, at most 2 by default."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(2, cores))
 
 
 def anneal_trees(

@@ -49,13 +49,13 @@ from ..flatten import FlatPatches, boundary_is_simple
 from ..graph import PatchGraph
 from ..mesh import Mesh
 from ..params import Hoop, Params, tolerances
+from ..procpool import default_workers
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from .anneal import (
     Problem,
     Schedule,
     TreeResult,
     anneal_trees,
-    default_workers,
     rooted_tree,
     states_per_second,
 )
