@@ -444,7 +444,8 @@ class LayoutParams:
         again (the paper's remedy), reporting each split; ``"never"`` stops
         with the collision (:data:`SPLIT_MODES`).
     workers : int
-        Processes annealing the trees in parallel; 0 = the usable cores (at most 2).
+        Processes annealing the trees in parallel, and routing the two orders of the lacing
+        areas (:func:`embroform.lacing.order.areas_by_route`); 0 = the usable cores (at most 2).
     glue_band_mm : float
         Seam band: where the two flattened copies of a glued (kept) seam lie
         within this distance of each other they are glued (the cut closes

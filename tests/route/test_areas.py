@@ -147,3 +147,20 @@ def test_a_negative_price_of_a_crossed_rung_is_refused() -> None:
     with pytest.raises(ParamsError) as err:
         Params().replace(areas={"crossing_cost_mm": -1.0})
     assert "areas.crossing_cost_mm" in err.value.message
+
+
+@pytest.mark.parametrize("make", [cube_case, cylinder_case])
+def test_the_two_orders_routed_in_two_processes_give_what_one_process_gives(make) -> None:
+    from embroform.lacing.order import areas_by_route
+
+    case = make()
+    ms = merge_points(case.layout, case.graph, case.mesh, Params())
+    one = areas_by_route(ms, case.layout, Params().replace(layout={"workers": 1}), seed=3)
+    two = areas_by_route(ms, case.layout, Params().replace(layout={"workers": 2}), seed=3)
+    assert one[2] == two[2]  # the same trials, in the same order
+    assert np.array_equal(one[0].order, two[0].order) and np.array_equal(one[0].entry, two[0].entry)
+    assert np.array_equal(one[1].lacing_xy, two[1].lacing_xy)
+    tok = CancelToken()
+    tok.cancel("stop")
+    with pytest.raises(Cancelled):
+        areas_by_route(ms, case.layout, Params().replace(layout={"workers": 2}), seed=3, cancel=tok)

@@ -82,7 +82,7 @@ def add_recipe_args(p: argparse.ArgumentParser) -> None:
     )
     # the flag this option replaced: splitting is now the default, so it only restates it
     p.add_argument("--split-unpackable", dest="split", action="store_const", const="auto", help=argparse.SUPPRESS)
-    p.add_argument("-j", "--workers", type=int, default=None, metavar="N", help="processes for the layout annealing (default: one per core, at most 2)")
+    p.add_argument("-j", "--workers", type=int, default=None, metavar="N", help="processes for the layout annealing and the routing of the areas' two orders (default: one per core, at most 2)")
     p.add_argument("--criteria", default=DEFAULT_CRITERIA, choices=sorted(CRITERIA), help="merge-point criteria of the paper's Figure 13 (default top10-20mm)")
     p.add_argument("--strings", default="one", type=_strings_arg, metavar="one|areas|N",
                    help="pull-up strings: one (default, the paper's single string), areas (one per lacing area, "
