@@ -228,6 +228,9 @@ async def test_submit_dialog_takes_the_options_of_run(make_real, make_app, mesh_
         assert isinstance(app.screen, SubmitScreen)
         assert "is not GROUP.KEY=VALUE" in str(app.screen.query_one("#submit-error").render())
         app.screen.query_one("#options").value = "--criteria top10 --size-mm 80 --set layout.anneal_max_iter=50"
+        # a button ignores clicks while it shows its press (Textual's active effect, 0.2 s): click again after it
+        ok = app.screen.query_one("#ok")
+        await wait_until(pilot, lambda: not ok.has_class("-active"), what="the Submit button to come up again")
         await pilot.click("#ok")
         await wait_until(pilot, lambda: backend.jobs(), what="job submitted")
     with JobDB.in_folder(backend.data_dir) as db:
