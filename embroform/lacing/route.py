@@ -429,7 +429,7 @@ def route(
                 way = _shortest_around(a, b, foot, skirt, cancel, own)
         options.append([*through[i], *([way] if way is not None else [])])
     unrouted = sum(1 for o in options if not o)
-    fixed = [np.array([e, passes[k][1], x]) for k, (e, _, x) in enumerate(passes)]
+    fixed = pass_segments(passes)
     choice = _choose_paths(ends, options, conn_area, fixed, patch, cancel)
     pieces = [options[i][choice[i]] if options[i] else [] for i in range(n_conn)]
     in_open = {i for i in range(n_conn) if choice[i] < len(through[i])}
@@ -484,7 +484,7 @@ def route(
     nest = sorted(range(n_conn), key=lambda i: (int(max(step_of[visits[i][0]], step_of[visits[i + 1][0]])),
                                                  int(min(step_of[visits[i][0]], step_of[visits[i + 1][0]]))))
     pieces, walled = _untangle_and_trade(
-        ends, pieces, conn_area, passes, [v[2] for v in visits], (nest, order_conn, nest[::-1]),
+        ends, pieces, conn_area, fixed, [v[2] for v in visits], (nest, order_conn, nest[::-1]),
         tight, loose, cuts, patch, lambda q: in_opening(q) and not in_skirt(q), in_skirt, cancel,
     )
     in_open |= walled
@@ -730,7 +730,7 @@ def _sheet_cost(area: int) -> float:
     return SHEET_COST if area < 0 else SHEET_COST_IN_AREA
 
 
-def _choose_paths(ends, options, conn_area: list[int], fixed: list[np.ndarray], patch, cancel: CancelToken, rounds: int = 3) -> list[int]:
+def _choose_paths(ends, options, conn_area: list[int], fixed: np.ndarray, patch, cancel: CancelToken, rounds: int = 3) -> list[int]:
     """Which of its candidate paths each connection takes.
 
     A path costs its length, plus :func:`_sheet_cost` per mm of it on the sheet,
@@ -743,8 +743,7 @@ def _choose_paths(ends, options, conn_area: list[int], fixed: list[np.ndarray], 
     legs = [[np.array([a, *w, b]) for w in opts] for (a, b), opts in zip(ends, options, strict=True)]
     alone = [[_alone_cost(p, patch, area) for p in ps] for ps, area in zip(legs, conn_area, strict=True)]
     choice = [int(np.argmin(c)) if c else -1 for c in alone]
-    fixed_a = np.vstack([p[:-1] for p in fixed])
-    fixed_b = np.vstack([p[1:] for p in fixed])
+    fixed_a, fixed_b = fixed[:, 0], fixed[:, 1]
     for _ in range(rounds):
         changed = False
         cur_a = [legs[i][c][:-1] if c >= 0 else np.zeros((0, 2)) for i, c in enumerate(choice)]
@@ -791,7 +790,7 @@ def pass_segments(passes) -> np.ndarray:
     return np.array([[e, c, c, x] for e, c, x in passes]).reshape(-1, 2, 2)
 
 
-def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tight, loose, cuts, patch, usable, in_skirt, cancel):
+def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight, loose, cuts, patch, usable, in_skirt, cancel):
     """Each connection's bends after rounds of untangling (:func:`_untangle`) and trading double crossings.
 
     Each round untangles in each of ``orders``, routes the transits round
@@ -800,10 +799,10 @@ def _untangle_and_trade(ends, pieces, conn_area, passes, pass_area, orders, tigh
     round all the rest of its area), then trades (:func:`embroform.lacing.uncross.swap_double_crossings`;
     ``usable``: whether a point may be a stitch). A trade moves stretches, after
     which a reroute may clear more; rounds stop when nothing trades, at most
-    ``UNTANGLE_ROUNDS``. ``pass_area`` is each pass's area. Returns
+    ``UNTANGLE_ROUNDS``. ``fixed`` holds the passes' segments
+    (:func:`pass_segments`), ``pass_area`` each pass's area. Returns
     ``(pieces, walled)`` as :func:`_untangle` does, over all the rounds.
     """
-    fixed = pass_segments(passes)
     fixed_area = [a for a in pass_area for _ in (0, 1)]
     walled: set[int] = set()
     tried: dict = {}
@@ -841,6 +840,12 @@ def _cheaper(cur: np.ndarray, new, oa: np.ndarray, ob: np.ndarray, patch, area: 
     return cand if _path_cost(cand, oa, ob, patch, area) < now - 1e-9 else None
 
 
+def _rest_of_lacing(legs, n: int, i: int, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The lacing but connection ``i`` (of ``n``; ``legs(j)`` gives each one's path): its segments' starts and ends, the passes' (``fixed``) first, and the other paths."""
+    rest = [legs(j) for j in range(n) if j != i]
+    return np.vstack([fixed[:, 0], *(r[:-1] for r in rest)]), np.vstack([fixed[:, 1], *(r[1:] for r in rest)]), rest
+
+
 def _round_all(ends, pieces, conn_area, fixed, which, tight: OpeningPaths, loose: OpeningPaths, cuts, patch, cancel: CancelToken):
     """The connections ``which`` that cross the rest of the lacing, each routed round all of it where that costs less.
 
@@ -859,9 +864,7 @@ def _round_all(ends, pieces, conn_area, fixed, which, tight: OpeningPaths, loose
     for i in which:
         cancel.check()
         cur = legs(i)
-        rest = [legs(j) for j in range(len(pieces)) if j != i]
-        oa = np.vstack([fixed[:, 0], *(r[:-1] for r in rest)])
-        ob = np.vstack([fixed[:, 1], *(r[1:] for r in rest)])
+        oa, ob, rest = _rest_of_lacing(legs, len(pieces), i, fixed)
         if not legs_cross_any(cur[:-1], cur[1:], oa, ob).any():
             continue
         area = conn_area[i]
@@ -924,9 +927,7 @@ def _untangle(
             cur = legs(i)
             walls = (np.array([*fixed[:, 0], *wall_a]), np.array([*fixed[:, 1], *wall_b]))
             if legs_cross_any(cur[:-1], cur[1:], *walls).any():
-                rest = [legs(j) for j in range(len(pieces)) if j != i]
-                oa = np.vstack([fixed[:, 0], *(r[:-1] for r in rest)])
-                ob = np.vstack([fixed[:, 1], *(r[1:] for r in rest)])
+                oa, ob, _ = _rest_of_lacing(legs, len(pieces), i, fixed)
                 now = _path_cost(cur, oa, ob, patch, area)
                 for opening, more, ok in ((tight, None, usable[0]), (loose, fixed, usable[1])):
                     ok += [opening.in_opening(q) and not in_skirt(q) for q in bends[len(ok) :]]
