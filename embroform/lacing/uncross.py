@@ -87,10 +87,20 @@ def in_area_crossers(paths: list[np.ndarray], area: list[int], fixed: np.ndarray
     """The connections with a crossing inside their lacing area (with a connection or a fixed segment of that area)."""
     out = set()
     for h in _hits(paths, fixed):
-        other = area[h.b] if h.b >= 0 else fixed_area[-1 - h.b]
-        if area[h.a] >= 0 and area[h.a] == other:
+        if _inside(area, fixed_area, h.a, h.b):
             out |= {h.a, *([h.b] if h.b >= 0 else [])}
     return out
+
+
+def _inside(area, fixed_area, u: int, v: int) -> bool:
+    """Whether connection ``u`` and connection or fixed segment ``v`` (negative: fixed segment -1 - v) lace one area."""
+    av = area[v] if v >= 0 else fixed_area[-1 - v]
+    return area[u] >= 0 and area[u] == av
+
+
+def _floats_long_enough(path: np.ndarray) -> bool:
+    """Whether every float of a path is at least ``MIN_FLOAT_MM`` long."""
+    return bool(np.hypot(*np.diff(path, axis=0).T).min() >= MIN_FLOAT_MM)
 
 
 def _without_loops(path: np.ndarray, usable: Callable[[np.ndarray], bool]) -> np.ndarray:
@@ -102,7 +112,7 @@ def _without_loops(path: np.ndarray, usable: Callable[[np.ndarray], bool]) -> np
     while True:
         for i, j, xy in segment_crossings(path[:-1], path[1:], skip=2):
             cut = np.vstack([path[: i + 1], xy, path[j + 1 :]])
-            if usable(xy) and np.hypot(*np.diff(cut, axis=0).T).min() >= MIN_FLOAT_MM:
+            if usable(xy) and _floats_long_enough(cut):
                 path = cut
                 break
         else:
@@ -165,10 +175,7 @@ def _traded(pa: np.ndarray, pb: np.ndarray, x: _Hit, y: _Hit) -> tuple[np.ndarra
     b_x_to_y = b2 if forward else b2[::-1]
     new_a = np.vstack([a1, b_x_to_y[1:-1], a3])
     new_b = np.vstack([b1, (a2 if forward else a2[::-1])[1:-1], b3])
-    for p in (new_a, new_b):
-        if np.hypot(*np.diff(p, axis=0).T).min() < MIN_FLOAT_MM:
-            return None
-    return new_a, new_b
+    return (new_a, new_b) if _floats_long_enough(new_a) and _floats_long_enough(new_b) else None
 
 
 def _split(p: np.ndarray, s: float, t: float, ps: np.ndarray, pt: np.ndarray):
@@ -184,9 +191,7 @@ def _split(p: np.ndarray, s: float, t: float, ps: np.ndarray, pt: np.ndarray):
 def _in_areas_change(hits, a, b, x: _Hit, y: _Hit, area, fixed_area) -> int:
     """How many more crossings inside lacing areas the trade of a's and b's stretches between x and y leaves."""
     def inside(u: int, v: int) -> bool:
-        au = area[u]
-        av = area[v] if v >= 0 else fixed_area[-1 - v]
-        return au >= 0 and au == av
+        return _inside(area, fixed_area, u, v)
 
     lo_a, hi_a = x.pos_a, y.pos_a
     lo_b, hi_b = sorted((x.pos_b, y.pos_b))
