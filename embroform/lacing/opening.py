@@ -93,10 +93,15 @@ class OpeningPaths:
     passes : sequence of (k, 2) float, optional
         The string's runs through the tunnels, from entry stitch to exit
         stitch: no path crosses them; paths start and end at their ends.
+    neck_mm : float, optional
+        Where the sheet is narrower than this, legs may cross it (a hop over
+        a neck, such as two patches touching at a corner); bends stay off the
+        sheet all the same. 0 (the default): the sheet is a wall everywhere.
     """
 
-    def __init__(self, sheet, margin_mm: float, footprints, skirt_corners: np.ndarray, in_skirt, field, passes=()) -> None:
-        grown = sheet.buffer(margin_mm, join_style="mitre").simplify(SIMPLIFY_MM)
+    def __init__(self, sheet, margin_mm: float, footprints, skirt_corners: np.ndarray, in_skirt, field, passes=(), neck_mm: float = 0.0) -> None:
+        whole = sheet.buffer(margin_mm, join_style="mitre").simplify(SIMPLIFY_MM)
+        grown = whole if not neck_mm else sheet.buffer(-neck_mm / 2).buffer(neck_mm / 2 + margin_mm, join_style="mitre").simplify(SIMPLIFY_MM)
         feet = [f.buffer(FOOT_GROW_MM, join_style="mitre") for f in footprints]
         runs = [shapely.LineString(p).buffer(PASS_HALF_MM, cap_style="flat", join_style="mitre") for p in passes]
         beyond = field.envelope.buffer(10.0 * (1.0 + margin_mm), join_style="mitre").difference(field)
@@ -115,6 +120,8 @@ class OpeningPaths:
         nxt = np.vstack([n for _, _, n in parts])
         keep = ~shapely.contains_xy(self._test, v[:, 0], v[:, 1])
         keep &= np.array([not in_skirt(q) for q in v], dtype=bool)
+        if neck_mm:
+            keep &= ~shapely.contains_xy(whole.buffer(-TEST_IN_MM), v[:, 0], v[:, 1])
         self.nodes, self._prev, self._next = v[keep], prev[keep], nxt[keep]
         self._adj = self._visibility()
         self._adj_len = [np.hypot(*(self.nodes[nbr] - self.nodes[k]).T) for k, nbr in enumerate(self._adj)]

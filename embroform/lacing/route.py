@@ -399,6 +399,11 @@ def route(
     # the loose one: only footprints are walls, bends at skirt-box corners (reaches ends the tight one walls in)
     corners = np.array([skirt.corners(k, 0.05) for k in range(t)]).reshape(-1, 4, 2)
     loose = OpeningPaths(patch, margin, geo.footprints(t_xy, t_along), corners, in_skirt, field)
+    # the tight one with the sheet's necks open: a transit may hop over them
+    necked = OpeningPaths(
+        patch, margin, geo.footprints(t_xy, t_along, geo.skirt_margin_mm), np.zeros((0, 4, 2)), in_skirt, field,
+        [np.array(ps) for ps in passes], neck_mm=TRANSIT_NECK_MM,
+    )
     n_conn = len(passes) - 1
     ends = [(passes[i][2], passes[i + 1][0]) for i in range(n_conn)]
     conn_area = [visits[i][2] if visits[i][2] == visits[i + 1][2] else TRANSIT for i in range(n_conn)]
@@ -485,7 +490,7 @@ def route(
                                                  int(min(step_of[visits[i][0]], step_of[visits[i + 1][0]]))))
     pieces, walled = _untangle_and_trade(
         ends, pieces, conn_area, fixed, [v[2] for v in visits], (nest, order_conn, nest[::-1]),
-        tight, loose, cuts, patch, lambda q: in_opening(q) and not in_skirt(q), in_skirt, cancel,
+        tight, loose, necked, cuts, patch, lambda q: in_opening(q) and not in_skirt(q), in_skirt, cancel,
     )
     in_open |= walled
     detoured -= walled
@@ -721,6 +726,9 @@ CROSSING_COST_MM = 50.0
 SHEET_COST = 3.0
 """Extra cost of each mm of a transit's string on the sheet when its path is chosen (on top of its length)."""
 
+TRANSIT_NECK_MM = 40.0
+"""Where the sheet is narrower than this, a transit's path may cross it (at ``SHEET_COST``)."""
+
 SHEET_COST_IN_AREA = 25.0
 """The same for a connection inside a lacing area: a rung on the sheet cannot shorten, so its seam stays open."""
 
@@ -790,20 +798,27 @@ def pass_segments(passes) -> np.ndarray:
     return np.array([[e, c, c, x] for e, c, x in passes]).reshape(-1, 2, 2)
 
 
-def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight, loose, cuts, patch, usable, in_skirt, cancel):
+def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight, loose, necked, cuts, patch, usable, in_skirt, cancel):
     """Each connection's bends after rounds of untangling (:func:`_untangle`) and trading double crossings.
 
-    Each round untangles in each of ``orders``, routes the transits round
-    the rest of the lacing (:func:`_round_all`), untangles once more
-    with the connections still crossing in their area last (each rerouted
-    round all the rest of its area), then trades (:func:`embroform.lacing.uncross.swap_double_crossings`;
-    ``usable``: whether a point may be a stitch). A trade moves stretches, after
-    which a reroute may clear more; rounds stop when nothing trades, at most
-    ``UNTANGLE_ROUNDS``. ``fixed`` holds the passes' segments
+    Each round untangles in each of ``orders``, routes every connection
+    that crosses the rest of the lacing round all of it (:func:`_round_all`:
+    rungs through the ``tight`` and ``loose`` openings, transits through
+    the ``necked`` one too, which lets them hop over narrow parts of the
+    sheet), untangles once more with the connections still crossing in
+    their area last (each rerouted round all the rest of its area), then
+    trades (:func:`embroform.lacing.uncross.swap_double_crossings`;
+    ``usable``: whether a point may be a stitch). A trade moves stretches,
+    after which a reroute may clear more; rounds stop when nothing trades,
+    at most ``UNTANGLE_ROUNDS``. ``fixed`` holds the passes' segments
     (:func:`pass_segments`), ``pass_area`` each pass's area. Returns
     ``(pieces, walled)`` as :func:`_untangle` does, over all the rounds.
     """
-    fixed_area = [a for a in pass_area for _ in (0, 1)]
+    fixed_area = np.array([a for a in pass_area for _ in (0, 1)], dtype=np.int64)
+
+    def through(area: int) -> tuple[OpeningPaths, ...]:
+        return (tight, loose) if area >= 0 else (tight, loose, necked)
+
     walled: set[int] = set()
     tried: dict = {}
 
@@ -814,8 +829,7 @@ def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight
         for order in orders:
             pieces, more = _untangle(ends, pieces, conn_area, fixed, order, tight, loose, cuts, patch, in_skirt, cancel, tried)
             walled |= more
-        transits = [i for i, area in enumerate(conn_area) if area < 0]
-        pieces, more = _round_all(ends, pieces, conn_area, fixed, transits, tight, loose, cuts, patch, cancel)
+        pieces, more = _round_all(ends, pieces, conn_area, fixed, fixed_area, range(len(pieces)), through, cuts, patch, cancel)
         walled |= more
         crossing = in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area)
         if crossing:
@@ -823,7 +837,7 @@ def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight
             pieces, more = _untangle(ends, pieces, conn_area, fixed, last, tight, loose, cuts, patch, in_skirt, cancel, tried)
             walled |= more
             crossing = sorted(in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area))
-            pieces, more = _round_all(ends, pieces, conn_area, fixed, crossing, tight, loose, cuts, patch, cancel)
+            pieces, more = _round_all(ends, pieces, conn_area, fixed, fixed_area, crossing, through, cuts, patch, cancel)
             walled |= more
         paths, traded = swap_double_crossings(paths_of(pieces), conn_area, fixed, fixed_area, usable, cancel)
         pieces = [list(p[1:-1]) for p in paths]
@@ -846,14 +860,15 @@ def _rest_of_lacing(legs, n: int, i: int, fixed: np.ndarray) -> tuple[np.ndarray
     return np.vstack([fixed[:, 0], *(r[:-1] for r in rest)]), np.vstack([fixed[:, 1], *(r[1:] for r in rest)]), rest
 
 
-def _round_all(ends, pieces, conn_area, fixed, which, tight: OpeningPaths, loose: OpeningPaths, cuts, patch, cancel: CancelToken):
+def _round_all(ends, pieces, conn_area, fixed, fixed_area, which, openings, cuts, patch, cancel: CancelToken):
     """The connections ``which`` that cross the rest of the lacing, each routed round all of it where that costs less.
 
-    The shortest path through the ``tight`` opening, else the ``loose`` one
+    For each, the shortest path through each opening of ``openings(area)``
     (on its area's side of the area's cut), with every other connection and
-    every pass (``fixed``) as walls and their bends as further places to
-    bend; it replaces the connection's path where :func:`_path_cost` is
-    lower. Returns ``(pieces, walled)`` as :func:`_untangle` does.
+    every pass (``fixed``, of areas ``fixed_area``) as walls and their bends
+    as further places to bend. The cheapest replaces the connection's path
+    where :func:`_path_cost` is lower and it crosses no more of its own
+    area's lacing. Returns ``(pieces, walled)`` as :func:`_untangle` does.
     """
     pieces = list(pieces)
     walled: set[int] = set()
@@ -868,15 +883,19 @@ def _round_all(ends, pieces, conn_area, fixed, which, tight: OpeningPaths, loose
         if not legs_cross_any(cur[:-1], cur[1:], oa, ob).any():
             continue
         area = conn_area[i]
+        seg_area = np.concatenate([fixed_area, *([conn_area[j]] * (len(legs(j)) - 1) for j in range(len(pieces)) if j != i)])
+        own = (seg_area == area) & (area >= 0)
+        in_own = _crossings(cur, oa[own], ob[own])
         now = _path_cost(cur, oa, ob, patch, area)
         bends = np.vstack(rest)
-        for opening in (tight, loose):
+        for opening in openings(area):
             extra = [q for q in bends if opening.in_opening(q)]
             new = opening.path(cur[0], cur[-1], cancel, cuts.get(area), (oa, ob), extra, limit=now)
-            if _cheaper(cur, new, oa, ob, patch, area, now) is not None:
+            cand = _cheaper(cur, new, oa, ob, patch, area, now)
+            if cand is not None and _crossings(cand, oa[own], ob[own]) <= in_own:
                 pieces[i] = new
                 walled.add(i)
-                break
+                now = _path_cost(cand, oa, ob, patch, area)
     return pieces, walled
 
 

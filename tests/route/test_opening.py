@@ -209,8 +209,9 @@ def test_a_transit_that_crosses_a_rung_goes_round_its_bend() -> None:
     ]
     ends = [(passes[0][2], passes[1][0]), (passes[2][2], passes[3][0])]
     rung = np.array([ends[0][0], [-6.0, 10.0], ends[0][1]])
-    pieces, walled = _round_all(ends, [[rung[1]], []], [0, TRANSIT], pass_segments(passes), [1],
-                                _paths([np.array(p) for p in passes]), _paths(), {}, SHEET, NEVER)
+    openings = (_paths([np.array(p) for p in passes]), _paths())
+    pieces, walled = _round_all(ends, [[rung[1]], []], [0, TRANSIT], pass_segments(passes), np.array([0, 0, 0, 0, 1, 1, 1, 1]) * -1,
+                                [1], lambda area: openings, {}, SHEET, NEVER)
     assert walled == {1} and len(pieces[0]) == 1
     transit = np.array([ends[1][0], *pieces[1], ends[1][1]])
     assert not any(segments_cross(p, q, rung[:-1], rung[1:]).any() for p, q in zip(transit[:-1], transit[1:], strict=True))
@@ -240,3 +241,52 @@ def test_a_walled_in_end_hops_over_the_sheet_with_no_stitch_on_it() -> None:
         assert shapely.intersection(LineString(rest), sheet).length < 1e-6
     # without the tunnel nothing walls the slot in
     assert OpeningPaths(sheet, 0.6, [], np.zeros((0, 4, 2)), lambda q: False, FIELD).path(a, b) is not None
+
+
+# two slabs joined by a neck 4 mm wide and 10 mm long
+NECKED = shapely.union_all([box(0.0, 0.0, 40.0, 20.0), box(39.0, 8.0, 51.0, 12.0), box(50.0, 0.0, 90.0, 20.0)])
+
+
+def test_a_path_may_cross_a_neck_of_the_sheet_but_never_bends_on_it() -> None:
+    a, b = np.array([45.0, 16.0]), np.array([45.0, 4.0])
+    walled = OpeningPaths(NECKED, 0.6, [], np.zeros((0, 4, 2)), lambda q: False, FIELD)
+    necked = OpeningPaths(NECKED, 0.6, [], np.zeros((0, 4, 2)), lambda q: False, FIELD, neck_mm=6.0)
+    round_ = walled.path(a, b)
+    assert round_ is not None and _length(a, round_, b) > 60.0  # round an end of a slab
+    hop = necked.path(a, b)
+    assert hop == []  # straight over the neck
+    # the slabs, 20 mm wide, stay walls: from above one to below it the path goes round
+    c, d = np.array([20.0, 22.0]), np.array([20.0, -2.0])
+    over = necked.path(c, d)
+    assert over is not None and shapely.intersection(LineString([c, *over, d]), NECKED).length < 1e-6
+    # no bend of the necked opening lies on the sheet
+    assert not shapely.contains_xy(NECKED, necked.nodes[:, 0], necked.nodes[:, 1]).any()
+
+
+def test_a_walled_in_transit_hops_over_a_neck_where_a_rung_would_not() -> None:
+    from embroform.lacing.route import TRANSIT, _round_all, pass_segments
+
+    # a rung of area 0 closes the pocket above the neck from slab to slab; the connection runs from
+    # that pocket to the one below the neck, so every way round the slabs crosses the rung
+    passes = [
+        (np.array([37.0, 19.0]), np.array([38.0, 19.0]), np.array([39.5, 19.0])),
+        (np.array([50.5, 19.0]), np.array([52.0, 19.0]), np.array([53.0, 19.0])),
+        (np.array([43.0, 16.0]), np.array([44.0, 16.0]), np.array([45.0, 16.0])),
+        (np.array([45.0, 4.0]), np.array([46.0, 4.0]), np.array([47.0, 4.0])),
+    ]
+    fixed = pass_segments(passes)
+    ends = [(passes[0][2], passes[1][0]), (passes[2][2], passes[3][0])]
+    runs = [np.array(p) for p in passes]
+    tight = OpeningPaths(NECKED, 0.6, [], np.zeros((0, 4, 2)), lambda q: False, FIELD, runs)
+    necked = OpeningPaths(NECKED, 0.6, [], np.zeros((0, 4, 2)), lambda q: False, FIELD, runs, neck_mm=6.0)
+    start = [[], tight.path(*ends[1])]
+    assert start[1] is not None
+    for area, hops in ((TRANSIT, True), (1, False)):
+        fixed_area = np.array([0, 0, 0, 0, area, area, area, area])
+        pieces, walled = _round_all(ends, start, [0, area], fixed, fixed_area, [1],
+                                    lambda a: (tight, necked) if a < 0 else (tight,), {}, NECKED, NEVER)
+        path = LineString([ends[1][0], *pieces[1], ends[1][1]])
+        assert (walled == {1}) is hops
+        assert path.crosses(LineString(ends[0])) is not hops
+        if hops:  # over the neck, 4 mm of sheet
+            assert shapely.intersection(path, NECKED).length == pytest.approx(4.0, abs=0.1)
