@@ -809,8 +809,8 @@ def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight
     their area last (each rerouted round all the rest of its area), then
     trades (:func:`embroform.lacing.uncross.swap_double_crossings`;
     ``usable``: whether a point may be a stitch). A trade moves stretches,
-    after which a reroute may clear more; rounds stop when nothing trades,
-    at most ``UNTANGLE_ROUNDS``. ``fixed`` holds the passes' segments
+    after which a reroute may clear more; rounds stop when one changes no
+    path, at most ``UNTANGLE_ROUNDS``. ``fixed`` holds the passes' segments
     (:func:`pass_segments`), ``pass_area`` each pass's area. Returns
     ``(pieces, walled)`` as :func:`_untangle` does, over all the rounds.
     """
@@ -826,6 +826,7 @@ def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight
         return [np.array([a, *w, b]) for (a, b), w in zip(ends, pieces, strict=True)]
 
     for _ in range(UNTANGLE_ROUNDS):
+        before = paths_of(pieces)
         for order in orders:
             pieces, more = _untangle(ends, pieces, conn_area, fixed, order, tight, loose, cuts, patch, in_skirt, cancel, tried)
             walled |= more
@@ -839,9 +840,9 @@ def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight
             crossing = sorted(in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area))
             pieces, more = _round_all(ends, pieces, conn_area, fixed, fixed_area, crossing, through, cuts, patch, cancel)
             walled |= more
-        paths, traded = swap_double_crossings(paths_of(pieces), conn_area, fixed, fixed_area, usable, cancel)
+        paths, _ = swap_double_crossings(paths_of(pieces), conn_area, fixed, fixed_area, usable, cancel)
         pieces = [list(p[1:-1]) for p in paths]
-        if not traded:
+        if _same(before, paths):
             break
     return pieces, walled
 
@@ -1012,7 +1013,7 @@ def _in_area_reason(conns: tuple[int, int], paths, in_open: set[int]) -> str:
 
 def _same(a: list[np.ndarray], b: list[np.ndarray]) -> bool:
     """Whether two lists of bends are the same path."""
-    return len(a) == len(b) and all(np.allclose(p, q) for p, q in zip(a, b, strict=True))
+    return len(a) == len(b) and all(np.shape(p) == np.shape(q) and np.allclose(p, q) for p, q in zip(a, b, strict=True))
 
 
 def _segment_connection(n_passes: int, pieces: list[list[np.ndarray]]) -> list[int]:
@@ -1031,8 +1032,9 @@ def _path_crosses(path: list[np.ndarray], segs: list[tuple[np.ndarray, np.ndarra
     return any(segments_cross(p, q, a, b).any() for p, q in zip(path[:-1], path[1:], strict=True))
 
 
-UNTANGLE_ROUNDS = 3
-"""At most this many rounds of untangling each followed by trading the stretches between double crossings."""
+UNTANGLE_ROUNDS = 4
+"""At most this many rounds of untangling, each followed by trading the stretches between double crossings
+(on the five benchmark meshes a round changes nothing after the third)."""
 
 GRAZE_MM = 0.1
 """A leg passing this close to another connection's bend bends there too (the files' grid is 0.1 mm)."""
