@@ -814,7 +814,7 @@ def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight
     (:func:`pass_segments`), ``pass_area`` each pass's area. Returns
     ``(pieces, walled)`` as :func:`_untangle` does, over all the rounds.
     """
-    fixed_area = np.array([a for a in pass_area for _ in (0, 1)], dtype=np.int64)
+    fixed_area = [a for a in pass_area for _ in (0, 1)]
 
     def through(area: int) -> tuple[OpeningPaths, ...]:
         return (tight, loose) if area >= 0 else (tight, loose, necked)
@@ -830,7 +830,7 @@ def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight
         for order in orders:
             pieces, more = _untangle(ends, pieces, conn_area, fixed, order, tight, loose, cuts, patch, in_skirt, cancel, tried)
             walled |= more
-        pieces, more = _round_all(ends, pieces, conn_area, fixed, fixed_area, range(len(pieces)), through, cuts, patch, cancel)
+        pieces, more = _round_all(ends, pieces, conn_area, fixed, range(len(pieces)), through, cuts, patch, cancel)
         walled |= more
         crossing = in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area)
         if crossing:
@@ -838,7 +838,7 @@ def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight
             pieces, more = _untangle(ends, pieces, conn_area, fixed, last, tight, loose, cuts, patch, in_skirt, cancel, tried)
             walled |= more
             crossing = sorted(in_area_crossers(paths_of(pieces), conn_area, fixed, fixed_area))
-            pieces, more = _round_all(ends, pieces, conn_area, fixed, fixed_area, crossing, through, cuts, patch, cancel)
+            pieces, more = _round_all(ends, pieces, conn_area, fixed, crossing, through, cuts, patch, cancel)
             walled |= more
         paths, _ = swap_double_crossings(paths_of(pieces), conn_area, fixed, fixed_area, usable, cancel)
         pieces = [list(p[1:-1]) for p in paths]
@@ -861,15 +861,15 @@ def _rest_of_lacing(legs, n: int, i: int, fixed: np.ndarray) -> tuple[np.ndarray
     return np.vstack([fixed[:, 0], *(r[:-1] for r in rest)]), np.vstack([fixed[:, 1], *(r[1:] for r in rest)]), rest
 
 
-def _round_all(ends, pieces, conn_area, fixed, fixed_area, which, openings, cuts, patch, cancel: CancelToken):
+def _round_all(ends, pieces, conn_area, fixed, which, openings, cuts, patch, cancel: CancelToken):
     """The connections ``which`` that cross the rest of the lacing, each routed round all of it where that costs less.
 
     For each, the shortest path through each opening of ``openings(area)``
     (on its area's side of the area's cut), with every other connection and
-    every pass (``fixed``, of areas ``fixed_area``) as walls and their bends
-    as further places to bend. The cheapest replaces the connection's path
-    where :func:`_path_cost` is lower and it crosses no more of its own
-    area's lacing. Returns ``(pieces, walled)`` as :func:`_untangle` does.
+    every pass (``fixed``) as walls and their bends as further places to
+    bend, so it crosses none of them. The cheapest replaces the connection's
+    path where :func:`_path_cost` is lower. Returns ``(pieces, walled)`` as
+    :func:`_untangle` does.
     """
     pieces = list(pieces)
     walled: set[int] = set()
@@ -884,16 +884,13 @@ def _round_all(ends, pieces, conn_area, fixed, fixed_area, which, openings, cuts
         if not legs_cross_any(cur[:-1], cur[1:], oa, ob).any():
             continue
         area = conn_area[i]
-        seg_area = np.concatenate([fixed_area, *([conn_area[j]] * (len(legs(j)) - 1) for j in range(len(pieces)) if j != i)])
-        own = (seg_area == area) & (area >= 0)
-        in_own = _crossings(cur, oa[own], ob[own])
         now = _path_cost(cur, oa, ob, patch, area)
         bends = np.vstack(rest)
         for opening in openings(area):
             extra = [q for q in bends if opening.in_opening(q)]
             new = opening.path(cur[0], cur[-1], cancel, cuts.get(area), (oa, ob), extra, limit=now)
             cand = _cheaper(cur, new, oa, ob, patch, area, now)
-            if cand is not None and _crossings(cand, oa[own], ob[own]) <= in_own:
+            if cand is not None:
                 pieces[i] = new
                 walled.add(i)
                 now = _path_cost(cand, oa, ob, patch, area)

@@ -210,8 +210,7 @@ def test_a_transit_that_crosses_a_rung_goes_round_its_bend() -> None:
     ends = [(passes[0][2], passes[1][0]), (passes[2][2], passes[3][0])]
     rung = np.array([ends[0][0], [-6.0, 10.0], ends[0][1]])
     openings = (_paths([np.array(p) for p in passes]), _paths())
-    pieces, walled = _round_all(ends, [[rung[1]], []], [0, TRANSIT], pass_segments(passes), np.array([0, 0, 0, 0, 1, 1, 1, 1]) * -1,
-                                [1], lambda area: openings, {}, SHEET, NEVER)
+    pieces, walled = _round_all(ends, [[rung[1]], []], [0, TRANSIT], pass_segments(passes), [1], lambda area: openings, {}, SHEET, NEVER)
     assert walled == {1} and len(pieces[0]) == 1
     transit = np.array([ends[1][0], *pieces[1], ends[1][1]])
     assert not any(segments_cross(p, q, rung[:-1], rung[1:]).any() for p, q in zip(transit[:-1], transit[1:], strict=True))
@@ -282,8 +281,7 @@ def test_a_walled_in_transit_hops_over_a_neck_where_a_rung_would_not() -> None:
     start = [[], tight.path(*ends[1])]
     assert start[1] is not None
     for area, hops in ((TRANSIT, True), (1, False)):
-        fixed_area = np.array([0, 0, 0, 0, area, area, area, area])
-        pieces, walled = _round_all(ends, start, [0, area], fixed, fixed_area, [1],
+        pieces, walled = _round_all(ends, start, [0, area], fixed, [1],
                                     lambda a: (tight, necked) if a < 0 else (tight,), {}, NECKED, NEVER)
         path = LineString([ends[1][0], *pieces[1], ends[1][1]])
         assert (walled == {1}) is hops
