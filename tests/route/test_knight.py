@@ -33,5 +33,7 @@ def test_the_knight_packs_and_every_merge_set_is_laced_cleanly(tmp_path):
     crossings = m["lacing_crossing_list"]
     assert len(crossings) == m["lacing_crossings"]
     assert all(c["reason"] and {"x_mm", "y_mm"} <= set(c) for c in crossings)
+    # rerouted round all the lacing, the knight's zig-zags cross at most once per ten tunnels
+    assert m["lacing_crossings"] <= params.targets.crossings_per_tunnel_max * m["tunnels"]
     for name in ("layout.svg", "layout.png", "points.svg", "areas.svg", "route.svg", "route.png"):
         assert (tmp_path / name).stat().st_size > 0

@@ -205,3 +205,10 @@ def test_no_crossing_and_no_string_on_the_sheet_inside_an_area(run) -> None:
     _, _, m = run
     assert m["lacing_crossings_in_areas"] == 0
     assert m["lacing_over_sheet_by_area"] == {}
+
+
+@pytest.mark.timeout(600)
+def test_the_lacing_crosses_itself_at_most_a_tenth_as_often_as_it_has_tunnels(run) -> None:
+    _, _, m = run
+    limit = Params().targets.crossings_per_tunnel_max * m["tunnels"]
+    assert m["lacing_crossings"] <= limit
