@@ -184,6 +184,11 @@ class OpeningPaths:
         """Whether a point (2,) lies in the opening (a path may start, end or bend there)."""
         return not bool(shapely.contains_xy(self._test, q[0], q[1]))
 
+    def in_opening_all(self, points: np.ndarray) -> np.ndarray:
+        """(k,) bool: :meth:`in_opening` of each point (k, 2)."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        return ~shapely.contains_xy(self._test, points[:, 0], points[:, 1])
+
     def _adjacency(self, cut) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """Each node's visible neighbours and the legs' lengths, less the legs that cross ``cut``."""
         if cut is None:

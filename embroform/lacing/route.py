@@ -887,7 +887,7 @@ def _round_all(ends, pieces, conn_area, fixed, which, openings, cuts, patch, can
         now = _path_cost(cur, oa, ob, patch, area)
         bends = np.vstack(rest)
         for opening in openings(area):
-            extra = [q for q in bends if opening.in_opening(q)]
+            extra = bends[opening.in_opening_all(bends)]
             new = opening.path(cur[0], cur[-1], cancel, cuts.get(area), (oa, ob), extra, limit=now)
             cand = _cheaper(cur, new, oa, ob, patch, area, now)
             if cand is not None:
