@@ -63,6 +63,31 @@ class Segments:
         return out
 
 
+    def near(self, p: np.ndarray, q: np.ndarray, dist: float) -> np.ndarray:
+        """(m,) bool: which legs p[i]-q[i] (``p`` as in :meth:`crossed_by`) cross or come within ``dist`` of any of the segments."""
+        out = self.crossed_by(p, q)
+        if not len(q) or not len(self.a):
+            return out
+        p = np.broadcast_to(p, q.shape)
+        lo, hi = np.minimum(p, q) - dist, np.maximum(p, q) + dist
+        i, j = np.nonzero(
+            (lo[:, None, 0] <= self._x1) & (hi[:, None, 0] >= self._x0)
+            & (lo[:, None, 1] <= self._y1) & (hi[:, None, 1] >= self._y0)
+        )
+        if len(i):
+            a, b, c, d = p[i], q[i], self.a[j], self.b[j]
+            gap = np.minimum.reduce([_point_segment(a, c, d), _point_segment(b, c, d), _point_segment(c, a, b), _point_segment(d, a, b)])
+            out[i[gap < dist]] = True
+        return out
+
+
+def _point_segment(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from each point x[k] to segment a[k]-b[k]."""
+    d = b - a
+    t = np.clip(((x - a) * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-18), 0.0, 1.0)
+    return np.hypot(*(a + t[:, None] * d - x).T)
+
+
 def legs_cross_any(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(m,) bool: which segments p[i]-q[i] properly cross any of the segments a[j]-b[j]."""
     return Segments(a, b).crossed_by(p, q)

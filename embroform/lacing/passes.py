@@ -80,6 +80,11 @@ contour curves toward the string (a concave stretch)."""
 OPENING_MARGIN_MM = 0.5
 """Every entry and exit stitch sits at least this far outside the cut contour, in the opening."""
 
+PASS_CLEAR_MM = 0.3
+"""A pass laid with walls keeps its floats this far from theirs: an end stitch closer to another
+pass than the routes' wall round that pass (0.1 mm) has no path through the opening, and on the
+files' 0.1 mm grid the two would touch."""
+
 FACE_CLEARANCE_MM = 0.25
 """The string enters a tunnel through its end at least this far from the tunnel's outer edge."""
 
@@ -146,6 +151,7 @@ def pass_ends(
     own: int,
     clearance,
     walls: Segments | None = None,
+    wall_clear_mm: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Entry and exit stitch points of a pass, outside every skirt box and in the opening (None if none).
 
@@ -162,8 +168,8 @@ def pass_ends(
     nearer the sheet than the cut itself (:func:`end_room`). Where no pass
     has both ends that far out, the pass whose nearer end is farthest out is
     taken. With ``walls`` (the passes laid before), a float to the tunnel
-    may cross none of them either, and only a pass with both ends in the
-    opening is returned.
+    may cross none of them either, nor come within ``wall_clear_mm`` of
+    one, and only a pass with both ends in the opening is returned.
     """
     near = pass_neighbours(line, reach, skirt.lim, foot.c)
     foot, skirt = (Boxes(b.c[near], b.a[near], b.n[near], b.lim[near]) for b in (foot, skirt))
@@ -190,7 +196,7 @@ def pass_ends(
             order = np.concatenate([good, rest[np.argsort(-clear[rest], kind="stable")]])
             free = ~skirt.contains(q).any(axis=1) & ~(foot.hits(line, q) & others).any(axis=1)
             if walls is not None:
-                free &= ~walls.crossed_by(line, q)
+                free &= ~(walls.near(line, q, wall_clear_mm) if wall_clear_mm else walls.crossed_by(line, q))
             k = order[free[order]]
             if len(k):
                 pick, room = _off_the_sheet(line, q, clear, k, own_skirt, clearance)

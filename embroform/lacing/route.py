@@ -95,7 +95,7 @@ from ..results import freeze
 from ..tunnel import TunnelGeometry
 from .areas import LacingAreas
 from .opening import SIMPLIFY_MM, OpeningPaths
-from .passes import FACE_CLEARANCE_MM, OPENING_MARGIN_MM, Boxes, clearance_outside, pass_ends
+from .passes import FACE_CLEARANCE_MM, OPENING_MARGIN_MM, PASS_CLEAR_MM, Boxes, clearance_outside, pass_ends
 from .points import MergeSets, seam_closure
 from .uncross import in_area_crossers, swap_double_crossings
 
@@ -598,8 +598,11 @@ def _lay_passes(visits, t_xy, t_along, t_across, geo: TunnelGeometry, skirt: Box
     """Each visited tunnel's pass (entry stitch, point under the tunnel, exit stitch), in lacing order.
 
     Each pass is chosen by :func:`pass_ends` with the passes laid before it
-    as walls where it can be (both ends in the opening), else by the plain
-    rule. A tunnel with no pass at all gets the straight one along it.
+    as walls where it can be (both ends in the opening), crossing none of
+    them and, where that moves its ends no more than a tunnel's length,
+    ``PASS_CLEAR_MM`` clear of them (moved further, an end runs past its
+    neighbour into the rungs); else by the plain rule. A tunnel with no
+    pass at all gets the straight one along it.
     """
     passes = []
     laid: list[tuple[np.ndarray, np.ndarray]] = []  # the passes' floats so far
@@ -608,7 +611,12 @@ def _lay_passes(visits, t_xy, t_along, t_across, geo: TunnelGeometry, skirt: Box
         line = t_xy[p] + t_across[p] * geo.pass_offset_mm
         args = (line, sgn * t_along[p], t_across[p], geo.reach_mm, geo.half_length_mm,
                 geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, p, clearance)
-        ends = pass_ends(*args, walls=Segments(*np.array(laid).transpose(1, 0, 2))) if laid else None
+        ends = None
+        if laid:
+            walls = Segments(*np.array(laid).transpose(1, 0, 2))
+            ends, clear = pass_ends(*args, walls=walls), pass_ends(*args, walls=walls, wall_clear_mm=PASS_CLEAR_MM)
+            if clear is not None and (ends is None or np.hypot(*np.subtract(clear, ends).T).max() <= 2.0 * geo.half_length_mm):
+                ends = clear
         if ends is None:
             ends = pass_ends(*args)
         if ends is None:

@@ -254,21 +254,29 @@ def test_a_pass_end_whose_float_would_cross_the_sheet_goes_where_its_float_stays
 
 
 
-def test_a_pass_keeps_its_floats_off_the_passes_laid_before_or_gives_way():
-    """A float laid before lies across the way to a pass's plain exit: with it as a wall the exit moves, in the opening."""
+def _pass_on_a_straight_edge():
+    """A tunnel on the straight top edge of a sheet below y = 0, its string along +x: the point under it, pass_ends' arguments and the clearance."""
     import shapely
 
-    from embroform.geometry2d import Segments, segments_cross
-    from embroform.lacing.passes import OPENING_MARGIN_MM, Boxes, clearance_outside, pass_ends
+    from embroform.lacing.passes import Boxes, clearance_outside
 
     geo = TP.geometry
-    xy = np.array([[-30.0, -20.0], [30.0, -20.0], [30.0, 0.0], [-30.0, 0.0]])  # the sheet below y = 0
+    xy = np.array([[-30.0, -20.0], [30.0, -20.0], [30.0, 0.0], [-30.0, 0.0]])
     clearance = clearance_outside(xy, np.roll(xy, -1, axis=0), shapely.Polygon(xy))
     c, along, across = np.zeros((1, 2)), np.array([[1.0, 0.0]]), np.array([[0.0, 1.0]])
     foot = Boxes(c, along, across, geo.box()[None])
     skirt = Boxes(c, along, across, geo.skirt_box[None])
     line = c[0] + across[0] * geo.pass_offset_mm
     args = (line, along[0], across[0], geo.reach_mm, geo.half_length_mm, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, 0, clearance)
+    return line, args, clearance
+
+
+def test_a_pass_keeps_its_floats_off_the_passes_laid_before_or_gives_way():
+    """A float laid before lies across the way to a pass's plain exit: with it as a wall the exit moves, in the opening."""
+    from embroform.geometry2d import Segments, segments_cross
+    from embroform.lacing.passes import OPENING_MARGIN_MM, pass_ends
+
+    line, args, clearance = _pass_on_a_straight_edge()
     plain = pass_ends(*args)
     x = 0.5 * (line[0] + plain[1][0])  # a float laid before, across the way to the plain exit
     wall = np.array([[x, line[1] - 0.3], [x, line[1] + 0.3]])
@@ -279,6 +287,29 @@ def test_a_pass_keeps_its_floats_off_the_passes_laid_before_or_gives_way():
     assert clearance(np.array(ends)).min() >= OPENING_MARGIN_MM
     high = np.array([[x, -1.0], [x, 20.0]])  # nothing gets past this one: no pass, the caller lays the plain one
     assert pass_ends(*args, walls=Segments(high[:1], high[1:])) is None
+
+
+def test_a_pass_keeps_clear_of_a_pass_laid_before_that_its_float_would_graze():
+    """A float laid before ends 0.1 mm beside the way to the plain exit: asked to keep clear, the exit keeps 0.3 mm off it."""
+    import shapely
+
+    from embroform.geometry2d import Segments
+    from embroform.lacing.passes import OPENING_MARGIN_MM, PASS_CLEAR_MM, pass_ends
+
+    line, args, clearance = _pass_on_a_straight_edge()
+    plain = pass_ends(*args)
+    x = 0.5 * (line[0] + plain[1][0])
+    wall = np.array([[x, line[1] + 0.1], [x, line[1] + 3.0]])  # ends 0.1 mm beside the float to the plain exit
+    walls = Segments(wall[:1], wall[1:])
+    assert np.allclose(pass_ends(*args, walls=walls), plain)  # it crosses nothing
+    ends = pass_ends(*args, walls=walls, wall_clear_mm=PASS_CLEAR_MM)
+    assert ends is not None and not np.allclose(ends, plain)
+    floats = [shapely.LineString([line, q]) for q in ends]
+    assert min(f.distance(shapely.LineString(wall)) for f in floats) >= PASS_CLEAR_MM - 1e-9
+    assert clearance(np.array(ends)).min() >= OPENING_MARGIN_MM
+    # the test of nearness: crossing, within the distance, or farther
+    assert walls.near(np.array([x - 1.0, line[1] + 0.05]), np.array([[x + 1.0, line[1] + 0.05], [x + 1.0, line[1] - 1.0]]), 0.3).tolist() == [True, False]
+    assert walls.near(np.array([x - 1.0, line[1] + 1.0]), np.array([[x + 1.0, line[1] + 1.0]]), 0.3).tolist() == [True]
 
 
 def test_a_cut_shared_by_several_seatings_answers_as_a_fresh_one_does():
