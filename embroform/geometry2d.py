@@ -62,7 +62,6 @@ class Segments:
         out[i[segments_cross(p if p.ndim == 1 else p[i], q[i], self.a[j], self.b[j])]] = True
         return out
 
-
     def near(self, p: np.ndarray, q: np.ndarray, dist: float) -> np.ndarray:
         """(m,) bool: which legs p[i]-q[i] (``p`` as in :meth:`crossed_by`) cross or come within ``dist`` of any of the segments."""
         out = self.crossed_by(p, q)

@@ -61,7 +61,10 @@ Last, each area's connections that cross the area's lacing laid before them
 are routed round it (:func:`_untangle`): a shortest path through the opening
 with that lacing as walls, taken where it costs less; in three sweeps, step
 by step from the apex outward, by the distance of the two tunnels, and step
-by step inward.
+by step inward. Then every connection that still crosses the rest of the
+lacing is routed round all of it (:func:`_round_all`; a transit may hop over
+a neck of the sheet), and floats that cross twice trade the stretch between
+(:mod:`embroform.lacing.uncross`), in rounds until one changes nothing.
 
 Figures
 -------
