@@ -44,21 +44,23 @@ class Segments:
     def __len__(self) -> int:
         return len(self.a)
 
+    def _pairs(self, p: np.ndarray, q: np.ndarray, slack: float) -> tuple[np.ndarray, np.ndarray]:
+        """(i, j): the legs p[i]-q[i] and segments j whose bounding boxes come within ``slack`` of each other."""
+        lo, hi = np.minimum(p, q) - slack, np.maximum(p, q) + slack
+        (x0, y0), (x1, y1) = lo.min(axis=0), hi.max(axis=0)
+        near = np.flatnonzero((self._x1 >= x0) & (self._y1 >= y0) & (self._x0 <= x1) & (self._y0 <= y1))
+        i, j = np.nonzero(
+            (lo[:, None, 0] <= self._x1[near]) & (hi[:, None, 0] >= self._x0[near])
+            & (lo[:, None, 1] <= self._y1[near]) & (hi[:, None, 1] >= self._y0[near])
+        )
+        return i, near[j]
+
     def crossed_by(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(m,) bool: which legs p[i]-q[i] (q (m, 2), p (m, 2) or one (2,) start for all) properly cross any of the segments."""
         out = np.zeros(len(q), dtype=bool)
         if not len(q) or not len(self.a):
             return out
-        lo, hi = np.minimum(p, q) - BOX_SLACK_MM, np.maximum(p, q) + BOX_SLACK_MM
-        (x0, y0), (x1, y1) = lo.min(axis=0), hi.max(axis=0)
-        near = np.flatnonzero((self._x1 >= x0) & (self._y1 >= y0) & (self._x0 <= x1) & (self._y0 <= y1))
-        if not len(near):
-            return out
-        i, j = np.nonzero(
-            (lo[:, None, 0] <= self._x1[near]) & (hi[:, None, 0] >= self._x0[near])
-            & (lo[:, None, 1] <= self._y1[near]) & (hi[:, None, 1] >= self._y0[near])
-        )
-        j = near[j]
+        i, j = self._pairs(p, q, BOX_SLACK_MM)
         out[i[segments_cross(p if p.ndim == 1 else p[i], q[i], self.a[j], self.b[j])]] = True
         return out
 
@@ -68,15 +70,10 @@ class Segments:
         if not len(q) or not len(self.a):
             return out
         p = np.broadcast_to(p, q.shape)
-        lo, hi = np.minimum(p, q) - dist, np.maximum(p, q) + dist
-        i, j = np.nonzero(
-            (lo[:, None, 0] <= self._x1) & (hi[:, None, 0] >= self._x0)
-            & (lo[:, None, 1] <= self._y1) & (hi[:, None, 1] >= self._y0)
-        )
-        if len(i):
-            a, b, c, d = p[i], q[i], self.a[j], self.b[j]
-            gap = np.minimum.reduce([_point_segment(a, c, d), _point_segment(b, c, d), _point_segment(c, a, b), _point_segment(d, a, b)])
-            out[i[gap < dist]] = True
+        i, j = self._pairs(p, q, dist)
+        a, b, c, d = p[i], q[i], self.a[j], self.b[j]
+        gap = np.minimum.reduce([_point_segment(a, c, d), _point_segment(b, c, d), _point_segment(c, a, b), _point_segment(d, a, b)])
+        out[i[gap < dist]] = True
         return out
 
 
