@@ -25,7 +25,9 @@ __all__ = [
     "clearance_outside",
     "end_room",
     "pass_ends",
+    "pass_floats",
     "pass_neighbours",
+    "straight_pass",
 ]
 
 
@@ -210,6 +212,20 @@ def pass_ends(
             best, best_clear = (ends[0], ends[1]), worst
     return None if walls is not None else best
 
+
+
+def straight_pass(line: np.ndarray, d: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ends of the pass straight along ``d`` through ``line``, ``reach`` each way: where :func:`pass_ends` finds none."""
+    return line - d * reach, line + d * reach
+
+
+def pass_floats(entry: np.ndarray, line: np.ndarray, exit_: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The segments of a pass that a pass laid after it may not cross: its two floats and the chord between its ends.
+
+    The stitch plan lays a pass that bends less than its straightness
+    tolerance as one float from end to end (:mod:`embroform.stitches`).
+    """
+    return [(entry, line), (line, exit_), (entry, exit_)]
 
 FLOAT_CANDIDATES = 8
 """End stitches whose floats are checked at a time, in the order of preference, where the first one's crosses the sheet."""

@@ -98,7 +98,16 @@ from ..results import freeze
 from ..tunnel import TunnelGeometry
 from .areas import LacingAreas
 from .opening import SIMPLIFY_MM, OpeningPaths
-from .passes import FACE_CLEARANCE_MM, OPENING_MARGIN_MM, PASS_CLEAR_MM, Boxes, clearance_outside, pass_ends
+from .passes import (
+    FACE_CLEARANCE_MM,
+    OPENING_MARGIN_MM,
+    PASS_CLEAR_MM,
+    Boxes,
+    clearance_outside,
+    pass_ends,
+    pass_floats,
+    straight_pass,
+)
 from .points import MergeSets, seam_closure
 from .uncross import in_area_crossers, swap_double_crossings
 
@@ -623,10 +632,9 @@ def _lay_passes(visits, t_xy, t_along, t_across, geo: TunnelGeometry, skirt: Box
         if ends is None:
             ends = pass_ends(*args)
         if ends is None:
-            d = sgn * t_along[p]
-            ends = (line - d * geo.reach_mm, line + d * geo.reach_mm)
+            ends = straight_pass(line, sgn * t_along[p], geo.reach_mm)
         passes.append((ends[0], line, ends[1]))
-        laid += [(ends[0], line), (line, ends[1]), (ends[0], ends[1])]
+        laid += pass_floats(ends[0], line, ends[1])
     return passes
 
 

@@ -43,6 +43,13 @@ skirt box covers the opening) looks again within ``FAR_SHIFT`` times
 ``seat_shift_mm`` and its neighbours' slack for the nearest seat whose pass
 ends lie in it, or failing that further out than now; its tie-in must still
 hold (or keep its room) and no neighbour's pass ends may come nearer the sheet.
+Then every two tunnels closer in a straight line than they keep apart along
+the contour (round a concave corner) whose passes do not part
+(:func:`_passes_part`: laid one after the other, either first, the second
+has a pass that crosses none of the first's floats) move, the cheaper of the
+two, to the nearest seat within that reach where they part, under the same
+conditions and without parting any other neighbour's pass from the moved
+one's.
 
 The merge point itself (its contour edge, parameter and arc length) does not
 move; only where its tunnel is stitched does.
@@ -52,6 +59,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry2d import Segments
 from ..params import TunnelParams
 from .nearest import SegmentIndex
 from .passes import (
@@ -62,7 +70,9 @@ from .passes import (
     clearance_outside,
     end_room,
     pass_ends,
+    pass_floats,
     pass_neighbours,
+    straight_pass,
 )
 
 __all__ = ["Cut", "ends_on_sheet", "holds_tie_in", "pass_end_room", "seat_tunnels", "tunnel_room"]
@@ -474,16 +484,37 @@ def seat_tunnels(
         offset[i] = cand_shift[best]
     if not open_ends:
         return centre, tangent, room
-    for i in range(m):
-        if cut.ends_room(i, centre[i], tangent[i], centre, tangent, geo) >= OPENING_MARGIN_MM:
-            continue
+
+    def moves(i: int):
+        """Seats for tunnel ``i`` within ``FAR_SHIFT`` times ``seat_shift_mm`` and its neighbours' slack, and their cost."""
         lim_lo = min(FAR_SHIFT * tp.seat_shift_mm, max(0.0, gap(int(prev_of[i]), i) - keep_apart))
         lim_hi = min(FAR_SHIFT * tp.seat_shift_mm, max(0.0, gap(i, int(next_of[i])) - keep_apart))
         c, t, sh, tu = frames(parc[i], grid(lim_lo, lim_hi, 0.5), coarse_turns, ptan[i])
-        k = _open_the_ends(i, c, t, np.abs(sh) + 0.01 * np.degrees(np.abs(tu)), centre, tangent, room[i], cut, tp)
+        return c, t, sh, np.abs(sh) + 0.01 * np.degrees(np.abs(tu))
+
+    def take(i: int, c, t, sh, k: int) -> None:
+        centre[i], tangent[i], room[i] = c[k], t[k], cut.rooms(c[k : k + 1], t[k : k + 1], tp)[0]
+        offset[i] = sh[k]
+
+    for i in range(m):
+        if cut.ends_room(i, centre[i], tangent[i], centre, tangent, geo) >= OPENING_MARGIN_MM:
+            continue
+        c, t, sh, cost = moves(i)
+        k = _open_the_ends(i, c, t, cost, centre, tangent, room[i], cut, tp)
         if k is not None:
-            centre[i], tangent[i], room[i] = c[k], t[k], cut.rooms(c[k : k + 1], t[k : k + 1], tp)[0]
-            offset[i] = sh[k]
+            take(i, c, t, sh, k)
+    for i, j in _crowded(centre, keep_apart):
+        if _passes_part(i, j, centre, tangent, cut.clearance, geo):
+            continue
+        found = []  # the cheaper of the two tunnels' moves
+        for a, b in ((i, j), (j, i)):
+            c, t, sh, cost = moves(a)
+            k = _part_the_passes(a, b, c, t, cost, centre, tangent, room[a], cut, tp)
+            if k is not None:
+                found.append((cost[k], a, c, t, sh, k))
+        if found:
+            _, a, *seat = min(found, key=lambda f: f[0])
+            take(a, *seat)
     return centre, tangent, room
 
 
@@ -495,6 +526,15 @@ def _with_seat(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent
     return cc, tt, nn, cc[i] + nn[i] * geo.pass_offset_mm
 
 
+def _lay(i: int, cc: np.ndarray, tt: np.ndarray, nn: np.ndarray, clearance, geo, walls: Segments | None = None):
+    """Tunnel ``i``'s pass ends by :func:`embroform.lacing.passes.pass_ends` among the tunnels ``cc``, ``tt``, ``nn``, and its line."""
+    foot = Boxes(cc, tt, nn, np.tile(geo.box(), (len(cc), 1)))
+    skirt = Boxes(cc, tt, nn, np.tile(geo.skirt_box, (len(cc), 1)))
+    line = cc[i] + nn[i] * geo.pass_offset_mm
+    args = (line, tt[i], nn[i], geo.reach_mm, geo.half_length_mm, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, i, clearance)
+    return pass_ends(*args, walls=walls), line
+
+
 def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent: np.ndarray, clearance, geo) -> float:
     """How far outside the cut the nearer of tunnel ``i``'s pass ends lies with the tunnel at ``c`` along ``t``.
 
@@ -503,14 +543,40 @@ def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent
     counted no further out than its float (:func:`embroform.lacing.passes.end_room`);
     -inf where no pass has both ends outside every skirt box.
     """
-    cc, tt, nn, line = _with_seat(i, c, t, centre, tangent, geo)
-    foot = Boxes(cc, tt, nn, np.tile(geo.box(), (len(cc), 1)))
-    skirt = Boxes(cc, tt, nn, np.tile(geo.skirt_box, (len(cc), 1)))
-    ends = pass_ends(line, tt[i], nn[i], geo.reach_mm, geo.half_length_mm, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, i, clearance)
+    cc, tt, nn, _ = _with_seat(i, c, t, centre, tangent, geo)
+    ends, line = _lay(i, cc, tt, nn, clearance, geo)
     if ends is None:
         return -np.inf
     own = Boxes(cc[i : i + 1], tt[i : i + 1], nn[i : i + 1], geo.skirt_box[None])
     return float(end_room(line, np.array(ends), own, clearance).min())
+
+
+def _passes_part(i: int, j: int, centre: np.ndarray, tangent: np.ndarray, clearance, geo) -> bool:
+    """Whether tunnels ``i`` and ``j`` can have their passes laid one after the other, either one first.
+
+    The route lays the passes in lacing order, which the seating does not
+    know: the first takes its plain pass (:func:`embroform.lacing.passes.pass_ends`,
+    else the straight one), the second one that crosses none of the
+    first's floats (:func:`embroform.lacing.passes.pass_floats`). Two
+    tunnels turning toward each other round a concave corner can leave no
+    such pair: every end of the one lies beyond the other.
+    """
+    nn = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
+    for a, b in ((i, j), (j, i)):
+        ends, line = _lay(a, centre, tangent, nn, clearance, geo)
+        if ends is None:
+            ends = straight_pass(line, tangent[a], geo.reach_mm)
+        walls = Segments(*np.array(pass_floats(ends[0], line, ends[1])).transpose(1, 0, 2))
+        if _lay(b, centre, tangent, nn, clearance, geo, walls)[0] is None:
+            return False
+    return True
+
+
+def _crowded(centre: np.ndarray, keep_apart: float) -> list[tuple[int, int]]:
+    """The pairs of tunnels whose centres lie closer than ``keep_apart`` in a straight line (round a corner, across a slit)."""
+    from scipy.spatial import cKDTree
+
+    return sorted(tuple(map(int, p)) for p in cKDTree(centre).query_pairs(keep_apart - 1e-9))
 
 
 def _open_the_ends(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: TunnelParams) -> int | None:
@@ -518,13 +584,53 @@ def _open_the_ends(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: Tunne
 
     A tunnel beside a corner or a slit, crowded by a neighbour, can have
     no entry or exit stitch outside the cut: the tangent runs onto the next
-    patch, or the neighbour's skirt box covers the opening. A candidate
-    counts only if its tie-in holds (or has no less room than now), its
-    footprint meets no other, and no neighbour's ends come nearer the sheet
-    than they are (or than ``OPENING_MARGIN_MM`` outside it). The first, by
-    ``cost`` (move and turn), whose ends lie ``OPENING_MARGIN_MM`` outside
-    the cut wins; where none does, the one whose nearer end lies furthest
-    out, if that is further out than now.
+    patch, or the neighbour's skirt box covers the opening. Of the seats
+    :func:`_movable` allows, the first by ``cost`` (move and turn) whose
+    ends lie ``OPENING_MARGIN_MM`` outside the cut wins; where none does,
+    the one whose nearer end lies furthest out, if that is further out
+    than now.
+    """
+    geo = tp.geometry
+    order, keep = _movable(i, c, t, cost, centre, tangent, room_now, cut, tp)
+    best, best_room = None, cut.ends_room(i, centre[i], tangent[i], centre, tangent, geo)
+    for k in order:
+        here = cut.ends_room(i, c[k], t[k], centre, tangent, geo)
+        if here > best_room + 1e-6 and _moved_keeping(i, c[k], t[k], centre, tangent, keep, cut, geo) is not None:
+            best, best_room = k, here
+            if here >= OPENING_MARGIN_MM:
+                break
+    return best
+
+
+def _part_the_passes(i, j, c, t, cost, centre, tangent, room_now, cut: Cut, tp: TunnelParams) -> int | None:
+    """The first candidate seat ``(c[k], t[k])`` by ``cost`` at which tunnel ``i``'s pass and tunnel ``j``'s part, or None.
+
+    Parting is :func:`_passes_part`. The seat must be one :func:`_movable`
+    allows, with ``i``'s own ends no nearer the sheet than now (or than
+    ``OPENING_MARGIN_MM`` outside it), and every other neighbour's pass
+    that parts from ``i``'s now must still part from it.
+    """
+    geo = tp.geometry
+    order, keep = _movable(i, c, t, cost, centre, tangent, room_now, cut, tp)
+    floor = min(OPENING_MARGIN_MM, cut.ends_room(i, centre[i], tangent[i], centre, tangent, geo))
+    crowd = [b for b in np.flatnonzero(np.linalg.norm(centre - centre[i], axis=1) < geo.spacing_mm).tolist() if b not in (i, j)]
+    parted = [b for b in crowd if _passes_part(i, b, centre, tangent, cut.clearance, geo)]
+    for k in order:
+        if cut.ends_room(i, c[k], t[k], centre, tangent, geo) < floor - 1e-6:
+            continue
+        moved = _moved_keeping(i, c[k], t[k], centre, tangent, keep, cut, geo)
+        if moved is not None and all(_passes_part(i, b, *moved, cut.clearance, geo) for b in (j, *parted)):
+            return k
+    return None
+
+
+def _movable(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: TunnelParams) -> tuple[list[int], dict[int, float]]:
+    """The candidate seats tunnel ``i`` may move to, by ``cost``, and the room its neighbours' ends must keep.
+
+    A seat counts only if its tie-in holds (or has no less room than now)
+    and its footprint meets no other. Each neighbour's ends must stay as far
+    out as they are, or ``OPENING_MARGIN_MM`` outside the cut
+    (:func:`_moved_keeping`).
     """
     geo = tp.geometry
     r = cut.rooms(c, t, tp)
@@ -534,15 +640,13 @@ def _open_the_ends(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: Tunne
     if len(near):
         ok &= ~cut.meet(c, t, centre[near], tangent[near], tp)
     keep = {j: min(OPENING_MARGIN_MM, cut.ends_room(j, centre[j], tangent[j], centre, tangent, geo)) for j in near.tolist()}
-    best, best_room = None, cut.ends_room(i, centre[i], tangent[i], centre, tangent, geo)
-    for k in np.flatnonzero(ok)[np.argsort(cost[ok], kind="stable")].tolist():
-        here = cut.ends_room(i, c[k], t[k], centre, tangent, geo)
-        if here <= best_room + 1e-6:
-            continue
-        moved_c, moved_t = centre.copy(), tangent.copy()
-        moved_c[i], moved_t[i] = c[k], t[k]
-        if all(cut.ends_room(j, centre[j], tangent[j], moved_c, moved_t, geo) >= lim - 1e-6 for j, lim in keep.items()):
-            best, best_room = k, here
-            if here >= OPENING_MARGIN_MM:
-                break
-    return best
+    return np.flatnonzero(ok)[np.argsort(cost[ok], kind="stable")].tolist(), keep
+
+
+def _moved_keeping(i, c, t, centre, tangent, keep: dict[int, float], cut: Cut, geo):
+    """The centres and tangents with tunnel ``i`` moved to ``c`` along ``t``, or None if a neighbour's ends then lie nearer the sheet than ``keep`` allows."""
+    moved_c, moved_t = centre.copy(), tangent.copy()
+    moved_c[i], moved_t[i] = c, t
+    if all(cut.ends_room(j, centre[j], tangent[j], moved_c, moved_t, geo) >= lim - 1e-6 for j, lim in keep.items()):
+        return moved_c, moved_t
+    return None

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from embroform.lacing.passes import FACE_CLEARANCE_MM
-from embroform.lacing.seating import seat_tunnels, tunnel_room
+from embroform.lacing.seating import _passes_part, seat_tunnels, tunnel_room
 from embroform.params import Params
 
 TP = Params().tunnel
@@ -187,14 +187,19 @@ def _notch(half_angle_deg: float) -> np.ndarray:
     return np.array([[0.0, 0.0], [60.0, 0.0], [60.0, 10.0 + h], [30.0, 10.0], [0.0, 10.0 + h]])
 
 
-def _ends_room_of(xy: np.ndarray, c: np.ndarray, t: np.ndarray) -> list[float]:
-    """How far outside the cut the nearer pass end of each tunnel lies (the route's pass ends), mm."""
+def _clearance(xy: np.ndarray):
     import shapely
 
     from embroform.lacing.passes import clearance_outside
+
+    return clearance_outside(xy, np.roll(xy, -1, axis=0), shapely.Polygon(xy))
+
+
+def _ends_room_of(xy: np.ndarray, c: np.ndarray, t: np.ndarray) -> list[float]:
+    """How far outside the cut the nearer pass end of each tunnel lies (the route's pass ends), mm."""
     from embroform.lacing.seating import _ends_room
 
-    clearance = clearance_outside(xy, np.roll(xy, -1, axis=0), shapely.Polygon(xy))
+    clearance = _clearance(xy)
     return [_ends_room(i, c[i], t[i], c, t, clearance, TP.geometry) for i in range(len(c))]
 
 
@@ -218,10 +223,12 @@ def test_a_tunnel_crowded_beside_a_notch_moves_until_its_pass_ends_lie_in_the_op
     assert holds_tie_in(room, TP).all()
     assert np.allclose(room, tunnel_room(c, t, xy, TP))
     assert max(_on_contour(xy, q) for q in c) < 1e-9
-    # the crowded tunnel moved or turned (within the search's reach); its neighbour kept its seat
+    # the crowded tunnel moved or turned (within the search's reach); its neighbour moved only the
+    # little their passes needed to part (each laid first, the other has a pass that crosses it nowhere)
     assert not (np.allclose(c[0], c0[0]) and np.allclose(t[0], t0[0]))
     assert np.linalg.norm(c[0] - c0[0]) <= 2 * TP.seat_shift_mm
-    assert np.allclose(c[1], c0[1]) and np.allclose(t[1], t0[1])
+    assert np.linalg.norm(c[1] - c0[1]) <= 1.0
+    assert _passes_part(0, 1, c, t, _clearance(xy), TP.geometry)
 
 
 def test_a_pass_end_whose_float_would_cross_the_sheet_goes_where_its_float_stays_off_it():
@@ -367,3 +374,39 @@ def test_a_cut_keeps_a_seats_room_only_where_it_depends_on_the_seat_alone():
     assert np.array_equal(alone, _room(far, t, cut.index, cut.poly, TP)[0])
     assert alone[0] != got[1]
     assert np.array_equal(cut.rooms(near, t, TP), _room(near, t, cut.index, cut.poly, TP)[0])
+
+
+def test_two_tunnels_round_a_concave_corner_move_until_their_passes_part():
+    """Each 3.5 mm from the apex of a right-angled notch: 7 mm apart along the cut but 4.95 mm across.
+
+    Every end of the one tunnel's pass then lies beyond the other, so
+    whichever is laid first, the second has no pass that crosses none of
+    its floats; the seating moves one of them until both orders work.
+    """
+    from embroform.lacing.passes import OPENING_MARGIN_MM
+    from embroform.lacing.seating import holds_tie_in
+
+    xy = _notch(45.0)
+    arc = _arc(xy)
+    right = (xy[3] - xy[2]) / np.linalg.norm(xy[3] - xy[2])
+    left = (xy[4] - xy[3]) / np.linalg.norm(xy[4] - xy[3])
+    pts = np.array([xy[3] - 3.5 * right, xy[3] + 3.5 * left])
+    s = np.array([arc[3] - 3.5, arc[3] + 3.5])
+    tan = np.array([right, left])
+    c0, t0, _ = seat_tunnels(xy, s, pts, tan, TP, open_ends=False)
+    assert not _passes_part(0, 1, c0, t0, _clearance(xy), TP.geometry)
+    c, t, room = seat_tunnels(xy, s, pts, tan, TP)
+    assert _passes_part(0, 1, c, t, _clearance(xy), TP.geometry)
+    assert holds_tie_in(room, TP).all()
+    assert min(_ends_room_of(xy, c, t)) >= OPENING_MARGIN_MM
+    assert max(_on_contour(xy, q) for q in c) < 1e-9
+    assert np.linalg.norm(c - c0, axis=1).max() <= 2 * TP.seat_shift_mm
+
+
+@pytest.mark.parametrize(("apart", "part"), [(7.0, True), (6.0, False)])
+def test_two_tunnels_on_a_straight_edge_have_passes_that_part_at_the_merge_points_spacing(apart, part):
+    """7 mm apart (the spacing rule) each pass's end fits between the two; 6 mm apart it lies in the other's skirt box."""
+    xy = np.array([[0.0, 0.0], [60.0, 0.0], [60.0, 20.0], [0.0, 20.0]])
+    pts = np.array([[30.0, 20.0], [30.0 - apart, 20.0]])
+    tan = np.array([[-1.0, 0.0], [-1.0, 0.0]])
+    assert _passes_part(0, 1, pts, tan, _clearance(xy), TP.geometry) is part
