@@ -65,6 +65,9 @@ by step inward. Then every connection that still crosses the rest of the
 lacing is routed round all of it (:func:`_round_all`; a transit may hop over
 a neck of the sheet), and floats that cross twice trade the stretch between
 (:mod:`embroform.lacing.uncross`), in rounds until one changes nothing.
+Where a corner tunnel's rungs in and out still cross, the string runs the
+other way through it if its two rungs, rerouted so, cost less
+(:func:`_turn_twisted_corners`).
 
 Figures
 -------
@@ -108,7 +111,7 @@ from .passes import (
     pass_floats,
     straight_pass,
 )
-from .points import MergeSets, seam_closure
+from .points import KIND_CORNER, MergeSets, seam_closure
 from .uncross import in_area_crossers, swap_double_crossings
 
 VERTEX_PASS_END = 0
@@ -504,6 +507,12 @@ def route(
         ends, pieces, conn_area, fixed, [v[2] for v in visits], (nest, order_conn, nest[::-1]),
         tight, loose, necked, cuts, patch, lambda q: in_opening(q) and not in_skirt(q), in_skirt, cancel,
     )
+    turned = _turn_twisted_corners(ends, pieces, passes, visits, conn_area, fixed, ms, (tight, loose), cuts, patch, cancel)
+    for i in turned:
+        passes[i] = passes[i][::-1]
+        visits[i] = (visits[i][0], -visits[i][1], visits[i][2])
+        sign[visits[i][0]] = visits[i][1]
+        walled |= {i - 1, i}
     in_open |= walled
     detoured -= walled
     for i in walled:
@@ -864,6 +873,61 @@ def _untangle_and_trade(ends, pieces, conn_area, fixed, pass_area, orders, tight
         if _same(before, paths):
             break
     return pieces, walled
+
+
+def _turn_twisted_corners(ends, pieces, passes, visits, conn_area, fixed, ms: MergeSets, openings, cuts, patch, cancel: CancelToken) -> list[int]:
+    """The passes through corner tunnels to run the other way, the rungs in and out (``ends``, ``pieces``) already rerouted for it.
+
+    A corner tunnel ends two boundaries, so no seam chain gives its
+    direction (:func:`direction_violations` does not count it); where the
+    contour turns at it, the area's side order can send the string in at
+    the end nearer the next tunnel and out at the end nearer the last, and
+    the rungs in and out cross. Where they do, both are routed to the
+    swapped ends through each of ``openings`` round all the rest of the
+    lacing, the first found as a wall for the second, and the swap is made
+    where the two cost less so (:func:`_path_cost`). ``ends`` and
+    ``pieces`` are changed in place; the caller turns the passes.
+    """
+    turned: list[int] = []
+
+    def legs(i: int) -> np.ndarray:
+        return np.array([ends[i][0], *pieces[i], ends[i][1]])
+
+    for i in range(1, len(passes) - 1):
+        area = conn_area[i - 1]
+        if area < 0 or conn_area[i] != area or ms.set_kind[ms.point_set[visits[i][0]]] != KIND_CORNER:
+            continue
+        cancel.check()
+        came, goes = legs(i - 1), legs(i)
+        if not legs_cross_any(came[:-1], came[1:], goes[:-1], goes[1:]).any():
+            continue
+        oa, ob, rest = _rest_of_lacing(legs, len(pieces), i - 1, fixed)
+        now = _path_cost(came, oa, ob, patch, area) + _path_cost(goes, oa, ob, patch, area)
+        keep = np.ones(len(oa), dtype=bool)  # the rest without connection i: walls for the first new rung
+        start = len(fixed) + sum(len(r) - 1 for r in rest[: i - 1])
+        keep[start : start + len(goes) - 1] = False
+        bends = np.vstack([np.zeros((0, 2)), *(r for k, r in enumerate(rest) if k != i - 1)])
+        new_ends = ((ends[i - 1][0], passes[i][2]), (passes[i][0], ends[i][1]))
+        best = None
+        for opening in openings:
+            extra = bends[opening.in_opening_all(bends)]
+            first = opening.path(*new_ends[0], cancel, cuts.get(area), (oa[keep], ob[keep]), extra)
+            if first is None:
+                continue
+            p1 = np.array([new_ends[0][0], *first, new_ends[0][1]])
+            wa, wb = np.vstack([oa[keep], p1[:-1]]), np.vstack([ob[keep], p1[1:]])
+            second = opening.path(*new_ends[1], cancel, cuts.get(area), (wa, wb), extra)
+            if second is None:
+                continue
+            p2 = np.array([new_ends[1][0], *second, new_ends[1][1]])
+            cost = _path_cost(p1, np.vstack([oa[keep], p2[:-1]]), np.vstack([ob[keep], p2[1:]]), patch, area) + _path_cost(p2, wa, wb, patch, area)
+            if cost < now - 1e-9 and (best is None or cost < best[0]):
+                best = (cost, first, second)
+        if best is not None:
+            ends[i - 1], ends[i] = new_ends
+            pieces[i - 1], pieces[i] = best[1], best[2]
+            turned.append(i)
+    return turned
 
 
 def _cheaper(cur: np.ndarray, new, oa: np.ndarray, ob: np.ndarray, patch, area: int, now: float) -> np.ndarray | None:

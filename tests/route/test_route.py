@@ -173,3 +173,57 @@ def test_cancel() -> None:
     tok.cancel()
     with pytest.raises(Cancelled):
         route(la, ms, case.layout, Params(), cancel=tok)
+
+
+def _corner_ladder(corner_kind: int):
+    """A C-shaped sheet open to the right; tunnels A and C on the lower arm, B between them on the upper arm.
+
+    The lacing runs A, B, C leftward along the lower arm, but through B
+    rightward: the rung from A's exit to B's entry and the one from B's exit
+    to C's entry cross in the middle of the opening.
+    """
+    from types import SimpleNamespace
+
+    from embroform.lacing.opening import OpeningPaths
+    from embroform.lacing.route import pass_segments
+
+    patch = Polygon([(0, -20), (60, -20), (60, 0), (10, 0), (10, 30), (60, 30), (60, 50), (0, 50)])
+    passes = [
+        (np.array([33.5, 1.0]), np.array([30.0, 1.0]), np.array([26.5, 1.0])),
+        (np.array([22.5, 29.0]), np.array([26.0, 29.0]), np.array([29.5, 29.0])),
+        (np.array([25.5, 1.0]), np.array([22.0, 1.0]), np.array([18.5, 1.0])),
+    ]
+    visits = [(0, -1, 0), (1, 1, 0), (2, -1, 0)]
+    ends = [(passes[0][2], passes[1][0]), (passes[1][2], passes[2][0])]
+    ms = SimpleNamespace(set_kind=np.array([2, corner_kind, 2]), point_set=np.arange(3))
+    field = Polygon([(-60, -60), (120, -60), (120, 110), (-60, 110)])
+    opening = OpeningPaths(patch, 0.6, [], np.zeros((0, 4, 2)), lambda q: False, field, [np.array(p) for p in passes])
+    return ends, [[], []], passes, visits, pass_segments(passes), ms, (opening,), patch
+
+
+def test_a_corner_tunnel_whose_rungs_cross_is_run_the_other_way() -> None:
+    from embroform.geometry2d import polyline_crossings
+    from embroform.lacing.points import KIND_CORNER
+    from embroform.lacing.route import _turn_twisted_corners
+    from embroform.progress import NEVER
+
+    ends, pieces, passes, visits, fixed, ms, openings, patch = _corner_ladder(KIND_CORNER)
+    before = np.array([*passes[0], *passes[1], *passes[2]])
+    assert len(polyline_crossings(before)) == 1
+    assert _turn_twisted_corners(ends, pieces, passes, visits, [0, 0], fixed, ms, openings, {}, patch, NEVER) == [1]
+    # the rungs now run to the swapped ends of B's pass and the lacing crosses nowhere
+    assert np.allclose(ends[0][1], passes[1][2]) and np.allclose(ends[1][0], passes[1][0])
+    turned = passes[1][::-1]
+    after = np.array([*passes[0], *pieces[0], *turned, *pieces[1], *passes[2]])
+    assert polyline_crossings(after) == []
+
+
+def test_a_tunnel_on_a_seam_keeps_its_direction_though_its_rungs_cross() -> None:
+    """Only a corner tunnel may turn: on a seam every tunnel runs the seam chain's one way."""
+    from embroform.lacing.route import _turn_twisted_corners
+    from embroform.progress import NEVER
+
+    ends, pieces, passes, visits, fixed, ms, openings, patch = _corner_ladder(2)
+    kept = list(ends)
+    assert _turn_twisted_corners(ends, pieces, passes, visits, [0, 0], fixed, ms, openings, {}, patch, NEVER) == []
+    assert ends == kept and pieces == [[], []]
