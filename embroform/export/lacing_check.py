@@ -42,19 +42,26 @@ def _crossings_blame(m: Mapping[str, Any], in_areas: bool = False) -> str:
 
 
 def _seams_blame(m: Mapping[str, Any]) -> str:
-    seams = m.get("layout_seams_without_v", [])
-    if not seams:
-        far = m.get("layout_farthest_seams", [])[:_SHOWN]
+    """The layout's part in a long string: how far apart the open seams' copies lie, the farthest, those with no V."""
+    parts = []
+    if m.get("layout_seam_gap_mean_mm"):
+        parts.append(f"the open seams' two copies lie {m['layout_seam_gap_mean_mm']:.0f} mm apart on average "
+                     "(layout_seam_gap_mean_mm), and every rung crosses that gap")
+    far = m.get("layout_farthest_seams", [])[:_SHOWN]
+    if far:
         pairs = ", ".join(f"{a}-{b} ({s['gap_mean_mm']:.0f} mm apart)" for s in far for a, b in [s["patches"]])
-        if pairs:
-            return f"the open seams farthest apart join patches {pairs}"
-        return (f"every seam is glued or opens as a V beside a touching edge, but matched points of the V's two sides "
-                f"lie {m.get('layout_lacing_cost', 0.0):.0f} mm apart on average (layout_lacing_cost): "
-                "the V's are wide (route.png)")
-    pairs = _first([f"{a}-{b}" for s in seams for a, b in [s["patches"]]])
-    share = m.get("layout_lacing_share_without_v", 0.0)
-    return (f"{len(seams)} open seams no spanning tree can open as a V (patches {pairs}) carry "
-            f"{share:.0%} of the layout's lacing cost: the segmentation has no corner where they are")
+        parts.append(f"the open seams farthest apart join patches {pairs}")
+    seams = m.get("layout_seams_without_v", [])
+    if seams:
+        pairs = _first([f"{a}-{b}" for s in seams for a, b in [s["patches"]]])
+        share = m.get("layout_lacing_share_without_v", 0.0)
+        parts.append(f"{len(seams)} open seams no spanning tree can open as a V (patches {pairs}) carry "
+                     f"{share:.0%} of the layout's lacing cost: the segmentation has no corner where they are")
+    if parts:
+        return "; ".join(parts)
+    return (f"every seam is glued or opens as a V beside a touching edge, but matched points of the V's two sides "
+            f"lie {m.get('layout_lacing_cost', 0.0):.0f} mm apart on average (layout_lacing_cost): "
+            "the V's are wide (route.png)")
 
 
 def _sheet_blame(m: Mapping[str, Any]) -> str:

@@ -56,6 +56,14 @@ def test_a_long_string_per_tunnel_blames_the_seams_without_a_v() -> None:
     far = [{"boundary": 3, "patches": [2, 7], "gap_mean_mm": 180.4}]
     m = {**GOOD, "string_per_tunnel_mm": 60.0, "layout_farthest_seams": far}
     assert by_figure(m)["string_per_tunnel_mm"]["blame"] == "the open seams farthest apart join patches 2-7 (180 mm apart)"
+    # all three, the mean gap first: a rung is never shorter than the gap it crosses
+    m = {**m, "layout_seam_gap_mean_mm": 104.02, "layout_seams_without_v": seams[:1], "layout_lacing_share_without_v": 0.13}
+    assert by_figure(m)["string_per_tunnel_mm"]["blame"] == (
+        "the open seams' two copies lie 104 mm apart on average (layout_seam_gap_mean_mm), and every rung crosses that gap; "
+        "the open seams farthest apart join patches 2-7 (180 mm apart); "
+        "1 open seams no spanning tree can open as a V (patches 0-1) carry 13% of the layout's lacing cost: "
+        "the segmentation has no corner where they are"
+    )
     # every seam glued or a V (one patch cut open, say): the V's themselves are wide
     m = {**GOOD, "string_per_tunnel_mm": 221.0, "layout_lacing_cost": 244.1}
     assert "V's two sides lie 244 mm apart on average" in by_figure(m)["string_per_tunnel_mm"]["blame"]
