@@ -47,9 +47,9 @@ Then every two tunnels closer in a straight line than they keep apart along
 the contour (round a concave corner) whose passes do not part
 (:func:`_passes_part`: laid one after the other, either first, the second
 has a pass that crosses none of the first's floats) move, the cheaper of the
-two, to the nearest seat within that reach where they part, under the same
-conditions and without parting any other neighbour's pass from the moved
-one's.
+two, to the nearest seat within that reach, further from the other, where
+they part, under the same conditions and without parting any other
+neighbour's pass from the moved one's.
 
 The merge point itself (its contour edge, parameter and arc length) does not
 move; only where its tunnel is stitched does.
@@ -194,6 +194,18 @@ class Cut:
         key = (cc[near].tobytes(), tt[near].tobytes(), int(np.searchsorted(near, i)))
         if key not in known:
             known[key] = _ends_room(i, c, t, centre, tangent, self.clearance, geo)
+        return known[key]
+
+
+    def parts(self, i: int, j: int, centre: np.ndarray, tangent: np.ndarray, geo) -> bool:
+        """:func:`_passes_part` of tunnels ``i`` and ``j``, kept for the same tunnels about them (:func:`pass_neighbours`)."""
+        known = self._table(geo, "parts")
+        nn = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
+        lines = centre[[i, j]] + nn[[i, j]] * geo.pass_offset_mm
+        near = np.union1d(*(pass_neighbours(q, geo.reach_mm, geo.skirt_box, centre) for q in lines))
+        key = (centre[near].tobytes(), tangent[near].tobytes(), int(np.searchsorted(near, i)), int(np.searchsorted(near, j)))
+        if key not in known:
+            known[key] = _passes_part(i, j, centre, tangent, self.clearance, geo)
         return known[key]
 
 
@@ -504,7 +516,7 @@ def seat_tunnels(
         if k is not None:
             take(i, c, t, sh, k)
     for i, j in _crowded(centre, keep_apart):
-        if _passes_part(i, j, centre, tangent, cut.clearance, geo):
+        if cut.parts(i, j, centre, tangent, geo):
             continue
         found = []  # the cheaper of the two tunnels' moves
         for a, b in ((i, j), (j, i)):
@@ -595,7 +607,7 @@ def _open_the_ends(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: Tunne
     best, best_room = None, cut.ends_room(i, centre[i], tangent[i], centre, tangent, geo)
     for k in order:
         here = cut.ends_room(i, c[k], t[k], centre, tangent, geo)
-        if here > best_room + 1e-6 and _moved_keeping(i, c[k], t[k], centre, tangent, keep, cut, geo) is not None:
+        if here > best_room + 1e-6 and _keeps_neighbours(i, c[k], t[k], centre, tangent, keep, cut, geo):
             best, best_room = k, here
             if here >= OPENING_MARGIN_MM:
                 break
@@ -605,21 +617,25 @@ def _open_the_ends(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: Tunne
 def _part_the_passes(i, j, c, t, cost, centre, tangent, room_now, cut: Cut, tp: TunnelParams) -> int | None:
     """The first candidate seat ``(c[k], t[k])`` by ``cost`` at which tunnel ``i``'s pass and tunnel ``j``'s part, or None.
 
-    Parting is :func:`_passes_part`. The seat must be one :func:`_movable`
-    allows, with ``i``'s own ends no nearer the sheet than now (or than
-    ``OPENING_MARGIN_MM`` outside it), and every other neighbour's pass
-    that parts from ``i``'s now must still part from it.
+    Parting is :func:`_passes_part`. The seat must lie further from ``j``
+    than ``i`` does now and be one :func:`_movable` allows, with ``i``'s
+    own ends no nearer the sheet than now (or than ``OPENING_MARGIN_MM``
+    outside it), and every other neighbour's pass that parts from ``i``'s
+    now must still part from it.
     """
     geo = tp.geometry
     order, keep = _movable(i, c, t, cost, centre, tangent, room_now, cut, tp)
+    apart = np.linalg.norm(c - centre[j], axis=1) > np.linalg.norm(centre[i] - centre[j]) + 1e-9
+    order = [k for k in order if apart[k]]
     floor = min(OPENING_MARGIN_MM, cut.ends_room(i, centre[i], tangent[i], centre, tangent, geo))
     crowd = [b for b in np.flatnonzero(np.linalg.norm(centre - centre[i], axis=1) < geo.spacing_mm).tolist() if b not in (i, j)]
-    parted = [b for b in crowd if _passes_part(i, b, centre, tangent, cut.clearance, geo)]
+    parted = [b for b in crowd if cut.parts(i, b, centre, tangent, geo)]
     for k in order:
-        if cut.ends_room(i, c[k], t[k], centre, tangent, geo) < floor - 1e-6:
+        moved_c, moved_t = centre.copy(), tangent.copy()
+        moved_c[i], moved_t[i] = c[k], t[k]
+        if not all(cut.parts(i, b, moved_c, moved_t, geo) for b in (j, *parted)):
             continue
-        moved = _moved_keeping(i, c[k], t[k], centre, tangent, keep, cut, geo)
-        if moved is not None and all(_passes_part(i, b, *moved, cut.clearance, geo) for b in (j, *parted)):
+        if cut.ends_room(i, c[k], t[k], centre, tangent, geo) >= floor - 1e-6 and _keeps_neighbours(i, c[k], t[k], centre, tangent, keep, cut, geo):
             return k
     return None
 
@@ -630,7 +646,7 @@ def _movable(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: TunnelParam
     A seat counts only if its tie-in holds (or has no less room than now)
     and its footprint meets no other. Each neighbour's ends must stay as far
     out as they are, or ``OPENING_MARGIN_MM`` outside the cut
-    (:func:`_moved_keeping`).
+    (:func:`_keeps_neighbours`).
     """
     geo = tp.geometry
     r = cut.rooms(c, t, tp)
@@ -643,10 +659,8 @@ def _movable(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: TunnelParam
     return np.flatnonzero(ok)[np.argsort(cost[ok], kind="stable")].tolist(), keep
 
 
-def _moved_keeping(i, c, t, centre, tangent, keep: dict[int, float], cut: Cut, geo):
-    """The centres and tangents with tunnel ``i`` moved to ``c`` along ``t``, or None if a neighbour's ends then lie nearer the sheet than ``keep`` allows."""
+def _keeps_neighbours(i, c, t, centre, tangent, keep: dict[int, float], cut: Cut, geo) -> bool:
+    """Whether, with tunnel ``i`` moved to ``c`` along ``t``, every neighbour's ends lie as far out as ``keep`` asks."""
     moved_c, moved_t = centre.copy(), tangent.copy()
     moved_c[i], moved_t[i] = c, t
-    if all(cut.ends_room(j, centre[j], tangent[j], moved_c, moved_t, geo) >= lim - 1e-6 for j, lim in keep.items()):
-        return moved_c, moved_t
-    return None
+    return all(cut.ends_room(j, centre[j], tangent[j], moved_c, moved_t, geo) >= lim - 1e-6 for j, lim in keep.items())
