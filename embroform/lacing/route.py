@@ -882,11 +882,10 @@ def _turn_twisted_corners(ends, pieces, passes, visits, conn_area, fixed, ms: Me
     direction (:func:`direction_violations` does not count it); where the
     contour turns at it, the area's side order can send the string in at
     the end nearer the next tunnel and out at the end nearer the last, and
-    the rungs in and out cross. Where they do, both are routed to the
-    swapped ends through each of ``openings`` round all the rest of the
-    lacing, the first found as a wall for the second, and the swap is made
-    where the two cost less so (:func:`_path_cost`). ``ends`` and
-    ``pieces`` are changed in place; the caller turns the passes.
+    the rungs in and out cross. Where they do, both are rerouted to the
+    swapped ends (:func:`_turned_rungs`) and the swap is made where the two
+    cost less so. ``ends`` and ``pieces`` are changed in place; the caller
+    turns the passes.
     """
     turned: list[int] = []
 
@@ -902,32 +901,47 @@ def _turn_twisted_corners(ends, pieces, passes, visits, conn_area, fixed, ms: Me
         if not legs_cross_any(came[:-1], came[1:], goes[:-1], goes[1:]).any():
             continue
         oa, ob, rest = _rest_of_lacing(legs, len(pieces), i - 1, fixed)
-        now = _path_cost(came, oa, ob, patch, area) + _path_cost(goes, oa, ob, patch, area)
-        keep = np.ones(len(oa), dtype=bool)  # the rest without connection i: walls for the first new rung
+        keep = np.ones(len(oa), dtype=bool)  # the rest of the lacing without connection i either
         start = len(fixed) + sum(len(r) - 1 for r in rest[: i - 1])
         keep[start : start + len(goes) - 1] = False
         bends = np.vstack([np.zeros((0, 2)), *(r for k, r in enumerate(rest) if k != i - 1)])
         new_ends = ((ends[i - 1][0], passes[i][2]), (passes[i][0], ends[i][1]))
-        best = None
-        for opening in openings:
-            extra = bends[opening.in_opening_all(bends)]
-            first = opening.path(*new_ends[0], cancel, cuts.get(area), (oa[keep], ob[keep]), extra)
-            if first is None:
-                continue
-            p1 = np.array([new_ends[0][0], *first, new_ends[0][1]])
-            wa, wb = np.vstack([oa[keep], p1[:-1]]), np.vstack([ob[keep], p1[1:]])
-            second = opening.path(*new_ends[1], cancel, cuts.get(area), (wa, wb), extra)
-            if second is None:
-                continue
-            p2 = np.array([new_ends[1][0], *second, new_ends[1][1]])
-            cost = _path_cost(p1, np.vstack([oa[keep], p2[:-1]]), np.vstack([ob[keep], p2[1:]]), patch, area) + _path_cost(p2, wa, wb, patch, area)
-            if cost < now - 1e-9 and (best is None or cost < best[0]):
-                best = (cost, first, second)
-        if best is not None:
+        new = _turned_rungs(came, goes, (oa[keep], ob[keep]), bends, new_ends, openings, cuts.get(area), patch, area, cancel)
+        if new is not None:
             ends[i - 1], ends[i] = new_ends
-            pieces[i - 1], pieces[i] = best[1], best[2]
+            pieces[i - 1], pieces[i] = new
             turned.append(i)
     return turned
+
+
+def _turned_rungs(came, goes, rest, bends, new_ends, openings, cut, patch, area: int, cancel: CancelToken):
+    """The bends of the two rungs between ``new_ends``, if they cost less than ``came`` and ``goes`` (:func:`_path_cost`), else None.
+
+    Each is routed through each of ``openings`` round all the rest of the
+    lacing (``rest``: its segments' starts and ends; ``bends``: further
+    places to bend), the first found a wall for the second; the cheaper
+    pair of paths is taken.
+    """
+    def walls(*paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.vstack([rest[0], *(q[:-1] for q in paths)]), np.vstack([rest[1], *(q[1:] for q in paths)])
+
+    def pair_cost(a: np.ndarray, b: np.ndarray) -> float:
+        return _path_cost(a, *walls(b), patch, area) + _path_cost(b, *walls(a), patch, area)
+
+    best, best_cost = None, pair_cost(came, goes) - 1e-9
+    for opening in openings:
+        extra = bends[opening.in_opening_all(bends)]
+        first = opening.path(*new_ends[0], cancel, cut, walls(), extra)
+        if first is None:
+            continue
+        p1 = np.array([new_ends[0][0], *first, new_ends[0][1]])
+        second = opening.path(*new_ends[1], cancel, cut, walls(p1), extra)
+        if second is None:
+            continue
+        cost = pair_cost(p1, np.array([new_ends[1][0], *second, new_ends[1][1]]))
+        if cost < best_cost:
+            best, best_cost = (first, second), cost
+    return best
 
 
 def _cheaper(cur: np.ndarray, new, oa: np.ndarray, ob: np.ndarray, patch, area: int, now: float) -> np.ndarray | None:
