@@ -66,14 +66,14 @@ class Segments:
 
     def near(self, p: np.ndarray, q: np.ndarray, dist: float) -> np.ndarray:
         """(m,) bool: which legs p[i]-q[i] (``p`` as in :meth:`crossed_by`) cross or come within ``dist`` of any of the segments."""
-        out = self.crossed_by(p, q)
+        out = np.zeros(len(q), dtype=bool)
         if not len(q) or not len(self.a):
             return out
         p = np.broadcast_to(p, q.shape)
-        i, j = self._pairs(p, q, dist)
+        i, j = self._pairs(p, q, max(dist, BOX_SLACK_MM))
         a, b, c, d = p[i], q[i], self.a[j], self.b[j]
         gap = np.minimum.reduce([_point_segment(a, c, d), _point_segment(b, c, d), _point_segment(c, a, b), _point_segment(d, a, b)])
-        out[i[gap < dist]] = True
+        out[i[segments_cross(a, b, c, d) | (gap < dist)]] = True
         return out
 
 

@@ -213,7 +213,6 @@ def pass_ends(
     return None if walls is not None else best
 
 
-
 def straight_pass(line: np.ndarray, d: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     """The ends of the pass straight along ``d`` through ``line``, ``reach`` each way: where :func:`pass_ends` finds none."""
     return line - d * reach, line + d * reach
@@ -226,6 +225,7 @@ def pass_floats(entry: np.ndarray, line: np.ndarray, exit_: np.ndarray) -> list[
     tolerance as one float from end to end (:mod:`embroform.stitches`).
     """
     return [(entry, line), (line, exit_), (entry, exit_)]
+
 
 FLOAT_CANDIDATES = 8
 """End stitches whose floats are checked at a time, in the order of preference, where the first one's crosses the sheet."""

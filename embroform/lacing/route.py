@@ -900,13 +900,10 @@ def _turn_twisted_corners(ends, pieces, passes, visits, conn_area, fixed, ms: Me
         came, goes = legs(i - 1), legs(i)
         if not legs_cross_any(came[:-1], came[1:], goes[:-1], goes[1:]).any():
             continue
-        oa, ob, rest = _rest_of_lacing(legs, len(pieces), i - 1, fixed)
-        keep = np.ones(len(oa), dtype=bool)  # the rest of the lacing without connection i either
-        start = len(fixed) + sum(len(r) - 1 for r in rest[: i - 1])
-        keep[start : start + len(goes) - 1] = False
-        bends = np.vstack([np.zeros((0, 2)), *(r for k, r in enumerate(rest) if k != i - 1)])
+        oa, ob, rest = _rest_of_lacing(legs, len(pieces), (i - 1, i), fixed)
+        bends = np.vstack([np.zeros((0, 2)), *rest])
         new_ends = ((ends[i - 1][0], passes[i][2]), (passes[i][0], ends[i][1]))
-        new = _turned_rungs(came, goes, (oa[keep], ob[keep]), bends, new_ends, openings, cuts.get(area), patch, area, cancel)
+        new = _turned_rungs(came, goes, (oa, ob), bends, new_ends, openings, cuts.get(area), patch, area, cancel)
         if new is not None:
             ends[i - 1], ends[i] = new_ends
             pieces[i - 1], pieces[i] = new
@@ -952,9 +949,9 @@ def _cheaper(cur: np.ndarray, new, oa: np.ndarray, ob: np.ndarray, patch, area: 
     return cand if _path_cost(cand, oa, ob, patch, area) < now - 1e-9 else None
 
 
-def _rest_of_lacing(legs, n: int, i: int, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-    """The lacing but connection ``i`` (of ``n``; ``legs(j)`` gives each one's path): its segments' starts and ends, the passes' (``fixed``) first, and the other paths."""
-    rest = [legs(j) for j in range(n) if j != i]
+def _rest_of_lacing(legs, n: int, skip: tuple[int, ...], fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The lacing but the connections ``skip`` (of ``n``; ``legs(j)`` gives each one's path): its segments' starts and ends, the passes' (``fixed``) first, and the other paths."""
+    rest = [legs(j) for j in range(n) if j not in skip]
     return np.vstack([fixed[:, 0], *(r[:-1] for r in rest)]), np.vstack([fixed[:, 1], *(r[1:] for r in rest)]), rest
 
 
@@ -977,7 +974,7 @@ def _round_all(ends, pieces, conn_area, fixed, which, openings, cuts, patch, can
     for i in which:
         cancel.check()
         cur = legs(i)
-        oa, ob, rest = _rest_of_lacing(legs, len(pieces), i, fixed)
+        oa, ob, rest = _rest_of_lacing(legs, len(pieces), (i,), fixed)
         if not legs_cross_any(cur[:-1], cur[1:], oa, ob).any():
             continue
         area = conn_area[i]
@@ -1041,7 +1038,7 @@ def _untangle(
             cur = legs(i)
             walls = (np.array([*fixed[:, 0], *wall_a]), np.array([*fixed[:, 1], *wall_b]))
             if legs_cross_any(cur[:-1], cur[1:], *walls).any():
-                oa, ob, _ = _rest_of_lacing(legs, len(pieces), i, fixed)
+                oa, ob, _ = _rest_of_lacing(legs, len(pieces), (i,), fixed)
                 now = _path_cost(cur, oa, ob, patch, area)
                 for opening, more, ok in ((tight, None, usable[0]), (loose, fixed, usable[1])):
                     ok += [opening.in_opening(q) and not in_skirt(q) for q in bends[len(ok) :]]

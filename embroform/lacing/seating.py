@@ -196,7 +196,6 @@ class Cut:
             known[key] = _ends_room(i, c, t, centre, tangent, self.clearance, geo)
         return known[key]
 
-
     def parts(self, i: int, j: int, centre: np.ndarray, tangent: np.ndarray, geo) -> bool:
         """:func:`_passes_part` of tunnels ``i`` and ``j``, kept for the same tunnels about them (:func:`pass_neighbours`)."""
         known = self._table(geo, "parts")
@@ -631,8 +630,7 @@ def _part_the_passes(i, j, c, t, cost, centre, tangent, room_now, cut: Cut, tp: 
     crowd = [b for b in np.flatnonzero(np.linalg.norm(centre - centre[i], axis=1) < geo.spacing_mm).tolist() if b not in (i, j)]
     parted = [b for b in crowd if cut.parts(i, b, centre, tangent, geo)]
     for k in order:
-        moved_c, moved_t = centre.copy(), tangent.copy()
-        moved_c[i], moved_t[i] = c[k], t[k]
+        moved_c, moved_t, _, _ = _with_seat(i, c[k], t[k], centre, tangent, geo)
         if not all(cut.parts(i, b, moved_c, moved_t, geo) for b in (j, *parted)):
             continue
         if cut.ends_room(i, c[k], t[k], centre, tangent, geo) >= floor - 1e-6 and _keeps_neighbours(i, c[k], t[k], centre, tangent, keep, cut, geo):
@@ -661,6 +659,5 @@ def _movable(i, c, t, cost, centre, tangent, room_now, cut: Cut, tp: TunnelParam
 
 def _keeps_neighbours(i, c, t, centre, tangent, keep: dict[int, float], cut: Cut, geo) -> bool:
     """Whether, with tunnel ``i`` moved to ``c`` along ``t``, every neighbour's ends lie as far out as ``keep`` asks."""
-    moved_c, moved_t = centre.copy(), tangent.copy()
-    moved_c[i], moved_t[i] = c, t
+    moved_c, moved_t, _, _ = _with_seat(i, c, t, centre, tangent, geo)
     return all(cut.ends_room(j, centre[j], tangent[j], moved_c, moved_t, geo) >= lim - 1e-6 for j, lim in keep.items())
