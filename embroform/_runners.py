@@ -338,6 +338,7 @@ def _run_route(ctx: RunContext) -> list[Path]:
             "seams_laced_fraction": round(rt.seams_laced_fraction, 6),
             "max_laced_gap_mm": round(rt.max_laced_gap_mm, 3),
             "merge_sets_unlaced": rt.merge_sets_unlaced,
+            "string_per_tunnel_straight_mm": round(rt.straight_length_mm / max(rt.n_tunnels, 1), 3),
         }
     )
     ctx.metrics.update(string_metrics(strings, layout))

@@ -41,9 +41,15 @@ def _crossings_blame(m: Mapping[str, Any], in_areas: bool = False) -> str:
     return f"causes: {text} (every crossing's place and cause in lacing_crossing_list)" if text else ""
 
 
-def _seams_blame(m: Mapping[str, Any]) -> str:
-    """The layout's part in a long string: how far apart the open seams' copies lie, the farthest, those with no V."""
+def _seams_blame(m: Mapping[str, Any], limit: float) -> str:
+    """The layout's part in a long string: the straight string, the open seams' gaps, the farthest, those with no V."""
     parts = []
+    straight = m.get("string_per_tunnel_straight_mm")
+    if straight is not None:
+        verdict = ("no route reaches the limit on this layout" if straight > limit
+                   else "the route's ways round skirts and crossings add the rest")
+        parts.append(f"straight from tunnel to tunnel the string would be {straight:.0f} mm a tunnel "
+                     f"(string_per_tunnel_straight_mm): {verdict}")
     if m.get("layout_seam_gap_mean_mm"):
         parts.append(f"the open seams' two copies lie {m['layout_seam_gap_mean_mm']:.0f} mm apart on average "
                      "(layout_seam_gap_mean_mm), and every rung crosses that gap")
@@ -93,7 +99,8 @@ def check_lacing(m: Mapping[str, Any], targets: LacingTargets) -> list[dict[str,
         ("lacing_crossings", m["lacing_crossings"], round(targets.crossings_per_tunnel_max * tunnels, 1), _crossings_blame),
         ("lacing_crossings_in_areas", m["lacing_crossings_in_areas"], targets.crossings_in_areas_max,
          lambda m: _crossings_blame(m, in_areas=True)),
-        ("string_per_tunnel_mm", m["string_per_tunnel_mm"], targets.string_per_tunnel_max_mm, _seams_blame),
+        ("string_per_tunnel_mm", m["string_per_tunnel_mm"], targets.string_per_tunnel_max_mm,
+         lambda m: _seams_blame(m, targets.string_per_tunnel_max_mm)),
         ("lacing_penetrations_in_sheet", m["lacing_penetrations_in_sheet"], targets.penetrations_in_sheet_max,
          lambda m: "at " + _places(m.get("lacing_penetrations_in_sheet_list", []))),
     ]

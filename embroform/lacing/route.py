@@ -231,6 +231,20 @@ class Route:
     def lacing_crossings(self) -> int:
         return int(len(self.crossing_xy))
 
+    @property
+    def straight_length_mm(self) -> float:
+        """The string were every float straight from one tunnel's centre to the next one's, mm.
+
+        The least string that passes the tunnels in this order, whatever way
+        it takes between them: what the layout and the merge points leave the
+        route. Tails and the steps between two strings are left out.
+        """
+        at = np.flatnonzero(self.lacing_tunnel >= 0)
+        step = np.linalg.norm(np.diff(self.tunnel_xy[self.lacing_tunnel[at]], axis=0), axis=1)
+        if self.lacing_string is not None:
+            step = step[self.lacing_string[at][1:] == self.lacing_string[at][:-1]]
+        return float(step.sum())
+
     def tunnel_specs(self) -> list:
         """The tunnels as :class:`embroform.stitches.TunnelSpec`, in lacing order."""
         from ..stitches import TunnelSpec

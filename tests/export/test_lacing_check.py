@@ -69,6 +69,18 @@ def test_a_long_string_per_tunnel_blames_the_seams_without_a_v() -> None:
     assert "V's two sides lie 244 mm apart on average" in by_figure(m)["string_per_tunnel_mm"]["blame"]
 
 
+def test_a_long_string_per_tunnel_says_whether_any_route_could_reach_the_limit() -> None:
+    m = {**GOOD, "string_per_tunnel_mm": 78.5, "string_per_tunnel_straight_mm": 55.2, "layout_seam_gap_mean_mm": 104.0}
+    blame = by_figure(m)["string_per_tunnel_mm"]["blame"]
+    assert blame.startswith("straight from tunnel to tunnel the string would be 55 mm a tunnel "
+                            "(string_per_tunnel_straight_mm): no route reaches the limit on this layout; "
+                            "the open seams' two copies lie 104 mm apart")
+    m = {**m, "string_per_tunnel_straight_mm": 38.0}
+    assert by_figure(m)["string_per_tunnel_mm"]["blame"].startswith(
+        "straight from tunnel to tunnel the string would be 38 mm a tunnel (string_per_tunnel_straight_mm): "
+        "the route's ways round skirts and crossings add the rest; ")
+
+
 def test_string_on_the_sheet_and_penetrations_are_placed() -> None:
     m = {**GOOD, "lacing_over_sheet_fraction": 0.2, "lacing_over_sheet_by_area": {"0": 5.0, "3": 210.8},
          "transit_over_sheet_mm": 40.0, "transit_over_sheet_list": [{"x_mm": 26.1, "y_mm": -139.9, "over_sheet_mm": 40.0}],

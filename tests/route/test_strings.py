@@ -10,6 +10,7 @@ for a hop out of a walled-in end) and is long enough to grip, and each string's 
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 
@@ -295,3 +296,16 @@ def test_each_strings_pull_is_read_from_the_file_and_they_add_up_to_the_one_stri
     # the strings leave out the transits between them, which the one-string pull counts
     assert sum(planned) == pytest.approx(m["pull_distance_mm"], rel=0.1)
     assert m["lacing_string_mm"] == pytest.approx(m["lacing_length_mm"], rel=0.01)
+
+
+@pytest.mark.timeout(900)
+def test_the_straight_string_is_a_floor_that_leaves_out_the_steps_between_strings(run) -> None:
+    _, out, m = run
+    rt = load_result(Route, out, "route")
+    centres = rt.tunnel_xy[rt.tunnel_order]
+    steps = np.linalg.norm(np.diff(centres, axis=0), axis=1)
+    assert dataclasses.replace(rt, lacing_string=None).straight_length_mm == pytest.approx(steps.sum())
+    between = np.cumsum([s["tunnels"] for s in m["string_list"]])[:-1] - 1
+    assert rt.straight_length_mm == pytest.approx(steps.sum() - steps[between].sum())
+    assert m["string_per_tunnel_straight_mm"] == pytest.approx(rt.straight_length_mm / m["tunnels"], abs=1e-3)
+    assert m["string_per_tunnel_straight_mm"] < m["string_per_tunnel_mm"]
