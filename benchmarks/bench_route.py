@@ -85,6 +85,7 @@ LACING_COLUMNS = (
     ("transit", "lacing_crossings_transit", "{}"),
     ("tr_sheet_mm", "transit_over_sheet_mm", "{:.0f}"),
     ("mm/tunnel", "string_per_tunnel_mm", "{:.1f}"),
+    ("straight/t", "string_per_tunnel_straight_mm", "{:.1f}"),
     ("pen_sheet", "lacing_penetrations_in_sheet", "{}"),
     ("seams", "seams_laced_fraction", "{:.4f}"),
     ("skirt", "skirt_violations", "{}"),
