@@ -2,8 +2,9 @@
 
 A run whose lacing misses a target still writes every file: the check says
 which target, by how much, and what is to blame (the places and causes of
-crossings, the areas whose string lies on the sheet, the open seams no
-spanning tree can open as a V), the way the layout names unpackable patches.
+crossings, the areas whose string lies on the sheet, for a long string the
+string straight from tunnel to tunnel and the open seams far apart or with no
+V), the way the layout names unpackable patches.
 The limits are :class:`embroform.params.LacingTargets`; the figures are those
 read from the machine files (:mod:`embroform.export.lacing_figures`) and the
 layout's and route's figures in the run's metrics.
