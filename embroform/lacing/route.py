@@ -1153,7 +1153,7 @@ def _share_grazed_bends(passes, pieces: list[list[np.ndarray]]) -> list[list[np.
     0.1 mm grid such a touch may become a crossing. Bending at the shared
     point makes the two floats meet at one stitch point instead.
     """
-    allb = np.vstack([np.array(p).reshape(-1, 2) for p in pieces] + [np.array([p[0], p[2]]) for p in passes])
+    allb = np.unique(np.vstack([np.array(p).reshape(-1, 2) for p in pieces] + [np.array([p[0], p[2]]) for p in passes]), axis=0)
     out = []
     for i, piece in enumerate(pieces):
         pts = [passes[i][2], *piece, passes[i + 1][0]]

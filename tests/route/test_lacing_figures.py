@@ -193,6 +193,14 @@ def test_no_lacing_stitch_goes_through_the_sheet(run) -> None:
 
 
 @pytest.mark.timeout(600)
+def test_no_bend_of_the_route_is_repeated(run) -> None:
+    # floats that share a bend (a bundle round one corner) bend there once each, not once per sharer
+    rt = load_result(Route, run[1], "route")
+    steps = np.linalg.norm(np.diff(rt.lacing_xy, axis=0), axis=1)
+    assert steps.min() > 1e-9
+
+
+@pytest.mark.timeout(600)
 def test_the_string_stays_off_the_sheet(run) -> None:
     name, out, m = run
     # the route's own length figure is the string's length in the file (the export adds no float)
