@@ -7,8 +7,8 @@ clear :class:`~embroform.errors.MeshError` what cannot become a pull-up
 object: open surfaces (holes), several bodies, non-manifold edges or
 vertices, zero volume, NaN/infinite coordinates, empty or unreadable files,
 or more faces than ``MeshParams.max_faces``. With ``repair=True`` the safe
-repairs are applied first (keep the largest body, fill small holes) and
-listed in ``Mesh.repairs``.
+repairs are applied first (keep the largest body, fill small holes, part
+surface sheets that touch at a vertex) and listed in ``Mesh.repairs``.
 
 A crumpled mesh (about half its vertices saddles, as heavily decimated meshes
 are) is then Loop-subdivided until it is smooth enough to flatten into
@@ -37,7 +37,8 @@ MAX_COORDINATE = 1e9
 """Largest coordinate magnitude intake accepts, in file units (a kilometre in micrometres);
 beyond it the squared lengths the checks use lose all precision."""
 REPAIR_HINT = (
-    "Run again with --repair to keep the largest body and fill small holes, or fix the mesh in a "
+    "Run again with --repair to keep the largest body, fill small holes and part surface sheets that touch "
+    "at a vertex, or fix the mesh in a "
     "modelling tool (for example Blender: Select All, Mesh > Clean Up > Merge by Distance and Fill Holes, "
     "and Separate > By Loose Parts to remove extra bodies)."
 )
@@ -109,7 +110,7 @@ def load_mesh(path: str | Path, params: MeshParams | None = None, repair: bool =
         OBJ, STL, PLY, OFF or GLB/GLTF file.
     params : MeshParams, optional
     repair : bool
-        Apply the safe repairs (keep the largest body, fill small holes).
+        Apply the safe repairs (keep the largest body, fill small holes, part sheets touching at a vertex).
 
     Raises
     ------
@@ -457,14 +458,32 @@ def _components(f: np.ndarray) -> np.ndarray:
 
 def _nonmanifold_vertices(f: np.ndarray, n_vertices: int) -> np.ndarray:
     """Vertices whose incident faces form more than one fan (bow-tie vertices)."""
+    fans = np.zeros(n_vertices, np.int64)
+    pairs = np.unique(np.stack([f.reshape(-1), _corner_fans(f)], axis=1), axis=0)
+    np.add.at(fans, pairs[:, 0], 1)
+    return np.flatnonzero(fans > 1)
+
+
+def _split_bowties(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Each fan of a bow-tie vertex given its own copy of the vertex: the sheets that touched there part.
+
+    Returns the vertices (the copies appended, at the same positions), the
+    faces and the number of copies made.
+    """
+    pairs, inverse = np.unique(np.stack([f.reshape(-1), _corner_fans(f)], axis=1), axis=0, return_inverse=True)
+    first = np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]  # the first fan of each vertex keeps it
+    index = np.where(first, pairs[:, 0], len(v) + np.cumsum(~first) - 1)
+    return np.vstack([v, v[pairs[~first, 0]]]), index[inverse.reshape(-1)].reshape(-1, 3), int((~first).sum())
+
+
+def _corner_fans(f: np.ndarray) -> np.ndarray:
+    """(3m,) int: the fan of each face corner (corners of one vertex whose faces share an edge at it are one fan)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
     m = len(f)
     # Face-corner graph: corners of the same vertex connect when their faces
     # share an edge that contains the vertex.
-    corners_v = f.reshape(-1)
-    corner_id = np.arange(3 * m)
     rows, cols = [], []
     edges = {}
     for fi, tri in enumerate(f.tolist()):
@@ -482,11 +501,7 @@ def _nonmanifold_vertices(f: np.ndarray, n_vertices: int) -> np.ndarray:
                     rows.append(ci[vtx])
                     cols.append(cj[vtx])
     g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * m, 3 * m))
-    _, lab = connected_components(g, directed=False)
-    fans = np.zeros(n_vertices, np.int64)
-    pairs = np.unique(np.stack([corners_v, lab[corner_id]], axis=1), axis=0)
-    np.add.at(fans, pairs[:, 0], 1)
-    return np.flatnonzero(fans > 1)
+    return connected_components(g, directed=False)[1]
 
 
 def _fmt_point(p: np.ndarray) -> str:
@@ -565,7 +580,7 @@ def _check_genus(tm: trimesh.Trimesh, name: str) -> None:
 
 
 def _repair(v: np.ndarray, f: np.ndarray, diag: float, params: MeshParams) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """Safe repairs: keep the largest body; fill holes shorter than the limit."""
+    """Safe repairs: keep the largest body; fill holes shorter than the limit; part sheets touching at a vertex."""
     fixes: list[str] = []
     bodies = _components(f)
     if bodies.max() > 0:
@@ -600,4 +615,8 @@ def _repair(v: np.ndarray, f: np.ndarray, diag: float, params: MeshParams) -> tu
         v = np.vstack(new_v)
         f = np.vstack(new_f)
         fixes.append(f"filled {filled} hole{'s' if filled != 1 else ''} shorter than {limit:.4g} units")
+    v, f, parted = _split_bowties(v, f)
+    if parted:
+        fixes.append(f"parted the surface sheets touching at {parted} vertex{'es' if parted != 1 else ''} "
+                     "(one copy of the vertex per sheet)")
     return f, v, fixes

@@ -90,7 +90,7 @@ def run_pipeline(
     labels_path : path, optional
         Face labels (EvoDevelop format) to use instead of the built-in segmentation.
     repair : bool
-        Apply the safe mesh repairs (keep the largest body, fill small holes).
+        Apply the safe mesh repairs (keep the largest body, fill small holes, part sheets touching at a vertex).
     progress, cancel
         Progress callback and cancel token, polled inside every stage.
     on_stage_done : callable, optional

@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 from embroform.errors import MeshError
-from embroform.mesh import load_mesh, mesh_from_arrays
+from embroform.mesh import _nonmanifold_vertices, _split_bowties, genus, load_mesh, mesh_from_arrays
 from embroform.params import MeshParams
 from tests.conftest import shared_mesh
 
@@ -116,6 +116,32 @@ def test_non_manifold_vertex() -> None:
     f = np.vstack([a.faces, fb])
     with pytest.raises(MeshError, match="non-manifold vertices"):
         mesh_from_arrays(v, f)
+
+
+def test_a_pinched_sphere_parts_at_its_pinch() -> None:
+    # the bottom vertex of a sphere made one with the top: one body whose two fans touch at one point
+    a = trimesh.creation.icosphere(subdivisions=2)
+    top, bottom = int(np.argmax(a.vertices[:, 2])), int(np.argmin(a.vertices[:, 2]))
+    f = np.where(a.faces == bottom, top, a.faces)
+    assert list(_nonmanifold_vertices(f, len(a.vertices))) == [top]
+    v, parted, n = _split_bowties(a.vertices, f)
+    assert n == 1 and len(v) == len(a.vertices) + 1
+    assert len(_nonmanifold_vertices(parted, len(v))) == 0
+    assert np.array_equal(v[-1], v[top])  # the copy sits where the vertex was
+    assert (parted == len(v) - 1).sum() == (a.faces == bottom).sum()  # one fan moved to it, whole
+    assert genus(parted) == 0  # a sphere again
+
+
+def test_the_cow_is_refused_then_parted_at_its_pinch_by_repair() -> None:
+    with pytest.raises(MeshError) as info:
+        load_mesh(shared_mesh("cow.obj"), MeshParams(subdivide=0))
+    assert "1 non-manifold vertices where separate surface sheets touch at one point" in str(info.value)
+    assert "part surface sheets that touch at a vertex" in info.value.hint
+    mesh = load_mesh(shared_mesh("cow.obj"), MeshParams(subdivide=0), repair=True)
+    assert "parted the surface sheets touching at 1 vertex (one copy of the vertex per sheet)" in mesh.repairs
+    tm = mesh.to_trimesh()
+    assert tm.is_watertight and tm.volume > 0 and len(tm.split(only_watertight=False)) == 1
+    assert genus(mesh.faces) == 0 and mesh.n_faces == 5804
 
 
 def test_nan_coordinates() -> None:

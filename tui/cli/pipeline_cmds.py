@@ -47,7 +47,8 @@ def register(sub: argparse._SubParsersAction, formatter: type) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     p.add_argument("--until", choices=STAGES, metavar="STAGE", help=f"stop after this stage ({', '.join(STAGES)})")
     p.add_argument("--labels", metavar="FILE", help="face labels file (EvoDevelop format: one integer per face) instead of the built-in segmentation")
-    p.add_argument("--repair", action="store_true", help="keep the largest body and fill small holes before validating")
+    p.add_argument("--repair", action="store_true",
+                   help="keep the largest body, fill small holes and part surface sheets touching at a vertex before validating")
     p.add_argument("--hoop", default="bernina-jumbo", metavar="NAME|WxH", help=f"embroidery hoop: {', '.join(HOOPS)}, or a custom field WIDTHxHEIGHT in mm (default bernina-jumbo, 260x400)")
     p.add_argument("--material", default="felt", choices=sorted(MATERIALS), help="sheet material preset (default felt)")
     add_recipe_args(p)
