@@ -459,8 +459,7 @@ def _components(f: np.ndarray) -> np.ndarray:
 def _nonmanifold_vertices(f: np.ndarray, n_vertices: int) -> np.ndarray:
     """Vertices whose incident faces form more than one fan (bow-tie vertices)."""
     fans = np.zeros(n_vertices, np.int64)
-    pairs = np.unique(np.stack([f.reshape(-1), _corner_fans(f)], axis=1), axis=0)
-    np.add.at(fans, pairs[:, 0], 1)
+    np.add.at(fans, _vertex_fans(f)[0][:, 0], 1)
     return np.flatnonzero(fans > 1)
 
 
@@ -470,10 +469,16 @@ def _split_bowties(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray
     Returns the vertices (the copies appended, at the same positions), the
     faces and the number of copies made.
     """
-    pairs, inverse = np.unique(np.stack([f.reshape(-1), _corner_fans(f)], axis=1), axis=0, return_inverse=True)
+    pairs, of_corner = _vertex_fans(f)
     first = np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]  # the first fan of each vertex keeps it
     index = np.where(first, pairs[:, 0], len(v) + np.cumsum(~first) - 1)
-    return np.vstack([v, v[pairs[~first, 0]]]), index[inverse.reshape(-1)].reshape(-1, 3), int((~first).sum())
+    return np.vstack([v, v[pairs[~first, 0]]]), index[of_corner].reshape(-1, 3), int((~first).sum())
+
+
+def _vertex_fans(f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each (vertex, fan) pair once, sorted by vertex, and the pair of each face corner ((3m,) int)."""
+    pairs, inverse = np.unique(np.stack([f.reshape(-1), _corner_fans(f)], axis=1), axis=0, return_inverse=True)
+    return pairs, inverse.reshape(-1)
 
 
 def _corner_fans(f: np.ndarray) -> np.ndarray:
