@@ -10,6 +10,11 @@ def polyline_length(xy: np.ndarray) -> float:
     return float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
 
 
+def outward(t: np.ndarray) -> np.ndarray:
+    """(k, 2): the normal ``(t_y, -t_x)`` of each unit tangent ``t`` (k, 2), pointing out of a counter-clockwise contour."""
+    return np.stack([t[:, 1], -t[:, 0]], axis=1)
+
+
 def segments_cross(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Proper crossings between segment p-q and segments a[i]-b[i] (any shapes that broadcast, last axis 2)."""
     def orient(x, y, z):

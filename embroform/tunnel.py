@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import ParamsError
+from .geometry2d import outward
 
 if TYPE_CHECKING:
     from .params import TunnelParams
@@ -167,7 +168,7 @@ class TunnelGeometry:
         c = np.asarray(centre, dtype=np.float64).reshape(-1, 2)
         t = np.asarray(along, dtype=np.float64).reshape(-1, 2)
         if across is None:
-            n = np.stack([t[:, 1], -t[:, 0]], axis=1)
+            n = outward(t)
         else:
             n = np.asarray(across, dtype=np.float64).reshape(-1, 2)
         u_lo, u_hi, w_lo, w_hi = self.box(grow)

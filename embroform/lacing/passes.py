@@ -28,6 +28,7 @@ __all__ = [
     "pass_floats",
     "pass_neighbours",
     "straight_pass",
+    "tunnel_boxes",
 ]
 
 
@@ -93,6 +94,12 @@ FACE_CLEARANCE_MM = 0.25
 FLOAT_STEP_MM = 0.1
 """Spacing of the points at which the float from a tunnel to an end stitch is checked for lying on the sheet
 (the stitch plan holds a bent pass with stitches along it)."""
+
+
+def tunnel_boxes(centre: np.ndarray, along: np.ndarray, across: np.ndarray, geo) -> tuple[Boxes, Boxes]:
+    """The footprints and the skirt boxes of tunnels at ``centre`` along ``along``, ``across`` (t, 2) each (``geo``: TunnelGeometry)."""
+    foot, skirt = (Boxes(centre, along, across, np.tile(lim, (len(centre), 1))) for lim in (geo.box(), geo.skirt_box))
+    return foot, skirt
 
 
 def end_room(line: np.ndarray, q: np.ndarray, own_skirt: Boxes, clearance, clear_q: np.ndarray | None = None) -> np.ndarray:

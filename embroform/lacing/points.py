@@ -57,6 +57,7 @@ import numpy as np
 
 from ..draw import TUNNEL, Canvas, colour
 from ..errors import StageError
+from ..geometry2d import outward
 from ..params import Params
 from ..progress import NEVER, CancelToken, Progress, no_progress
 from ..results import freeze
@@ -221,7 +222,7 @@ class MergeSets:
     def tunnel_normal(self) -> np.ndarray:
         """(p, 2) float64: unit vector across each tunnel, out of the patch."""
         t = self.tunnel_tangent
-        return np.stack([t[:, 1], -t[:, 0]], axis=1).reshape(-1, 2)
+        return outward(t).reshape(-1, 2)
 
     @property
     def n_sets(self) -> int:

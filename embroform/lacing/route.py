@@ -110,6 +110,7 @@ from .passes import (
     pass_ends,
     pass_floats,
     straight_pass,
+    tunnel_boxes,
 )
 from .points import KIND_CORNER, MergeSets, seam_closure
 from .uncross import in_area_crossers, swap_double_crossings
@@ -383,8 +384,7 @@ def route(
     t = ms.n_points
     # the seats, read once (MergeSets.tunnel_normal is derived on every access)
     t_xy, t_along, t_across = ms.tunnel_xy, ms.tunnel_tangent, ms.tunnel_normal
-    foot = Boxes(t_xy, t_along, t_across, np.tile(geo.box(), (t, 1)))
-    skirt = Boxes(t_xy, t_along, t_across, np.tile(geo.skirt_box, (t, 1)))
+    foot, skirt = tunnel_boxes(t_xy, t_along, t_across, geo)
     patch = Polygon(np.asarray(layout.contour_mm))
     if not patch.is_valid:
         patch = patch.buffer(0)
@@ -902,19 +902,15 @@ def _turn_twisted_corners(ends, pieces, passes, visits, conn_area, fixed, ms: Me
     turns the passes.
     """
     turned: list[int] = []
-
-    def legs(i: int) -> np.ndarray:
-        return np.array([ends[i][0], *pieces[i], ends[i][1]])
-
     for i in range(1, len(passes) - 1):
         area = conn_area[i - 1]
         if area < 0 or conn_area[i] != area or ms.set_kind[ms.point_set[visits[i][0]]] != KIND_CORNER:
             continue
         cancel.check()
-        came, goes = legs(i - 1), legs(i)
+        came, goes = _path(ends, pieces, i - 1), _path(ends, pieces, i)
         if not legs_cross_any(came[:-1], came[1:], goes[:-1], goes[1:]).any():
             continue
-        oa, ob, rest = _rest_of_lacing(legs, len(pieces), (i - 1, i), fixed)
+        oa, ob, rest = _rest_of_lacing(ends, pieces, (i - 1, i), fixed)
         bends = np.vstack([np.zeros((0, 2)), *rest])
         new_ends = ((ends[i - 1][0], passes[i][2]), (passes[i][0], ends[i][1]))
         new = _turned_rungs(came, goes, (oa, ob), bends, new_ends, openings, cuts.get(area), patch, area, cancel)
@@ -963,9 +959,14 @@ def _cheaper(cur: np.ndarray, new, oa: np.ndarray, ob: np.ndarray, patch, area: 
     return cand if _path_cost(cand, oa, ob, patch, area) < now - 1e-9 else None
 
 
-def _rest_of_lacing(legs, n: int, skip: tuple[int, ...], fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-    """The lacing but the connections ``skip`` (of ``n``; ``legs(j)`` gives each one's path): its segments' starts and ends, the passes' (``fixed``) first, and the other paths."""
-    rest = [legs(j) for j in range(n) if j not in skip]
+def _path(ends, pieces, i: int) -> np.ndarray:
+    """Connection ``i``'s path: its two ends with its bends between."""
+    return np.array([ends[i][0], *pieces[i], ends[i][1]])
+
+
+def _rest_of_lacing(ends, pieces, skip: tuple[int, ...], fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The lacing but the connections ``skip``: its segments' starts and ends, the passes' (``fixed``) first, and the other paths (:func:`_path`)."""
+    rest = [_path(ends, pieces, j) for j in range(len(pieces)) if j not in skip]
     return np.vstack([fixed[:, 0], *(r[:-1] for r in rest)]), np.vstack([fixed[:, 1], *(r[1:] for r in rest)]), rest
 
 
@@ -981,14 +982,10 @@ def _round_all(ends, pieces, conn_area, fixed, which, openings, cuts, patch, can
     """
     pieces = list(pieces)
     walled: set[int] = set()
-
-    def legs(i: int) -> np.ndarray:
-        return np.array([ends[i][0], *pieces[i], ends[i][1]])
-
     for i in which:
         cancel.check()
-        cur = legs(i)
-        oa, ob, rest = _rest_of_lacing(legs, len(pieces), (i,), fixed)
+        cur = _path(ends, pieces, i)
+        oa, ob, rest = _rest_of_lacing(ends, pieces, (i,), fixed)
         if not legs_cross_any(cur[:-1], cur[1:], oa, ob).any():
             continue
         area = conn_area[i]
@@ -1035,9 +1032,6 @@ def _untangle(
     walled: set[int] = set()
     tried = {} if tried is None else tried
 
-    def legs(i: int) -> np.ndarray:
-        return np.array([ends[i][0], *pieces[i], ends[i][1]])
-
     by_area: dict[int, list[int]] = {}
     for i in order:
         if conn_area[i] >= 0:
@@ -1049,10 +1043,10 @@ def _untangle(
         usable: tuple[list[bool], list[bool]] = ([], [])  # which bends each opening may bend at, as far as tested
         for i in conns:
             cancel.check()
-            cur = legs(i)
+            cur = _path(ends, pieces, i)
             walls = (np.array([*fixed[:, 0], *wall_a]), np.array([*fixed[:, 1], *wall_b]))
             if legs_cross_any(cur[:-1], cur[1:], *walls).any():
-                oa, ob, _ = _rest_of_lacing(legs, len(pieces), (i,), fixed)
+                oa, ob, _ = _rest_of_lacing(ends, pieces, (i,), fixed)
                 now = _path_cost(cur, oa, ob, patch, area)
                 for opening, more, ok in ((tight, None, usable[0]), (loose, fixed, usable[1])):
                     ok += [opening.in_opening(q) and not in_skirt(q) for q in bends[len(ok) :]]

@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry2d import Segments
+from ..geometry2d import Segments, outward
 from ..params import TunnelParams
 from .nearest import SegmentIndex
 from .passes import (
@@ -73,6 +73,7 @@ from .passes import (
     pass_floats,
     pass_neighbours,
     straight_pass,
+    tunnel_boxes,
 )
 
 __all__ = ["Cut", "ends_on_sheet", "holds_tie_in", "pass_end_room", "seat_tunnels", "tunnel_room"]
@@ -199,7 +200,7 @@ class Cut:
     def parts(self, i: int, j: int, centre: np.ndarray, tangent: np.ndarray, geo) -> bool:
         """:func:`_passes_part` of tunnels ``i`` and ``j``, kept for the same tunnels about them (:func:`pass_neighbours`)."""
         known = self._table(geo, "parts")
-        nn = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
+        nn = outward(tangent)
         lines = centre[[i, j]] + nn[[i, j]] * geo.pass_offset_mm
         near = np.union1d(*(pass_neighbours(q, geo.reach_mm, geo.skirt_box, centre) for q in lines))
         key = (centre[near].tobytes(), tangent[near].tobytes(), int(np.searchsorted(near, i)), int(np.searchsorted(near, j)))
@@ -278,7 +279,7 @@ def _room(c: np.ndarray, a: np.ndarray, index: SegmentIndex, poly, tp: TunnelPar
     """
     geo = tp.geometry
     s, (inner, outer) = geo.stations_mm, geo.box()[2:]
-    nrm = np.stack([a[:, 1], -a[:, 0]], axis=1)
+    nrm = outward(a)
     base = c[:, None, :] + s[None, :, None] * a[:, None, :]
     pin = (base + inner * nrm[:, None, :]).reshape(-1, 2)
     pout = (base + outer * nrm[:, None, :]).reshape(-1, 2)
@@ -314,7 +315,7 @@ def _skirts_and_passes(c: np.ndarray, t: np.ndarray, tp: TunnelParams) -> tuple[
 
     geo = tp.geometry
     skirts = geo.footprints(c, t, grow=geo.skirt_margin_mm)
-    n = np.stack([t[:, 1], -t[:, 0]], axis=1)
+    n = outward(t)
     reach = geo.reach_mm
     mid = c + n * geo.pass_offset_mm
     passes = shapely.linestrings(np.stack([mid - reach * t, mid + reach * t], axis=1))
@@ -480,7 +481,7 @@ def seat_tunnels(
         best = int(np.argmax(score))
         if not holds_tie_in(r_all[best], tp):  # a thin arm: step out until the tie-ins sit within it
             ws = OUT_STEP_MM * np.arange(1, round(0.5 * geo.d_in_mm / OUT_STEP_MM) + 1)
-            nrm = np.stack([cand_t[:, 1], -cand_t[:, 0]], axis=1)
+            nrm = outward(cand_t)
             k0 = len(cand_c)
             out_c = np.vstack([cand_c + w * nrm for w in ws])
             out_t = np.tile(cand_t, (len(ws), 1))
@@ -533,14 +534,14 @@ def _with_seat(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent
     """The tunnels' centres, tangents and normals (t, 2) with tunnel ``i`` at ``c`` along ``t``, and its pass's line (2,)."""
     cc, tt = centre.copy(), tangent.copy()
     cc[i], tt[i] = c, t
-    nn = np.stack([tt[:, 1], -tt[:, 0]], axis=1)
+    nn = outward(tt)
     return cc, tt, nn, cc[i] + nn[i] * geo.pass_offset_mm
 
 
-def _lay(i: int, cc: np.ndarray, tt: np.ndarray, nn: np.ndarray, clearance, geo, walls: Segments | None = None):
-    """Tunnel ``i``'s pass ends by :func:`embroform.lacing.passes.pass_ends` among the tunnels ``cc``, ``tt``, ``nn``, and its line."""
-    foot = Boxes(cc, tt, nn, np.tile(geo.box(), (len(cc), 1)))
-    skirt = Boxes(cc, tt, nn, np.tile(geo.skirt_box, (len(cc), 1)))
+def _lay(i: int, cc: np.ndarray, tt: np.ndarray, nn: np.ndarray, boxes, clearance, geo, walls: Segments | None = None):
+    """Tunnel ``i``'s pass ends by :func:`embroform.lacing.passes.pass_ends` among the tunnels ``cc``, ``tt``, ``nn``
+    (``boxes``: their :func:`embroform.lacing.passes.tunnel_boxes`), and its line."""
+    foot, skirt = boxes
     line = cc[i] + nn[i] * geo.pass_offset_mm
     args = (line, tt[i], nn[i], geo.reach_mm, geo.half_length_mm, geo.pass_offset_mm - FACE_CLEARANCE_MM, skirt, foot, i, clearance)
     return pass_ends(*args, walls=walls), line
@@ -555,7 +556,7 @@ def _ends_room(i: int, c: np.ndarray, t: np.ndarray, centre: np.ndarray, tangent
     -inf where no pass has both ends outside every skirt box.
     """
     cc, tt, nn, _ = _with_seat(i, c, t, centre, tangent, geo)
-    ends, line = _lay(i, cc, tt, nn, clearance, geo)
+    ends, line = _lay(i, cc, tt, nn, tunnel_boxes(cc, tt, nn, geo), clearance, geo)
     if ends is None:
         return -np.inf
     own = Boxes(cc[i : i + 1], tt[i : i + 1], nn[i : i + 1], geo.skirt_box[None])
@@ -572,13 +573,14 @@ def _passes_part(i: int, j: int, centre: np.ndarray, tangent: np.ndarray, cleara
     tunnels turning toward each other round a concave corner can leave no
     such pair: every end of the one lies beyond the other.
     """
-    nn = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
+    nn = outward(tangent)
+    boxes = tunnel_boxes(centre, tangent, nn, geo)
     for a, b in ((i, j), (j, i)):
-        ends, line = _lay(a, centre, tangent, nn, clearance, geo)
+        ends, line = _lay(a, centre, tangent, nn, boxes, clearance, geo)
         if ends is None:
             ends = straight_pass(line, tangent[a], geo.reach_mm)
         walls = Segments(*np.array(pass_floats(ends[0], line, ends[1])).transpose(1, 0, 2))
-        if _lay(b, centre, tangent, nn, clearance, geo, walls)[0] is None:
+        if _lay(b, centre, tangent, nn, boxes, clearance, geo, walls)[0] is None:
             return False
     return True
 
