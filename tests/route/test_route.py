@@ -11,7 +11,7 @@ from shapely.geometry import LineString, Point, Polygon
 from embroform.errors import Cancelled
 from embroform.lacing.areas import lacing_areas
 from embroform.lacing.passes import PASS_TILTS_DEG
-from embroform.lacing.points import merge_points
+from embroform.lacing.points import KIND_CORNER, KIND_SPACING, merge_points
 from embroform.lacing.route import (
     VERTEX_DETOUR,
     VERTEX_TUNNEL,
@@ -195,7 +195,7 @@ def _corner_ladder(corner_kind: int):
     ]
     visits = [(0, -1, 0), (1, 1, 0), (2, -1, 0)]
     ends = [(passes[0][2], passes[1][0]), (passes[1][2], passes[2][0])]
-    ms = SimpleNamespace(set_kind=np.array([2, corner_kind, 2]), point_set=np.arange(3))
+    ms = SimpleNamespace(set_kind=np.array([KIND_SPACING, corner_kind, KIND_SPACING]), point_set=np.arange(3))
     field = Polygon([(-60, -60), (120, -60), (120, 110), (-60, 110)])
     opening = OpeningPaths(patch, 0.6, [], np.zeros((0, 4, 2)), lambda q: False, field, [np.array(p) for p in passes])
     return ends, [[], []], passes, visits, pass_segments(passes), ms, (opening,), patch
@@ -203,7 +203,6 @@ def _corner_ladder(corner_kind: int):
 
 def test_a_corner_tunnel_whose_rungs_cross_is_run_the_other_way() -> None:
     from embroform.geometry2d import polyline_crossings
-    from embroform.lacing.points import KIND_CORNER
     from embroform.lacing.route import _turn_twisted_corners
     from embroform.progress import NEVER
 
@@ -223,7 +222,7 @@ def test_a_tunnel_on_a_seam_keeps_its_direction_though_its_rungs_cross() -> None
     from embroform.lacing.route import _turn_twisted_corners
     from embroform.progress import NEVER
 
-    ends, pieces, passes, visits, fixed, ms, openings, patch = _corner_ladder(2)
+    ends, pieces, passes, visits, fixed, ms, openings, patch = _corner_ladder(KIND_SPACING)
     kept = list(ends)
     assert _turn_twisted_corners(ends, pieces, passes, visits, [0, 0], fixed, ms, openings, {}, patch, NEVER) == []
     assert ends == kept and pieces == [[], []]
